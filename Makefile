@@ -1,0 +1,33 @@
+# coavoid: two commands do all the set-up on a fresh machine.
+#   make demo   create .venv, install coavoid, reproduce the paper's example into results/paper
+#   make test   create .venv if needed and run the whole test suite
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test lint bench clean venv
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/coavoid reproduce paper --out results/paper
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/mypy
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_step.py --out benchmarks/results/step.json
+
+clean:
+	rm -rf $(VENV) results build .pytest_cache .mypy_cache .ruff_cache

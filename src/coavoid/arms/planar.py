@@ -1,0 +1,301 @@
+"""Analytic planar n-link serial arm with revolute joints.
+
+Geometry.  The base sits at ``(x_b, y_b)`` with yaw ``psi``.  Link ``l`` (0-based)
+has length ``L_l``, mass ``m_l``, centre of mass at distance ``c_l`` from joint
+``l`` along the link and moment of inertia ``I_l`` about its centre of mass.  With
+absolute link angles ``theta_l = psi + q_0 + ... + q_l`` the joint positions are
+
+    p_0 = (x_b, y_b),   p_{l+1} = p_l + L_l (cos theta_l, sin theta_l)
+
+and the end effector is ``p_n``.  A point at distance ``s`` along link ``l`` is
+``p = p_l + s (cos theta_l, sin theta_l)``; its Jacobian has the columns
+``J[:, k] = perp(p - p_k)`` for ``k <= l`` and 0 otherwise, with
+``perp(v) = (-v_y, v_x)``.
+
+Dynamics.  ``M(q) qdd + C(q, qd) qd + G(q) = tau`` with
+
+    M_ij = sum_{l >= max(i, j)} [ m_l sum_{s=i..l} sum_{t=j..l} a^l_s a^l_t cos(theta_s - theta_t) + I_l ]
+
+where ``a^l_s = L_s`` for ``s < l`` and ``a^l_l = c_l``, the Christoffel Coriolis
+matrix ``C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k`` (so that
+``Mdot - 2C`` is skew-symmetric), and ``G_i = dU/dq_i`` with
+``U = -sum_l m_l g . p_{c,l}`` for a gravity vector ``g`` in the plane (world frame).
+
+For two links this is exactly the paper's model (section 5.1):
+``M = [[alpha + 2 beta cos q2, gamma + beta cos q2], [gamma + beta cos q2, gamma]]``,
+``alpha = I1 + I2 + m1 c1^2 + m2 (L1^2 + c2^2)``, ``beta = m2 L1 c2``,
+``gamma = I2 + m2 c2^2``.
+
+Positions are returned as 3-vectors (z = 0) and Jacobians as ``3 x n`` so that
+planar and spatial arms share one interface.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from ..errors import InputError
+
+FloatArray = np.ndarray
+
+
+@njit(cache=True)
+def _angles(q: FloatArray, yaw: float) -> FloatArray:
+    n = q.shape[0]
+    th = np.empty(n)
+    acc = yaw
+    for k in range(n):
+        acc += q[k]
+        th[k] = acc
+    return th
+
+
+@njit(cache=True)
+def _joint_points(q: FloatArray, lengths: FloatArray, base: FloatArray) -> FloatArray:
+    """Joint positions p_0..p_n as an (n+1, 2) array."""
+    n = q.shape[0]
+    th = _angles(q, base[2])
+    pts = np.empty((n + 1, 2))
+    pts[0, 0] = base[0]
+    pts[0, 1] = base[1]
+    for k in range(n):
+        pts[k + 1, 0] = pts[k, 0] + lengths[k] * np.cos(th[k])
+        pts[k + 1, 1] = pts[k, 1] + lengths[k] * np.sin(th[k])
+    return pts
+
+
+@njit(cache=True)
+def point_kinematics(
+    q: FloatArray, lengths: FloatArray, base: FloatArray, link: int, s: float
+) -> tuple[FloatArray, FloatArray]:
+    """Position (3,) and Jacobian (3, n) of the point at distance ``s`` along ``link``."""
+    n = q.shape[0]
+    th = _angles(q, base[2])
+    pts = _joint_points(q, lengths, base)
+    p = np.zeros(3)
+    p[0] = pts[link, 0] + s * np.cos(th[link])
+    p[1] = pts[link, 1] + s * np.sin(th[link])
+    jac = np.zeros((3, n))
+    for k in range(link + 1):
+        jac[0, k] = -(p[1] - pts[k, 1])
+        jac[1, k] = p[0] - pts[k, 0]
+    return p, jac
+
+
+@njit(cache=True)
+def _segment_lengths(lengths: FloatArray, com: FloatArray, link: int) -> FloatArray:
+    a = np.empty(link + 1)
+    for s in range(link):
+        a[s] = lengths[s]
+    a[link] = com[link]
+    return a
+
+
+@njit(cache=True)
+def mass_matrix(
+    q: FloatArray, lengths: FloatArray, masses: FloatArray, com: FloatArray, inertias: FloatArray
+) -> FloatArray:
+    """Joint-space inertia matrix M(q) (n, n)."""
+    n = q.shape[0]
+    th = _angles(q, 0.0)
+    M = np.zeros((n, n))
+    for link in range(n):
+        a = _segment_lengths(lengths, com, link)
+        for i in range(link + 1):
+            for j in range(i, link + 1):
+                acc = 0.0
+                for s in range(i, link + 1):
+                    for t in range(j, link + 1):
+                        acc += a[s] * a[t] * np.cos(th[s] - th[t])
+                M[i, j] += masses[link] * acc + inertias[link]
+    for i in range(n):
+        for j in range(i):
+            M[i, j] = M[j, i]
+    return M
+
+
+@njit(cache=True)
+def mass_matrix_derivative(
+    q: FloatArray, lengths: FloatArray, masses: FloatArray, com: FloatArray
+) -> FloatArray:
+    """dM/dq as an (n, n, n) array: ``dM[i, j, k] = dM_ij / dq_k``."""
+    n = q.shape[0]
+    th = _angles(q, 0.0)
+    dM = np.zeros((n, n, n))
+    for link in range(n):
+        a = _segment_lengths(lengths, com, link)
+        for i in range(link + 1):
+            for j in range(link + 1):
+                for s in range(i, link + 1):
+                    for t in range(j, link + 1):
+                        w = -masses[link] * a[s] * a[t] * np.sin(th[s] - th[t])
+                        if w == 0.0:
+                            continue
+                        # d(theta_s - theta_t)/dq_k = [k <= s] - [k <= t]
+                        lo = min(s, t)
+                        hi = max(s, t)
+                        sign = 1.0 if s > t else -1.0
+                        for k in range(lo + 1, hi + 1):
+                            dM[i, j, k] += w * sign
+    return dM
+
+
+@njit(cache=True)
+def coriolis_matrix(
+    q: FloatArray, qd: FloatArray, lengths: FloatArray, masses: FloatArray, com: FloatArray
+) -> FloatArray:
+    """Christoffel Coriolis matrix C(q, qd) (n, n)."""
+    n = q.shape[0]
+    dM = mass_matrix_derivative(q, lengths, masses, com)
+    C = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += 0.5 * (dM[i, j, k] + dM[i, k, j] - dM[j, k, i]) * qd[k]
+            C[i, j] = acc
+    return C
+
+
+@njit(cache=True)
+def gravity_vector(
+    q: FloatArray, lengths: FloatArray, masses: FloatArray, com: FloatArray,
+    base: FloatArray, gravity: FloatArray,
+) -> FloatArray:
+    """G(q) = dU/dq for the in-plane gravity vector ``gravity`` (world frame)."""
+    n = q.shape[0]
+    th = _angles(q, base[2])
+    pts = _joint_points(q, lengths, base)
+    G = np.zeros(n)
+    for link in range(n):
+        cx = pts[link, 0] + com[link] * np.cos(th[link])
+        cy = pts[link, 1] + com[link] * np.sin(th[link])
+        for i in range(link + 1):
+            # dp_c/dq_i = perp(p_c - p_i); U = -m g.p_c
+            dx = -(cy - pts[i, 1])
+            dy = cx - pts[i, 0]
+            G[i] -= masses[link] * (gravity[0] * dx + gravity[1] * dy)
+    return G
+
+
+@njit(cache=True)
+def dynamics_terms(
+    q: FloatArray, qd: FloatArray, lengths: FloatArray, masses: FloatArray, com: FloatArray,
+    inertias: FloatArray, base: FloatArray, gravity: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """M(q), the Coriolis vector C(q, qd) qd, and G(q) in one call."""
+    M = mass_matrix(q, lengths, masses, com, inertias)
+    C = coriolis_matrix(q, qd, lengths, masses, com)
+    G = gravity_vector(q, lengths, masses, com, base, gravity)
+    return M, C @ qd, G
+
+
+def _vec(name: str, values: Sequence[float] | FloatArray, n: int | None = None) -> FloatArray:
+    arr = np.asarray(values, dtype=float).reshape(-1)
+    if n is not None and arr.shape[0] != n:
+        raise InputError(f"{name}: expected {n} values, got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: values must be finite")
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class PlanarArm:
+    """A planar serial arm with ``n_dof`` revolute joints (see the module docstring).
+
+    All arguments are keyword-only.  ``base`` is ``(x, y)`` or ``(x, y, yaw)`` in
+    metres and radians; ``gravity`` is the in-plane gravity vector in m/s^2.
+    """
+
+    lengths: FloatArray
+    masses: FloatArray
+    com: FloatArray
+    inertias: FloatArray
+    base: FloatArray
+    gravity: FloatArray
+    name: str = "arm"
+    n_dof: int = field(init=False)
+
+    def __init__(
+        self,
+        *,
+        lengths: Sequence[float],
+        masses: Sequence[float] | None = None,
+        com: Sequence[float] | None = None,
+        inertias: Sequence[float] | None = None,
+        base: Sequence[float] = (0.0, 0.0, 0.0),
+        gravity: Sequence[float] = (0.0, 0.0),
+        name: str = "arm",
+    ) -> None:
+        L = _vec("lengths", lengths)
+        n = L.shape[0]
+        if n < 1 or np.any(L <= 0):
+            raise InputError("lengths: need at least one link, every length > 0")
+        m = _vec("masses", masses if masses is not None else np.ones(n), n)
+        c = _vec("com", com if com is not None else 0.5 * L, n)
+        inertia = _vec("inertias", inertias if inertias is not None else m * L**2 / 12.0, n)
+        if np.any(m <= 0) or np.any(inertia <= 0):
+            raise InputError("masses and inertias must be > 0")
+        if np.any(c < 0) or np.any(c > L):
+            raise InputError("com: every centre-of-mass distance must lie on its link")
+        b = _vec("base", base)
+        if b.shape[0] == 2:
+            b = np.array([b[0], b[1], 0.0])
+        if b.shape[0] != 3:
+            raise InputError("base: a planar base is [x, y] or [x, y, yaw]")
+        g = _vec("gravity", gravity, 2)
+        for key, val in (
+            ("lengths", L), ("masses", m), ("com", c), ("inertias", inertia),
+            ("base", b), ("gravity", g), ("name", name), ("n_dof", n),
+        ):
+            object.__setattr__(self, key, val)
+
+    # --- kinematics -----------------------------------------------------------------
+    def joint_positions(self, q: FloatArray) -> FloatArray:
+        """Positions of the joints and the end effector, (n+1, 3)."""
+        pts = _joint_points(np.asarray(q, dtype=float), self.lengths, self.base)
+        return np.column_stack([pts, np.zeros(pts.shape[0])])
+
+    def point(self, q: FloatArray, link: int, s: float) -> tuple[FloatArray, FloatArray]:
+        """Position (3,) and Jacobian (3, n) of the point ``s`` metres along ``link``."""
+        return point_kinematics(np.asarray(q, dtype=float), self.lengths, self.base, link, s)
+
+    def end_effector(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Position (3,) and Jacobian (3, n) of the end effector (tip of the last link)."""
+        last = self.n_dof - 1
+        return self.point(q, last, float(self.lengths[last]))
+
+    # --- dynamics -------------------------------------------------------------------
+    def mass_matrix(self, q: FloatArray) -> FloatArray:
+        return mass_matrix(np.asarray(q, dtype=float), self.lengths, self.masses, self.com,
+                           self.inertias)
+
+    def mass_matrix_derivative(self, q: FloatArray) -> FloatArray:
+        return mass_matrix_derivative(np.asarray(q, dtype=float), self.lengths, self.masses,
+                                      self.com)
+
+    def coriolis_matrix(self, q: FloatArray, qd: FloatArray) -> FloatArray:
+        return coriolis_matrix(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
+                               self.lengths, self.masses, self.com)
+
+    def gravity_vector(self, q: FloatArray) -> FloatArray:
+        return gravity_vector(np.asarray(q, dtype=float), self.lengths, self.masses, self.com,
+                              self.base, self.gravity)
+
+    def dynamics(self, q: FloatArray, qd: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(M(q), C(q, qd) qd, G(q))``."""
+        return dynamics_terms(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
+                              self.lengths, self.masses, self.com, self.inertias, self.base,
+                              self.gravity)
+
+    def paper_parameters(self) -> tuple[float, float, float]:
+        """``(alpha, beta, gamma)`` of the paper's 2-link model (section 5.1)."""
+        if self.n_dof != 2:
+            raise InputError("alpha, beta, gamma are defined for two links only")
+        (L1, _), (m1, m2), (c1, c2), (I1, I2) = self.lengths, self.masses, self.com, self.inertias
+        alpha = I1 + I2 + m1 * c1**2 + m2 * (L1**2 + c2**2)
+        return float(alpha), float(m2 * L1 * c2), float(I2 + m2 * c2**2)

@@ -1,0 +1,187 @@
+"""Command line: ``coavoid run | scenarios | validate | reproduce``.
+
+Exit status: 0 for a run that finished (whatever it measured), 2 for input that was
+refused (one line on stderr, no traceback), 1 for an internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any, NoReturn
+
+from . import __version__
+from .errors import InputError, ScenarioError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, exit 2
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def _set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set ``a.b[1].c`` in nested TOML data."""
+    cur: Any = data
+    parts = dotted.split(".")
+    for n, part in enumerate(parts):
+        last = n == len(parts) - 1
+        idx = None
+        if part.endswith("]") and "[" in part:
+            part, _, rest = part.partition("[")
+            try:
+                idx = int(rest[:-1])
+            except ValueError:
+                raise InputError(f"--set {dotted}: bad index {rest[:-1]!r}") from None
+        if idx is None:
+            if last:
+                cur[part] = value
+                return
+            cur = cur.setdefault(part, {})
+            if not isinstance(cur, dict):
+                raise InputError(f"--set {dotted}: {part!r} is not a table")
+        else:
+            seq = cur.get(part)
+            if not isinstance(seq, list) or not -len(seq) <= idx < len(seq):
+                raise InputError(f"--set {dotted}: no {part}[{idx}] in the scenario")
+            if last:
+                seq[idx] = value
+                return
+            cur = seq[idx]
+
+
+def _load(name_or_path: str, sets: list[str] | None = None):  # noqa: ANN202
+    from .scenarios import builtin_scenarios, load_scenario, parse_scenario
+
+    if not sets:
+        return load_scenario(name_or_path)
+    path = Path(name_or_path)
+    if not path.is_file():
+        builtins = builtin_scenarios()
+        if name_or_path not in builtins:
+            return load_scenario(name_or_path)  # raises the standard "not found" error
+        path = builtins[name_or_path]
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"cannot read {path}: {exc}") from None
+    for item in sets:
+        key, eq, text = item.partition("=")
+        if not eq or not key.strip():
+            raise InputError(f"--set {item!r}: expected KEY=VALUE, e.g. controller.kv=500")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text  # a bare word: take it as a string
+        _set_key(data, key.strip(), value)
+    return parse_scenario(data, source=str(path))
+
+
+def cmd_scenarios(_args: argparse.Namespace) -> int:
+    from .scenarios import builtin_description, builtin_scenarios
+
+    for name in builtin_scenarios():
+        print(f"{name:28s} {builtin_description(name)}")
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from .scenarios.build import build
+
+    scenario = _load(args.scenario, args.set)
+    setup = build(scenario)
+    print(f"{scenario.name}: valid ({setup.cell.n_arms} arms, {setup.cell.n_dof} joints, "
+          f"{setup.cell.n_pairs} pairs, controller {scenario.controller.kind})")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .report import write_run
+    from .scenarios.build import build
+
+    sets = list(args.set or [])
+    if args.controller:
+        sets.append(f'controller.kind="{args.controller}"')
+    scenario = _load(args.scenario, sets)
+    setup = build(scenario)
+    res = setup.simulate()
+    out = Path(args.out)
+    m = write_run(res, out, scenario=scenario.to_dict(), figures=not args.no_figures,
+                  label=scenario.name)
+    md = m["min_distance"]
+    print(f"{scenario.name} [{scenario.controller.kind}]: status {m['status']}"
+          f" ({m['message']}); min distance "
+          f"{'n/a' if md is None else f'{md:.4f} m'}, final error {m['final_error']:.3g} rad, "
+          f"converged {m['converged']}; wrote {out}")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import reproduce_paper
+
+    if args.what != "paper":
+        raise InputError(f"unknown reproduction {args.what!r}; valid: paper")
+    report = reproduce_paper(Path(args.out), quick=args.quick, progress=not args.quiet)
+    print(f"wrote {report}")
+    return 0
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="coavoid", description=(
+        "Closed-form cooperative collision avoidance for several robot arms "
+        "(Zhang, Ma, Zong, Stipanovic 2026)."))
+    p.add_argument("--version", action="version", version=f"coavoid {__version__}")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+    s = sub.add_parser("scenarios", help="list the built-in scenarios")
+    s.set_defaults(func=cmd_scenarios)
+    for name, func, helptext in (("run", cmd_run, "run a scenario and write its results"),
+                                 ("validate", cmd_validate, "check a scenario without running")):
+        s = sub.add_parser(name, help=helptext)
+        s.add_argument("scenario", help="a built-in scenario name or a TOML file")
+        s.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="override a scenario key, e.g. controller.mu_eps=50 (repeatable)")
+        if name == "run":
+            s.add_argument("--out", required=True, help="output directory")
+            s.add_argument("--controller", help="shorthand for --set controller.kind=KIND")
+            s.add_argument("--no-figures", action="store_true", help="skip the figures")
+        s.set_defaults(func=func)
+    s = sub.add_parser("reproduce", help="reproduce the paper's example with all controllers")
+    s.add_argument("what", help="what to reproduce: paper")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--quick", action="store_true", help="fewer step sizes (for tests)")
+    s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.set_defaults(func=cmd_reproduce)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args))
+    except ScenarioError as exc:
+        src = getattr(args, "scenario", None)
+        prefix = f"{src}: " if src else ""
+        print(f"coavoid: error: {prefix}{exc}".replace("\n", " "), file=sys.stderr)
+        return 2
+    except InputError as exc:
+        print(f"coavoid: error: {exc}".replace("\n", " "), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("coavoid: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # internal error: exit 1
+        if os.environ.get("COAVOID_DEBUG"):
+            raise
+        print(f"coavoid: internal error: {type(exc).__name__}: {exc} "
+              f"(set COAVOID_DEBUG=1 for the traceback)".replace("\n", " "), file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

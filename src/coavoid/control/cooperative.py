@@ -1,0 +1,325 @@
+"""The cooperative avoidance law (paper eq. 11, generalised; SPEC section 3), its
+baselines, and the Lyapunov certificate (SPEC section 4).
+
+For arm ``i`` with stacked pair rows ``g_k`` (see :mod:`coavoid.cell`)::
+
+    u_i = u_o,i + u_a,i - k_v,i qd_i + u_d,i + u_eps,i
+    u_a  = -sum_k k_a,k W_k V_a'(phi_k) g_k^T                  (all arms at once)
+    W_k  = delta_k - phidot_k  if phidot_k <= 0,  else 0       (cooperative)
+
+The controller kinds change only the avoidance term:
+
+* ``cooperative``   the paper's relative-velocity weight ``W`` above;
+* ``distance-only`` the same barrier with ``W = delta`` always (the ablation that
+  isolates the relative-velocity idea);
+* ``apf``           Khatib's FIRAS potential ``U = eta/2 (1/(phi-r) - 1/(R-r))^2``,
+  ``u_a = -sum_k U'(phi_k) g_k^T``;
+* ``none``          no avoidance term (tracking and damping only).
+
+The certificate, with gravity compensated exactly and disturbance ``d``::
+
+    V    = sum_i [P_i(q_i) + 1/2 qd_i^T M_i qd_i] + sum_k B_k(phi_k)
+    Vdot = -sum_i k_v,i |qd_i|^2 + sum_i qd_i^T (u_d,i + d_i) + sum_i qd_i^T u_eps,i
+           + sum_k k_a,k (delta_k - W_k) V_a'(phi_k) phidot_k
+
+with ``B_k = delta_k k_a,k V_a`` (cooperative, distance-only; the last sum is 0 for
+distance-only), ``B_k = U_k`` and no last sum for apf, ``B_k = 0`` for none.
+Every term is <= 0 (the robust term only without boundary layer).
+
+Deadlock perturbation.  Detector ``stall`` (default): each arm carries a filtered
+joint speed ``sigma`` and a dwell timer ``c`` as controller states::
+
+    sigma_dot = (|qd_i| - sigma)/tau_f
+    c_dot     = 1 (while stalled and c < 2 T_dwell),  -c/T_dwell otherwise
+    stalled   = some pair of arm i has phi <= R, sigma < v_stall, |e_i| > e_stall
+
+and the amplitude ``a_i = clip((c - T_dwell)/T_dwell, 0, 1)``.  The direction is
+geometric and consistent across the pair: every pair of arm i deflects its witness
+point to its own right of the separation direction (``tangent`` rows), weighted
+by ``-V_a'(phi_k)``, normalised, then projected orthogonal to ``u_a,i`` and ``qd_i``
+(:func:`~coavoid.control.terms.orthogonal_direction`), so ``qd_i^T u_eps,i = 0``.
+Detector ``paper``: the paper's test ``u_a != 0``, ``|u_o + u_a| <= k_eps``,
+``u_a^T qd = -|u_a||qd|`` with the direction ``Phi(pi/2) u_a/|u_a|`` (m = 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from ..cell import Cell, State
+from ..errors import InputError
+from .terms import (
+    READING_EQ11,
+    READING_SECTION5,
+    apf_potential,
+    apf_potential_derivative,
+    avoidance_potential,
+    avoidance_potential_derivative,
+    orthogonal_direction,
+    planar_rotation_direction,
+    robust_term,
+    tracking_potential,
+    tracking_torque,
+    velocity_weight,
+)
+
+KINDS = ("cooperative", "none", "distance-only", "apf")
+_KIND_CODE = {k: i for i, k in enumerate(KINDS)}
+DETECTORS = ("stall", "paper")
+READINGS = {"eq11": READING_EQ11, "section5": READING_SECTION5}
+
+BRANCH_NATURAL = -1
+BRANCH_RECEDING = 0
+BRANCH_APPROACHING = 1
+
+
+@njit(cache=True)
+def control_law(
+    kind, reading, detector,
+    q, qd, q_goal, M, phi, grad, phidot, tangent, d,
+    offsets, k_p, mu_o, k_v, rho, rho_eps, mu_eps, k_eps,
+    stall_speed, stall_error, stall_dwell, stall_filter,
+    pair_arms, r, R, k_a, delta, eta, branch, z,
+):  # pragma: no cover - compiled
+    n = q.shape[0]
+    n_arms = offsets.shape[0] - 1
+    n_pairs = phi.shape[0]
+    u_o = np.zeros(n)
+    u_d = np.zeros(n)
+    u_eps = np.zeros(n)
+    W = np.zeros(n_pairs)
+    Va = np.zeros(n_pairs)
+    dVa = np.zeros(n_pairs)
+    coef = np.zeros(n_pairs)
+    V = 0.0
+    Vdot = 0.0
+    # --- avoidance -------------------------------------------------------------------
+    for k in range(n_pairs):
+        Va[k] = avoidance_potential(phi[k], r[k], R[k])
+        dVa[k] = avoidance_potential_derivative(phi[k], r[k], R[k])
+        if kind == 0:  # cooperative
+            if branch[k] == -1:
+                W[k] = velocity_weight(phidot[k], delta[k])
+            elif branch[k] == 1:
+                W[k] = delta[k] - phidot[k]
+            else:
+                W[k] = 0.0
+            coef[k] = k_a[k] * W[k] * dVa[k] if dVa[k] != 0.0 else 0.0
+            V += delta[k] * k_a[k] * Va[k] if Va[k] != 0.0 else 0.0
+            if dVa[k] != 0.0:
+                Vdot += k_a[k] * (delta[k] - W[k]) * dVa[k] * phidot[k]
+        elif kind == 2:  # distance-only
+            W[k] = delta[k]
+            coef[k] = k_a[k] * delta[k] * dVa[k] if dVa[k] != 0.0 else 0.0
+            V += delta[k] * k_a[k] * Va[k] if Va[k] != 0.0 else 0.0
+        elif kind == 3:  # apf
+            U = apf_potential(phi[k], r[k], R[k], eta[k])
+            dU = apf_potential_derivative(phi[k], r[k], R[k], eta[k])
+            coef[k] = dU if dU != 0.0 else 0.0
+            V += U if U != 0.0 else 0.0
+            W[k] = 0.0
+    u_a = np.zeros(n)
+    for k in range(n_pairs):
+        if coef[k] != 0.0:
+            u_a -= coef[k] * grad[k]
+    # --- per arm: tracking, damping, robust term, perturbation ---------------------------
+    zdot = np.zeros(z.shape[0])
+    eps_amp = np.zeros(n_arms)
+    for a in range(n_arms):
+        s, e = offsets[a], offsets[a + 1]
+        err = q[s:e] - q_goal[s:e]
+        u_o[s:e] = tracking_torque(err, k_p[a], mu_o[a], reading)
+        V += tracking_potential(err, k_p[a], mu_o[a], reading)
+        qda = qd[s:e]
+        for i in range(s, e):
+            for j in range(s, e):
+                V += 0.5 * qd[i] * M[i, j] * qd[j]
+        u_d[s:e] = robust_term(qda, rho[a], rho_eps[a])
+        speed = np.sqrt(np.sum(qda * qda))
+        Vdot += -k_v[a] * speed * speed + qda @ (u_d[s:e] + d[s:e])
+        if mu_eps[a] <= 0.0:
+            continue
+        ua = u_a[s:e]
+        # geometric tie-break direction from every engaged pair of this arm
+        raw = np.zeros(e - s)
+        engaged = False
+        for k in range(n_pairs):
+            if (pair_arms[k, 0] == a or pair_arms[k, 1] == a) and phi[k] < R[k]:
+                engaged = True
+                raw -= dVa[k] * tangent[k, s:e]
+        amp = 0.0
+        direction = np.zeros(e - s)
+        if detector == 0:
+            sigma = z[2 * a]
+            c = z[2 * a + 1]
+            ne = np.sqrt(np.sum(err * err))
+            stalled = engaged and sigma < stall_speed[a] and ne > stall_error[a]
+            zdot[2 * a] = (speed - sigma) / stall_filter[a]
+            if stalled:
+                zdot[2 * a + 1] = 1.0 if c < 2.0 * stall_dwell[a] else 0.0
+            else:
+                zdot[2 * a + 1] = -c / stall_dwell[a]
+            amp = min(max((c - stall_dwell[a]) / stall_dwell[a], 0.0), 1.0)
+            nraw = np.sqrt(np.sum(raw * raw))
+            if amp > 0.0 and nraw > 0.0:
+                direction = orthogonal_direction(raw / nraw, ua, qda)
+        else:
+            na = np.sqrt(np.sum(ua * ua))
+            if na > 0.0:
+                tot = u_o[s:e] + ua
+                aligned = ua @ qda <= -(1.0 - 1e-9) * na * speed
+                if np.sqrt(np.sum(tot * tot)) <= k_eps[a] and aligned:
+                    amp = 1.0
+                    if e - s == 2:
+                        raw2 = planar_rotation_direction(ua)
+                    else:
+                        nraw = np.sqrt(np.sum(raw * raw))
+                        raw2 = raw / nraw if nraw > 0.0 else raw
+                    direction = orthogonal_direction(raw2, ua, qda)
+        eps_amp[a] = amp
+        u_eps[s:e] = mu_eps[a] * amp * direction
+        Vdot += qda @ u_eps[s:e]
+    u_v = np.zeros(n)
+    for a in range(n_arms):
+        s, e = offsets[a], offsets[a + 1]
+        u_v[s:e] = -k_v[a] * qd[s:e]
+    u = u_o + u_a + u_v + u_d + u_eps
+    return u, u_o, u_a, u_d, u_eps, W, Va, dVa, V, Vdot, zdot, eps_amp
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArmGains:
+    """Per-arm gains of the law.  ``k_p``: tracking gain (its meaning depends on the
+    reading, see :func:`~coavoid.control.terms.tracking_potential`); ``mu_o``: tracking
+    saturation (``inf``: none); ``k_v`` [N m s/rad]: damping; ``rho`` [N m]: robust-term
+    bound, ``rho_eps`` [rad/s] its boundary layer (0: pure switching); ``mu_eps`` [N m]:
+    perturbation amplitude, ``k_eps``: the paper detector's threshold."""
+
+    k_p: float = 100.0
+    mu_o: float = np.inf
+    k_v: float = 1000.0
+    rho: float = 0.0
+    rho_eps: float = 0.0
+    mu_eps: float = 0.0
+    k_eps: float = 0.0
+    stall_speed: float = 0.05
+    stall_error: float = 0.05
+    stall_dwell: float = 0.3
+    stall_filter: float = 0.05
+
+
+@dataclass(frozen=True, slots=True)
+class ControlOutput:
+    """Torques and diagnostics of one evaluation (stacked over arms / pairs).
+
+    ``u`` is the commanded torque without gravity compensation (the plant receives
+    ``u + G``).  ``V`` and ``Vdot`` are the certificate of SPEC section 4, ``zdot`` the
+    rate of the controller's own states, ``eps_amp`` the perturbation amplitude per arm.
+    """
+
+    u: np.ndarray
+    u_o: np.ndarray
+    u_a: np.ndarray
+    u_d: np.ndarray
+    u_eps: np.ndarray
+    W: np.ndarray
+    Va: np.ndarray
+    dVa: np.ndarray
+    V: float
+    Vdot: float
+    zdot: np.ndarray
+    eps_amp: np.ndarray
+
+
+@dataclass(eq=False)
+class Controller:
+    """A controller of kind ``kind`` (one of :data:`KINDS`) for ``cell``.
+
+    Gains are keyword-only; ``gains`` gives one :class:`ArmGains` per arm.  ``eta``
+    (APF gain per pair) defaults to ``2 k_a delta (R - r)^2``, which makes the APF
+    barrier equal to the distance-only barrier ``k_a delta V_a`` to leading order as
+    ``phi -> r``.  Call it with a :class:`~coavoid.cell.State` and the controller
+    states ``z`` (see :meth:`initial_internal`).
+    """
+
+    cell: Cell
+    kind: str
+    q_goal: np.ndarray
+    gains: tuple[ArmGains, ...]
+    kp_reading: str = "eq11"
+    detector: str = "stall"
+    eta: np.ndarray | None = None
+    _p: dict = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.kind not in _KIND_CODE:
+            raise InputError(f"unknown controller kind {self.kind!r}; valid: {', '.join(KINDS)}")
+        if self.kp_reading not in READINGS:
+            raise InputError(f"unknown kp_reading {self.kp_reading!r}; valid: eq11, section5")
+        if self.detector not in DETECTORS:
+            raise InputError(f"unknown deadlock detector {self.detector!r}; valid: stall, paper")
+        if len(self.gains) != self.cell.n_arms:
+            raise InputError("need one ArmGains per arm")
+        self.q_goal = np.ascontiguousarray(self.q_goal, dtype=float)
+        if self.q_goal.shape != (self.cell.n_dof,):
+            raise InputError(f"q_goal: expected {self.cell.n_dof} values")
+        c = self.cell
+        if self.eta is None:
+            self.eta = 2.0 * c.k_a * c.delta * (c.R - c.r) ** 2
+        self.eta = np.ascontiguousarray(self.eta, dtype=float)
+
+        def arr(name: str) -> np.ndarray:
+            return np.array([getattr(g, name) for g in self.gains], dtype=float)
+
+        self._p = {
+            "kind": _KIND_CODE[self.kind],
+            "reading": READINGS[self.kp_reading],
+            "detector": DETECTORS.index(self.detector),
+            **{name: arr(name) for name in (
+                "k_p", "mu_o", "k_v", "rho", "rho_eps", "mu_eps", "k_eps",
+                "stall_speed", "stall_error", "stall_dwell", "stall_filter")},
+        }
+        self._natural = np.full(c.n_pairs, BRANCH_NATURAL, dtype=np.int64)
+        self._zero_d = np.zeros(c.n_dof)
+
+    @property
+    def n_internal(self) -> int:
+        """Number of controller states (filtered speed and dwell timer per arm)."""
+        return 2 * self.cell.n_arms
+
+    def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
+        z = np.zeros(self.n_internal)
+        if qd0 is not None:
+            for a, s in enumerate(self.cell.slices):
+                z[2 * a] = float(np.linalg.norm(np.asarray(qd0)[s]))
+        return z
+
+    def kernel_args(self) -> tuple:
+        """The compiled law's parameters after the state arguments (for fused kernels)."""
+        p = self._p
+        c = self.cell
+        return (c.offsets, p["k_p"], p["mu_o"], p["k_v"], p["rho"], p["rho_eps"], p["mu_eps"],
+                p["k_eps"], p["stall_speed"], p["stall_error"], p["stall_dwell"],
+                p["stall_filter"], c.pair_arms, c.r, c.R, c.k_a, c.delta, self.eta)
+
+    def __call__(
+        self, state: State, z: np.ndarray | None = None, *, branch: np.ndarray | None = None,
+        d: np.ndarray | None = None,
+    ) -> ControlOutput:
+        """Evaluate the law on ``state`` (reads nothing else of the robot)."""
+        p = self._p
+        c = self.cell
+        z = np.zeros(self.n_internal) if z is None else z
+        out = control_law(
+            p["kind"], p["reading"], p["detector"],
+            state.q, state.qd, self.q_goal, state.M, state.phi, state.grad, state.phidot,
+            state.tangent, self._zero_d if d is None else d,
+            c.offsets, p["k_p"], p["mu_o"], p["k_v"], p["rho"], p["rho_eps"], p["mu_eps"],
+            p["k_eps"], p["stall_speed"], p["stall_error"], p["stall_dwell"], p["stall_filter"],
+            c.pair_arms, c.r, c.R, c.k_a, c.delta, self.eta,
+            self._natural if branch is None else branch, z,
+        )
+        return ControlOutput(*out)

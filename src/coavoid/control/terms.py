@@ -1,0 +1,180 @@
+"""The terms of the cooperative law (paper eq. 11), each a small pure function.
+
+Notation follows the paper and ``SPEC.md``: ``e = q - q^d``, ``phi`` a pair
+distance, ``phidot = g_i qd_i + g_j qd_j`` its true rate (SPEC correction 1),
+``r < R`` the collision and detection radii.  All functions are compiled with
+numba and are also callable from Python with floats and numpy arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+READING_EQ11 = 0
+"""Paper eq. 11: ``u_o = -k_p dV_o/dq`` with ``V_o = k_p/2 |e|^2``: stiffness ``k_p^2``."""
+READING_SECTION5 = 1
+"""Paper section 5: ``u_o = -k_p (q - q^d)``: stiffness ``k_p``."""
+
+
+@njit(cache=True)
+def tracking_potential(e: np.ndarray, k_p: float, mu_o: float, reading: int) -> float:
+    """Tracking potential ``P`` whose negative gradient is ``u_o`` (paper eq. 5).
+
+    The objective is ``V_o(e) = k_p/2 |e|^2`` for ``|e| <= mu_o/k_p`` and
+    ``mu_o |e| - mu_o^2/(2 k_p)`` beyond (``mu_o = inf``: no saturation).
+    Eq. 11 reading (``reading = READING_EQ11``): ``P = k_p V_o``, so ``u_o = -k_p dV_o/dq``
+    has stiffness ``k_p^2`` [N m/rad] and saturates at ``k_p mu_o`` [N m].
+    Section 5 reading: ``P = V_o``, stiffness ``k_p``, saturation ``mu_o``.
+    This ``P`` is the tracking part of the Lyapunov function (SPEC section 4).
+    """
+    ne = np.sqrt(np.sum(e * e))
+    if ne <= mu_o / k_p:
+        v = 0.5 * k_p * ne * ne
+    else:
+        v = mu_o * ne - mu_o * mu_o / (2.0 * k_p)
+    return k_p * v if reading == READING_EQ11 else v
+
+
+@njit(cache=True)
+def tracking_torque(e: np.ndarray, k_p: float, mu_o: float, reading: int) -> np.ndarray:
+    """``u_o = -dP/dq``: ``-k_p^2 e`` (eq. 11 reading, quadratic zone), ``-k_p mu_o e/|e|`` when
+    saturated; the section-5 reading drops one factor ``k_p``. Continuous at ``|e| = mu_o/k_p``."""
+    ne = np.sqrt(np.sum(e * e))
+    if ne <= mu_o / k_p:
+        g = k_p * e
+    else:
+        g = mu_o * e / ne
+    return -(k_p * g) if reading == READING_EQ11 else -g
+
+
+@njit(cache=True)
+def avoidance_potential(phi: float, r: float, R: float) -> float:
+    """``V_a(phi) = (min(0, (phi - R)/(phi - r)))^2`` for ``phi > r`` (paper eq. 8).
+
+    Zero beyond the detection radius ``R``, ``+inf`` at and below ``r``.
+    """
+    if phi <= r:
+        return np.inf
+    if phi >= R:
+        return 0.0
+    x = (phi - R) / (phi - r)
+    return x * x
+
+
+@njit(cache=True)
+def avoidance_potential_derivative(phi: float, r: float, R: float) -> float:
+    """``V_a'(phi) = 2 (R - r)(phi - R)/(phi - r)^3`` for ``r < phi <= R``, 0 beyond (eq. 9).
+
+    Non-positive; ``-inf`` at and below ``r``.
+    """
+    if phi <= r:
+        return -np.inf
+    if phi >= R:
+        return 0.0
+    d = phi - r
+    return 2.0 * (R - r) * (phi - R) / (d * d * d)
+
+
+@njit(cache=True)
+def velocity_weight(phidot: float, delta: float) -> float:
+    """Relative-velocity weight (paper eq. 12 with SPEC correction 1).
+
+    ``W = delta - phidot`` when approaching (``phidot <= 0``), ``0`` when receding,
+    so ``W >= delta`` whenever the pair approaches.
+    """
+    if phidot <= 0.0:
+        return delta - phidot
+    return 0.0
+
+
+@njit(cache=True)
+def apf_potential(phi: float, r: float, R: float, eta: float) -> float:
+    """Khatib's FIRAS potential on the clearance ``rho = phi - r`` with influence
+    distance ``rho_0 = R - r``: ``U = eta/2 (1/rho - 1/rho_0)^2`` for ``rho <= rho_0``."""
+    if phi <= r:
+        return np.inf
+    if phi >= R:
+        return 0.0
+    x = 1.0 / (phi - r) - 1.0 / (R - r)
+    return 0.5 * eta * x * x
+
+
+@njit(cache=True)
+def apf_potential_derivative(phi: float, r: float, R: float, eta: float) -> float:
+    """``dU/dphi = -eta (1/rho - 1/rho_0) / rho^2`` (non-positive), 0 beyond ``R``."""
+    if phi <= r:
+        return -np.inf
+    if phi >= R:
+        return 0.0
+    rho = phi - r
+    return -eta * (1.0 / rho - 1.0 / (R - r)) / (rho * rho)
+
+
+@njit(cache=True)
+def robust_term(qd: np.ndarray, rho: float, eps: float) -> np.ndarray:
+    """``u_d = -rho qd/|qd|`` (0 at ``qd = 0``), paper eq. 11.
+
+    With a boundary layer ``eps > 0``: ``-rho qd / max(|qd|, eps)``.  Inside the layer
+    ``qd^T (u_d + d) <= rho |qd| (1 - |qd|/eps)`` may be positive (at most ``rho eps/4``),
+    so the guarantee becomes ultimate boundedness of ``|qd|`` instead of ``Vdot <= 0``.
+    """
+    n = np.sqrt(np.sum(qd * qd))
+    if rho == 0.0 or n == 0.0:
+        return np.zeros_like(qd)
+    return -rho * qd / max(n, eps)
+
+
+@njit(cache=True)
+def orthogonal_direction(raw: np.ndarray, u_a: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """Project ``raw`` onto the complement of ``span{u_a, qd}`` (SPEC section 3).
+
+    Gram-Schmidt against ``u_a`` and ``qd``.  If that leaves (almost) nothing,
+    which for ``m = 2`` happens unless ``u_a`` and ``qd`` are aligned (the paper's
+    activation condition), only ``qd`` is projected out: ``qd^T u_eps = 0``, the one
+    property the proof uses, always holds.  The result keeps the magnitude of the
+    projection (no renormalisation), so it fades as ``qd`` turns towards ``raw``.
+    """
+    tiny = 1e-12
+    nraw = np.sqrt(np.sum(raw * raw))
+    if nraw < tiny:
+        return np.zeros_like(raw)
+    out = raw.copy()
+    basis_q = qd.copy()
+    nq = np.sqrt(np.sum(basis_q * basis_q))
+    # qd-only projection (always applied)
+    only_q = raw.copy()
+    if nq > tiny:
+        basis_q /= nq
+        only_q -= np.dot(only_q, basis_q) * basis_q
+    na = np.sqrt(np.sum(u_a * u_a))
+    if na > tiny:
+        b1 = u_a / na
+        out -= np.dot(out, b1) * b1
+        if nq > tiny:
+            b2 = basis_q - np.dot(basis_q, b1) * b1
+            nb2 = np.sqrt(np.sum(b2 * b2))
+            if nb2 > 1e-9:
+                b2 /= nb2
+                out -= np.dot(out, b2) * b2
+            # else qd is parallel to u_a and already removed
+    else:
+        out = only_q.copy()
+    if np.sqrt(np.sum(out * out)) < 1e-6 * nraw:
+        out = only_q
+    # exact orthogonality to qd after round-off
+    if nq > tiny:
+        out -= np.dot(out, basis_q) * basis_q
+    return out
+
+
+@njit(cache=True)
+def planar_rotation_direction(u_a: np.ndarray) -> np.ndarray:
+    """The paper's ``Phi(pi/2) u_a / |u_a|`` for ``m = 2`` (90 degree rotation in joint space)."""
+    n = np.sqrt(np.sum(u_a * u_a))
+    out = np.zeros_like(u_a)
+    if n == 0.0 or u_a.shape[0] != 2:
+        return out
+    out[0] = -u_a[1] / n
+    out[1] = u_a[0] / n
+    return out

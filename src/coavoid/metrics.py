@@ -1,0 +1,115 @@
+"""Run metrics (SPEC section 7) computed from a :class:`~coavoid.sim.SimulationResult`.
+
+Keys of SPEC section 7 are a contract (never renamed or dropped); extra keys are
+added after them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .sim.simulate import SimulationResult
+
+CONVERGENCE_TOL = 1e-3
+"""final_error threshold of ``converged`` (rad)."""
+
+SPEC_KEYS = (
+    "min_distance", "t_min_distance", "collided", "final_error", "converged",
+    "convergence_time", "control_energy", "max_torque", "avoidance_active_fraction",
+    "lyapunov_max_increase", "step_time_us", "status",
+)
+
+
+def _f(x: float) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _trapz(y: np.ndarray, t: np.ndarray) -> float:
+    if y.shape[0] < 2:
+        return 0.0
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
+
+
+def end_effector_paths(res: SimulationResult) -> np.ndarray:
+    """End-effector positions of every arm at every sample, (T, n_arms, 3)."""
+    cell = res.cell
+    out = np.empty((res.t.shape[0], cell.n_arms, 3))
+    for a, (arm, sl) in enumerate(zip(cell.arms, cell.slices)):
+        for k in range(res.t.shape[0]):
+            out[k, a] = arm.end_effector(res.q[k, sl])[0]
+    return out
+
+
+def tracking_error(res: SimulationResult) -> np.ndarray:
+    """``|q(t) - q_goal|`` over all arms' joints, (T,)."""
+    return np.linalg.norm(res.q - res.controller.q_goal, axis=1)
+
+
+def compute_metrics(res: SimulationResult) -> dict[str, Any]:
+    """All metrics of a run as JSON-ready values (non-finite numbers become ``None``)."""
+    t = res.t
+    cell = res.cell
+    err = tracking_error(res)
+    m: dict[str, Any] = {}
+    if cell.n_pairs and res.phi.size:
+        flat = int(np.nanargmin(res.phi.min(axis=1)))
+        m["min_distance"] = _f(res.phi[flat].min())
+        m["t_min_distance"] = _f(t[flat])
+        collided = bool(np.any(res.phi <= cell.r)) or res.status == "collision"
+    else:
+        m["min_distance"] = None
+        m["t_min_distance"] = None
+        collided = res.status == "collision"
+    m["collided"] = collided
+    m["final_error"] = _f(err[-1]) if err.size else None
+    ok = err <= CONVERGENCE_TOL
+    converged = bool(ok.size and ok[-1] and res.status == "ok" and t[-1] >= res.duration - 1e-9)
+    m["converged"] = converged
+    if converged:
+        bad = np.nonzero(~ok)[0]
+        m["convergence_time"] = _f(t[bad[-1] + 1] if bad.size else t[0])
+    else:
+        m["convergence_time"] = None
+    usq = np.sum(res.u**2, axis=1)
+    m["control_energy"] = _f(_trapz(usq, t))
+    m["max_torque"] = _f(np.max(np.abs(res.u))) if res.u.size else 0.0
+    active = np.any(res.u_a != 0.0, axis=1)
+    m["avoidance_active_fraction"] = float(np.mean(active)) if active.size else 0.0
+    dV = np.diff(res.V)
+    m["lyapunov_max_increase"] = _f(np.max(dV)) if dV.size else 0.0
+    st = res.step_times_us
+    m["step_time_us"] = _f(np.median(st)) if st.size else None
+    m["status"] = res.status
+    # --- extra keys ---------------------------------------------------------------------
+    m["message"] = res.message
+    m["t_end"] = _f(t[-1]) if t.size else 0.0
+    m["step_time_p95_us"] = _f(np.percentile(st, 95)) if st.size else None
+    if t.size > 2:
+        udot = np.diff(res.u, axis=0) / np.diff(t)[:, None]
+        m["smoothness"] = _f(np.sum(np.sum(udot**2, axis=1) * np.diff(t)))
+    else:
+        m["smoothness"] = 0.0
+    paths = end_effector_paths(res)
+    seg = np.linalg.norm(np.diff(paths, axis=0), axis=2) if t.size > 1 else np.zeros((0, 1))
+    m["path_length"] = {arm.name: float(seg[:, a].sum()) for a, arm in enumerate(cell.arms)}
+    m["min_distance_per_pair"] = {name: _f(res.phi[:, k].min()) if res.phi.size else None
+                                  for k, name in enumerate(cell.pair_names())}
+    m["lyapunov_initial"] = _f(res.V[0]) if res.V.size else None
+    m["lyapunov_final"] = _f(res.V[-1]) if res.V.size else None
+    m["vdot_max"] = _f(np.max(res.Vdot)) if res.Vdot.size else None
+    work_eps = np.abs(np.sum(res.qd * res.u_eps, axis=1))
+    m["perturbation_active_fraction"] = float(np.mean(np.any(res.eps_amp > 0, axis=1))) \
+        if res.eps_amp.size else 0.0
+    m["perturbation_max_power"] = _f(work_eps.max()) if work_eps.size else 0.0
+    m["integrator"] = res.integrator
+    m["dt"] = res.dt
+    m["duration"] = res.duration
+    m["n_rhs_evaluations"] = res.n_rhs
+    m["switch_events"] = sum(1 for _, e in res.events if e.startswith("switch"))
+    m["wall_time_s"] = res.wall_time_s
+    m["controller"] = res.controller.kind
+    return m

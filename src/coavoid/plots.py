@@ -1,0 +1,184 @@
+"""Figures of runs (matplotlib, Agg backend; nothing is shown on screen)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .metrics import end_effector_paths  # noqa: E402
+from .sim.simulate import SimulationResult  # noqa: E402
+
+COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+STYLES = {"cooperative": "-", "distance-only": "--", "apf": ":", "none": "-."}
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def joint_angles(res: SimulationResult, path: Path, title: str = "Joint angles") -> Path:
+    """Joint angles over time with the goals dashed (paper Figure 2)."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    cell = res.cell
+    goal = res.controller.q_goal
+    col = 0
+    for arm, sl in zip(cell.arms, cell.slices):
+        for j in range(sl.start, sl.stop):
+            c = COLORS[col % len(COLORS)]
+            ax.plot(res.t, res.q[:, j], color=c, label=f"{arm.name} q{j - sl.start + 1}")
+            ax.axhline(goal[j], color=c, ls="--", lw=0.8)
+            col += 1
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("joint angle [rad]")
+    ax.set_title(title)
+    ax.legend(fontsize=7, ncol=2)
+    return _save(fig, path)
+
+
+def end_effector_paths_plot(res: SimulationResult, path: Path, title: str) -> Path:
+    """End-effector paths in the plane with start (o) and goal (x) and the arms at t = 0
+    (paper Figures 3 and 4)."""
+    fig, ax = plt.subplots(figsize=(5.2, 4.6))
+    paths = end_effector_paths(res)
+    cell = res.cell
+    goal = res.controller.q_goal
+    for a, (arm, sl) in enumerate(zip(cell.arms, cell.slices)):
+        c = COLORS[a % len(COLORS)]
+        ax.plot(paths[:, a, 0], paths[:, a, 1], color=c, label=arm.name)
+        ax.plot(*paths[0, a, :2], "o", color=c)
+        gp = arm.end_effector(goal[sl])[0]
+        ax.plot(gp[0], gp[1], "x", color=c, ms=9)
+        pts = arm.joint_positions(res.q[0, sl])
+        ax.plot(pts[:, 0], pts[:, 1], color=c, alpha=0.35, lw=3)
+        pts = arm.joint_positions(res.q[-1, sl])
+        ax.plot(pts[:, 0], pts[:, 1], color=c, alpha=0.35, lw=3, ls=":")
+    if cell.n_pairs and res.phi.size:
+        k = int(np.argmin(res.phi.min(axis=1)))
+        for a in range(cell.n_arms):
+            circ = plt.Circle(tuple(paths[k, a, :2]), cell.r[0] / 2, color="k", fill=False,
+                              lw=0.7)
+            ax.add_patch(circ)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def distance_comparison(
+    runs: Mapping[str, SimulationResult], path: Path, title: str = "End-effector distance",
+    t_max: float | None = None,
+) -> Path:
+    """Pair distance over time for several controllers, with r and R (paper Figure 5)."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    r = R = None
+    for i, (name, res) in enumerate(runs.items()):
+        for k in range(res.cell.n_pairs):
+            label = name if res.cell.n_pairs == 1 else f"{name} {res.cell.pair_names()[k]}"
+            ax.plot(res.t, res.phi[:, k], STYLES.get(name, "-"), color=COLORS[i % len(COLORS)],
+                    label=label)
+        r, R = float(res.cell.r.min()), float(res.cell.R.max())
+    if r is not None and R is not None:
+        ax.axhline(r, color="red", lw=1.0, label=f"r = {r:g} m")
+        ax.axhline(R, color="gray", lw=0.8, ls="--", label=f"R = {R:g} m")
+    if t_max is not None:
+        ax.set_xlim(0, t_max)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("phi [m]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def relative_velocity(res: SimulationResult, path: Path, t_max: float | None = None) -> Path:
+    """Rate of the pair distance and end-effector speeds (paper Figure 6)."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    paths = end_effector_paths(res)
+    if res.t.size > 1:
+        vel = np.gradient(paths, res.t, axis=0)
+        for a, arm in enumerate(res.cell.arms):
+            ax.plot(res.t, np.linalg.norm(vel[:, a], axis=1), color=COLORS[a % len(COLORS)],
+                    label=f"|v| {arm.name}")
+    for k, name in enumerate(res.cell.pair_names()):
+        ax.plot(res.t, res.phidot[:, k], color="k", lw=1.0, label=f"phidot {name}")
+    ax.axhline(0.0, color="gray", lw=0.5)
+    if t_max is not None:
+        ax.set_xlim(0, t_max)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("[m/s]")
+    ax.set_title("End-effector speeds and relative velocity")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def lyapunov(runs: Mapping[str, SimulationResult], path: Path) -> Path:
+    """V(t) on a log scale for one or several runs."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    for i, (name, res) in enumerate(runs.items()):
+        v = np.where(res.V > 0, res.V, np.nan)
+        ax.semilogy(res.t, v, STYLES.get(name, "-"), color=COLORS[i % len(COLORS)], label=name)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("V")
+    ax.set_title("Lyapunov function V(t) (never increases)")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def weight(res: SimulationResult, path: Path, t_max: float | None = None) -> Path:
+    """The relative-velocity weight W(t) against delta, and |u_a|."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.4))
+    for k, name in enumerate(res.cell.pair_names()):
+        ax.plot(res.t, res.W[:, k], label=f"W {name}")
+        ax.axhline(res.cell.delta[k], color="gray", ls="--", lw=0.8, label="delta")
+    ax2 = ax.twinx()
+    ax2.plot(res.t, np.linalg.norm(res.u_a, axis=1), color="tab:red", lw=0.8, alpha=0.7)
+    ax2.set_ylabel("|u_a| [N m]", color="tab:red")
+    if t_max is not None:
+        ax.set_xlim(0, t_max)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("W [m/s]")
+    ax.set_title("Avoidance weight W(t) and avoidance torque")
+    ax.legend(fontsize=8, loc="upper right")
+    return _save(fig, path)
+
+
+def step_study(rows: Sequence[Mapping[str, object]], path: Path) -> Path:
+    """Minimum distance against the RK4 step (log x axis)."""
+    fig, ax = plt.subplots(figsize=(5.6, 3.6))
+    for ctrl in sorted({str(r["controller"]) for r in rows}):
+        pts = [(float(r["dt"]), r["min_distance"]) for r in rows  # type: ignore[arg-type]
+               if r["controller"] == ctrl and r["integrator"] == "rk4"
+               and r["status"] == "ok" and r["min_distance"] is not None]
+        if pts:
+            xs, ys = zip(*sorted(pts))
+            ax.semilogx(xs, ys, "o-" if ctrl == "cooperative" else "s--", label=ctrl)
+    ax.set_xlabel("RK4 step [s]")
+    ax.set_ylabel("min distance [m]")
+    ax.set_title("Step-size study (runs that finished)")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def run_figures(res: SimulationResult, out: Path, label: str = "") -> list[Path]:
+    """The standard figure set of one run, written into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    name = res.controller.kind
+    files = [
+        joint_angles(res, out / "joint_angles.png", f"Joint angles ({label or name})"),
+        end_effector_paths_plot(res, out / "paths.png", f"End-effector paths ({label or name})"),
+        lyapunov({name: res}, out / "lyapunov.png"),
+    ]
+    if res.cell.n_pairs:
+        files.append(distance_comparison({name: res}, out / "distance.png"))
+        files.append(weight(res, out / "weight.png"))
+    return files

@@ -1,0 +1,62 @@
+"""Writing a run to disk: ``metrics.json``, ``trajectory.csv``, ``scenario.json`` and
+figures (SPEC section 7)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .metrics import compute_metrics
+from .sim.simulate import SimulationResult
+
+
+def trajectory_columns(res: SimulationResult) -> tuple[list[str], np.ndarray]:
+    """Column names and data of the time series: t, q, qd, u per joint; phi, phidot, W per
+    pair; V, Vdot; the perturbation amplitude per arm."""
+    cell = res.cell
+    names = ["t"]
+    cols = [res.t[:, None]]
+    joint = [f"{arm.name}_{j + 1}" for arm in cell.arms for j in range(arm.n_dof)]
+    for key, arr in (("q", res.q), ("qd", res.qd), ("u", res.u), ("u_a", res.u_a),
+                     ("u_eps", res.u_eps)):
+        names += [f"{key}_{j}" for j in joint]
+        cols.append(arr)
+    pairs = cell.pair_names()
+    for key, arr in (("phi", res.phi), ("phidot", res.phidot), ("W", res.W)):
+        names += [f"{key}_{p}" for p in pairs]
+        cols.append(arr)
+    names += ["V", "Vdot"]
+    cols += [res.V[:, None], res.Vdot[:, None]]
+    names += [f"eps_amp_{arm.name}" for arm in cell.arms]
+    cols.append(res.eps_amp)
+    return names, np.hstack(cols)
+
+
+def write_trajectory(res: SimulationResult, path: Path) -> Path:
+    names, data = trajectory_columns(res)
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.10g")
+    return path
+
+
+def write_json(data: Any, path: Path) -> Path:
+    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+    return path
+
+
+def write_run(res: SimulationResult, out: Path, *, scenario: dict[str, Any] | None = None,
+              figures: bool = True, label: str = "") -> dict[str, Any]:
+    """Write the run into directory ``out`` and return its metrics."""
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = compute_metrics(res)
+    write_json(metrics, out / "metrics.json")
+    write_trajectory(res, out / "trajectory.csv")
+    if scenario is not None:
+        write_json(scenario, out / "scenario.json")
+    if figures:
+        from .plots import run_figures
+
+        run_figures(res, out, label)
+    return metrics

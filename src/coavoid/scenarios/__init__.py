@@ -1,0 +1,43 @@
+"""Scenario files: the TOML schema (SPEC section 7), validation and built-in scenarios."""
+
+from coavoid.scenarios.schema import (
+    ARM_MODELS,
+    CONTROLLER_KINDS,
+    DEADLOCK_DETECTORS,
+    GEOMETRIES,
+    INTEGRATORS,
+    KP_READINGS,
+    PLANNED_CONTROLLER_KINDS,
+    PLANNED_GEOMETRIES,
+    ArmSpec,
+    ControllerSpec,
+    PairSpec,
+    SafetySpec,
+    Scenario,
+    builtin_description,
+    builtin_scenarios,
+    load_scenario,
+    loads_scenario,
+    parse_scenario,
+)
+
+__all__ = [
+    "ARM_MODELS",
+    "CONTROLLER_KINDS",
+    "DEADLOCK_DETECTORS",
+    "GEOMETRIES",
+    "INTEGRATORS",
+    "KP_READINGS",
+    "PLANNED_CONTROLLER_KINDS",
+    "PLANNED_GEOMETRIES",
+    "ArmSpec",
+    "ControllerSpec",
+    "PairSpec",
+    "SafetySpec",
+    "Scenario",
+    "builtin_description",
+    "builtin_scenarios",
+    "load_scenario",
+    "loads_scenario",
+    "parse_scenario",
+]

@@ -1,0 +1,882 @@
+"""The scenario file format (SPEC section 7): TOML parsed into frozen dataclasses.
+
+A scenario file is a contract with outside tools, so the key names below are fixed; new
+keys may be added, none renamed or dropped.  Layout::
+
+    name, description, duration, dt, integrator, rtol, atol, gravity, wall_time_limit
+    [controller]        gains of the control law (all optional, defaults = paper example)
+    [safety]            r, R (required), geometry, [[safety.pairs]] per-pair overrides
+    [[arms]]            one table per arm: model, links, masses, com, inertias, base,
+                        q0, q_goal, qd0 and optional per-arm gain overrides
+
+Units are SI throughout: metres, kilograms, kg m^2, radians, seconds.
+
+Validation happens at construction: every dataclass checks and normalizes its own values
+in ``__post_init__`` (lists become tuples of floats, planar bases get their yaw, dependent
+defaults such as ``com = l/2`` are filled in), so a spec built directly in Python is held
+to the same rules as one read from a file.  Every refusal is a
+:class:`~coavoid.errors.ScenarioError` whose ``field`` is the dotted path of the offending
+key (``controller.kv``, ``arms[1].q0``, ``safety.pairs[0].r``) and whose text is one line
+that says what is wrong and, for choices, lists the valid values.
+
+NaN and infinite values are refused everywhere except ``mu_o`` (controller or per arm),
+where ``inf`` means "no tracking saturation".  In a mapping given to :func:`parse_scenario`
+(for instance one produced by :meth:`Scenario.to_dict`) ``mu_o`` may also be the string
+``"inf"``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import numbers
+import os
+import sys
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+from coavoid.errors import ScenarioError
+
+__all__ = [
+    "ARM_MODELS",
+    "CONTROLLER_KINDS",
+    "DEADLOCK_DETECTORS",
+    "GEOMETRIES",
+    "INTEGRATORS",
+    "KP_READINGS",
+    "PLANNED_CONTROLLER_KINDS",
+    "PLANNED_GEOMETRIES",
+    "ArmSpec",
+    "ControllerSpec",
+    "PairSpec",
+    "SafetySpec",
+    "Scenario",
+    "builtin_description",
+    "builtin_scenarios",
+    "load_scenario",
+    "loads_scenario",
+    "parse_scenario",
+]
+
+#: Controller kinds implemented in this version.
+CONTROLLER_KINDS: tuple[str, ...] = ("cooperative", "none", "distance-only", "apf")
+#: Controller kinds named in the SPEC but not implemented yet (refused with a clear message).
+PLANNED_CONTROLLER_KINDS: tuple[str, ...] = ("cbf-qp", "mpc")
+#: Readings of the tracking gain: "eq11" (stiffness kp^2, the paper's eq. 11) or "section5"
+#: (stiffness kp, as the paper's section 5 writes it).  See SPEC section 3.
+KP_READINGS: tuple[str, ...] = ("eq11", "section5")
+#: Deadlock detectors: "stall" (filtered low speed away from the goal, with a dwell time)
+#: or "paper" (the paper's activation test).
+DEADLOCK_DETECTORS: tuple[str, ...] = ("stall", "paper")
+#: Collision geometries implemented in this version.
+GEOMETRIES: tuple[str, ...] = ("end-effector",)
+#: Collision geometries named in the SPEC but not implemented yet.
+PLANNED_GEOMETRIES: tuple[str, ...] = ("capsules", "meshes")
+#: Arm models implemented in this version ("urdf:..." is planned).
+ARM_MODELS: tuple[str, ...] = ("planar",)
+#: Integrators: fixed-step RK4 at ``dt``, or adaptive with events (``rtol``, ``atol``).
+INTEGRATORS: tuple[str, ...] = ("rk4", "adaptive")
+
+_INF_WORDS = frozenset({"inf", "+inf", "infinity", "+infinity"})
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _set(obj: object, name: str, value: object) -> None:
+    """Assign to a field of a frozen dataclass during ``__post_init__``."""
+    object.__setattr__(obj, name, value)
+
+
+def _describe(value: object) -> str:
+    """A short one-line description of a value for an error message."""
+    if isinstance(value, bool):
+        return f"{'true' if value else 'false'} (a boolean)"
+    kinds: dict[type, str] = {
+        str: "a string",
+        int: "an integer",
+        float: "a number",
+        list: "a list",
+        tuple: "a list",
+        dict: "a table",
+    }
+    kind = kinds.get(type(value))
+    if kind is None:
+        kind = "a table" if isinstance(value, Mapping) else f"a {type(value).__name__}"
+    text = repr(value)
+    if len(text) > 40:
+        text = text[:37] + "..."
+    return f"{text} ({kind})"
+
+
+def _quoted(values: Sequence[str]) -> str:
+    return ", ".join(repr(v) for v in values)
+
+
+def _real(value: object, key: str, *, allow_inf: bool = False, element: int | None = None) -> float:
+    """``value`` as a finite float (or +inf when ``allow_inf``); bools and strings refused."""
+    where = "" if element is None else f"element {element} "
+    if allow_inf and isinstance(value, str) and value.strip().lower() in _INF_WORDS:
+        return math.inf
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ScenarioError(f"{where}must be a number, got {_describe(value)}", field=key)
+    try:
+        x = float(value)
+    except (OverflowError, ValueError, TypeError):
+        raise ScenarioError(
+            f"{where}is not representable as a float: {_describe(value)}", field=key
+        ) from None
+    if math.isnan(x):
+        raise ScenarioError(f"{where}must be a number, got nan", field=key)
+    if math.isinf(x) and not (allow_inf and x > 0):
+        if allow_inf:
+            raise ScenarioError(f"{where}must be > 0 (inf for none), got {x!r}", field=key)
+        raise ScenarioError(f"{where}must be finite, got {x!r}", field=key)
+    return x
+
+
+def _positive(value: object, key: str, *, allow_inf: bool = False) -> float:
+    x = _real(value, key, allow_inf=allow_inf)
+    if not x > 0.0:
+        hint = " (inf for none)" if allow_inf else ""
+        raise ScenarioError(f"must be > 0{hint}, got {x!r}", field=key)
+    return x
+
+
+def _nonnegative(value: object, key: str) -> float:
+    x = _real(value, key)
+    if x < 0.0:
+        raise ScenarioError(f"must be >= 0, got {x!r}", field=key)
+    return x
+
+
+def _optional_positive(value: object, key: str, *, allow_inf: bool = False) -> float | None:
+    return None if value is None else _positive(value, key, allow_inf=allow_inf)
+
+
+def _optional_nonnegative(value: object, key: str) -> float | None:
+    return None if value is None else _nonnegative(value, key)
+
+
+def _is_list(value: object) -> bool:
+    return isinstance(value, Sequence) and not isinstance(value, str | bytes | bytearray)
+
+
+def _vector(
+    value: object,
+    key: str,
+    *,
+    length: int | None = None,
+    why: str = "",
+    min_length: int = 0,
+) -> tuple[float, ...]:
+    """``value`` as a tuple of finite floats, optionally of a given length."""
+    if not _is_list(value):
+        raise ScenarioError(f"must be a list of numbers, got {_describe(value)}", field=key)
+    assert isinstance(value, Sequence)
+    why_text = f" ({why})" if why else ""
+    if length is not None and len(value) != length:
+        raise ScenarioError(
+            f"must have {length} value{'s' if length != 1 else ''}{why_text}, got {len(value)}",
+            field=key,
+        )
+    if len(value) < min_length:
+        raise ScenarioError(
+            f"must have at least {min_length} value{'s' if min_length != 1 else ''}{why_text}, "
+            f"got {len(value)}",
+            field=key,
+        )
+    return tuple(_real(v, key, element=i) for i, v in enumerate(value))
+
+
+def _positive_vector(value: object, key: str, *, length: int | None = None, why: str = "",
+                     min_length: int = 0) -> tuple[float, ...]:
+    xs = _vector(value, key, length=length, why=why, min_length=min_length)
+    for i, x in enumerate(xs):
+        if not x > 0.0:
+            raise ScenarioError(f"element {i} must be > 0, got {x!r}", field=key)
+    return xs
+
+
+def _string(value: object, key: str, *, nonempty: bool = False) -> str:
+    if not isinstance(value, str):
+        raise ScenarioError(f"must be a string, got {_describe(value)}", field=key)
+    if nonempty and not value.strip():
+        raise ScenarioError("must be a non-empty string", field=key)
+    return value
+
+
+def _choice(
+    value: object,
+    key: str,
+    valid: Sequence[str],
+    *,
+    planned: Sequence[str] = (),
+    what: str = "value",
+) -> str:
+    """``value`` if it is one of ``valid``; planned-but-missing values get their own message."""
+    if not isinstance(value, str):
+        raise ScenarioError(
+            f"must be a string, one of {_quoted(valid)}; got {_describe(value)}", field=key
+        )
+    if value in valid:
+        return value
+    if value in planned:
+        raise ScenarioError(
+            f"{what} {value!r} is not available in this version; available: {_quoted(valid)}",
+            field=key,
+        )
+    raise ScenarioError(f"unknown {what} {value!r}; valid: {_quoted(valid)}", field=key)
+
+
+def _arm_model(value: object, key: str) -> str:
+    if isinstance(value, str) and value.startswith("urdf:"):
+        raise ScenarioError(
+            f"URDF arms ({value!r}) are not available in this version; "
+            f"available models: {_quoted(ARM_MODELS)}",
+            field=key,
+        )
+    return _choice(value, key, ARM_MODELS, what="arm model")
+
+
+def _arm_index(value: object, key: str, element: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ScenarioError(
+            f"element {element} must be an arm index (an integer), got {_describe(value)}",
+            field=key,
+        )
+    index = int(value)
+    if index < 0:
+        raise ScenarioError(f"element {element} must be >= 0, got {index}", field=key)
+    return index
+
+
+def _join(path: str, key: object) -> str:
+    return f"{path}.{key}" if path else str(key)
+
+
+@contextmanager
+def _within(prefix: str) -> Iterator[None]:
+    """Re-raise a :class:`ScenarioError` with ``prefix`` prepended to its field."""
+    try:
+        yield
+    except ScenarioError as exc:
+        field = _join(prefix, exc.field) if exc.field else prefix
+        raise ScenarioError(exc.reason, field=field or None) from None
+
+
+# --------------------------------------------------------------------------- specs
+
+
+def _plain(value: Any) -> Any:
+    """Plain JSON-able data: dataclasses to dicts (None fields dropped), tuples to lists,
+    infinities to the strings "inf" / "-inf"."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(value):
+            if not f.metadata.get("toml", True):
+                continue
+            v = getattr(value, f.name)
+            if v is None:
+                continue
+            out[f.name] = _plain(v)
+        return out
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, float) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    return value
+
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class ControllerSpec:
+    """Gains of the control law ``u = u_o + u_a - k_v q_dot + u_d + u_eps`` (SPEC section 3).
+
+    ``kp`` is the tracking gain; under the paper's eq. 11 reading (``kp_reading = "eq11"``,
+    the default) the quadratic zone has stiffness ``kp**2`` (N m/rad) and the saturated zone
+    a torque of size ``kp * mu_o``; ``"section5"`` reads it as stiffness ``kp``.  ``mu_o``
+    is the tracking saturation (``inf``: none).  ``kv`` (N m s/rad) is the damping, ``ka``
+    and ``delta`` (m/s) the avoidance gain and approach offset of ``W``, ``rho`` (N m) the
+    robust-term bound with boundary layer ``rho_eps`` (rad/s, 0: the discontinuous term),
+    ``mu_eps`` (N m) and ``k_eps`` the deadlock perturbation amplitude and activation
+    threshold (``0 <= k_eps < mu_eps``; ``mu_eps = 0`` turns it off).  The ``stall_*``
+    values tune the "stall" deadlock detector: joint speed (rad/s) and joint error (rad)
+    thresholds, dwell time (s) and filter time constant (s).  ``eta`` is the gain of the
+    artificial-potential-field baseline (``kind = "apf"``); ``None`` leaves it to the
+    controller's default.
+    """
+
+    kind: str = "cooperative"
+    kp: float = 100.0
+    kp_reading: str = "eq11"
+    mu_o: float = math.inf
+    kv: float = 1000.0
+    ka: float = 0.5
+    delta: float = 0.1
+    rho: float = 0.0
+    rho_eps: float = 0.0
+    mu_eps: float = 0.0
+    k_eps: float = 0.0
+    deadlock_detector: str = "stall"
+    stall_speed: float = 0.05
+    stall_error: float = 0.05
+    stall_dwell: float = 0.3
+    stall_filter: float = 0.05
+    eta: float | None = None
+
+    def __post_init__(self) -> None:
+        _set(self, "kind", _choice(self.kind, "kind", CONTROLLER_KINDS,
+                                   planned=PLANNED_CONTROLLER_KINDS, what="controller kind"))
+        _set(self, "kp", _positive(self.kp, "kp"))
+        _set(self, "kp_reading", _choice(self.kp_reading, "kp_reading", KP_READINGS,
+                                         what="kp reading"))
+        _set(self, "mu_o", _positive(self.mu_o, "mu_o", allow_inf=True))
+        _set(self, "kv", _positive(self.kv, "kv"))
+        _set(self, "ka", _positive(self.ka, "ka"))
+        _set(self, "delta", _positive(self.delta, "delta"))
+        _set(self, "rho", _nonnegative(self.rho, "rho"))
+        _set(self, "rho_eps", _nonnegative(self.rho_eps, "rho_eps"))
+        _set(self, "mu_eps", _nonnegative(self.mu_eps, "mu_eps"))
+        _set(self, "k_eps", _nonnegative(self.k_eps, "k_eps"))
+        if self.mu_eps > 0.0 and not self.k_eps < self.mu_eps:
+            raise ScenarioError(
+                f"must be smaller than mu_eps ({self.mu_eps!r}) when the deadlock "
+                f"perturbation is on, got {self.k_eps!r}",
+                field="k_eps",
+            )
+        _set(self, "deadlock_detector", _choice(self.deadlock_detector, "deadlock_detector",
+                                                DEADLOCK_DETECTORS, what="deadlock detector"))
+        for name in ("stall_speed", "stall_error", "stall_dwell", "stall_filter"):
+            _set(self, name, _positive(getattr(self, name), name))
+        _set(self, "eta", _optional_positive(self.eta, "eta"))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data, the keys of the ``[controller]`` table."""
+        result: dict[str, Any] = _plain(self)
+        return result
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class PairSpec:
+    """Overrides for the collision pair(s) between arms ``arms[0]`` and ``arms[1]``.
+
+    ``r``, ``R`` (m), ``ka`` and ``delta`` replace the ``[safety]`` / ``[controller]`` values
+    for that pair of arms; ``None`` keeps them.  The effective ``r < R`` must hold.
+    """
+
+    arms: tuple[int, int]
+    r: float | None = None
+    R: float | None = None
+    ka: float | None = None
+    delta: float | None = None
+
+    def __post_init__(self) -> None:
+        if not _is_list(self.arms):
+            raise ScenarioError(
+                f"must be a list of two arm indices, got {_describe(self.arms)}", field="arms"
+            )
+        if len(self.arms) != 2:
+            raise ScenarioError(
+                f"must have 2 arm indices, got {len(self.arms)}", field="arms"
+            )
+        a, b = (_arm_index(v, "arms", k) for k, v in enumerate(self.arms))
+        if a == b:
+            raise ScenarioError(f"must name two different arms, got [{a}, {b}]", field="arms")
+        _set(self, "arms", (a, b))
+        _set(self, "r", _optional_positive(self.r, "r"))
+        _set(self, "R", _optional_positive(self.R, "R"))
+        _set(self, "ka", _optional_positive(self.ka, "ka"))
+        _set(self, "delta", _optional_positive(self.delta, "delta"))
+        if self.r is not None and self.R is not None and not self.r < self.R:
+            raise ScenarioError(
+                f"must be smaller than R ({self.R!r}), got {self.r!r}", field="r"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data, the keys of one ``[[safety.pairs]]`` table."""
+        result: dict[str, Any] = _plain(self)
+        return result
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class SafetySpec:
+    """Collision sets ``phi <= r`` and detection radius ``R`` (m), ``0 < r < R``.
+
+    ``geometry`` picks the primitives whose distance is ``phi`` ("end-effector": the two
+    end-effector points, as in the paper).  ``pairs`` holds per-pair overrides; arm pairs
+    not listed use ``r`` and ``R`` here and ``ka``, ``delta`` of the controller.
+    """
+
+    r: float
+    R: float
+    geometry: str = "end-effector"
+    pairs: tuple[PairSpec, ...] = ()
+
+    def __post_init__(self) -> None:
+        _set(self, "r", _positive(self.r, "r"))
+        _set(self, "R", _positive(self.R, "R"))
+        if not self.r < self.R:
+            raise ScenarioError(
+                f"must be smaller than R ({self.R!r}), got {self.r!r}", field="r"
+            )
+        _set(self, "geometry", _choice(self.geometry, "geometry", GEOMETRIES,
+                                       planned=PLANNED_GEOMETRIES, what="geometry"))
+        if not _is_list(self.pairs):
+            raise ScenarioError(
+                f"must be a list of pair tables, got {_describe(self.pairs)}", field="pairs"
+            )
+        pairs = tuple(self.pairs)
+        seen: dict[frozenset[int], int] = {}
+        for k, pair in enumerate(pairs):
+            if not isinstance(pair, PairSpec):
+                raise ScenarioError(
+                    f"must be a PairSpec, got {_describe(pair)}", field=f"pairs[{k}]"
+                )
+            r = self.r if pair.r is None else pair.r
+            R = self.R if pair.R is None else pair.R
+            if not r < R:
+                key = f"pairs[{k}].r" if pair.r is not None else f"pairs[{k}].R"
+                raise ScenarioError(
+                    f"effective r ({r!r}) must be smaller than effective R ({R!r})", field=key
+                )
+            ident = frozenset(pair.arms)
+            if ident in seen:
+                raise ScenarioError(
+                    f"arms {list(pair.arms)} already have overrides in pairs[{seen[ident]}]",
+                    field=f"pairs[{k}].arms",
+                )
+            seen[ident] = k
+        _set(self, "pairs", pairs)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data, the keys of the ``[safety]`` table."""
+        result: dict[str, Any] = _plain(self)
+        return result
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class ArmSpec:
+    """One arm: its model, physical parameters, base placement and start/goal states.
+
+    Planar arms (``model = "planar"``) move in the world x-y plane; ``links`` are the link
+    lengths (m), ``masses`` (kg, default 1), ``com`` the distance of each link's centre of
+    mass from its proximal joint (m, default half the link), ``inertias`` the moment of
+    inertia of each link about its centre of mass (kg m^2, default ``m l^2 / 12``), ``base``
+    ``[x, y, yaw]`` (m, m, rad; stored with yaw 0 when given as ``[x, y]``).  ``q0`` and
+    ``q_goal`` (rad) are the start and goal, ``qd0`` (rad/s, default 0) the start velocity.
+    ``kp``, ``kv``, ``mu_o``, ``rho`` and ``mu_eps`` override the controller's values for
+    this arm (``None``: keep them).
+
+    Built directly, empty tuples mean "use the default" and an empty ``name`` is replaced
+    by ``arm<index>`` when the arm becomes part of a :class:`Scenario`.
+    """
+
+    model: str
+    name: str = ""
+    links: tuple[float, ...] = ()
+    masses: tuple[float, ...] = ()
+    com: tuple[float, ...] = ()
+    inertias: tuple[float, ...] = ()
+    base: tuple[float, ...] = (0.0, 0.0, 0.0)
+    q0: tuple[float, ...]
+    q_goal: tuple[float, ...]
+    qd0: tuple[float, ...] = ()
+    kp: float | None = None
+    kv: float | None = None
+    mu_o: float | None = None
+    rho: float | None = None
+    mu_eps: float | None = None
+
+    def __post_init__(self) -> None:
+        _set(self, "model", _arm_model(self.model, "model"))
+        _set(self, "name", _string(self.name, "name"))
+        # model == "planar": the only one so far.
+        if isinstance(self.links, tuple) and not self.links:
+            raise ScenarioError("planar arms need their link lengths", field="links")
+        links = _positive_vector(self.links, "links", min_length=1, why="one per link")
+        n = len(links)
+        _set(self, "links", links)
+        why = f"one per joint; the arm has {n} link{'s' if n != 1 else ''}"
+
+        masses = (1.0,) * n if self._auto(self.masses) else _positive_vector(
+            self.masses, "masses", length=n, why=why)
+        _set(self, "masses", masses)
+
+        if self._auto(self.com):
+            com = tuple(0.5 * length for length in links)
+        else:
+            com = _vector(self.com, "com", length=n, why=why)
+            for i, (c, length) in enumerate(zip(com, links, strict=True)):
+                if not 0.0 <= c <= length:
+                    raise ScenarioError(
+                        f"element {i} ({c!r}) must lie between 0 and the link length "
+                        f"{length!r}",
+                        field="com",
+                    )
+        _set(self, "com", com)
+
+        inertias = (
+            tuple(m * length**2 / 12.0 for m, length in zip(masses, links, strict=True))
+            if self._auto(self.inertias)
+            else _positive_vector(self.inertias, "inertias", length=n, why=why)
+        )
+        _set(self, "inertias", inertias)
+
+        if not _is_list(self.base):
+            raise ScenarioError(
+                f"must be a list [x, y] or [x, y, yaw], got {_describe(self.base)}", field="base"
+            )
+        if len(self.base) not in (2, 3):
+            raise ScenarioError(
+                f"planar bases are [x, y] or [x, y, yaw]; got {len(self.base)} "
+                f"value{'s' if len(self.base) != 1 else ''}",
+                field="base",
+            )
+        base = _vector(self.base, "base")
+        _set(self, "base", base if len(base) == 3 else (*base, 0.0))
+
+        _set(self, "q0", _vector(self.q0, "q0", length=n, why=why))
+        _set(self, "q_goal", _vector(self.q_goal, "q_goal", length=n, why=why))
+        qd0 = (0.0,) * n if self._auto(self.qd0) else _vector(self.qd0, "qd0", length=n,
+                                                               why=why)
+        _set(self, "qd0", qd0)
+
+        _set(self, "kp", _optional_positive(self.kp, "kp"))
+        _set(self, "kv", _optional_positive(self.kv, "kv"))
+        _set(self, "mu_o", _optional_positive(self.mu_o, "mu_o", allow_inf=True))
+        _set(self, "rho", _optional_nonnegative(self.rho, "rho"))
+        _set(self, "mu_eps", _optional_nonnegative(self.mu_eps, "mu_eps"))
+
+    @staticmethod
+    def _auto(value: object) -> bool:
+        """An empty tuple is the "use the default" marker (an empty list is refused)."""
+        return isinstance(value, tuple) and not value
+
+    @property
+    def n_dof(self) -> int:
+        """Number of joints."""
+        return len(self.q0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data, the keys of one ``[[arms]]`` table."""
+        result: dict[str, Any] = _plain(self)
+        return result
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """A whole scenario: timing, integrator, gravity, controller, safety and arms.
+
+    ``duration`` and ``dt`` in s (``0 < dt <= duration``; ``dt`` is the RK4 step and the log
+    interval), ``rtol``/``atol`` the tolerances of the adaptive integrator, ``gravity`` the
+    gravity vector in the plane of planar arms (m/s^2, world frame, may be zero),
+    ``wall_time_limit`` a wall-clock budget for the run (s).  ``source`` says where the
+    scenario came from (a file path, ``<string>``, ``<dict>``); it is not a TOML key.
+    """
+
+    name: str
+    description: str = ""
+    duration: float
+    dt: float
+    integrator: str = "rk4"
+    rtol: float = 1e-7
+    atol: float = 1e-9
+    gravity: tuple[float, float] = (0.0, -9.81)
+    wall_time_limit: float = 600.0
+    controller: ControllerSpec = dataclasses.field(default_factory=ControllerSpec)
+    safety: SafetySpec
+    arms: tuple[ArmSpec, ...]
+    source: str = dataclasses.field(default="", metadata={"toml": False})
+
+    def __post_init__(self) -> None:
+        _set(self, "name", _string(self.name, "name", nonempty=True))
+        _set(self, "description", _string(self.description, "description"))
+        _set(self, "duration", _positive(self.duration, "duration"))
+        _set(self, "dt", _positive(self.dt, "dt"))
+        if self.dt > self.duration:
+            raise ScenarioError(
+                f"must not exceed duration ({self.duration!r}), got {self.dt!r}", field="dt"
+            )
+        _set(self, "integrator", _choice(self.integrator, "integrator", INTEGRATORS,
+                                         what="integrator"))
+        _set(self, "rtol", _positive(self.rtol, "rtol"))
+        _set(self, "atol", _positive(self.atol, "atol"))
+        _set(self, "gravity", _vector(self.gravity, "gravity", length=2,
+                                      why="[gx, gy] in the plane of the arms"))
+        _set(self, "wall_time_limit", _positive(self.wall_time_limit, "wall_time_limit"))
+        _set(self, "source", _string(self.source, "source"))
+        if not isinstance(self.controller, ControllerSpec):
+            raise ScenarioError(
+                f"must be a ControllerSpec, got {_describe(self.controller)}", field="controller"
+            )
+        if not isinstance(self.safety, SafetySpec):
+            raise ScenarioError(
+                f"must be a SafetySpec, got {_describe(self.safety)}", field="safety"
+            )
+
+        if not _is_list(self.arms):
+            raise ScenarioError(
+                f"must be a list of arms ([[arms]] tables), got {_describe(self.arms)}",
+                field="arms",
+            )
+        arms = list(self.arms)
+        if not arms:
+            raise ScenarioError("at least one arm ([[arms]] table) is required", field="arms")
+        names: dict[str, int] = {}
+        for i, arm in enumerate(arms):
+            if not isinstance(arm, ArmSpec):
+                raise ScenarioError(f"must be an ArmSpec, got {_describe(arm)}",
+                                    field=f"arms[{i}]")
+            if arm.name == "":
+                arm = dataclasses.replace(arm, name=f"arm{i}")
+                arms[i] = arm
+            if arm.name in names:
+                raise ScenarioError(
+                    f"name {arm.name!r} is already used by arms[{names[arm.name]}]; "
+                    "arm names must be unique",
+                    field=f"arms[{i}].name",
+                )
+            names[arm.name] = i
+            k_eps = self.controller.k_eps
+            if arm.mu_eps is not None and arm.mu_eps > 0.0 and not k_eps < arm.mu_eps:
+                raise ScenarioError(
+                    f"must be larger than controller.k_eps ({k_eps!r}) when "
+                    f"the deadlock perturbation is on, got {arm.mu_eps!r}",
+                    field=f"arms[{i}].mu_eps",
+                )
+        _set(self, "arms", tuple(arms))
+
+        n = len(arms)
+        for k, pair in enumerate(self.safety.pairs):
+            for index in pair.arms:
+                if index >= n:
+                    raise ScenarioError(
+                        f"arm index {index} is out of range; the scenario has {n} "
+                        f"arm{'s' if n != 1 else ''} (indices 0 to {n - 1})",
+                        field=f"safety.pairs[{k}].arms",
+                    )
+
+    @property
+    def n_arms(self) -> int:
+        """Number of arms."""
+        return len(self.arms)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data with the TOML keys (``source`` left out, ``None`` overrides
+        dropped, ``inf`` as the string ``"inf"``); ``parse_scenario(s.to_dict(),
+        source=s.source) == s``."""
+        result: dict[str, Any] = _plain(self)
+        return result
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+def _keys_of(cls: type, *, exclude: Sequence[str] = ()) -> tuple[str, ...]:
+    return tuple(
+        f.name
+        for f in dataclasses.fields(cls)
+        if f.metadata.get("toml", True) and f.name not in exclude
+    )
+
+
+_TOP_KEYS = _keys_of(Scenario)
+_CONTROLLER_KEYS = _keys_of(ControllerSpec)
+_SAFETY_KEYS = _keys_of(SafetySpec)
+_PAIR_KEYS = _keys_of(PairSpec)
+_ARM_KEYS = _keys_of(ArmSpec)
+
+
+def _table(value: object, path: str, label: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ScenarioError(f"{label} must be a table, got {_describe(value)}",
+                            field=path or None)
+    return value
+
+
+def _check_keys(
+    table: Mapping[Any, Any],
+    valid: Sequence[str],
+    required: Sequence[str],
+    path: str,
+    label: str,
+) -> None:
+    for key in table:
+        if key not in valid:
+            guess = difflib.get_close_matches(str(key), valid, n=1)
+            hint = f" (did you mean {guess[0]!r}?)" if guess else ""
+            raise ScenarioError(
+                f"unknown key {str(key)!r} in {label}{hint}; valid keys: {', '.join(valid)}",
+                field=_join(path, key),
+            )
+    for key in required:
+        if key not in table:
+            raise ScenarioError(f"required key {key!r} is missing from {label}",
+                                field=_join(path, key))
+
+
+def _list_of_tables(value: object, path: str, label: str) -> Sequence[Any]:
+    if not _is_list(value):
+        raise ScenarioError(
+            f"must be an array of tables ({label}), got {_describe(value)}", field=path
+        )
+    assert isinstance(value, Sequence)
+    return value
+
+
+def _parse_controller(value: object) -> ControllerSpec:
+    table = _table(value, "controller", "[controller]")
+    _check_keys(table, _CONTROLLER_KEYS, (), "controller", "[controller]")
+    with _within("controller"):
+        return ControllerSpec(**table)
+
+
+def _parse_pair(value: object, path: str) -> PairSpec:
+    table = _table(value, path, "each [[safety.pairs]] entry")
+    _check_keys(table, _PAIR_KEYS, ("arms",), path, "[[safety.pairs]]")
+    with _within(path):
+        return PairSpec(**table)
+
+
+def _parse_safety(value: object) -> SafetySpec:
+    table = _table(value, "safety", "[safety]")
+    _check_keys(table, _SAFETY_KEYS, ("r", "R"), "safety", "[safety]")
+    kwargs = dict(table)
+    if "pairs" in kwargs:
+        raw_pairs = _list_of_tables(kwargs["pairs"], "safety.pairs", "[[safety.pairs]]")
+        kwargs["pairs"] = tuple(
+            _parse_pair(raw, f"safety.pairs[{k}]") for k, raw in enumerate(raw_pairs)
+        )
+    with _within("safety"):
+        return SafetySpec(**kwargs)
+
+
+def _parse_arm(value: object, index: int) -> ArmSpec:
+    path = f"arms[{index}]"
+    table = _table(value, path, "each [[arms]] entry")
+    label = f"[[arms]] number {index}"
+    _check_keys(table, _ARM_KEYS, ("model",), path, label)
+    with _within(path):
+        model = _arm_model(table["model"], "model")
+    required = ("q0", "q_goal", "links") if model == "planar" else ("q0", "q_goal")
+    _check_keys(table, _ARM_KEYS, required, path, label)
+    kwargs = dict(table)
+    if "name" in kwargs:
+        with _within(path):
+            _string(kwargs["name"], "name", nonempty=True)
+    else:
+        kwargs["name"] = f"arm{index}"
+    with _within(path):
+        return ArmSpec(**kwargs)
+
+
+def parse_scenario(data: Mapping[str, Any], *, source: str = "<dict>") -> Scenario:
+    """Validate a mapping with the structure of a scenario TOML file.
+
+    Raises :class:`ScenarioError` (with ``field`` set) for anything that does not fit.
+    """
+    top = _table(data, "", "a scenario")
+    _check_keys(top, _TOP_KEYS, ("name", "duration", "dt", "safety", "arms"), "",
+                "the top level")
+    controller = _parse_controller(top.get("controller", {}))
+    safety = _parse_safety(top["safety"])
+    raw_arms = _list_of_tables(top["arms"], "arms", "[[arms]]")
+    if not raw_arms:
+        raise ScenarioError("at least one arm ([[arms]] table) is required", field="arms")
+    arms = tuple(_parse_arm(raw, i) for i, raw in enumerate(raw_arms))
+    rest = {k: v for k, v in top.items() if k not in ("controller", "safety", "arms")}
+    return Scenario(**rest, controller=controller, safety=safety, arms=arms, source=source)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _toml(text: str, source: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"invalid TOML in {source}: {_one_line(str(exc))}") from None
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"cannot read {path}: {_one_line(exc.strerror or str(exc))}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            f"invalid TOML in {path}: not UTF-8 text ({exc.reason} at byte {exc.start})"
+        ) from None
+    return _toml(text, str(path))
+
+
+def loads_scenario(text: str, *, source: str = "<string>") -> Scenario:
+    """Parse and validate scenario TOML text."""
+    if not isinstance(text, str):
+        raise ScenarioError(f"scenario text must be a string, got {_describe(text)}")
+    return parse_scenario(_toml(text, source), source=source)
+
+
+def builtin_scenarios() -> dict[str, Path]:
+    """The built-in scenario files, ``{name: path}`` sorted by name."""
+    folder = Path(__file__).resolve().parent / "builtin"
+    if not folder.is_dir():
+        return {}
+    files = sorted((p for p in folder.glob("*.toml") if p.is_file()), key=lambda p: p.stem)
+    return {p.stem: p for p in files}
+
+
+def _builtin_path(name: str) -> Path:
+    paths = builtin_scenarios()
+    if name not in paths:
+        raise ScenarioError(
+            f"no built-in scenario {name!r}; available: {', '.join(paths) or 'none'}"
+        )
+    return paths[name]
+
+
+def builtin_description(name: str) -> str:
+    """The ``description`` of a built-in scenario, on one line ("" when it has none)."""
+    data = _read_toml(_builtin_path(name))
+    description = data.get("description", "")
+    return _one_line(description) if isinstance(description, str) else ""
+
+
+def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
+    """Load a scenario from a TOML file, or a built-in scenario by name (no extension).
+
+    An existing file wins over a built-in of the same name.
+    """
+    try:
+        text_name = os.fspath(name_or_path)
+    except TypeError:
+        raise ScenarioError(
+            f"a scenario is a file path or a built-in name, got {_describe(name_or_path)}"
+        ) from None
+    if not isinstance(text_name, str):
+        text_name = os.fsdecode(text_name)
+    path = Path(text_name)
+    if not path.is_file():
+        builtins = builtin_scenarios()
+        if text_name in builtins:
+            path = builtins[text_name]
+        elif path.exists():
+            raise ScenarioError(f"{text_name} is not a file (a scenario is a .toml file)")
+        else:
+            raise ScenarioError(
+                f"no scenario file {text_name} and no built-in scenario of that name "
+                "(`coavoid scenarios` lists the built-in names)"
+            )
+    return parse_scenario(_read_toml(path), source=str(path))

@@ -1,0 +1,432 @@
+"""Simulation of a cell under a controller: fixed-step RK4 or an adaptive integrator
+that locates the collision boundary ``phi = r`` and the switch ``phidot = 0`` as events.
+
+Plant (SPEC section 1), gravity compensated by the controller (``u* = u + G``)::
+
+    M(q) qdd + C(q, qd) qd + G(q) = u* + d
+
+The ODE state is ``x = [q, qd, z]`` with ``z`` the controller's own states (the
+deadlock detector's filter and timer).  A run stops with status ``collision`` as soon
+as some ``phi <= r`` at a logged or event time, ``diverged`` on a non-finite state,
+``timeout`` past the wall-time limit; otherwise ``ok``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+from scipy.integrate import solve_ivp
+
+from ..cell import Cell, State, _planar_cell_state
+from ..control.cooperative import (
+    BRANCH_APPROACHING,
+    BRANCH_NATURAL,
+    BRANCH_RECEDING,
+    ControlOutput,
+    Controller,
+    control_law,
+)
+from ..errors import InputError
+
+INTEGRATORS = ("rk4", "adaptive")
+STATUSES = ("ok", "collision", "diverged", "timeout")
+
+
+@njit(cache=True)
+def block_solve(M: np.ndarray, b: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Solve ``M x = b`` for block-diagonal ``M`` (one block per arm)."""
+    x = np.empty_like(b)
+    for a in range(offsets.shape[0] - 1):
+        s, e = offsets[a], offsets[a + 1]
+        x[s:e] = np.linalg.solve(M[s:e, s:e], b[s:e])
+    return x
+
+
+@njit(cache=True)
+def _closed_loop_rhs(x, q_goal, kind, reading, detector, cell_args, law_args, branch,
+                     d):  # pragma: no cover - compiled
+    """Fused right-hand side (state, law, plant) for the integrator's inner stages."""
+    offsets = cell_args[0]
+    n = offsets[-1]
+    q = x[:n]
+    qd = x[n:2 * n]
+    z = x[2 * n:]
+    M, h, G, phi, grad, phidot, tangent, _w = _planar_cell_state(
+        q, qd, cell_args[0], cell_args[1], cell_args[2], cell_args[3], cell_args[4],
+        cell_args[5], cell_args[6], cell_args[7])
+    out = control_law(kind, reading, detector, q, qd, q_goal, M, phi, grad, phidot, tangent, d,
+                      law_args[0], law_args[1], law_args[2], law_args[3], law_args[4],
+                      law_args[5], law_args[6], law_args[7], law_args[8], law_args[9],
+                      law_args[10], law_args[11], law_args[12], law_args[13], law_args[14],
+                      law_args[15], law_args[16], law_args[17], branch, z)
+    u = out[0]
+    zdot = out[10]
+    qdd = block_solve(M, u + G - h - G, offsets)
+    xd = np.empty(x.shape[0])
+    xd[:n] = qd
+    xd[n:2 * n] = qdd
+    xd[2 * n:] = zdot
+    return xd
+
+
+@njit(cache=True)
+def _rk4_advance(x, k1, dt, q_goal, kind, reading, detector, cell_args, law_args, branch,
+                 d):  # pragma: no cover - compiled
+    """One classical RK4 step from ``x`` given its first stage ``k1``."""
+    k2 = _closed_loop_rhs(x + 0.5 * dt * k1, q_goal, kind, reading, detector, cell_args,
+                          law_args, branch, d)
+    k3 = _closed_loop_rhs(x + 0.5 * dt * k2, q_goal, kind, reading, detector, cell_args,
+                          law_args, branch, d)
+    k4 = _closed_loop_rhs(x + dt * k3, q_goal, kind, reading, detector, cell_args, law_args,
+                          branch, d)
+    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+@dataclass
+class SimulationResult:
+    """The log of a run: one row per sample (every ``dt``), plus the status.
+
+    Arrays: ``t`` (T,), ``q``, ``qd``, ``u`` (T, N), ``u_a``, ``u_eps`` (T, N),
+    ``phi``, ``phidot``, ``W`` (T, P), ``V``, ``Vdot`` (T,), ``eps_amp`` (T, A).
+    ``step_times_us`` holds the wall time of the logged controller evaluations.
+    """
+
+    cell: Cell
+    controller: Controller
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    u: np.ndarray
+    u_o: np.ndarray
+    u_a: np.ndarray
+    u_eps: np.ndarray
+    phi: np.ndarray
+    phidot: np.ndarray
+    W: np.ndarray
+    V: np.ndarray
+    Vdot: np.ndarray
+    eps_amp: np.ndarray
+    status: str
+    message: str
+    integrator: str
+    dt: float
+    duration: float
+    step_times_us: np.ndarray
+    wall_time_s: float
+    events: list[tuple[float, str]] = field(default_factory=list)
+    n_rhs: int = 0
+
+
+class _Log:
+    def __init__(self, cap: int, n: int, p: int, a: int) -> None:
+        self.k = 0
+        self.t = np.empty(cap)
+        self.q = np.empty((cap, n))
+        self.qd = np.empty((cap, n))
+        self.u = np.empty((cap, n))
+        self.u_o = np.empty((cap, n))
+        self.u_a = np.empty((cap, n))
+        self.u_eps = np.empty((cap, n))
+        self.phi = np.empty((cap, p))
+        self.phidot = np.empty((cap, p))
+        self.W = np.empty((cap, p))
+        self.V = np.empty(cap)
+        self.Vdot = np.empty(cap)
+        self.eps_amp = np.empty((cap, a))
+
+    def add(self, t: float, st: State, out: ControlOutput) -> None:
+        k = self.k
+        if k >= self.t.shape[0]:
+            self._grow()
+        self.t[k] = t
+        self.q[k] = st.q
+        self.qd[k] = st.qd
+        self.u[k] = out.u
+        self.u_o[k] = out.u_o
+        self.u_a[k] = out.u_a
+        self.u_eps[k] = out.u_eps
+        self.phi[k] = st.phi
+        self.phidot[k] = st.phidot
+        self.W[k] = out.W
+        self.V[k] = out.V
+        self.Vdot[k] = out.Vdot
+        self.eps_amp[k] = out.eps_amp
+        self.k = k + 1
+
+    def _grow(self) -> None:
+        for name, arr in list(vars(self).items()):
+            if isinstance(arr, np.ndarray):
+                setattr(self, name, np.concatenate([arr, np.empty_like(arr)]))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {name: arr[: self.k] for name, arr in vars(self).items()
+                if isinstance(arr, np.ndarray)}
+
+
+class _Plant:
+    """Closed-loop right-hand side; counts evaluations."""
+
+    def __init__(self, cell: Cell, controller: Controller) -> None:
+        self.cell = cell
+        self.ctrl = controller
+        self.n = cell.n_dof
+        self.n_rhs = 0
+        p = controller._p
+        self._fused = (controller.q_goal, p["kind"], p["reading"], p["detector"],
+                       cell.kernel_args(), controller.kernel_args())
+        self._natural = np.full(cell.n_pairs, BRANCH_NATURAL, dtype=np.int64)
+        self._d = np.zeros(cell.n_dof)
+
+    def derivative(self, x: np.ndarray, branch: np.ndarray | None = None) -> np.ndarray:
+        """``xdot`` only, through the fused compiled kernel."""
+        self.n_rhs += 1
+        qg, kind, reading, det, cargs, largs = self._fused
+        return _closed_loop_rhs(x, qg, kind, reading, det, cargs, largs,
+                                self._natural if branch is None else branch, self._d)
+
+    def rk4_advance(self, x: np.ndarray, k1: np.ndarray, dt: float) -> np.ndarray:
+        """Finish an RK4 step (stages 2-4 in one compiled call)."""
+        self.n_rhs += 3
+        qg, kind, reading, det, cargs, largs = self._fused
+        return _rk4_advance(x, k1, dt, qg, kind, reading, det, cargs, largs, self._natural,
+                            self._d)
+
+    def evaluate(self, x: np.ndarray, branch: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, State, ControlOutput]:
+        n = self.n
+        st = self.cell.state(x[:n], x[n:2 * n])
+        out = self.ctrl(st, x[2 * n:], branch=branch)
+        u_star = out.u + st.G  # exact gravity compensation
+        qdd = block_solve(st.M, u_star - st.h - st.G, self.cell.offsets)
+        self.n_rhs += 1
+        return np.concatenate((st.qd, qdd, out.zdot)), st, out
+
+
+def simulate(
+    cell: Cell,
+    controller: Controller,
+    q0: np.ndarray,
+    qd0: np.ndarray | None = None,
+    *,
+    duration: float,
+    dt: float,
+    integrator: str = "rk4",
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+    wall_time_limit: float = 600.0,
+    max_switch_events: int = 5000,
+) -> SimulationResult:
+    """Simulate ``cell`` under ``controller`` from ``(q0, qd0)`` for ``duration`` seconds.
+
+    ``dt`` is the RK4 step and the log interval.  ``integrator="adaptive"`` uses
+    scipy's RK45 with error control ``rtol``/``atol`` between events.
+    """
+    if integrator not in INTEGRATORS:
+        raise InputError(f"unknown integrator {integrator!r}; valid: {', '.join(INTEGRATORS)}")
+    if not (dt > 0 and duration > 0 and np.isfinite(dt) and np.isfinite(duration)):
+        raise InputError("dt and duration must be finite and > 0")
+    n = cell.n_dof
+    q0 = np.asarray(q0, dtype=float)
+    qd0 = np.zeros(n) if qd0 is None else np.asarray(qd0, dtype=float)
+    x0 = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
+    plant = _Plant(cell, controller)
+    n_steps = int(round(duration / dt))
+    log = _Log(n_steps + 1, n, cell.n_pairs, cell.n_arms)
+    step_times: list[float] = []
+    start = time.perf_counter()
+    if integrator == "rk4":
+        status, message, events = _run_rk4(plant, x0, dt, n_steps, log, step_times, start,
+                                           wall_time_limit)
+    else:
+        status, message, events = _run_adaptive(plant, x0, dt, duration, log, step_times, start,
+                                                wall_time_limit, rtol, atol, max_switch_events)
+    wall = time.perf_counter() - start
+    arrs = log.arrays()
+    return SimulationResult(
+        cell=cell, controller=controller, status=status, message=message,
+        integrator=integrator, dt=dt, duration=duration,
+        step_times_us=np.asarray(step_times) * 1e6, wall_time_s=wall, events=events,
+        n_rhs=plant.n_rhs, **arrs,
+    )
+
+
+def _timed_eval(plant: _Plant, x: np.ndarray, step_times: list[float],
+                branch: np.ndarray | None = None) -> tuple[np.ndarray, State, ControlOutput]:
+    n = plant.n
+    st = plant.cell.state(x[:n], x[n:2 * n])
+    t0 = time.perf_counter()
+    out = plant.ctrl(st, x[2 * n:], branch=branch)
+    step_times.append(time.perf_counter() - t0)
+    qdd = block_solve(st.M, out.u + st.G - st.h - st.G, plant.cell.offsets)
+    plant.n_rhs += 1
+    return np.concatenate((st.qd, qdd, out.zdot)), st, out
+
+
+def _check(st: State, out: ControlOutput, cell: Cell) -> tuple[str, str] | None:
+    hit = np.nonzero(st.phi <= cell.r)[0]
+    if hit.size:
+        k = int(hit[0])
+        return "collision", (f"pair {cell.pair_names()[k]} reached phi = {st.phi[k]:.6g} m "
+                             f"<= r = {cell.r[k]:g} m")
+    if not (np.all(np.isfinite(st.q)) and np.all(np.isfinite(st.qd))
+            and np.all(np.isfinite(out.u))):
+        return "diverged", "non-finite state or torque"
+    return None
+
+
+def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: _Log,
+             step_times: list[float], start: float, wall_limit: float
+             ) -> tuple[str, str, list[tuple[float, str]]]:
+    events: list[tuple[float, str]] = []
+    cell = plant.cell
+    with np.errstate(all="ignore"):
+        for i in range(n_steps + 1):
+            t = i * dt
+            k1, st, out = _timed_eval(plant, x, step_times)
+            log.add(t, st, out)
+            bad = _check(st, out, cell)
+            if bad is not None:
+                events.append((t, bad[0]))
+                return bad[0], f"{bad[1]} at t = {t:.4f} s", events
+            if i == n_steps:
+                break
+            if time.perf_counter() - start > wall_limit:
+                return "timeout", f"wall-time limit of {wall_limit:g} s reached at t = {t:.3f} s", \
+                    events
+            x = plant.rk4_advance(x, k1, dt)
+            if not np.all(np.isfinite(x)):
+                events.append(((i + 1) * dt, "diverged"))
+                return "diverged", f"non-finite state at t = {(i + 1) * dt:.4f} s " \
+                    f"(step {dt:g} s too large for this stiff loop?)", events
+    return "ok", "finished", events
+
+
+def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log: _Log,
+                  step_times: list[float], start: float, wall_limit: float, rtol: float,
+                  atol: float, max_switch_events: int
+                  ) -> tuple[str, str, list[tuple[float, str]]]:
+    """Event-driven RK45.  Within a segment the branch of ``W`` of every pair inside its
+    detection radius is frozen (the right-hand side is smooth there); the segment ends at
+    ``phidot_k = 0`` (switch), ``phi_k = R_k`` (zone entry/exit) or ``phi_k = r_k``
+    (collision).  A pair whose switches chatter (sliding on ``phidot = 0``) is handed to the
+    natural switching rule for one log interval.
+    """
+    cell = plant.cell
+    ctrl = plant.ctrl
+    n = plant.n
+    cooperative = ctrl.kind == "cooperative"
+    events: list[tuple[float, str]] = []
+    grid = np.arange(0.0, duration + 0.5 * dt, dt)
+    next_log = 0
+    t = 0.0
+    n_switch = 0
+    hold_until = np.full(cell.n_pairs, -1.0)
+    cache: dict[str, object] = {"x": None, "st": None}
+    flipped: dict[int, int] = {}  # pair -> branch to use after its switch event
+
+    def state_at(y: np.ndarray) -> State:
+        if cache["x"] is not None and np.array_equal(cache["x"], y):  # type: ignore[arg-type]
+            return cache["st"]  # type: ignore[return-value]
+        st = cell.state(y[:n], y[n:2 * n])
+        cache["x"] = y.copy()
+        cache["st"] = st
+        return st
+
+    while t < duration - 1e-12:
+        if time.perf_counter() - start > wall_limit:
+            return "timeout", f"wall-time limit of {wall_limit:g} s reached at t = {t:.3f} s", \
+                events
+        st0 = state_at(x)
+        branch = np.full(cell.n_pairs, BRANCH_NATURAL, dtype=np.int64)
+        watched: list[int] = []
+        if cooperative:
+            for k in range(cell.n_pairs):
+                if st0.phi[k] < cell.R[k] and t >= hold_until[k]:
+                    if k in flipped:
+                        branch[k] = flipped[k]
+                    else:
+                        branch[k] = (BRANCH_APPROACHING if st0.phidot[k] <= 0
+                                     else BRANCH_RECEDING)
+                    watched.append(k)
+            flipped.clear()
+        ev_funcs = []
+        ev_kinds: list[tuple[str, int]] = []
+        for k in range(cell.n_pairs):
+            def f_col(_t, y, k=k):  # noqa: ANN001
+                return state_at(y).phi[k] - cell.r[k]
+            f_col.terminal = True  # type: ignore[attr-defined]
+            f_col.direction = -1  # type: ignore[attr-defined]
+            ev_funcs.append(f_col)
+            ev_kinds.append(("collision", k))
+            if cooperative:
+                def f_zone(_t, y, k=k):  # noqa: ANN001
+                    return state_at(y).phi[k] - cell.R[k]
+                f_zone.terminal = True  # type: ignore[attr-defined]
+                ev_funcs.append(f_zone)
+                ev_kinds.append(("zone", k))
+        for k in watched:
+            def f_sw(_t, y, k=k):  # noqa: ANN001
+                return state_at(y).phidot[k]
+            f_sw.terminal = True  # type: ignore[attr-defined]
+            f_sw.direction = 1 if branch[k] == BRANCH_APPROACHING else -1  # type: ignore
+            ev_funcs.append(f_sw)
+            ev_kinds.append(("switch", k))
+
+        def rhs(_t: float, y: np.ndarray, branch: np.ndarray = branch) -> np.ndarray:
+            return plant.derivative(y, branch)
+
+        t_end = duration
+        hold_ends = [h for h in hold_until if h > t]
+        if hold_ends:
+            t_end = min(t_end, min(hold_ends))
+        with np.errstate(all="ignore"):
+            sol = solve_ivp(rhs, (t, t_end), x, method="RK45", rtol=rtol, atol=atol,
+                            events=ev_funcs or None, dense_output=True, max_step=10 * dt)
+        t_seg_end = float(sol.t[-1])
+        # log the grid points of this segment
+        while next_log < grid.shape[0] and grid[next_log] <= t_seg_end + 1e-12:
+            tg = float(grid[next_log])
+            y = sol.sol(tg) if tg > t else x
+            _, st, out = _timed_eval(plant, y, step_times, branch)
+            log.add(tg, st, out)
+            bad = _check(st, out, cell)
+            if bad is not None:
+                events.append((tg, bad[0]))
+                return bad[0], f"{bad[1]} at t = {tg:.4f} s", events
+            next_log += 1
+        if sol.status == -1:
+            return "diverged", f"integration failed at t = {t_seg_end:.4f} s: {sol.message}", \
+                events
+        x_new = sol.y[:, -1]
+        if not np.all(np.isfinite(x_new)):
+            return "diverged", f"non-finite state at t = {t_seg_end:.4f} s", events
+        if sol.status == 1:
+            fired = [i for i, te in enumerate(sol.t_events) if te.size]
+            for i in fired:
+                kind, k = ev_kinds[i]
+                te = float(sol.t_events[i][0])
+                if kind == "collision":
+                    _, st, out = _timed_eval(plant, sol.y_events[i][0], step_times, branch)
+                    log.add(te, st, out)
+                    events.append((te, "collision"))
+                    return "collision", (f"pair {cell.pair_names()[k]} reached phi = r = "
+                                         f"{cell.r[k]:g} m at t = {te:.6f} s (event)"), events
+                if kind == "switch":
+                    n_switch += 1
+                    events.append((te, f"switch:{k}"))
+                    if te - t < 1e-6:  # chattering: sliding on phidot = 0
+                        hold_until[k] = te + dt
+                    else:
+                        flipped[k] = (BRANCH_RECEDING if branch[k] == BRANCH_APPROACHING
+                                      else BRANCH_APPROACHING)
+                else:
+                    events.append((te, f"zone:{k}"))
+            if n_switch > max_switch_events:
+                return "timeout", (f"more than {max_switch_events} switch events by "
+                                   f"t = {t_seg_end:.4f} s"), events
+        x = x_new
+        t = t_seg_end
+    return "ok", "finished", events
