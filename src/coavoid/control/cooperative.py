@@ -29,9 +29,9 @@ Every term is <= 0 (the robust term only without boundary layer).
 Deadlock perturbation.  Detector ``stall`` (default): each arm carries a filtered
 joint speed ``sigma`` and a dwell timer ``c`` as controller states::
 
-    sigma_dot = (|qd_i| - sigma)/tau_f
+    sigma_dot = (qd_i - sigma)/tau_f          (a vector: chatter averages out)
     c_dot     = 1 (while stalled and c < 2 T_dwell),  -c/T_dwell otherwise
-    stalled   = some pair of arm i has phi <= R, sigma < v_stall, |e_i| > e_stall
+    stalled   = some pair of arm i has phi < R, |sigma| < v_stall, |e_i| > e_stall
 
 and the amplitude ``a_i = clip((c - T_dwell)/T_dwell, 0, 1)``.  The direction is
 geometric and consistent across the pair: every pair of arm i deflects its witness
@@ -74,6 +74,7 @@ READINGS = {"eq11": READING_EQ11, "section5": READING_SECTION5}
 BRANCH_NATURAL = -1
 BRANCH_RECEDING = 0
 BRANCH_APPROACHING = 1
+BRANCH_GIVEN = 2
 
 
 @njit(cache=True)
@@ -82,7 +83,7 @@ def control_law(
     q, qd, q_goal, M, phi, grad, phidot, tangent, d,
     offsets, k_p, mu_o, k_v, rho, rho_eps, mu_eps, k_eps,
     stall_speed, stall_error, stall_dwell, stall_filter,
-    pair_arms, r, R, k_a, delta, eta, branch, z,
+    pair_arms, r, R, k_a, delta, eta, w_eps, branch, w_given, z,
 ):  # pragma: no cover - compiled
     n = q.shape[0]
     n_arms = offsets.shape[0] - 1
@@ -102,11 +103,13 @@ def control_law(
         dVa[k] = avoidance_potential_derivative(phi[k], r[k], R[k])
         if kind == 0:  # cooperative
             if branch[k] == -1:
-                W[k] = velocity_weight(phidot[k], delta[k])
+                W[k] = velocity_weight(phidot[k], delta[k], w_eps[k])
             elif branch[k] == 1:
                 W[k] = delta[k] - phidot[k]
+            elif branch[k] == 2:  # sliding: Filippov equivalent weight, given
+                W[k] = w_given[k]
             else:
-                W[k] = 0.0
+                W[k] = velocity_weight(max(phidot[k], 1e-300), delta[k], w_eps[k])
             coef[k] = k_a[k] * W[k] * dVa[k] if dVa[k] != 0.0 else 0.0
             V += delta[k] * k_a[k] * Va[k] if Va[k] != 0.0 else 0.0
             if dVa[k] != 0.0:
@@ -153,15 +156,19 @@ def control_law(
         amp = 0.0
         direction = np.zeros(e - s)
         if detector == 0:
-            sigma = z[2 * a]
-            c = z[2 * a + 1]
+            zb = s + a  # this arm's controller states: filtered qd (m values), dwell timer
+            zm = zb + (e - s)
+            sig2 = 0.0
+            for j in range(e - s):
+                zdot[zb + j] = (qda[j] - z[zb + j]) / stall_filter[a]
+                sig2 += z[zb + j] * z[zb + j]
+            c = z[zm]
             ne = np.sqrt(np.sum(err * err))
-            stalled = engaged and sigma < stall_speed[a] and ne > stall_error[a]
-            zdot[2 * a] = (speed - sigma) / stall_filter[a]
+            stalled = engaged and np.sqrt(sig2) < stall_speed[a] and ne > stall_error[a]
             if stalled:
-                zdot[2 * a + 1] = 1.0 if c < 2.0 * stall_dwell[a] else 0.0
+                zdot[zm] = 1.0 if c < 2.0 * stall_dwell[a] else 0.0
             else:
-                zdot[2 * a + 1] = -c / stall_dwell[a]
+                zdot[zm] = -c / stall_dwell[a]
             amp = min(max((c - stall_dwell[a]) / stall_dwell[a], 0.0), 1.0)
             nraw = np.sqrt(np.sum(raw * raw))
             if amp > 0.0 and nraw > 0.0:
@@ -252,6 +259,7 @@ class Controller:
     kp_reading: str = "eq11"
     detector: str = "stall"
     eta: np.ndarray | None = None
+    w_eps: np.ndarray | float = 0.0
     _p: dict = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -270,6 +278,9 @@ class Controller:
         if self.eta is None:
             self.eta = 2.0 * c.k_a * c.delta * (c.R - c.r) ** 2
         self.eta = np.ascontiguousarray(self.eta, dtype=float)
+        self.w_eps = np.ascontiguousarray(np.broadcast_to(self.w_eps, (c.n_pairs,)), dtype=float)
+        if np.any(self.w_eps < 0) or not np.all(np.isfinite(self.w_eps)):
+            raise InputError("w_eps must be finite and >= 0")
 
         def arr(name: str) -> np.ndarray:
             return np.array([getattr(g, name) for g in self.gains], dtype=float)
@@ -284,17 +295,19 @@ class Controller:
         }
         self._natural = np.full(c.n_pairs, BRANCH_NATURAL, dtype=np.int64)
         self._zero_d = np.zeros(c.n_dof)
+        self._zero_w = np.zeros(c.n_pairs)
 
     @property
     def n_internal(self) -> int:
-        """Number of controller states (filtered speed and dwell timer per arm)."""
-        return 2 * self.cell.n_arms
+        """Number of controller states: per arm its filtered joint velocity (m_i values)
+        and a dwell timer."""
+        return self.cell.n_dof + self.cell.n_arms
 
     def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
         z = np.zeros(self.n_internal)
         if qd0 is not None:
             for a, s in enumerate(self.cell.slices):
-                z[2 * a] = float(np.linalg.norm(np.asarray(qd0)[s]))
+                z[s.start + a: s.stop + a] = np.asarray(qd0, dtype=float)[s]
         return z
 
     def kernel_args(self) -> tuple:
@@ -303,13 +316,17 @@ class Controller:
         c = self.cell
         return (c.offsets, p["k_p"], p["mu_o"], p["k_v"], p["rho"], p["rho_eps"], p["mu_eps"],
                 p["k_eps"], p["stall_speed"], p["stall_error"], p["stall_dwell"],
-                p["stall_filter"], c.pair_arms, c.r, c.R, c.k_a, c.delta, self.eta)
+                p["stall_filter"], c.pair_arms, c.r, c.R, c.k_a, c.delta, self.eta, self.w_eps)
 
     def __call__(
         self, state: State, z: np.ndarray | None = None, *, branch: np.ndarray | None = None,
-        d: np.ndarray | None = None,
+        d: np.ndarray | None = None, w_given: np.ndarray | None = None,
     ) -> ControlOutput:
-        """Evaluate the law on ``state`` (reads nothing else of the robot)."""
+        """Evaluate the law on ``state`` (reads nothing else of the robot).
+
+        ``branch`` (per pair, for integrators that handle the switch of ``W``):
+        ``-1`` natural rule, ``0`` receding, ``1`` approaching, ``2`` use ``w_given``.
+        """
         p = self._p
         c = self.cell
         z = np.zeros(self.n_internal) if z is None else z
@@ -319,7 +336,8 @@ class Controller:
             state.tangent, self._zero_d if d is None else d,
             c.offsets, p["k_p"], p["mu_o"], p["k_v"], p["rho"], p["rho_eps"], p["mu_eps"],
             p["k_eps"], p["stall_speed"], p["stall_error"], p["stall_dwell"], p["stall_filter"],
-            c.pair_arms, c.r, c.R, c.k_a, c.delta, self.eta,
-            self._natural if branch is None else branch, z,
+            c.pair_arms, c.r, c.R, c.k_a, c.delta, self.eta, self.w_eps,
+            self._natural if branch is None else branch,
+            self._zero_w if w_given is None else w_given, z,
         )
         return ControlOutput(*out)

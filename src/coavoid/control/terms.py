@@ -77,14 +77,21 @@ def avoidance_potential_derivative(phi: float, r: float, R: float) -> float:
 
 
 @njit(cache=True)
-def velocity_weight(phidot: float, delta: float) -> float:
+def velocity_weight(phidot: float, delta: float, w_eps: float = 0.0) -> float:
     """Relative-velocity weight (paper eq. 12 with SPEC correction 1).
 
     ``W = delta - phidot`` when approaching (``phidot <= 0``), ``0`` when receding,
     so ``W >= delta`` whenever the pair approaches.
+
+    ``w_eps > 0`` adds a boundary layer on the receding side only:
+    ``W = delta max(0, 1 - phidot/w_eps)`` for ``phidot > 0``.  W is then continuous
+    and the certificate is untouched: ``(delta - W) phidot = delta min(1, phidot/w_eps) phidot >= 0``
+    on the receding side, so ``k_a (delta - W) V_a' phidot <= 0`` still holds everywhere.
     """
     if phidot <= 0.0:
         return delta - phidot
+    if w_eps > 0.0 and phidot < w_eps:
+        return delta * (1.0 - phidot / w_eps)
     return 0.0
 
 

@@ -23,6 +23,7 @@ from scipy.integrate import solve_ivp
 from ..cell import Cell, State, _planar_cell_state
 from ..control.cooperative import (
     BRANCH_APPROACHING,
+    BRANCH_GIVEN,
     BRANCH_NATURAL,
     BRANCH_RECEDING,
     ControlOutput,
@@ -47,7 +48,7 @@ def block_solve(M: np.ndarray, b: np.ndarray, offsets: np.ndarray) -> np.ndarray
 
 @njit(cache=True)
 def _closed_loop_rhs(x, q_goal, kind, reading, detector, cell_args, law_args, branch,
-                     d):  # pragma: no cover - compiled
+                     d, w_given):  # pragma: no cover - compiled
     """Fused right-hand side (state, law, plant) for the integrator's inner stages."""
     offsets = cell_args[0]
     n = offsets[-1]
@@ -61,7 +62,7 @@ def _closed_loop_rhs(x, q_goal, kind, reading, detector, cell_args, law_args, br
                       law_args[0], law_args[1], law_args[2], law_args[3], law_args[4],
                       law_args[5], law_args[6], law_args[7], law_args[8], law_args[9],
                       law_args[10], law_args[11], law_args[12], law_args[13], law_args[14],
-                      law_args[15], law_args[16], law_args[17], branch, z)
+                      law_args[15], law_args[16], law_args[17], law_args[18], branch, w_given, z)
     u = out[0]
     zdot = out[10]
     qdd = block_solve(M, u + G - h - G, offsets)
@@ -76,12 +77,13 @@ def _closed_loop_rhs(x, q_goal, kind, reading, detector, cell_args, law_args, br
 def _rk4_advance(x, k1, dt, q_goal, kind, reading, detector, cell_args, law_args, branch,
                  d):  # pragma: no cover - compiled
     """One classical RK4 step from ``x`` given its first stage ``k1``."""
+    w0 = np.zeros(branch.shape[0])
     k2 = _closed_loop_rhs(x + 0.5 * dt * k1, q_goal, kind, reading, detector, cell_args,
-                          law_args, branch, d)
+                          law_args, branch, d, w0)
     k3 = _closed_loop_rhs(x + 0.5 * dt * k2, q_goal, kind, reading, detector, cell_args,
-                          law_args, branch, d)
+                          law_args, branch, d, w0)
     k4 = _closed_loop_rhs(x + dt * k3, q_goal, kind, reading, detector, cell_args, law_args,
-                          branch, d)
+                          branch, d, w0)
     return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
@@ -185,7 +187,8 @@ class _Plant:
         self.n_rhs += 1
         qg, kind, reading, det, cargs, largs = self._fused
         return _closed_loop_rhs(x, qg, kind, reading, det, cargs, largs,
-                                self._natural if branch is None else branch, self._d)
+                                self._natural if branch is None else branch, self._d,
+                                np.zeros(self.cell.n_pairs))
 
     def rk4_advance(self, x: np.ndarray, k1: np.ndarray, dt: float) -> np.ndarray:
         """Finish an RK4 step (stages 2-4 in one compiled call)."""
@@ -304,93 +307,179 @@ def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: _Log,
     return "ok", "finished", events
 
 
+MODE_NATURAL = -1
+MODE_RECEDE = BRANCH_RECEDING
+MODE_APPROACH = BRANCH_APPROACHING
+MODE_SLIDE = BRANCH_GIVEN
+
+
+class _Filippov:
+    """Closed loop with the branch of ``W`` fixed per pair, and the Filippov sliding
+    motion on ``phidot_k = 0`` for pairs in ``MODE_SLIDE``.
+
+    Sliding: ``phidd_k`` is affine in ``W_k``; the equivalent weight
+    ``W_eq = delta (a* - a(0)) / (a(delta) - a(0))`` with ``a(W) = phidd_k`` under weight
+    ``W`` and ``a* = -phidot_k / tau`` (a stabilised sliding surface) keeps the pair on
+    ``phidot = 0``.  It is a convex combination of the two branches while it lies in
+    ``[0, delta]``; leaving that interval ends the sliding (an event).
+    """
+
+    def __init__(self, plant: _Plant, tau: float) -> None:
+        self.plant = plant
+        self.cell = plant.cell
+        self.tau = tau
+        self.modes = np.full(self.cell.n_pairs, MODE_NATURAL, dtype=np.int64)
+        self.w = np.zeros(self.cell.n_pairs)
+        self.w_raw = np.zeros(self.cell.n_pairs)
+
+    def _eval(self, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, State, ControlOutput]:
+        n = self.plant.n
+        st = self.cell.state(y[:n], y[n:2 * n])
+        out = self.plant.ctrl(st, y[2 * n:], branch=self.modes, w_given=w)
+        qdd = block_solve(st.M, out.u + st.G - st.h - st.G, self.cell.offsets)
+        self.plant.n_rhs += 1
+        return np.concatenate((st.qd, qdd, out.zdot)), st, out
+
+    def pair_accel(self, y: np.ndarray, k: int, w: np.ndarray, st: State | None = None
+                   ) -> float:
+        """``phidd_k`` at ``y`` with the weights ``w`` for the pairs in MODE_SLIDE."""
+        n = self.plant.n
+        xd, st_y, _ = self._eval(y, w)
+        q, qd = y[:n], y[n:2 * n]
+        eps = 1e-7 / max(1.0, float(np.linalg.norm(qd)))
+        shifted = self.cell.state(q + eps * qd, qd)
+        curvature = (shifted.phidot[k] - st_y.phidot[k]) / eps
+        return float(curvature + st_y.grad[k] @ xd[n:2 * n])
+
+    def weights(self, y: np.ndarray) -> np.ndarray:
+        """Equivalent weights of the sliding pairs at ``y`` (others 0)."""
+        w = np.zeros(self.cell.n_pairs)
+        n = self.plant.n
+        sliding = np.nonzero(self.modes == MODE_SLIDE)[0]
+        if sliding.size:
+            st = self.cell.state(y[:n], y[n:2 * n])
+            for k in sliding:
+                w[k] = 0.0
+                a0 = self.pair_accel(y, int(k), w)
+                w[k] = self.cell.delta[k]
+                ad = self.pair_accel(y, int(k), w)
+                target = -st.phidot[k] / self.tau
+                raw = self.cell.delta[k] * (target - a0) / (ad - a0) if ad != a0 else 0.0
+                self.w_raw[k] = raw
+                w[k] = min(max(raw, 0.0), self.cell.delta[k])
+        return w
+
+    def rhs(self, y: np.ndarray) -> np.ndarray:
+        if not np.any(self.modes == MODE_SLIDE):
+            return self.plant.derivative(y, self.modes)
+        return self._eval(y, self.weights(y))[0]
+
+    def full(self, y: np.ndarray, step_times: list[float]
+             ) -> tuple[np.ndarray, State, ControlOutput]:
+        w = self.weights(y)
+        n = self.plant.n
+        st = self.cell.state(y[:n], y[n:2 * n])
+        t0 = time.perf_counter()
+        out = self.plant.ctrl(st, y[2 * n:], branch=self.modes, w_given=w)
+        step_times.append(time.perf_counter() - t0)
+        qdd = block_solve(st.M, out.u + st.G - st.h - st.G, self.cell.offsets)
+        return np.concatenate((st.qd, qdd, out.zdot)), st, out
+
+    def classify(self, y: np.ndarray, k: int) -> int:
+        """Filippov classification at ``phidot_k = 0``: cross to a branch, or slide."""
+        saved = self.modes[k]
+        self.modes[k] = MODE_SLIDE
+        w = self.weights(y)  # weights of other sliding pairs, this one overwritten below
+        w[k] = 0.0
+        a0 = self.pair_accel(y, k, w)
+        w[k] = self.cell.delta[k]
+        ad = self.pair_accel(y, k, w)
+        self.modes[k] = saved
+        if a0 > 0.0:
+            return MODE_RECEDE
+        if ad < 0.0:
+            return MODE_APPROACH
+        return MODE_SLIDE
+
+
 def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log: _Log,
                   step_times: list[float], start: float, wall_limit: float, rtol: float,
                   atol: float, max_switch_events: int
                   ) -> tuple[str, str, list[tuple[float, str]]]:
-    """Event-driven RK45.  Within a segment the branch of ``W`` of every pair inside its
-    detection radius is frozen (the right-hand side is smooth there); the segment ends at
-    ``phidot_k = 0`` (switch), ``phi_k = R_k`` (zone entry/exit) or ``phi_k = r_k``
-    (collision).  A pair whose switches chatter (sliding on ``phidot = 0``) is handed to the
-    natural switching rule for one log interval.
+    """Event-driven integration with a stiff method (Radau) between events.
+
+    Within a segment the branch of ``W`` of every pair inside its detection radius is
+    fixed, so the right-hand side is smooth.  A segment ends at ``phi_k = r_k``
+    (collision, the run stops), ``phi_k = R_k`` (zone entry or exit), ``phidot_k = 0``
+    (switch: Filippov classification into approach, recede or sliding) or, for a sliding
+    pair, when its equivalent weight leaves ``[0, delta]``.
     """
     cell = plant.cell
-    ctrl = plant.ctrl
     n = plant.n
-    cooperative = ctrl.kind == "cooperative"
+    cooperative = plant.ctrl.kind == "cooperative"
+    fil = _Filippov(plant, tau=dt)
     events: list[tuple[float, str]] = []
     grid = np.arange(0.0, duration + 0.5 * dt, dt)
     next_log = 0
     t = 0.0
     n_switch = 0
-    hold_until = np.full(cell.n_pairs, -1.0)
-    cache: dict[str, object] = {"x": None, "st": None}
-    flipped: dict[int, int] = {}  # pair -> branch to use after its switch event
-
-    def state_at(y: np.ndarray) -> State:
-        if cache["x"] is not None and np.array_equal(cache["x"], y):  # type: ignore[arg-type]
-            return cache["st"]  # type: ignore[return-value]
-        st = cell.state(y[:n], y[n:2 * n])
-        cache["x"] = y.copy()
-        cache["st"] = st
-        return st
+    pending: dict[int, int] = {}
+    st_start = cell.state(x[:n], x[n:2 * n])
+    inside = st_start.phi < cell.R  # zone membership, updated by the zone events
 
     while t < duration - 1e-12:
         if time.perf_counter() - start > wall_limit:
             return "timeout", f"wall-time limit of {wall_limit:g} s reached at t = {t:.3f} s", \
                 events
-        st0 = state_at(x)
-        branch = np.full(cell.n_pairs, BRANCH_NATURAL, dtype=np.int64)
-        watched: list[int] = []
+        st0 = cell.state(x[:n], x[n:2 * n])
+        fil.modes[:] = MODE_NATURAL
         if cooperative:
             for k in range(cell.n_pairs):
-                if st0.phi[k] < cell.R[k] and t >= hold_until[k]:
-                    if k in flipped:
-                        branch[k] = flipped[k]
-                    else:
-                        branch[k] = (BRANCH_APPROACHING if st0.phidot[k] <= 0
-                                     else BRANCH_RECEDING)
-                    watched.append(k)
-            flipped.clear()
+                if inside[k]:
+                    fil.modes[k] = pending.get(k, MODE_APPROACH if st0.phidot[k] <= 0
+                                               else MODE_RECEDE)
+        pending.clear()
         ev_funcs = []
         ev_kinds: list[tuple[str, int]] = []
+
+        def add(kind: str, k: int, fun, direction: float) -> None:  # noqa: ANN001
+            fun.terminal = True
+            fun.direction = direction
+            ev_funcs.append(fun)
+            ev_kinds.append((kind, k))
+
         for k in range(cell.n_pairs):
-            def f_col(_t, y, k=k):  # noqa: ANN001
-                return state_at(y).phi[k] - cell.r[k]
-            f_col.terminal = True  # type: ignore[attr-defined]
-            f_col.direction = -1  # type: ignore[attr-defined]
-            ev_funcs.append(f_col)
-            ev_kinds.append(("collision", k))
+            add("collision", k,
+                lambda _t, y, k=k: cell.state(y[:n], y[n:2 * n]).phi[k] - cell.r[k], -1)
             if cooperative:
-                def f_zone(_t, y, k=k):  # noqa: ANN001
-                    return state_at(y).phi[k] - cell.R[k]
-                f_zone.terminal = True  # type: ignore[attr-defined]
-                ev_funcs.append(f_zone)
-                ev_kinds.append(("zone", k))
-        for k in watched:
-            def f_sw(_t, y, k=k):  # noqa: ANN001
-                return state_at(y).phidot[k]
-            f_sw.terminal = True  # type: ignore[attr-defined]
-            f_sw.direction = 1 if branch[k] == BRANCH_APPROACHING else -1  # type: ignore
-            ev_funcs.append(f_sw)
-            ev_kinds.append(("switch", k))
+                add("zone", k,
+                    lambda _t, y, k=k: cell.state(y[:n], y[n:2 * n]).phi[k] - cell.R[k],
+                    1 if inside[k] else -1)
+            mode = fil.modes[k]
+            if mode == MODE_APPROACH:
+                add("switch", k, lambda _t, y, k=k: cell.state(y[:n], y[n:2 * n]).phidot[k], 1)
+            elif mode == MODE_RECEDE:
+                add("switch", k, lambda _t, y, k=k: cell.state(y[:n], y[n:2 * n]).phidot[k], -1)
+            elif mode == MODE_SLIDE:
+                def low(_t, y, k=k):  # noqa: ANN001
+                    fil.weights(y)
+                    return fil.w_raw[k]
 
-        def rhs(_t: float, y: np.ndarray, branch: np.ndarray = branch) -> np.ndarray:
-            return plant.derivative(y, branch)
+                def high(_t, y, k=k):  # noqa: ANN001
+                    fil.weights(y)
+                    return cell.delta[k] - fil.w_raw[k]
+                add("slide-exit-low", k, low, -1)
+                add("slide-exit-high", k, high, -1)
 
-        t_end = duration
-        hold_ends = [h for h in hold_until if h > t]
-        if hold_ends:
-            t_end = min(t_end, min(hold_ends))
         with np.errstate(all="ignore"):
-            sol = solve_ivp(rhs, (t, t_end), x, method="RK45", rtol=rtol, atol=atol,
-                            events=ev_funcs or None, dense_output=True, max_step=10 * dt)
+            sol = solve_ivp(lambda _t, y: fil.rhs(y), (t, duration), x, method="Radau",
+                            rtol=rtol, atol=atol, events=ev_funcs or None, dense_output=True,
+                            max_step=max(50 * dt, 1e-3))
         t_seg_end = float(sol.t[-1])
-        # log the grid points of this segment
         while next_log < grid.shape[0] and grid[next_log] <= t_seg_end + 1e-12:
             tg = float(grid[next_log])
             y = sol.sol(tg) if tg > t else x
-            _, st, out = _timed_eval(plant, y, step_times, branch)
+            _, st, out = fil.full(y, step_times)
             log.add(tg, st, out)
             bad = _check(st, out, cell)
             if bad is not None:
@@ -404,26 +493,32 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
         if not np.all(np.isfinite(x_new)):
             return "diverged", f"non-finite state at t = {t_seg_end:.4f} s", events
         if sol.status == 1:
-            fired = [i for i, te in enumerate(sol.t_events) if te.size]
-            for i in fired:
+            for i, te_arr in enumerate(sol.t_events):
+                if not te_arr.size:
+                    continue
                 kind, k = ev_kinds[i]
-                te = float(sol.t_events[i][0])
+                te = float(te_arr[0])
+                ye = sol.y_events[i][0]
                 if kind == "collision":
-                    _, st, out = _timed_eval(plant, sol.y_events[i][0], step_times, branch)
+                    _, st, out = fil.full(ye, step_times)
                     log.add(te, st, out)
                     events.append((te, "collision"))
                     return "collision", (f"pair {cell.pair_names()[k]} reached phi = r = "
                                          f"{cell.r[k]:g} m at t = {te:.6f} s (event)"), events
                 if kind == "switch":
                     n_switch += 1
-                    events.append((te, f"switch:{k}"))
-                    if te - t < 1e-6:  # chattering: sliding on phidot = 0
-                        hold_until[k] = te + dt
-                    else:
-                        flipped[k] = (BRANCH_RECEDING if branch[k] == BRANCH_APPROACHING
-                                      else BRANCH_APPROACHING)
+                    pending[k] = fil.classify(ye, k)
+                    events.append((te, f"switch:{k}:"
+                                   f"{ {0: 'recede', 1: 'approach', 2: 'slide'}[pending[k]] }"))
+                elif kind == "slide-exit-low":
+                    pending[k] = MODE_RECEDE
+                    events.append((te, f"slide-exit:{k}:recede"))
+                elif kind == "slide-exit-high":
+                    pending[k] = MODE_APPROACH
+                    events.append((te, f"slide-exit:{k}:approach"))
                 else:
-                    events.append((te, f"zone:{k}"))
+                    inside[k] = not inside[k]
+                    events.append((te, f"zone:{k}:{'enter' if inside[k] else 'leave'}"))
             if n_switch > max_switch_events:
                 return "timeout", (f"more than {max_switch_events} switch events by "
                                    f"t = {t_seg_end:.4f} s"), events
