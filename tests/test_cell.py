@@ -22,9 +22,9 @@ def make_arm(draw, n: int, name: str) -> PlanarArm:
     fl = lambda lo, hi: st.floats(lo, hi, **finite)  # noqa: E731
     L = draw(st.lists(fl(0.3, 1.2), min_size=n, max_size=n))
     base = [draw(fl(-1.5, 1.5)), draw(fl(-1.5, 1.5)), draw(fl(-math.pi, math.pi))]
+    frac = draw(st.lists(fl(0, 1), min_size=n, max_size=n))
     return PlanarArm(lengths=L, masses=draw(st.lists(fl(0.2, 3.0), min_size=n, max_size=n)),
-                     com=[f * x for f, x in zip(draw(st.lists(fl(0, 1), min_size=n,
-                                                              max_size=n)), L)],
+                     com=[f * x for f, x in zip(frac, L, strict=True)],
                      inertias=draw(st.lists(fl(0.02, 1.0), min_size=n, max_size=n)),
                      base=base, gravity=(0.0, -9.81), name=name)
 
@@ -253,3 +253,17 @@ def test_cell_without_pairs():
     cell = Cell(_arms2(), [])
     s = cell.state(np.zeros(3), np.ones(3))
     assert s.phi.shape == (0,) and s.grad.shape == (0, 3)
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_wrong_length_stacked_vectors_are_refused(n):
+    from coavoid import ArmGains, Controller, simulate
+
+    arms = [PlanarArm(lengths=[1.0, 1.0]), PlanarArm(lengths=[1.0, 1.0], base=(0.3, 0.0))]
+    cell = Cell(arms, [Pair(arm_i=0, arm_j=1, r=0.1, R=0.6, k_a=0.5, delta=0.1)])
+    with pytest.raises(InputError):
+        cell.state(np.ones(n), np.zeros(n))
+    ctrl = Controller(cell=cell, kind="cooperative", q_goal=np.array([2.0, 1.0, 1.0, 2.0]),
+                      gains=(ArmGains(), ArmGains()))
+    with pytest.raises(InputError):
+        simulate(cell, ctrl, np.full(n, 1.0), duration=0.01, dt=1e-3)

@@ -33,7 +33,7 @@ def arms(draw, n_min: int = 1, n_max: int = 5, gravity: bool = True):
     inertias = draw(st.lists(floats(0.01, 2.0), min_size=n, max_size=n))
     base = [draw(floats(-2.0, 2.0)), draw(floats(-2.0, 2.0)), draw(floats(-math.pi, math.pi))]
     g = [draw(floats(-10.0, 10.0)), draw(floats(-10.0, 10.0))] if gravity else [0.0, 0.0]
-    com = [f * L for f, L in zip(frac, lengths)]
+    com = [f * L for f, L in zip(frac, lengths, strict=True)]
     return PlanarArm(lengths=lengths, masses=masses, com=com, inertias=inertias, base=base,
                      gravity=g)
 
@@ -442,3 +442,16 @@ def test_constructor_defaults_and_base_forms():
     q = np.array([0.3, -0.7])
     np.testing.assert_allclose(a1.end_effector(q)[0], a0.end_effector(q + [0.4, 0.0])[0],
                                atol=1e-14)
+
+
+@pytest.mark.parametrize("link", [-1, 2])
+def test_point_rejects_a_link_out_of_range(link):
+    arm = PlanarArm(lengths=[1.0, 1.0])
+    with pytest.raises(InputError):
+        arm.point(np.zeros(2), link, 0.5)
+
+
+def test_mass_matrix_rejects_wrong_length_q():
+    arm = PlanarArm(lengths=[1.0, 1.0])
+    with pytest.raises(InputError):
+        arm.mass_matrix(np.zeros(3))

@@ -58,6 +58,7 @@ def grad_fd(f, x: np.ndarray, h: float) -> np.ndarray:
 
 # --- avoidance barrier V_a ----------------------------------------------------------------
 
+@settings(deadline=None)
 @given(radii(), st.floats(0.0, 10.0, **finite))
 def test_va_zero_beyond_R(rR, extra):
     r, R = rR
@@ -65,6 +66,7 @@ def test_va_zero_beyond_R(rR, extra):
     assert avoidance_potential_derivative(R + extra, r, R) == 0.0
 
 
+@settings(deadline=None)
 @given(radii(), st.floats(0.0, 1.0, **finite))
 def test_va_infinite_at_and_below_r(rR, below):
     r, R = rR
@@ -73,6 +75,7 @@ def test_va_infinite_at_and_below_r(rR, below):
     assert avoidance_potential_derivative(r - below, r, R) == -math.inf
 
 
+@settings(deadline=None)
 @given(radii(), st.floats(1e-6, 1 - 1e-6))
 def test_va_positive_inside_and_closed_form(rR, frac):
     r, R = rR
@@ -83,6 +86,7 @@ def test_va_positive_inside_and_closed_form(rR, frac):
     assert v == pytest.approx(((phi - R) / (phi - r)) ** 2, rel=1e-14)
 
 
+@settings(deadline=None)
 @given(radii(), st.floats(0.01, 0.99))
 def test_va_derivative_matches_finite_differences(rR, frac):
     r, R = rR
@@ -108,6 +112,7 @@ def test_va_monotone_and_blows_up_near_r():
 
 # --- velocity weight W --------------------------------------------------------------------
 
+@settings(deadline=None)
 @given(st.floats(-100.0, 0.0, **finite), st.floats(1e-3, 10.0, **finite),
        st.floats(0.0, 10.0, **finite))
 def test_w_approaching(phidot, delta, w_eps):
@@ -116,6 +121,7 @@ def test_w_approaching(phidot, delta, w_eps):
     assert w == delta - phidot
 
 
+@settings(deadline=None)
 @given(st.floats(1e-300, 100.0, **finite), st.floats(1e-3, 10.0, **finite))
 def test_w_receding_is_zero_without_boundary_layer(phidot, delta):
     assert velocity_weight(phidot, delta, 0.0) == 0.0
@@ -127,6 +133,7 @@ def test_w_jumps_at_zero_without_boundary_layer():
     assert velocity_weight(1e-15, 0.1, 0.0) == 0.0
 
 
+@settings(deadline=None)
 @given(st.floats(1e-3, 10.0, **finite), st.floats(1e-3, 10.0, **finite))
 def test_w_continuous_with_boundary_layer(delta, w_eps):
     at0 = velocity_weight(0.0, delta, w_eps)
@@ -144,6 +151,7 @@ def test_w_continuous_with_boundary_layer(delta, w_eps):
     assert velocity_weight(0.25 * w_eps, delta, w_eps) == pytest.approx(0.75 * delta, rel=1e-14)
 
 
+@settings(deadline=None)
 @given(st.floats(-100.0, 100.0, **finite), st.floats(1e-3, 10.0, **finite),
        st.one_of(st.just(0.0), st.floats(1e-4, 10.0, **finite)))
 def test_w_certificate_property(phidot, delta, w_eps):
@@ -158,7 +166,7 @@ def test_w_certificate_property(phidot, delta, w_eps):
 
 # --- tracking potential and torque --------------------------------------------------------
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(st.integers(1, 7).flatmap(lambda n: vec(n, -3.0, 3.0)), st.floats(1.0, 200.0, **finite),
        st.one_of(st.just(math.inf), st.floats(0.5, 500.0, **finite)),
        st.sampled_from(READINGS))
@@ -174,6 +182,7 @@ def test_tracking_torque_is_negative_gradient(e, kp, mu_o, reading):
     np.testing.assert_allclose(u, -fd, rtol=1e-6, atol=1e-8 * scale)
 
 
+@settings(deadline=None)
 @given(st.integers(1, 7).flatmap(lambda n: vec(n, -3.0, 3.0)), st.floats(1.0, 200.0, **finite),
        st.sampled_from(READINGS))
 def test_tracking_unsaturated_values(e, kp, reading):
@@ -184,7 +193,7 @@ def test_tracking_unsaturated_values(e, kp, reading):
         0.5 * k * float(e @ e), rel=1e-13, abs=1e-300)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(st.integers(1, 7).flatmap(lambda n: vec(n, -3.0, 3.0)), st.floats(1.0, 200.0, **finite),
        st.floats(0.5, 500.0, **finite), st.sampled_from(READINGS))
 def test_tracking_saturated_magnitude(e, kp, mu_o, reading):
@@ -199,6 +208,7 @@ def test_tracking_saturated_magnitude(e, kp, mu_o, reading):
     assert tracking_potential(e, kp, mu_o, reading) == pytest.approx(expected, rel=1e-12)
 
 
+@settings(deadline=None)
 @given(st.integers(1, 7).flatmap(lambda n: vec(n, -1.0, 1.0)), st.floats(1.0, 200.0, **finite),
        st.floats(0.5, 500.0, **finite), st.sampled_from(READINGS))
 def test_tracking_continuous_at_saturation_radius(d, kp, mu_o, reading):
@@ -232,6 +242,7 @@ def test_tracking_readings_differ_by_kp():
 
 # --- robust term -------------------------------------------------------------------------
 
+@settings(deadline=None)
 @given(st.integers(1, 7).flatmap(lambda n: vec(n, -5.0, 5.0)), st.floats(0.01, 50.0, **finite))
 def test_robust_term_pure_switching(qd, rho):
     nq = float(np.linalg.norm(qd))
@@ -244,6 +255,7 @@ def test_robust_term_pure_switching(qd, rho):
     assert qd @ u <= 0.0
 
 
+@settings(deadline=None)
 @given(st.integers(1, 7).flatmap(lambda n: vec(n, -5.0, 5.0)), st.floats(0.01, 50.0, **finite),
        st.floats(1e-3, 10.0, **finite))
 def test_robust_term_boundary_layer(qd, rho, eps):
@@ -273,7 +285,7 @@ def three_vectors(draw, m_min: int = 2, m_max: int = 7):
     return m, draw(vec(m)), draw(vec(m)), draw(vec(m))
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)
 @given(three_vectors())
 def test_orthogonal_direction_is_orthogonal_to_qd(data):
     _, raw, u_a, qd = data
@@ -284,7 +296,7 @@ def test_orthogonal_direction_is_orthogonal_to_qd(data):
     assert np.linalg.norm(out) <= np.linalg.norm(raw) * (1 + 1e-12) + 1e-300
 
 
-@settings(max_examples=300)
+@settings(max_examples=300, deadline=None)
 @given(three_vectors(3, 7))
 def test_orthogonal_direction_orthogonal_to_ua_for_m_ge_3(data):
     _, raw, u_a, qd = data
@@ -303,7 +315,7 @@ def test_orthogonal_direction_orthogonal_to_ua_for_m_ge_3(data):
     np.testing.assert_allclose(out, expected, atol=1e-9 * nr)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(vec(2), vec(2), vec(2))
 def test_orthogonal_direction_m2_not_aligned(raw, u_a, qd):
     """m = 2 with u_a, qd not aligned: the complement of span{u_a, qd} is {0}, so only qd
@@ -317,7 +329,7 @@ def test_orthogonal_direction_m2_not_aligned(raw, u_a, qd):
     assert abs(out @ qd) <= 1e-12 * nr * nq
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(vec(2), vec(2), st.floats(0.01, 10.0, **finite))
 def test_orthogonal_direction_m2_aligned(raw, qd, c):
     """The paper's activation condition u_a = -c qd: the result is orthogonal to both."""
@@ -331,6 +343,7 @@ def test_orthogonal_direction_m2_aligned(raw, qd, c):
     np.testing.assert_allclose(out, (raw @ perp) * perp, atol=1e-12 * nr)
 
 
+@settings(deadline=None)
 @given(three_vectors())
 def test_orthogonal_direction_zero_input(data):
     m, raw, u_a, qd = data
@@ -340,6 +353,7 @@ def test_orthogonal_direction_zero_input(data):
                                rtol=0, atol=0)
 
 
+@settings(deadline=None)
 @given(vec(2))
 def test_planar_rotation_direction(u_a):
     na = float(np.linalg.norm(u_a))
@@ -355,6 +369,7 @@ def test_planar_rotation_direction(u_a):
 
 # --- artificial potential field ------------------------------------------------------------
 
+@settings(deadline=None)
 @given(radii(), st.floats(0.01, 0.99), st.floats(1e-3, 10.0, **finite))
 def test_apf_derivative_matches_finite_differences(rR, frac, eta):
     r, R = rR
@@ -366,6 +381,7 @@ def test_apf_derivative_matches_finite_differences(rR, frac, eta):
     assert du == pytest.approx(fd, rel=1e-6, abs=1e-9 * eta / (R - r) ** 3)
 
 
+@settings(deadline=None)
 @given(radii(), st.floats(0.0, 10.0, **finite), st.floats(1e-3, 10.0, **finite))
 def test_apf_zero_beyond_R_inf_at_r(rR, extra, eta):
     r, R = rR
@@ -375,6 +391,7 @@ def test_apf_zero_beyond_R_inf_at_r(rR, extra, eta):
     assert apf_potential_derivative(r, r, R, eta) == -math.inf
 
 
+@settings(deadline=None)
 @given(radii(), st.floats(1e-4, 1 - 1e-4), st.floats(1e-3, 10.0, **finite),
        st.floats(1e-3, 10.0, **finite))
 def test_firas_equals_scaled_barrier(rR, frac, k_a, delta):
@@ -387,3 +404,21 @@ def test_firas_equals_scaled_barrier(rR, frac, k_a, delta):
         k_a * delta * avoidance_potential(phi, r, R), rel=1e-10)
     assert apf_potential_derivative(phi, r, R, eta) == pytest.approx(
         k_a * delta * avoidance_potential_derivative(phi, r, R), rel=1e-10)
+
+
+@settings(deadline=None)
+@given(st.integers(1, 7).flatmap(lambda n: vec(n, -1.0, 1.0)), st.floats(0.01, 50.0, **finite),
+       st.floats(1e-3, 10.0, **finite), st.integers(0, 2**31 - 1))
+def test_robust_term_boundary_layer_cost(qd, rho, eps, seed):
+    """Docstring bound: with |d| <= rho, qd^T (u_d + d) <= rho eps / 4 (and <= 0 outside
+    the layer or without it)."""
+    d = np.random.default_rng(seed).normal(size=qd.shape[0])
+    nd = float(np.linalg.norm(d))
+    d = rho * d / nd if nd > 0 else d
+    nq = float(np.linalg.norm(qd))
+    worst = rho * qd / nq if nq > 0 else qd  # the disturbance that hurts most
+    for dist in (d, worst):
+        assert qd @ (robust_term(qd, rho, eps) + dist) <= rho * eps / 4 * (1 + 1e-12) + 1e-15
+        assert qd @ (robust_term(qd, rho, 0.0) + dist) <= 1e-12 * rho * nq
+        if nq >= eps:
+            assert qd @ (robust_term(qd, rho, eps) + dist) <= 1e-12 * rho * nq

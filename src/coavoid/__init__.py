@@ -9,7 +9,7 @@ __version__ = "0.1.0"
 
 from .arms.planar import PlanarArm
 from .cell import Cell, Pair, State
-from .control.cooperative import KINDS, ArmGains, ControlOutput, Controller
+from .control.cooperative import KINDS, ArmGains, Controller, ControlOutput
 from .errors import CoavoidError, InputError, ScenarioError
 from .sim.simulate import SimulationResult, simulate
 

@@ -124,7 +124,7 @@ class Cell:
         self.offsets = np.concatenate([[0], np.cumsum(dofs)]).astype(np.int64)
         self.n_dof = int(self.offsets[-1])
         self.slices = tuple(slice(int(s), int(e)) for s, e in zip(self.offsets[:-1],
-                                                                   self.offsets[1:]))
+                                                                   self.offsets[1:], strict=True))
         self.pair_arms = np.array([[p.arm_i, p.arm_j] for p in self.pairs],
                                   dtype=np.int64).reshape(-1, 2)
         self.r = np.array([p.r for p in self.pairs], dtype=float)
@@ -165,6 +165,9 @@ class Cell:
         """Compute the :class:`State` at ``(q, qd)`` (stacked over arms)."""
         q = np.ascontiguousarray(q, dtype=float)
         qd = np.ascontiguousarray(qd, dtype=float)
+        if q.shape != (self.n_dof,) or qd.shape != (self.n_dof,):
+            raise InputError(f"q and qd: expected {self.n_dof} stacked joint values each, got "
+                             f"shapes {q.shape} and {qd.shape}")
         M, h, G, phi, grad, phidot, tangent, witness = _planar_cell_state(
             q, qd, self.offsets, self._lengths, self._masses, self._com, self._inertias,
             self._bases, self._gravity, self.pair_arms,
@@ -177,4 +180,5 @@ class Cell:
 
     def end_effectors(self, q: np.ndarray) -> np.ndarray:
         """End-effector positions of every arm, (n_arms, 3)."""
-        return np.array([arm.end_effector(qa)[0] for arm, qa in zip(self.arms, self.split(q))])
+        return np.array([arm.end_effector(qa)[0]
+                         for arm, qa in zip(self.arms, self.split(q), strict=True)])

@@ -9,9 +9,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any, NoReturn
+
+import tomllib
 
 from . import __version__
 from .errors import InputError, ScenarioError
@@ -123,7 +124,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     if args.what != "paper":
         raise InputError(f"unknown reproduction {args.what!r}; valid: paper")
-    report = reproduce_paper(Path(args.out), quick=args.quick, progress=not args.quiet)
+    report = reproduce_paper(Path(args.out), quick=args.quick, progress=not args.quiet,
+                             trajectories=not args.no_trajectories)
     print(f"wrote {report}")
     return 0
 
@@ -152,6 +154,8 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--quick", action="store_true", help="fewer step sizes (for tests)")
     s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.add_argument("--no-trajectories", action="store_true",
+                   help="write only the report, figures and summary.json (no runs/)")
     s.set_defaults(func=cmd_reproduce)
     return p
 

@@ -38,7 +38,7 @@ def end_effector_paths(res: SimulationResult) -> np.ndarray:
     """End-effector positions of every arm at every sample, (T, n_arms, 3)."""
     cell = res.cell
     out = np.empty((res.t.shape[0], cell.n_arms, 3))
-    for a, (arm, sl) in enumerate(zip(cell.arms, cell.slices)):
+    for a, (arm, sl) in enumerate(zip(cell.arms, cell.slices, strict=True)):
         for k in range(res.t.shape[0]):
             out[k, a] = arm.end_effector(res.q[k, sl])[0]
     return out
@@ -51,6 +51,11 @@ def tracking_error(res: SimulationResult) -> np.ndarray:
 
 def compute_metrics(res: SimulationResult) -> dict[str, Any]:
     """All metrics of a run as JSON-ready values (non-finite numbers become ``None``)."""
+    with np.errstate(all="ignore"):
+        return _metrics(res)
+
+
+def _metrics(res: SimulationResult) -> dict[str, Any]:
     t = res.t
     cell = res.cell
     err = tracking_error(res)
@@ -76,6 +81,7 @@ def compute_metrics(res: SimulationResult) -> dict[str, Any]:
         m["convergence_time"] = None
     usq = np.sum(res.u**2, axis=1)
     m["control_energy"] = _f(_trapz(usq, t))
+    m["avoidance_energy"] = _f(_trapz(np.sum(res.u_a**2, axis=1), t))
     m["max_torque"] = _f(np.max(np.abs(res.u))) if res.u.size else 0.0
     active = np.any(res.u_a != 0.0, axis=1)
     m["avoidance_active_fraction"] = float(np.mean(active)) if active.size else 0.0

@@ -31,7 +31,7 @@ def joint_angles(res: SimulationResult, path: Path, title: str = "Joint angles")
     cell = res.cell
     goal = res.controller.q_goal
     col = 0
-    for arm, sl in zip(cell.arms, cell.slices):
+    for arm, sl in zip(cell.arms, cell.slices, strict=True):
         for j in range(sl.start, sl.stop):
             c = COLORS[col % len(COLORS)]
             ax.plot(res.t, res.q[:, j], color=c, label=f"{arm.name} q{j - sl.start + 1}")
@@ -51,7 +51,7 @@ def end_effector_paths_plot(res: SimulationResult, path: Path, title: str) -> Pa
     paths = end_effector_paths(res)
     cell = res.cell
     goal = res.controller.q_goal
-    for a, (arm, sl) in enumerate(zip(cell.arms, cell.slices)):
+    for a, (arm, sl) in enumerate(zip(cell.arms, cell.slices, strict=True)):
         c = COLORS[a % len(COLORS)]
         ax.plot(paths[:, a, 0], paths[:, a, 1], color=c, label=arm.name)
         ax.plot(*paths[0, a, :2], "o", color=c)
@@ -160,7 +160,7 @@ def step_study(rows: Sequence[Mapping[str, object]], path: Path) -> Path:
                if r["controller"] == ctrl and r["integrator"] == "rk4"
                and r["status"] == "ok" and r["min_distance"] is not None]
         if pts:
-            xs, ys = zip(*sorted(pts))
+            xs, ys = zip(*sorted(pts), strict=True)
             ax.semilogx(xs, ys, "o-" if ctrl == "cooperative" else "s--", label=ctrl)
     ax.set_xlabel("RK4 step [s]")
     ax.set_ylabel("min distance [m]")

@@ -14,7 +14,8 @@ and the end effector is ``p_n``.  A point at distance ``s`` along link ``l`` is
 
 Dynamics.  ``M(q) qdd + C(q, qd) qd + G(q) = tau`` with
 
-    M_ij = sum_{l >= max(i, j)} [ m_l sum_{s=i..l} sum_{t=j..l} a^l_s a^l_t cos(theta_s - theta_t) + I_l ]
+    M_ij = sum_{l >= max(i, j)} [ m_l sum_{s=i..l} sum_{t=j..l} a^l_s a^l_t
+                                  cos(theta_s - theta_t) + I_l ]
 
 where ``a^l_s = L_s`` for ``s < l`` and ``a^l_l = c_l``, the Christoffel Coriolis
 matrix ``C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k`` (so that
@@ -254,15 +255,26 @@ class PlanarArm:
         ):
             object.__setattr__(self, key, val)
 
+    def _q(self, q: FloatArray, name: str = "q") -> FloatArray:
+        """``q`` as a contiguous float vector of this arm's length (compiled kernels do no
+        bounds checks, so every entry point checks here)."""
+        arr = np.ascontiguousarray(q, dtype=float)
+        if arr.shape != (self.n_dof,):
+            raise InputError(f"{name}: expected {self.n_dof} joint values for arm "
+                             f"{self.name!r}, got shape {arr.shape}")
+        return arr
+
     # --- kinematics -----------------------------------------------------------------
     def joint_positions(self, q: FloatArray) -> FloatArray:
         """Positions of the joints and the end effector, (n+1, 3)."""
-        pts = _joint_points(np.asarray(q, dtype=float), self.lengths, self.base)
+        pts = _joint_points(self._q(q), self.lengths, self.base)
         return np.column_stack([pts, np.zeros(pts.shape[0])])
 
     def point(self, q: FloatArray, link: int, s: float) -> tuple[FloatArray, FloatArray]:
         """Position (3,) and Jacobian (3, n) of the point ``s`` metres along ``link``."""
-        return point_kinematics(np.asarray(q, dtype=float), self.lengths, self.base, link, s)
+        if not (isinstance(link, int | np.integer) and 0 <= link < self.n_dof):
+            raise InputError(f"link: expected an index in 0..{self.n_dof - 1}, got {link!r}")
+        return point_kinematics(self._q(q), self.lengths, self.base, int(link), float(s))
 
     def end_effector(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Position (3,) and Jacobian (3, n) of the end effector (tip of the last link)."""
@@ -271,24 +283,24 @@ class PlanarArm:
 
     # --- dynamics -------------------------------------------------------------------
     def mass_matrix(self, q: FloatArray) -> FloatArray:
-        return mass_matrix(np.asarray(q, dtype=float), self.lengths, self.masses, self.com,
+        return mass_matrix(self._q(q), self.lengths, self.masses, self.com,
                            self.inertias)
 
     def mass_matrix_derivative(self, q: FloatArray) -> FloatArray:
-        return mass_matrix_derivative(np.asarray(q, dtype=float), self.lengths, self.masses,
+        return mass_matrix_derivative(self._q(q), self.lengths, self.masses,
                                       self.com)
 
     def coriolis_matrix(self, q: FloatArray, qd: FloatArray) -> FloatArray:
-        return coriolis_matrix(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
+        return coriolis_matrix(self._q(q), self._q(qd, "qd"),
                                self.lengths, self.masses, self.com)
 
     def gravity_vector(self, q: FloatArray) -> FloatArray:
-        return gravity_vector(np.asarray(q, dtype=float), self.lengths, self.masses, self.com,
+        return gravity_vector(self._q(q), self.lengths, self.masses, self.com,
                               self.base, self.gravity)
 
     def dynamics(self, q: FloatArray, qd: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(M(q), C(q, qd) qd, G(q))``."""
-        return dynamics_terms(np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
+        return dynamics_terms(self._q(q), self._q(qd, "qd"),
                               self.lengths, self.masses, self.com, self.inertias, self.base,
                               self.gravity)
 

@@ -177,7 +177,8 @@ def control_law(
             na = np.sqrt(np.sum(ua * ua))
             if na > 0.0:
                 tot = u_o[s:e] + ua
-                aligned = ua @ qda <= -(1.0 - 1e-9) * na * speed
+                # u_a anti-parallel to qd (cosine within 1e-3), or qd = 0 (< 1e-6 rad/s)
+                aligned = speed < 1e-6 or ua @ qda <= -(1.0 - 1e-3) * na * speed
                 if np.sqrt(np.sum(tot * tot)) <= k_eps[a] and aligned:
                     amp = 1.0
                     if e - s == 2:
@@ -246,9 +247,10 @@ class Controller:
     """A controller of kind ``kind`` (one of :data:`KINDS`) for ``cell``.
 
     Gains are keyword-only; ``gains`` gives one :class:`ArmGains` per arm.  ``eta``
-    (APF gain per pair) defaults to ``2 k_a delta (R - r)^2``, which makes the APF
-    barrier equal to the distance-only barrier ``k_a delta V_a`` to leading order as
-    ``phi -> r``.  Call it with a :class:`~coavoid.cell.State` and the controller
+    (APF gain per pair) defaults to ``2 k_a (R - r)^2``, the unit-weight FIRAS barrier.
+    With ``eta = 2 k_a delta (R - r)^2`` the APF barrier equals the distance-only barrier
+    ``k_a delta V_a`` exactly, for every ``phi`` (the paper's ``V_a`` is FIRAS on the
+    clearance ``phi - r``).  Call it with a :class:`~coavoid.cell.State` and the controller
     states ``z`` (see :meth:`initial_internal`).
     """
 
@@ -276,7 +278,7 @@ class Controller:
             raise InputError(f"q_goal: expected {self.cell.n_dof} values")
         c = self.cell
         if self.eta is None:
-            self.eta = 2.0 * c.k_a * c.delta * (c.R - c.r) ** 2
+            self.eta = 2.0 * c.k_a * (c.R - c.r) ** 2
         self.eta = np.ascontiguousarray(self.eta, dtype=float)
         self.w_eps = np.ascontiguousarray(np.broadcast_to(self.w_eps, (c.n_pairs,)), dtype=float)
         if np.any(self.w_eps < 0) or not np.all(np.isfinite(self.w_eps)):
@@ -330,6 +332,10 @@ class Controller:
         p = self._p
         c = self.cell
         z = np.zeros(self.n_internal) if z is None else z
+        if z.shape != (self.n_internal,) or state.q.shape != (c.n_dof,) \
+                or state.phi.shape != (c.n_pairs,):
+            raise InputError(f"state/z do not fit this controller's cell ({c.n_dof} joints, "
+                             f"{c.n_pairs} pairs, {self.n_internal} controller states)")
         out = control_law(
             p["kind"], p["reading"], p["detector"],
             state.q, state.qd, self.q_goal, state.M, state.phi, state.grad, state.phidot,

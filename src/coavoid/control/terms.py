@@ -85,7 +85,8 @@ def velocity_weight(phidot: float, delta: float, w_eps: float = 0.0) -> float:
 
     ``w_eps > 0`` adds a boundary layer on the receding side only:
     ``W = delta max(0, 1 - phidot/w_eps)`` for ``phidot > 0``.  W is then continuous
-    and the certificate is untouched: ``(delta - W) phidot = delta min(1, phidot/w_eps) phidot >= 0``
+    and the certificate is untouched:
+    ``(delta - W) phidot = delta min(1, phidot/w_eps) phidot >= 0``
     on the receding side, so ``k_a (delta - W) V_a' phidot <= 0`` still holds everywhere.
     """
     if phidot <= 0.0:

@@ -29,11 +29,15 @@ class Setup:
     qd0: np.ndarray
     q_goal: np.ndarray
 
-    def simulate(self) -> SimulationResult:
+    def simulate(self, **overrides: object) -> SimulationResult:
+        """Run the scenario; keyword ``overrides`` replace arguments of
+        :func:`~coavoid.sim.simulate.simulate` (e.g. ``dt``, ``integrator``)."""
         s = self.scenario
-        return simulate(self.cell, self.controller, self.q0, self.qd0, duration=s.duration,
-                        dt=s.dt, integrator=s.integrator, rtol=s.rtol, atol=s.atol,
-                        wall_time_limit=s.wall_time_limit)
+        kwargs: dict[str, object] = dict(duration=s.duration, dt=s.dt, integrator=s.integrator,
+                                         rtol=s.rtol, atol=s.atol,
+                                         wall_time_limit=s.wall_time_limit)
+        kwargs.update(overrides)
+        return simulate(self.cell, self.controller, self.q0, self.qd0, **kwargs)  # type: ignore[arg-type]
 
 
 def _pick(override: float | None, default: float) -> float:
@@ -82,13 +86,9 @@ def build(scenario: Scenario) -> Setup:
                     f"{names[k]}: phi = {phi[k]:.4g} m <= r = {pair.r:g} m",
                     field=f"arms[{pair.arm_i}].{key}", pair=names[k], distance=float(phi[k]),
                 )
-    eta = None
-    if ctl.eta is not None:
-        eta = np.full(cell.n_pairs, float(ctl.eta))
-    else:
-        # unit-weight FIRAS gain: 2 k_a (R - r)^2 (with a factor delta it would coincide
-        # exactly with the distance-only barrier, see docs/math.md)
-        eta = 2.0 * cell.k_a * (cell.R - cell.r) ** 2
+    # None: the Controller's default, the unit-weight FIRAS gain 2 k_a (R - r)^2 (with a
+    # factor delta it would coincide exactly with the distance-only barrier, docs/math.md)
+    eta = None if ctl.eta is None else np.full(cell.n_pairs, float(ctl.eta))
     controller = Controller(cell=cell, kind=ctl.kind, q_goal=q_goal, gains=gains,
                             kp_reading=ctl.kp_reading, detector=ctl.deadlock_detector, eta=eta)
     return Setup(scenario=scenario, cell=cell, controller=controller, q0=q0, qd0=qd0,

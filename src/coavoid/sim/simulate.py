@@ -26,8 +26,8 @@ from ..control.cooperative import (
     BRANCH_GIVEN,
     BRANCH_NATURAL,
     BRANCH_RECEDING,
-    ControlOutput,
     Controller,
+    ControlOutput,
     control_law,
 )
 from ..errors import InputError
@@ -38,8 +38,14 @@ STATUSES = ("ok", "collision", "diverged", "timeout")
 
 @njit(cache=True)
 def block_solve(M: np.ndarray, b: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Solve ``M x = b`` for block-diagonal ``M`` (one block per arm)."""
+    """Solve ``M x = b`` for block-diagonal ``M`` (one block per arm).
+
+    Non-finite input gives NaN (the run then ends as ``diverged``) instead of an error.
+    """
     x = np.empty_like(b)
+    if not (np.all(np.isfinite(M)) and np.all(np.isfinite(b))):
+        x[:] = np.nan
+        return x
     for a in range(offsets.shape[0] - 1):
         s, e = offsets[a], offsets[a + 1]
         x[s:e] = np.linalg.solve(M[s:e, s:e], b[s:e])
@@ -52,9 +58,9 @@ def _closed_loop_rhs(x, q_goal, kind, reading, detector, cell_args, law_args, br
     """Fused right-hand side (state, law, plant) for the integrator's inner stages."""
     offsets = cell_args[0]
     n = offsets[-1]
-    q = x[:n]
-    qd = x[n:2 * n]
-    z = x[2 * n:]
+    q = x[:n].copy()  # contiguous copies: the kernels use '@' on them
+    qd = x[n:2 * n].copy()
+    z = x[2 * n:].copy()
     M, h, G, phi, grad, phidot, tangent, _w = _planar_cell_state(
         q, qd, cell_args[0], cell_args[1], cell_args[2], cell_args[3], cell_args[4],
         cell_args[5], cell_args[6], cell_args[7])
@@ -221,11 +227,14 @@ def simulate(
     atol: float = 1e-9,
     wall_time_limit: float = 600.0,
     max_switch_events: int = 5000,
+    stop_on_collision: bool = True,
 ) -> SimulationResult:
     """Simulate ``cell`` under ``controller`` from ``(q0, qd0)`` for ``duration`` seconds.
 
     ``dt`` is the RK4 step and the log interval.  ``integrator="adaptive"`` uses
-    scipy's RK45 with error control ``rtol``/``atol`` between events.
+    scipy's Radau with error control ``rtol``/``atol`` between events.
+    ``stop_on_collision=False`` (RK4 only, for figures of what would have happened)
+    keeps integrating after ``phi <= r``; the status is still ``collision``.
     """
     if integrator not in INTEGRATORS:
         raise InputError(f"unknown integrator {integrator!r}; valid: {', '.join(INTEGRATORS)}")
@@ -234,6 +243,11 @@ def simulate(
     n = cell.n_dof
     q0 = np.asarray(q0, dtype=float)
     qd0 = np.zeros(n) if qd0 is None else np.asarray(qd0, dtype=float)
+    if q0.shape != (n,) or qd0.shape != (n,):
+        raise InputError(f"q0 and qd0: expected {n} stacked joint values each, got shapes "
+                         f"{q0.shape} and {qd0.shape}")
+    if controller.cell is not cell:
+        raise InputError("the controller was built for another cell")
     x0 = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
     plant = _Plant(cell, controller)
     n_steps = int(round(duration / dt))
@@ -242,7 +256,7 @@ def simulate(
     start = time.perf_counter()
     if integrator == "rk4":
         status, message, events = _run_rk4(plant, x0, dt, n_steps, log, step_times, start,
-                                           wall_time_limit)
+                                           wall_time_limit, stop_on_collision)
     else:
         status, message, events = _run_adaptive(plant, x0, dt, duration, log, step_times, start,
                                                 wall_time_limit, rtol, atol, max_switch_events)
@@ -268,7 +282,16 @@ def _timed_eval(plant: _Plant, x: np.ndarray, step_times: list[float],
     return np.concatenate((st.qd, qdd, out.zdot)), st, out
 
 
-def _check(st: State, out: ControlOutput, cell: Cell) -> tuple[str, str] | None:
+DIVERGENCE_FACTOR = 10.0
+"""V never increases along exact solutions (SPEC section 4), so a logged V above
+``DIVERGENCE_FACTOR * (V(0) + 1)`` means the integration itself is unstable."""
+
+
+def _check(st: State, out: ControlOutput, cell: Cell, v0: float | None = None
+           ) -> tuple[str, str] | None:
+    if v0 is not None and np.isfinite(v0) and out.V > DIVERGENCE_FACTOR * (v0 + 1.0):
+        return "diverged", (f"the Lyapunov function grew from {v0:.4g} to {out.V:.4g}: the "
+                            "integration is unstable")
     hit = np.nonzero(st.phi <= cell.r)[0]
     if hit.size:
         k = int(hit[0])
@@ -281,19 +304,27 @@ def _check(st: State, out: ControlOutput, cell: Cell) -> tuple[str, str] | None:
 
 
 def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: _Log,
-             step_times: list[float], start: float, wall_limit: float
-             ) -> tuple[str, str, list[tuple[float, str]]]:
+             step_times: list[float], start: float, wall_limit: float,
+             stop_on_collision: bool = True) -> tuple[str, str, list[tuple[float, str]]]:
     events: list[tuple[float, str]] = []
     cell = plant.cell
+    first_hit: tuple[str, str] | None = None
+    v0: float | None = None
     with np.errstate(all="ignore"):
         for i in range(n_steps + 1):
             t = i * dt
             k1, st, out = _timed_eval(plant, x, step_times)
             log.add(t, st, out)
-            bad = _check(st, out, cell)
+            if v0 is None:
+                v0 = float(out.V)
+            bad = _check(st, out, cell, v0)
             if bad is not None:
-                events.append((t, bad[0]))
-                return bad[0], f"{bad[1]} at t = {t:.4f} s", events
+                if bad[0] == "diverged" or stop_on_collision:
+                    events.append((t, bad[0]))
+                    return bad[0], f"{bad[1]} at t = {t:.4f} s", events
+                if first_hit is None:
+                    events.append((t, bad[0]))
+                    first_hit = (bad[0], f"{bad[1]} at t = {t:.4f} s (run continued)")
             if i == n_steps:
                 break
             if time.perf_counter() - start > wall_limit:
@@ -304,6 +335,8 @@ def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: _Log,
                 events.append(((i + 1) * dt, "diverged"))
                 return "diverged", f"non-finite state at t = {(i + 1) * dt:.4f} s " \
                     f"(step {dt:g} s too large for this stiff loop?)", events
+    if first_hit is not None:
+        return first_hit[0], first_hit[1], events
     return "ok", "finished", events
 
 
@@ -439,14 +472,15 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
                     fil.modes[k] = pending.get(k, MODE_APPROACH if st0.phidot[k] <= 0
                                                else MODE_RECEDE)
         pending.clear()
-        ev_funcs = []
+        ev_funcs: list = []
         ev_kinds: list[tuple[str, int]] = []
 
-        def add(kind: str, k: int, fun, direction: float) -> None:  # noqa: ANN001
+        def add(kind: str, k: int, fun, direction: float,  # noqa: ANN001
+                funcs: list = ev_funcs, kinds: list = ev_kinds) -> None:
             fun.terminal = True
             fun.direction = direction
-            ev_funcs.append(fun)
-            ev_kinds.append((kind, k))
+            funcs.append(fun)
+            kinds.append((kind, k))
 
         for k in range(cell.n_pairs):
             add("collision", k,
@@ -481,7 +515,7 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
             y = sol.sol(tg) if tg > t else x
             _, st, out = fil.full(y, step_times)
             log.add(tg, st, out)
-            bad = _check(st, out, cell)
+            bad = _check(st, out, cell, float(log.V[0]))
             if bad is not None:
                 events.append((tg, bad[0]))
                 return bad[0], f"{bad[1]} at t = {tg:.4f} s", events

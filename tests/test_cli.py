@@ -1,0 +1,157 @@
+"""End-to-end tests of the command line: refusals (exit 2, one line), outputs, help."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from coavoid.cli import main
+from coavoid.metrics import SPEC_KEYS
+from conftest import run_cli
+
+
+def _edit(text: str, old: str, new: str, count: int = 1) -> str:
+    assert old in text, old
+    return text.replace(old, new, count)
+
+
+def _refusal(tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str]) -> str:
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    code = main(["run", str(path), "--out", str(tmp_path / "out"), "--no-figures"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.count("\n") == 1 and err.startswith("coavoid: error:"), err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out" / "metrics.json").exists()
+    return err
+
+
+CASES = [
+    # (description, old, new, words the message must contain)
+    ("unknown key", 'kv = 1000.0', 'kv = 1000.0\nkvv = 3', ["kvv", "controller"]),
+    ("missing required key", 'duration = 8.0', '', ["duration"]),
+    ("wrong vector length", 'q0 = [2.0943951023931953, 1.5707963267948966]',
+     'q0 = [2.0943951023931953]', ["arms[0].q0"]),
+    ("r >= R", 'r = 0.1 ', 'r = 0.7 ', ["r"]),
+    ("r <= 0", 'r = 0.1 ', 'r = 0.0 ', ["r"]),
+    ("non-positive gain", 'kv = 1000.0', 'kv = -5.0', ["controller.kv"]),
+    ("NaN", 'ka = 0.5', 'ka = nan', ["controller.ka"]),
+    ("infinity", 'delta = 0.1', 'delta = inf', ["controller.delta"]),
+    ("unknown controller kind", 'kind = "cooperative"', 'kind = "magic"',
+     ["controller.kind", "cooperative", "distance-only", "apf", "none"]),
+    ("unknown integrator", 'integrator = "rk4"', 'integrator = "euler"', ["integrator", "rk4"]),
+    ("unknown geometry", 'geometry = "end-effector"', 'geometry = "spheres"', ["geometry"]),
+    ("wrong type", 'dt = 0.001', 'dt = "small"', ["dt"]),
+    ("invalid TOML", 'dt = 0.001', 'dt = = 0.001', ["TOML"]),
+]
+
+
+@pytest.mark.parametrize("what,old,new,words", CASES, ids=[c[0] for c in CASES])
+def test_refusals(tmp_path: Path, paper_text: str, capsys: pytest.CaptureFixture[str],
+                  what: str, old: str, new: str, words: list[str]) -> None:
+    err = _refusal(tmp_path, _edit(paper_text, old, new), capsys)
+    for w in words:
+        assert w in err, (what, err)
+
+
+def test_start_inside_collision_set(tmp_path: Path, paper_text: str,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    # arm 1 starts where arm 0 starts, shifted by the base offset: same end-effector point
+    text = _edit(paper_text, "q0 = [1.0471975511965976, 2.356194490192345]",
+                 "q0 = [2.0943951023931953, 1.5707963267948966]")
+    text = _edit(text, "base = [0.3, 0.0]", "base = [0.0, 0.0]")
+    text = _edit(text, "q_goal = [2.0943951023931953, 1.5707963267948966]",
+                 "q_goal = [2.5, 1.0]")
+    err = _refusal(tmp_path, text, capsys)
+    assert "start" in err and "arm0-arm1" in err and re.search(r"phi = [0-9.e-]+ m", err)
+
+
+def test_goal_inside_collision_set(tmp_path: Path, paper_text: str,
+                                   capsys: pytest.CaptureFixture[str]) -> None:
+    text = _edit(paper_text, "base = [0.3, 0.0]", "base = [0.0, 0.0]")
+    text = _edit(text, "q_goal = [2.0943951023931953, 1.5707963267948966]",
+                 "q_goal = [1.0471975511965976, 2.356194490192345]")
+    err = _refusal(tmp_path, text, capsys)
+    assert "goal" in err and "arm0-arm1" in err and "q_goal" in err
+
+
+def test_unknown_scenario_and_bad_set(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "no-such-scenario", "--out", str(tmp_path)]) == 2
+    assert "coavoid scenarios" in capsys.readouterr().err
+    assert main(["run", "paper-dual-2dof", "--out", str(tmp_path), "--set", "novalue"]) == 2
+    assert "KEY=VALUE" in capsys.readouterr().err
+    assert main(["run", "paper-dual-2dof", "--out", str(tmp_path),
+                 "--set", "controller.kv=0"]) == 2
+    assert "controller.kv" in capsys.readouterr().err
+
+
+def test_usage_errors_are_one_line() -> None:
+    proc = run_cli("run")
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    proc = run_cli("frobnicate")
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1
+
+
+def test_help_and_version() -> None:
+    proc = run_cli()
+    assert proc.returncode == 0 and "run" in proc.stdout and "reproduce" in proc.stdout
+    proc = run_cli("--version")
+    assert proc.returncode == 0 and re.match(r"coavoid \d+\.\d+\.\d+", proc.stdout)
+
+
+def test_scenarios_lists_builtins() -> None:
+    proc = run_cli("scenarios")
+    assert proc.returncode == 0
+    for name in ("paper-dual-2dof", "mirror-deadlock", "remark1-goals-inside"):
+        assert name in proc.stdout
+
+
+def test_validate(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["validate", "paper-dual-2dof"]) == 0
+    assert "valid" in capsys.readouterr().out
+
+
+def test_run_writes_metrics_series_and_figures(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = run_cli("run", "paper-dual-2dof", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    for key in SPEC_KEYS:
+        assert key in m
+    assert m["status"] == "ok" and m["collided"] is False and m["converged"] is True
+    assert m["min_distance"] > 0.1
+    with (out / "trajectory.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    header = rows[0]
+    for col in ("t", "q_arm0_1", "qd_arm1_2", "u_arm0_2", "phi_arm0-arm1", "W_arm0-arm1", "V",
+                "Vdot"):
+        assert col in header
+    assert len(rows) == 8001 + 1
+    for fig in ("joint_angles.png", "paths.png", "distance.png", "lyapunov.png", "weight.png"):
+        assert (out / fig).stat().st_size > 1000
+    assert json.loads((out / "scenario.json").read_text())["name"] == "paper-dual-2dof"
+
+
+def test_collision_is_reported_not_success(tmp_path: Path) -> None:
+    out = tmp_path / "none"
+    proc = run_cli("run", "paper-dual-2dof", "--out", str(out), "--controller", "none",
+                   "--no-figures")
+    assert proc.returncode == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "collision" and m["collided"] is True and m["converged"] is False
+    assert m["min_distance"] <= 0.1
+
+
+def test_divergence_is_reported(tmp_path: Path) -> None:
+    out = tmp_path / "coarse"
+    proc = run_cli("run", "paper-dual-2dof", "--out", str(out), "--set", "dt=0.01",
+                   "--no-figures")
+    assert proc.returncode == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "diverged" and m["converged"] is False

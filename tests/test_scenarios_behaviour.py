@@ -1,0 +1,88 @@
+"""The built-in scenarios do what they are meant to show (measured, not assumed)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from coavoid.metrics import compute_metrics
+from coavoid.scenarios import Scenario, load_scenario
+from coavoid.scenarios.build import build
+
+
+def _with(s: Scenario, **controller: object) -> Scenario:
+    return dataclasses.replace(s, controller=dataclasses.replace(s.controller, **controller))
+
+
+@pytest.fixture(scope="module")
+def paper() -> Scenario:
+    return load_scenario("paper-dual-2dof")
+
+
+def test_paper_example_safe_and_converged(paper: Scenario) -> None:
+    m = compute_metrics(build(paper).simulate())
+    assert m["status"] == "ok" and not m["collided"]
+    assert m["min_distance"] > paper.safety.r
+    assert m["converged"] and m["convergence_time"] < 8.0
+    assert m["lyapunov_max_increase"] <= 1e-9
+
+
+def test_paper_example_collides_without_avoidance(paper: Scenario) -> None:
+    m = compute_metrics(build(_with(paper, kind="none")).simulate())
+    assert m["status"] == "collision" and m["collided"]
+    assert 0.05 < m["t_min_distance"] < 0.2  # closest approach about 0.1 s after the start
+
+
+def test_paper_example_adaptive_agrees_and_certifies(paper: Scenario) -> None:
+    res = build(dataclasses.replace(paper, integrator="adaptive")).simulate()
+    m = compute_metrics(res)
+    assert m["status"] == "ok" and m["converged"] and m["min_distance"] > paper.safety.r
+    assert m["lyapunov_max_increase"] <= 1e-9 * m["lyapunov_initial"]
+    rk4 = compute_metrics(build(dataclasses.replace(paper, dt=2.5e-4)).simulate())
+    # the event-located minimum distance is the limit the fixed-step runs approach
+    assert abs(rk4["min_distance"] - m["min_distance"]) < 0.01
+
+
+def test_section5_reading_is_slow_and_misses_collision(paper: Scenario) -> None:
+    m = compute_metrics(build(_with(paper, kind="none", kp_reading="section5")).simulate())
+    assert m["status"] == "ok" and m["min_distance"] > paper.safety.r
+    assert m["final_error"] > 0.5
+
+
+@pytest.fixture(scope="module")
+def deadlock() -> Scenario:
+    return dataclasses.replace(load_scenario("mirror-deadlock"), duration=8.0)
+
+
+def test_deadlock_stalls_without_perturbation(deadlock: Scenario) -> None:
+    """The stall lasts beyond 8 s (it is a saddle: round-off asymmetry ends it after about
+    22 s under 1 ms RK4 and about 10 s on the event-located solution, see the docs)."""
+    m = compute_metrics(build(_with(deadlock, mu_eps=0.0)).simulate())
+    assert m["status"] == "ok" and not m["collided"]
+    assert m["final_error"] > 0.3 and not m["converged"]
+
+
+def test_deadlock_removed_by_perturbation(deadlock: Scenario) -> None:
+    res = build(deadlock).simulate()
+    m = compute_metrics(res)
+    assert m["status"] == "ok" and not m["collided"]
+    assert m["converged"] and m["convergence_time"] < 4.0
+    assert m["perturbation_active_fraction"] > 0
+    power = np.abs(np.sum(res.qd * res.u_eps, axis=1))
+    assert power.max() < 1e-9  # qd^T u_eps = 0: the perturbation does no work
+
+
+def test_deadlock_collides_without_avoidance(deadlock: Scenario) -> None:
+    m = compute_metrics(build(_with(deadlock, kind="none")).simulate())
+    assert m["status"] == "collision"
+
+
+def test_remark1_receding_converges_exactly() -> None:
+    s = load_scenario("remark1-goals-inside")
+    coop = compute_metrics(build(s).simulate())
+    dist = compute_metrics(build(_with(s, kind="distance-only")).simulate())
+    assert coop["status"] == "ok" and coop["final_error"] < 1e-9
+    # the distance-only barrier is still on at the goal: an offset remains
+    assert dist["final_error"] > 1e3 * coop["final_error"]
