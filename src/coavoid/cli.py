@@ -17,6 +17,11 @@ import tomllib
 from . import __version__
 from .errors import InputError, ScenarioError
 
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, exit 2

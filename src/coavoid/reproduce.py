@@ -532,7 +532,10 @@ def _report(main: dict[str, dict[str, Any]], free: dict[str, Any],
         "On the event-located solution the arms come to rest with W = delta (phidot = 0 counts "
         "as approaching): a rest point of the distance-only barrier, where the balance "
         "vanishes. Both are saddles of the mirror-symmetric problem: without perturbation the "
-        "arms leave them once round-off asymmetry has grown, after 10 to 25 s here.",
+        "arms leave them once round-off asymmetry has grown, after 10 to 25 s here. A "
+        "perturbation with qd^T u_eps = 0 cannot leave a *strict* local minimum of "
+        "P + sum delta k_a V_a: V never increases and is at its least there, so the sublevel "
+        "set traps the arms (docs/math.md). It helps at saddles such as this one.",
         "",
         fig("deadlock.png", "deadlock"),
         fig("deadlock_paths.png", "deadlock paths"),
