@@ -215,7 +215,7 @@ def test_split_and_end_effectors():
                                [2.6, math.hypot(0.5, 2), math.hypot(3.1, 2)], rtol=1e-14)
     np.testing.assert_array_equal(cell.r, [0.1] * 3)
     np.testing.assert_array_equal(cell.pair_arms, [[0, 1], [0, 2], [1, 2]])
-    assert cell.pair_names() == ["arm-arm"] * 3
+    assert cell.pair_names() == ["arm0-arm1", "arm0-arm2", "arm1-arm2"]  # unique labels
 
 
 # --- validation ---------------------------------------------------------------------------

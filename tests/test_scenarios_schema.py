@@ -503,13 +503,10 @@ CHOICES = [
     (_set_in(("controller", "deadlock_detector"), "off"), "controller.deadlock_detector",
      ("'stall'", "'paper'")),
     (_set_in(("integrator",), "euler"), "integrator", ("'rk4'", "'adaptive'")),
-    (_set_in(("safety", "geometry"), "capsules"), "safety.geometry",
-     ("not available in this version", "'end-effector'")),
     (_set_in(("safety", "geometry"), "meshes"), "safety.geometry",
-     ("not available in this version", "'end-effector'")),
+     ("not available in this version", "'end-effector'", "'capsules'")),
     (_set_in(("safety", "geometry"), "spheres"), "safety.geometry", ("'end-effector'",)),
-    (_set_in(("arms", 1, "model"), "urdf:panda"), "arms[1].model",
-     ("URDF", "not available in this version", "'planar'")),
+    (_set_in(("arms", 1, "model"), "urdf:"), "arms[1].model", ("urdf:", "robot name")),
     (_set_in(("arms", 0, "model"), "scara"), "arms[0].model", ("'scara'", "'planar'")),
 ]
 
@@ -545,10 +542,35 @@ def test_invalid_choices(mutate: Mutation, field: str, words: tuple[str, ...]) -
     check_error(refused(data), field, *words)
 
 
-def test_urdf_refused_before_missing_links() -> None:
+def test_urdf_arm_parses_without_links() -> None:
     data = paper_data()
-    data["arms"][0] = {"model": "urdf:panda", "q0": [0.0] * 7, "q_goal": [0.0] * 7}
-    check_error(refused(data), "arms[0].model", "URDF")
+    data["arms"][0] = {"model": "urdf:panda", "q0": [0.0] * 7, "q_goal": [0.0] * 7,
+                       "base": [1.0, 2.0, 0.5]}
+    arm = parse_scenario(data).arms[0]
+    assert arm.is_urdf and arm.n_dof == 7 and arm.base == (1.0, 2.0, 0.5, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize(("extra", "field", "word"), [
+    ({"links": [1.0, 1.0]}, "arms[0].links", "planar"),
+    ({"base": [0.0, 0.0]}, "arms[0].base", "[x, y, z"),
+    ({"q_goal": [0.0] * 6}, "arms[0].q_goal", "7"),
+])
+def test_urdf_arm_refusals(extra: dict[str, Any], field: str, word: str) -> None:
+    data = paper_data()
+    data["arms"][0] = {"model": "urdf:panda", "q0": [0.0] * 7, "q_goal": [0.0] * 7, **extra}
+    check_error(refused(data), field, word)
+
+
+def test_capsule_tables_parse_and_refuse() -> None:
+    data = paper_data()
+    data["safety"]["geometry"] = "capsules"
+    data["arms"][0]["capsules"] = [{"body": 1, "a": [0, 0, 0], "b": [1, 0, 0], "radius": 0.05}]
+    s = parse_scenario(data)
+    assert s.arms[0].capsules[0].radius == 0.05 and s.safety.geometry == "capsules"
+    data["arms"][0]["capsules"][0]["radius"] = -1.0
+    check_error(refused(data), "arms[0].capsules[0].radius", "radius")
+    data["arms"][0]["capsules"][0] = {"body": 1, "a": [0, 0], "b": [1, 0, 0], "radius": 0.05}
+    check_error(refused(data), "arms[0].capsules[0].a", "a")
 
 
 PAPER_TEXT = builtin_scenarios()[PAPER].read_text(encoding="utf-8")

@@ -1,5 +1,10 @@
 """A cell: several arms, their collision pairs, and the per-step :class:`State`.
 
+Primitives.  Every collision primitive is a capsule fixed to one body of one arm: a
+segment ``a``-``b`` in the body's frame and a radius.  The paper's end-effector point is
+the degenerate capsule ``a = b`` = tip, radius 0 (primitive index ``-1`` of an arm).  A
+pair joins two primitives of different arms, or of one arm (self-collision).
+
 Joint vectors of all arms are stacked: arm ``a`` owns the columns
 ``offsets[a]:offsets[a+1]`` of ``q``.  A collision pair ``k`` between arms ``i`` and
 ``j`` has one row ``grad[k]`` of length ``N`` (all joints) holding ``g_ki`` in arm
@@ -15,21 +20,37 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
 
 from .arms.planar import PlanarArm, dynamics_terms, point_kinematics
 from .errors import InputError
-from .geometry.points import point_pair
+from .geometry.capsules import segment_segment
+from .geometry.points import point_pair, right_of
+
+
+@dataclass(frozen=True, kw_only=True)
+class Capsule:
+    """A capsule fixed to body ``body`` of an arm (0 = the fixed base, k = the body moved by
+    joint k): the segment from ``a`` to ``b`` in that body's frame [m], and ``radius`` [m]."""
+
+    body: int
+    a: tuple[float, ...]
+    b: tuple[float, ...]
+    radius: float
+    name: str = ""
 
 
 @dataclass(frozen=True, kw_only=True)
 class Pair:
-    """Collision pair ``k``: the end-effector points of arms ``arm_i`` and ``arm_j``.
+    """Collision pair ``k`` between primitive ``prim_i`` of arm ``arm_i`` and ``prim_j`` of
+    arm ``arm_j`` (``-1``: the end-effector point; ``c >= 0``: the arm's capsule ``c``).
 
     ``r`` [m] bounds the collision set ``phi <= r``; avoidance acts for ``phi <= R``.
-    ``k_a`` and ``delta`` are the pair's avoidance gain and weight constant.
+    ``k_a`` and ``delta`` are the pair's avoidance gain and weight constant.  For capsules
+    ``phi`` is the surface distance (segment distance minus both radii).
     """
 
     arm_i: int
@@ -39,6 +60,8 @@ class Pair:
     k_a: float
     delta: float
     name: str = ""
+    prim_i: int = -1
+    prim_j: int = -1
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,7 +70,8 @@ class State:
 
     Shapes: ``N`` stacked joints, ``P`` pairs.  ``M`` is block diagonal (N, N);
     ``h = C qd`` and ``G`` are (N,); ``phi``, ``phidot`` (P,); ``grad`` and
-    ``tangent`` (P, N); ``witness`` (P, 2, 3) the witness points of each pair.
+    ``tangent`` (P, N); ``witness`` (P, 2, 3) the witness points of each pair.  Pairs that
+    the broad phase skipped have ``phi`` = a lower bound above their R and zero rows.
     """
 
     q: np.ndarray
@@ -60,6 +84,8 @@ class State:
     phidot: np.ndarray
     tangent: np.ndarray
     witness: np.ndarray
+    narrow: np.ndarray | None = None
+    """Pairs that passed the broad phase (``None``: no broad phase, all exact)."""
 
 
 @njit(cache=True)
@@ -103,23 +129,114 @@ def _planar_cell_state(
     return M, h, G, phi, grad, phidot, tangent, witness
 
 
+@njit(cache=True)
+def _place_capsules(Rm, o, Jv, Jw, bodies, a_loc, b_loc, col0, row0, p0, p1, J0, J1
+                    ):  # pragma: no cover - compiled
+    """Write the world end points and their Jacobians of one arm's capsules into rows
+    ``row0:`` of the cell-level arrays; the arm's joints are columns ``col0:col0+n``."""
+    n = Jv.shape[2]
+    for c in range(bodies.shape[0]):
+        b = bodies[c]
+        row = row0 + c
+        for side in range(2):
+            loc = a_loc[c] if side == 0 else b_loc[c]
+            P = p0 if side == 0 else p1
+            J = J0 if side == 0 else J1
+            for i in range(3):
+                P[row, i] = o[b, i] + Rm[b, i, 0] * loc[0] + Rm[b, i, 1] * loc[1] \
+                    + Rm[b, i, 2] * loc[2]
+            d0, d1, d2 = P[row, 0] - o[b, 0], P[row, 1] - o[b, 1], P[row, 2] - o[b, 2]
+            for j in range(n):  # v = Jv + Jw x d
+                wx, wy, wz = Jw[b, 0, j], Jw[b, 1, j], Jw[b, 2, j]
+                J[row, 0, col0 + j] = Jv[b, 0, j] + wy * d2 - wz * d1
+                J[row, 1, col0 + j] = Jv[b, 1, j] + wz * d0 - wx * d2
+                J[row, 2, col0 + j] = Jv[b, 2, j] + wx * d1 - wy * d0
+
+
+@njit(cache=True)
+def _capsule_pairs(p0, p1, rad, J0, J1, pair_prims, R, qd):  # pragma: no cover - compiled
+    """Distances, gradient rows, rates and tie-break rows of every pair of primitives, with
+    a bounding-sphere broad phase: a pair whose spheres are farther apart than its R gets
+    the sphere lower bound as phi and zero rows (it contributes nothing)."""
+    n_pairs = pair_prims.shape[0]
+    n = qd.shape[0]
+    phi = np.zeros(n_pairs)
+    phidot = np.zeros(n_pairs)
+    grad = np.zeros((n_pairs, n))
+    tangent = np.zeros((n_pairs, n))
+    witness = np.zeros((n_pairs, 2, 3))
+    narrow = np.zeros(n_pairs, dtype=np.bool_)
+    for k in range(n_pairs):
+        a, b = pair_prims[k, 0], pair_prims[k, 1]
+        ca = 0.5 * (p0[a] + p1[a])
+        cb = 0.5 * (p0[b] + p1[b])
+        ra = 0.5 * np.sqrt(np.sum((p1[a] - p0[a]) ** 2)) + rad[a]
+        rb = 0.5 * np.sqrt(np.sum((p1[b] - p0[b]) ** 2)) + rad[b]
+        bound = np.sqrt(np.sum((cb - ca) ** 2)) - ra - rb
+        if bound > R[k]:
+            phi[k] = bound
+            witness[k, 0] = ca
+            witness[k, 1] = cb
+            continue
+        narrow[k] = True
+        dist, s, t, c_p, c_q = segment_segment(p0[a], p1[a], p0[b], p1[b])
+        d = c_q - c_p
+        if dist > 1e-12:
+            nrm = d / dist
+        else:  # intersecting axes: deterministic fallback, phi <= 0 is a collision anyway
+            nrm = np.array([1.0, 0.0, 0.0])
+        phi[k] = dist - rad[a] - rad[b]
+        Ja = (1.0 - s) * J0[a] + s * J1[a]
+        Jb = (1.0 - t) * J0[b] + t * J1[b]
+        grad[k] = nrm @ Jb - nrm @ Ja
+        rt = right_of(nrm)
+        tangent[k] = rt @ Ja - rt @ Jb
+        phidot[k] = grad[k] @ qd
+        witness[k, 0] = c_p + rad[a] * nrm
+        witness[k, 1] = c_q - rad[b] * nrm
+    return phi, grad, phidot, tangent, witness, narrow
+
+
 class Cell:
     """Arms sharing a workspace and the collision pairs between them.
 
-    ``pairs`` default to every pair of distinct arms with the given ``r``, ``R``,
-    ``k_a``, ``delta``.  Arms may have different joint counts.
+    ``capsules`` gives each arm's capsules (a sequence per arm, may be empty); pairs refer
+    to them by index.  Arms may have different joint counts and kinds (anything with the
+    interface of :class:`~coavoid.arms.planar.PlanarArm`).
     """
 
-    def __init__(self, arms: Sequence[PlanarArm], pairs: Sequence[Pair]) -> None:
+    def __init__(self, arms: Sequence[Any], pairs: Sequence[Pair],
+                 capsules: Sequence[Sequence[Capsule]] | None = None) -> None:
         if len(arms) < 1:
             raise InputError("a cell needs at least one arm")
-        self.arms: tuple[PlanarArm, ...] = tuple(arms)
+        self.arms: tuple[Any, ...] = tuple(arms)
         self.pairs: tuple[Pair, ...] = tuple(pairs)
+        caps = [tuple(c) for c in capsules] if capsules is not None else [()] * len(arms)
+        if len(caps) != len(arms):
+            raise InputError("capsules: need one sequence per arm")
+        self.capsules: tuple[tuple[Capsule, ...], ...] = tuple(caps)
+        names = [a.name for a in self.arms]
+        #: unique labels of the arms (their names, with the index appended when repeated)
+        self.labels: tuple[str, ...] = tuple(
+            nm if names.count(nm) == 1 else f"{nm}{i}" for i, nm in enumerate(names))
+        for arm, cs in zip(self.arms, self.capsules, strict=True):
+            for c in cs:
+                if not 0 <= c.body <= arm.n_dof or not c.radius >= 0:
+                    raise InputError(f"capsule {c.name!r} of arm {arm.name}: body must be in "
+                                     f"0..{arm.n_dof} and radius >= 0")
         for p in self.pairs:
-            if not (0 <= p.arm_i < len(arms) and 0 <= p.arm_j < len(arms)) or p.arm_i == p.arm_j:
-                raise InputError(f"pair {p.name or (p.arm_i, p.arm_j)}: needs two distinct arms")
+            label = p.name or (p.arm_i, p.arm_j)
+            if not (0 <= p.arm_i < len(arms) and 0 <= p.arm_j < len(arms)):
+                raise InputError(f"pair {label}: arm index out of range")
+            for arm_idx, prim in ((p.arm_i, p.prim_i), (p.arm_j, p.prim_j)):
+                if not -1 <= prim < len(self.capsules[arm_idx]):
+                    raise InputError(f"pair {label}: no primitive {prim} on arm {arm_idx}")
+            if p.arm_i == p.arm_j and (p.prim_i == p.prim_j or min(p.prim_i, p.prim_j) < 0
+                                       and self.capsules[p.arm_i] == ()):
+                raise InputError(f"pair {label}: a pair within one arm needs two distinct "
+                                 "primitives")
             if not 0 < p.r < p.R:
-                raise InputError(f"pair {p.name}: need 0 < r < R")
+                raise InputError(f"pair {label}: need 0 < r < R")
         dofs = [a.n_dof for a in self.arms]
         self.offsets = np.concatenate([[0], np.cumsum(dofs)]).astype(np.int64)
         self.n_dof = int(self.offsets[-1])
@@ -131,14 +248,34 @@ class Cell:
         self.R = np.array([p.R for p in self.pairs], dtype=float)
         self.k_a = np.array([p.k_a for p in self.pairs], dtype=float)
         self.delta = np.array([p.delta for p in self.pairs], dtype=float)
-        self._lengths = np.concatenate([a.lengths for a in self.arms])
-        self._masses = np.concatenate([a.masses for a in self.arms])
-        self._com = np.concatenate([a.com for a in self.arms])
-        self._inertias = np.concatenate([a.inertias for a in self.arms])
-        self._bases = np.array([a.base for a in self.arms], dtype=float)
-        self._gravity = np.asarray(self.arms[0].gravity, dtype=float)
-        if any(not np.array_equal(a.gravity, self._gravity) for a in self.arms):
-            raise InputError("all arms of a cell share one gravity vector")
+        # primitive table: per arm its end-effector point first, then its capsules
+        self._prim0 = np.cumsum([0] + [1 + len(c) for c in self.capsules]).astype(np.int64)
+        self.pair_prims = np.array(
+            [[self._prim0[p.arm_i] + 1 + p.prim_i, self._prim0[p.arm_j] + 1 + p.prim_j]
+             for p in self.pairs], dtype=np.int64).reshape(-1, 2)
+        self._cap_arrays = [
+            (np.array([c.body for c in cs], dtype=np.int64),
+             np.array([c.a for c in cs], dtype=float).reshape(-1, 3),
+             np.array([c.b for c in cs], dtype=float).reshape(-1, 3),
+             np.array([c.radius for c in cs], dtype=float))
+            for cs in self.capsules]
+        self._radii = np.zeros(int(self._prim0[-1]))
+        for a, (_, _, _, radii) in enumerate(self._cap_arrays):
+            self._radii[self._prim0[a] + 1:self._prim0[a + 1]] = radii
+        self._ee_used = [any((p.arm_i == a and p.prim_i == -1) or (p.arm_j == a and p.prim_j == -1)
+                             for p in self.pairs) for a in range(len(self.arms))]
+        self.fast = (all(isinstance(a, PlanarArm) for a in self.arms)
+                     and all(p.prim_i == -1 and p.prim_j == -1 and p.arm_i != p.arm_j
+                             for p in self.pairs))
+        if self.fast:
+            self._lengths = np.concatenate([a.lengths for a in self.arms])
+            self._masses = np.concatenate([a.masses for a in self.arms])
+            self._com = np.concatenate([a.com for a in self.arms])
+            self._inertias = np.concatenate([a.inertias for a in self.arms])
+            self._bases = np.array([a.base for a in self.arms], dtype=float)
+            self._gravity = np.asarray(self.arms[0].gravity, dtype=float)
+            if any(not np.array_equal(a.gravity, self._gravity) for a in self.arms):
+                raise InputError("all arms of a cell share one gravity vector")
 
     @property
     def n_arms(self) -> int:
@@ -149,15 +286,16 @@ class Cell:
         return len(self.pairs)
 
     def pair_names(self) -> list[str]:
-        return [p.name or f"{self.arms[p.arm_i].name}-{self.arms[p.arm_j].name}"
-                for p in self.pairs]
+        return [p.name or f"{self.labels[p.arm_i]}-{self.labels[p.arm_j]}" for p in self.pairs]
 
     def split(self, x: np.ndarray) -> list[np.ndarray]:
         """Per-arm views of a stacked joint vector."""
         return [x[s] for s in self.slices]
 
     def kernel_args(self) -> tuple:
-        """Parameters of the compiled state kernel after ``(q, qd)``."""
+        """Parameters of the compiled planar state kernel after ``(q, qd)`` (fast cells)."""
+        if not self.fast:
+            raise InputError("this cell has no fused planar kernel")
         return (self.offsets, self._lengths, self._masses, self._com, self._inertias,
                 self._bases, self._gravity, self.pair_arms)
 
@@ -168,11 +306,55 @@ class Cell:
         if q.shape != (self.n_dof,) or qd.shape != (self.n_dof,):
             raise InputError(f"q and qd: expected {self.n_dof} stacked joint values each, got "
                              f"shapes {q.shape} and {qd.shape}")
-        M, h, G, phi, grad, phidot, tangent, witness = _planar_cell_state(
-            q, qd, self.offsets, self._lengths, self._masses, self._com, self._inertias,
-            self._bases, self._gravity, self.pair_arms,
-        )
-        return State(q, qd, M, h, G, phi, grad, phidot, tangent, witness)
+        if self.fast:
+            M, h, G, phi, grad, phidot, tangent, witness = _planar_cell_state(
+                q, qd, self.offsets, self._lengths, self._masses, self._com, self._inertias,
+                self._bases, self._gravity, self.pair_arms,
+            )
+            return State(q, qd, M, h, G, phi, grad, phidot, tangent, witness)
+        return self._generic_state(q, qd)
+
+    def primitives(self, q: np.ndarray) -> tuple[np.ndarray, ...]:
+        """World end points, radii and end-point Jacobians of every primitive at ``q``:
+        ``(p0 (C,3), p1 (C,3), radius (C,), J0 (C,3,N), J1 (C,3,N))``.  End-effector
+        points that no pair uses are left at zero."""
+        n = self.n_dof
+        n_prim = int(self._prim0[-1])
+        p0 = np.zeros((n_prim, 3))
+        p1 = np.zeros((n_prim, 3))
+        J0 = np.zeros((n_prim, 3, n))
+        J1 = np.zeros((n_prim, 3, n))
+        for a, arm in enumerate(self.arms):
+            sl = self.slices[a]
+            qa = q[sl]
+            i0 = int(self._prim0[a])
+            if self._ee_used[a]:
+                pe, Je = arm.end_effector(qa)
+                p0[i0] = pe
+                p1[i0] = pe
+                J0[i0, :, sl] = Je
+                J1[i0, :, sl] = Je
+            bodies, a_loc, b_loc, _ = self._cap_arrays[a]
+            if bodies.size:
+                Rm, o, Jv, Jw = arm.link_frames(qa)
+                _place_capsules(Rm, o, Jv, Jw, bodies, a_loc, b_loc, sl.start, i0 + 1,
+                                p0, p1, J0, J1)
+        return p0, p1, self._radii, J0, J1
+
+    def _generic_state(self, q: np.ndarray, qd: np.ndarray) -> State:
+        n = self.n_dof
+        M = np.zeros((n, n))
+        h = np.zeros(n)
+        G = np.zeros(n)
+        for arm, sl in zip(self.arms, self.slices, strict=True):
+            Ma, ha, Ga = arm.dynamics(q[sl], qd[sl])
+            M[sl, sl] = Ma
+            h[sl] = ha
+            G[sl] = Ga
+        p0, p1, rad, J0, J1 = self.primitives(q)
+        phi, grad, phidot, tangent, witness, narrow = _capsule_pairs(
+            p0, p1, rad, J0, J1, self.pair_prims, self.R, qd)
+        return State(q, qd, M, h, G, phi, grad, phidot, tangent, witness, narrow)
 
     def distances(self, q: np.ndarray) -> np.ndarray:
         """Pair distances at configuration ``q`` (stacked)."""

@@ -19,7 +19,8 @@ def trajectory_columns(res: SimulationResult) -> tuple[list[str], np.ndarray]:
     cell = res.cell
     names = ["t"]
     cols = [res.t[:, None]]
-    joint = [f"{arm.name}_{j + 1}" for arm in cell.arms for j in range(arm.n_dof)]
+    joint = [f"{label}_{j + 1}" for label, arm in zip(cell.labels, cell.arms, strict=True)
+             for j in range(arm.n_dof)]
     for key, arr in (("q", res.q), ("qd", res.qd), ("u", res.u), ("u_a", res.u_a),
                      ("u_eps", res.u_eps)):
         names += [f"{key}_{j}" for j in joint]
@@ -30,7 +31,7 @@ def trajectory_columns(res: SimulationResult) -> tuple[list[str], np.ndarray]:
         cols.append(arr)
     names += ["V", "Vdot"]
     cols += [res.V[:, None], res.Vdot[:, None]]
-    names += [f"eps_amp_{arm.name}" for arm in cell.arms]
+    names += [f"eps_amp_{label}" for label in cell.labels]
     cols.append(res.eps_amp)
     return names, np.hstack(cols)
 

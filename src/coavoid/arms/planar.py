@@ -88,6 +88,36 @@ def point_kinematics(
 
 
 @njit(cache=True)
+def link_frames_kernel(
+    q: FloatArray, lengths: FloatArray, base: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Body frames ``(R (B,3,3), o (B,3), Jv (B,3,n), Jw (B,3,n))`` for ``B = n + 1`` bodies:
+    body 0 is the base (fixed), body ``k`` is link ``k-1`` with its origin at joint ``k-1``
+    and its x axis along the link.  Jacobians are world-aligned."""
+    n = q.shape[0]
+    th = _angles(q, base[2])
+    pts = _joint_points(q, lengths, base)
+    Rm = np.zeros((n + 1, 3, 3))
+    o = np.zeros((n + 1, 3))
+    Jv = np.zeros((n + 1, 3, n))
+    Jw = np.zeros((n + 1, 3, n))
+    c0, s0 = np.cos(base[2]), np.sin(base[2])
+    Rm[0, 0, 0], Rm[0, 0, 1], Rm[0, 1, 0], Rm[0, 1, 1], Rm[0, 2, 2] = c0, -s0, s0, c0, 1.0
+    o[0, 0], o[0, 1] = base[0], base[1]
+    for k in range(1, n + 1):
+        link = k - 1
+        c, s = np.cos(th[link]), np.sin(th[link])
+        Rm[k, 0, 0], Rm[k, 0, 1], Rm[k, 1, 0], Rm[k, 1, 1], Rm[k, 2, 2] = c, -s, s, c, 1.0
+        o[k, 0], o[k, 1] = pts[link, 0], pts[link, 1]
+        for j in range(link):
+            Jv[k, 0, j] = -(o[k, 1] - pts[j, 1])
+            Jv[k, 1, j] = o[k, 0] - pts[j, 0]
+        for j in range(link + 1):
+            Jw[k, 2, j] = 1.0
+    return Rm, o, Jv, Jw
+
+
+@njit(cache=True)
 def _segment_lengths(lengths: FloatArray, com: FloatArray, link: int) -> FloatArray:
     a = np.empty(link + 1)
     for s in range(link):
@@ -275,6 +305,15 @@ class PlanarArm:
         if not (isinstance(link, int | np.integer) and 0 <= link < self.n_dof):
             raise InputError(f"link: expected an index in 0..{self.n_dof - 1}, got {link!r}")
         return point_kinematics(self._q(q), self.lengths, self.base, int(link), float(s))
+
+    def link_frames(self, q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Body frames (see :func:`link_frames_kernel`): body 0 the base, body k link k-1."""
+        return link_frames_kernel(self._q(q), self.lengths, self.base)
+
+    def link_capsules(self, radius: float) -> list[tuple[int, FloatArray, FloatArray, float]]:
+        """One capsule per link along its segment: ``(body, a, b, radius)`` in body frames."""
+        return [(k + 1, np.zeros(3), np.array([float(self.lengths[k]), 0.0, 0.0]), radius)
+                for k in range(self.n_dof)]
 
     def end_effector(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Position (3,) and Jacobian (3, n) of the end effector (tip of the last link)."""

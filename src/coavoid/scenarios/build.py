@@ -6,16 +6,18 @@ a start or goal configuration inside a collision set is refused.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ..arms.planar import PlanarArm
-from ..cell import Cell, Pair
+from ..cell import Capsule, Cell, Pair
 from ..control.cooperative import ArmGains, Controller
-from ..errors import UnsafeStateError
+from ..errors import InputError, ScenarioError, UnsafeStateError
 from ..sim.simulate import SimulationResult, simulate
-from .schema import Scenario
+from .schema import ArmSpec, SafetySpec, Scenario
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -44,26 +46,112 @@ def _pick(override: float | None, default: float) -> float:
     return default if override is None else float(override)
 
 
+def _make_arm(spec: ArmSpec, index: int, scenario: Scenario) -> Any:
+    if not spec.is_urdf:
+        return PlanarArm(lengths=spec.links, masses=spec.masses, com=spec.com,
+                         inertias=spec.inertias, base=spec.base, gravity=scenario.gravity,
+                         name=spec.name)
+    from ..arms.urdf import UrdfArm
+
+    try:
+        arm = UrdfArm(source=spec.model[5:], base=spec.base, name=spec.name,
+                      gravity=scenario.gravity_3d)
+    except InputError as exc:
+        raise ScenarioError(str(exc), field=f"arms[{index}].model") from None
+    if len(spec.q0) != arm.n_dof:
+        raise ScenarioError(f"expected {arm.n_dof} joint values for {spec.model} "
+                            f"({', '.join(arm.joint_names)}), got {len(spec.q0)}",
+                            field=f"arms[{index}].q0")
+    for key in ("q0", "q_goal"):
+        q = np.asarray(getattr(spec, key))
+        for j, name in enumerate(arm.joint_names):
+            if not arm.lower[j] <= q[j] <= arm.upper[j]:
+                raise ScenarioError(
+                    f"joint {name} = {q[j]:.6g} rad is outside its limits "
+                    f"[{arm.lower[j]:.6g}, {arm.upper[j]:.6g}] of the URDF",
+                    field=f"arms[{index}].{key}")
+    return arm
+
+
+def _capsules(arm: Any, spec: ArmSpec, saf: SafetySpec) -> list[Capsule]:
+    """The arm's capsules: given in the scenario, along planar links, or fitted to each
+    body's URDF collision geometry (one capsule enclosing every vertex of the body)."""
+    margin = saf.capsule_margin
+    if spec.capsules:
+        return [Capsule(body=c.body, a=c.a, b=c.b, radius=c.radius + margin,
+                        name=f"cap{k}") for k, c in enumerate(spec.capsules)]
+    if isinstance(arm, PlanarArm):
+        radius = spec.link_radius if spec.link_radius is not None else saf.link_radius
+        return [Capsule(body=b, a=tuple(a), b=tuple(e), radius=rad + margin,
+                        name=f"link{b}") for b, a, e, rad in arm.link_capsules(radius)]
+    from ..geometry.capsules import fit_capsule
+
+    per_body: dict[int, list[np.ndarray]] = {}
+    for body, verts, _name in arm.collision_vertices():
+        per_body.setdefault(int(body), []).append(np.asarray(verts, dtype=float))
+    caps = []
+    for body in sorted(per_body):
+        a, b, radius = fit_capsule(np.vstack(per_body[body]))
+        caps.append(Capsule(body=body, a=tuple(map(float, a)), b=tuple(map(float, b)),
+                            radius=float(radius) + margin, name=f"body{body}"))
+    return caps
+
+
+def _reach(arm: Any, caps: Sequence[Capsule], q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Base origin of the arm and, per capsule, an upper bound of the distance from it to
+    any point of the capsule over all configurations (revolute joints keep the distances
+    between consecutive joint origins)."""
+    _, o, _, _ = arm.link_frames(q)
+    chain = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(o, axis=0), axis=1))])
+    bound = np.array([chain[c.body] + max(np.linalg.norm(c.a), np.linalg.norm(c.b)) + c.radius
+                      for c in caps])
+    return o[0], bound
+
+
 def build(scenario: Scenario) -> Setup:
     """Build the :class:`Setup` of ``scenario`` (raises ``UnsafeStateError``)."""
     ctl = scenario.controller
-    arms = [
-        PlanarArm(lengths=a.links, masses=a.masses, com=a.com, inertias=a.inertias,
-                  base=a.base, gravity=scenario.gravity, name=a.name)
-        for a in scenario.arms
-    ]
+    arms = [_make_arm(a, i, scenario) for i, a in enumerate(scenario.arms)]
     saf = scenario.safety
     overrides = {tuple(sorted(p.arms)): p for p in saf.pairs}
-    pairs = []
-    for i, j in itertools.combinations(range(len(arms)), 2):
+    capsules: list[list[Capsule]] = [[] for _ in arms]
+    if saf.geometry == "capsules":
+        capsules = [_capsules(arm, spec, saf) for arm, spec in zip(arms, scenario.arms,
+                                                                    strict=True)]
+
+    def make_pair(i: int, j: int, pi: int, pj: int, name: str) -> Pair:
         o = overrides.get((i, j))
-        pairs.append(Pair(
-            arm_i=i, arm_j=j,
-            r=_pick(o.r if o else None, saf.r), R=_pick(o.R if o else None, saf.R),
-            k_a=_pick(o.ka if o else None, ctl.ka), delta=_pick(o.delta if o else None, ctl.delta),
-            name=f"{arms[i].name}-{arms[j].name}",
-        ))
-    cell = Cell(arms, pairs)
+        return Pair(arm_i=i, arm_j=j, prim_i=pi, prim_j=pj, name=name,
+                    r=_pick(o.r if o else None, saf.r), R=_pick(o.R if o else None, saf.R),
+                    k_a=_pick(o.ka if o else None, ctl.ka),
+                    delta=_pick(o.delta if o else None, ctl.delta))
+
+    pairs = []
+    if saf.geometry == "end-effector":
+        for i, j in itertools.combinations(range(len(arms)), 2):
+            pairs.append(make_pair(i, j, -1, -1, f"{arms[i].name}-{arms[j].name}"))
+    else:
+        reach = [_reach(arm, caps, np.asarray(spec.q0, dtype=float))
+                 for arm, caps, spec in zip(arms, capsules, scenario.arms, strict=True)]
+        for i, j in itertools.combinations(range(len(arms)), 2):
+            o = overrides.get((i, j))
+            R_ij = _pick(o.R if o else None, saf.R)
+            gap = float(np.linalg.norm(reach[i][0] - reach[j][0]))
+            for ci, cap_i in enumerate(capsules[i]):
+                for cj, cap_j in enumerate(capsules[j]):
+                    if cap_i.body == 0 and cap_j.body == 0:
+                        continue  # two fixed bodies never move: they never meet
+                    if gap > reach[i][1][ci] + reach[j][1][cj] + R_ij:
+                        continue  # out of each other's reach in every configuration
+                    pairs.append(make_pair(i, j, ci, cj, f"{arms[i].name}:{cap_i.name}-"
+                                                    f"{arms[j].name}:{cap_j.name}"))
+        if saf.self_collision:
+            for i, caps in enumerate(capsules):
+                for ci, cj in itertools.combinations(range(len(caps)), 2):
+                    if abs(caps[ci].body - caps[cj].body) >= 2:
+                        pairs.append(make_pair(i, i, ci, cj, f"{arms[i].name}:{caps[ci].name}-"
+                                                        f"{arms[i].name}:{caps[cj].name}"))
+    cell = Cell(arms, pairs, capsules)
     gains = tuple(
         ArmGains(
             k_p=_pick(a.kp, ctl.kp), mu_o=_pick(a.mu_o, ctl.mu_o), k_v=_pick(a.kv, ctl.kv),

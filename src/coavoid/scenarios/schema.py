@@ -55,6 +55,7 @@ __all__ = [
     "PLANNED_CONTROLLER_KINDS",
     "PLANNED_GEOMETRIES",
     "ArmSpec",
+    "CapsuleSpec",
     "ControllerSpec",
     "PairSpec",
     "SafetySpec",
@@ -77,11 +78,12 @@ KP_READINGS: tuple[str, ...] = ("eq11", "section5")
 #: or "paper" (the paper's activation test).
 DEADLOCK_DETECTORS: tuple[str, ...] = ("stall", "paper")
 #: Collision geometries implemented in this version.
-GEOMETRIES: tuple[str, ...] = ("end-effector",)
+GEOMETRIES: tuple[str, ...] = ("end-effector", "capsules")
 #: Collision geometries named in the SPEC but not implemented yet.
-PLANNED_GEOMETRIES: tuple[str, ...] = ("capsules", "meshes")
-#: Arm models implemented in this version ("urdf:..." is planned).
-ARM_MODELS: tuple[str, ...] = ("planar",)
+PLANNED_GEOMETRIES: tuple[str, ...] = ("meshes",)
+#: Arm models: "planar", or "urdf:NAME" (a robot shipped by example-robot-data) or
+#: "urdf:PATH" (any URDF file); the URDF itself is checked when the scenario is built.
+ARM_MODELS: tuple[str, ...] = ("planar", "urdf:NAME", "urdf:PATH")
 #: Integrators: fixed-step RK4 at ``dt``, or adaptive with events (``rtol``, ``atol``).
 INTEGRATORS: tuple[str, ...] = ("rk4", "adaptive")
 
@@ -239,12 +241,11 @@ def _choice(
 
 def _arm_model(value: object, key: str) -> str:
     if isinstance(value, str) and value.startswith("urdf:"):
-        raise ScenarioError(
-            f"URDF arms ({value!r}) are not available in this version; "
-            f"available models: {_quoted(ARM_MODELS)}",
-            field=key,
-        )
-    return _choice(value, key, ARM_MODELS, what="arm model")
+        if not value[5:].strip():
+            raise ScenarioError("'urdf:' needs a robot name or a file path after it, e.g. "
+                                "'urdf:panda'", field=key)
+        return value
+    return _choice(value, key, ("planar",), what="arm model")
 
 
 def _arm_index(value: object, key: str, element: int) -> int:
@@ -412,7 +413,10 @@ class SafetySpec:
     """Collision sets ``phi <= r`` and detection radius ``R`` (m), ``0 < r < R``.
 
     ``geometry`` picks the primitives whose distance is ``phi`` ("end-effector": the two
-    end-effector points, as in the paper).  ``pairs`` holds per-pair overrides; arm pairs
+    end-effector points, as in the paper; "capsules": one capsule per link, fitted to a
+    URDF's collision geometry or along planar links with ``link_radius``, inflated by
+    ``capsule_margin``).  ``self_collision`` adds pairs between non-adjacent links of one
+    arm.  ``pairs`` holds per-pair overrides; arm pairs
     not listed use ``r`` and ``R`` here and ``ka``, ``delta`` of the controller.
     """
 
@@ -420,8 +424,16 @@ class SafetySpec:
     R: float
     geometry: str = "end-effector"
     pairs: tuple[PairSpec, ...] = ()
+    self_collision: bool = False
+    link_radius: float = 0.05
+    capsule_margin: float = 0.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.self_collision, bool):
+            raise ScenarioError(f"must be true or false, got {_describe(self.self_collision)}",
+                                field="self_collision")
+        _set(self, "link_radius", _positive(self.link_radius, "link_radius"))
+        _set(self, "capsule_margin", _nonnegative(self.capsule_margin, "capsule_margin"))
         _set(self, "r", _positive(self.r, "r"))
         _set(self, "R", _positive(self.R, "R"))
         if not self.r < self.R:
@@ -464,6 +476,29 @@ class SafetySpec:
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
+class CapsuleSpec:
+    """A capsule given in the scenario: fixed to ``body`` of the arm (0 = base, k = the body
+    moved by joint k), segment ``a``-``b`` in that body's frame (m), ``radius`` (m)."""
+
+    body: int
+    a: tuple[float, ...]
+    b: tuple[float, ...]
+    radius: float
+
+    def __post_init__(self) -> None:
+        if isinstance(self.body, bool) or not isinstance(self.body, int) or self.body < 0:
+            raise ScenarioError(f"must be a body index >= 0, got {_describe(self.body)}",
+                                field="body")
+        _set(self, "a", _vector(self.a, "a", length=3, why="a point [x, y, z]"))
+        _set(self, "b", _vector(self.b, "b", length=3, why="a point [x, y, z]"))
+        _set(self, "radius", _positive(self.radius, "radius"))
+
+    def to_dict(self) -> dict[str, Any]:
+        result: dict[str, Any] = _plain(self)
+        return result
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class ArmSpec:
     """One arm: its model, physical parameters, base placement and start/goal states.
 
@@ -495,11 +530,28 @@ class ArmSpec:
     mu_o: float | None = None
     rho: float | None = None
     mu_eps: float | None = None
+    link_radius: float | None = None
+    capsules: tuple[CapsuleSpec, ...] = ()
+
+    @property
+    def is_urdf(self) -> bool:
+        return self.model.startswith("urdf:")
 
     def __post_init__(self) -> None:
         _set(self, "model", _arm_model(self.model, "model"))
         _set(self, "name", _string(self.name, "name"))
-        # model == "planar": the only one so far.
+        _set(self, "link_radius", _optional_positive(self.link_radius, "link_radius"))
+        if not _is_list(self.capsules):
+            raise ScenarioError(f"must be a list of capsule tables, got "
+                                f"{_describe(self.capsules)}", field="capsules")
+        for k, cap in enumerate(self.capsules):
+            if not isinstance(cap, CapsuleSpec):
+                raise ScenarioError(f"must be a capsule table, got {_describe(cap)}",
+                                    field=f"capsules[{k}]")
+        _set(self, "capsules", tuple(self.capsules))
+        if self.is_urdf:
+            self._post_init_urdf()
+            return
         if isinstance(self.links, tuple) and not self.links:
             raise ScenarioError("planar arms need their link lengths", field="links")
         links = _positive_vector(self.links, "links", min_length=1, why="one per link")
@@ -556,6 +608,30 @@ class ArmSpec:
         _set(self, "rho", _optional_nonnegative(self.rho, "rho"))
         _set(self, "mu_eps", _optional_nonnegative(self.mu_eps, "mu_eps"))
 
+    def _post_init_urdf(self) -> None:
+        for key in ("links", "masses", "com", "inertias"):
+            if not self._auto(getattr(self, key)):
+                raise ScenarioError(f"only planar arms take {key}; a URDF arm's come from its "
+                                    "file", field=key)
+        if not _is_list(self.base) or len(self.base) not in (3, 6):
+            raise ScenarioError("a spatial base is [x, y, z] or [x, y, z, roll, pitch, yaw]",
+                                field="base")
+        base = _vector(self.base, "base")
+        _set(self, "base", base if len(base) == 6 else (*base, 0.0, 0.0, 0.0))
+        q0 = _vector(self.q0, "q0", min_length=1, why="one per joint")
+        n = len(q0)
+        why = f"one per joint; q0 has {n}"
+        _set(self, "q0", q0)
+        _set(self, "q_goal", _vector(self.q_goal, "q_goal", length=n, why=why))
+        qd0 = (0.0,) * n if self._auto(self.qd0) else _vector(self.qd0, "qd0", length=n,
+                                                               why=why)
+        _set(self, "qd0", qd0)
+        _set(self, "kp", _optional_positive(self.kp, "kp"))
+        _set(self, "kv", _optional_positive(self.kv, "kv"))
+        _set(self, "mu_o", _optional_positive(self.mu_o, "mu_o", allow_inf=True))
+        _set(self, "rho", _optional_nonnegative(self.rho, "rho"))
+        _set(self, "mu_eps", _optional_nonnegative(self.mu_eps, "mu_eps"))
+
     @staticmethod
     def _auto(value: object) -> bool:
         """An empty tuple is the "use the default" marker (an empty list is refused)."""
@@ -591,6 +667,7 @@ class Scenario:
     rtol: float = 1e-7
     atol: float = 1e-9
     gravity: tuple[float, float] = (0.0, -9.81)
+    gravity_3d: tuple[float, float, float] = (0.0, 0.0, -9.81)
     wall_time_limit: float = 600.0
     controller: ControllerSpec = dataclasses.field(default_factory=ControllerSpec)
     safety: SafetySpec
@@ -610,6 +687,8 @@ class Scenario:
                                          what="integrator"))
         _set(self, "rtol", _positive(self.rtol, "rtol"))
         _set(self, "atol", _positive(self.atol, "atol"))
+        _set(self, "gravity_3d", _vector(self.gravity_3d, "gravity_3d", length=3,
+                                         why="the gravity vector of spatial (URDF) arms"))
         _set(self, "gravity", _vector(self.gravity, "gravity", length=2,
                                       why="[gx, gy] in the plane of the arms"))
         _set(self, "wall_time_limit", _positive(self.wall_time_limit, "wall_time_limit"))
@@ -694,6 +773,7 @@ _CONTROLLER_KEYS = _keys_of(ControllerSpec)
 _SAFETY_KEYS = _keys_of(SafetySpec)
 _PAIR_KEYS = _keys_of(PairSpec)
 _ARM_KEYS = _keys_of(ArmSpec)
+_CAPSULE_KEYS = _keys_of(CapsuleSpec)
 
 
 def _table(value: object, path: str, label: str) -> Mapping[str, Any]:
@@ -775,6 +855,18 @@ def _parse_arm(value: object, index: int) -> ArmSpec:
             _string(kwargs["name"], "name", nonempty=True)
     else:
         kwargs["name"] = f"arm{index}"
+    if "capsules" in kwargs:
+        raw_caps = _list_of_tables(kwargs["capsules"], f"{path}.capsules",
+                                   "[[arms.capsules]]")
+        caps = []
+        for k, raw in enumerate(raw_caps):
+            cpath = f"{path}.capsules[{k}]"
+            ctable = _table(raw, cpath, "each [[arms.capsules]] entry")
+            _check_keys(ctable, _CAPSULE_KEYS, ("body", "a", "b", "radius"), cpath,
+                        "[[arms.capsules]]")
+            with _within(cpath):
+                caps.append(CapsuleSpec(**ctable))
+        kwargs["capsules"] = tuple(caps)
     with _within(path):
         return ArmSpec(**kwargs)
 

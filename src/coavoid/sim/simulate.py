@@ -183,13 +183,16 @@ class _Plant:
         self.n = cell.n_dof
         self.n_rhs = 0
         p = controller._p
+        self.fast = cell.fast
         self._fused = (controller.q_goal, p["kind"], p["reading"], p["detector"],
-                       cell.kernel_args(), controller.kernel_args())
+                       cell.kernel_args() if cell.fast else None, controller.kernel_args())
         self._natural = np.full(cell.n_pairs, BRANCH_NATURAL, dtype=np.int64)
         self._d = np.zeros(cell.n_dof)
 
     def derivative(self, x: np.ndarray, branch: np.ndarray | None = None) -> np.ndarray:
-        """``xdot`` only, through the fused compiled kernel."""
+        """``xdot`` only, through the fused compiled kernel (planar fast cells)."""
+        if not self.fast:
+            return self.evaluate(x, branch)[0]
         self.n_rhs += 1
         qg, kind, reading, det, cargs, largs = self._fused
         return _closed_loop_rhs(x, qg, kind, reading, det, cargs, largs,
@@ -197,7 +200,12 @@ class _Plant:
                                 np.zeros(self.cell.n_pairs))
 
     def rk4_advance(self, x: np.ndarray, k1: np.ndarray, dt: float) -> np.ndarray:
-        """Finish an RK4 step (stages 2-4 in one compiled call)."""
+        """Finish an RK4 step (stages 2-4 in one compiled call on planar fast cells)."""
+        if not self.fast:
+            k2 = self.derivative(x + 0.5 * dt * k1)
+            k3 = self.derivative(x + 0.5 * dt * k2)
+            k4 = self.derivative(x + dt * k3)
+            return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         self.n_rhs += 3
         qg, kind, reading, det, cargs, largs = self._fused
         return _rk4_advance(x, k1, dt, qg, kind, reading, det, cargs, largs, self._natural,

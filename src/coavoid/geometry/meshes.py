@@ -1,0 +1,176 @@
+"""Convex-mesh pair distance through ``coal`` (GJK, and EPA under penetration).
+
+A :class:`ConvexShape` is the convex hull of a vertex set given in its body frame.  A
+body is placed in the world by ``x_world = R x_body + p``.  For bodies A (arm i) and B
+(arm j), :func:`mesh_distance` returns
+
+    phi        signed distance: the Euclidean distance of the hulls when they are
+               separate; ``-(penetration depth)`` (coal's EPA: the length of the
+               smallest translation of B that separates them) when they overlap;
+               ``0`` at contact;
+    w_a, w_b   witness points in the world frame, ``w_b - w_a = phi n`` (under
+               penetration ``w_a`` is the point of A deepest inside B and vice versa);
+    n          unit normal from A towards B (under penetration: the direction in which B
+               has to move to separate).
+
+Joint gradients (envelope theorem, as for the capsules): the witness points move as
+material points of their bodies.  If the caller supplies, per body, the point ``o``
+whose linear velocity Jacobian is ``Jv`` (3, N) and the angular velocity Jacobian ``Jw``
+(3, N) (``o`` defaults to the body origin ``p``), then the Jacobian of a body-fixed
+point at ``w`` is ``J(w) = Jv - skew(w - o) Jw`` (``v = v_o + omega x (w - o)``), and
+
+    g_a = -n^T J_a(w_a),   g_b = n^T J_b(w_b),
+    t_a = J_a(w_a)^T right(n),   t_b = -J_b(w_b)^T right(n)     (as in points.py).
+
+``phi`` is differentiable where the closest features are unique (vertex-face and
+edge-edge generically); at parallel face-face or edge-face contact it has kinks like
+the parallel capsules, and the rows are then those of coal's chosen witness pair.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import coal
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from coavoid.geometry.points import right_of
+
+__all__ = ["ConvexShape", "make_request", "mesh_distance", "mesh_pair_gradients"]
+
+#: GJK / EPA tolerance used by default (coal's default is 1e-6; on polytopes GJK ends
+#: on an exact simplex, and this tolerance only stops the iteration earlier).
+TOLERANCE = 1e-12
+
+
+def make_request(tolerance: float = TOLERANCE) -> Any:
+    """A ``coal.DistanceRequest`` with signed distance (EPA) and tight tolerances."""
+    req = coal.DistanceRequest()
+    req.enable_signed_distance = True
+    req.gjk_tolerance = tolerance
+    req.epa_tolerance = tolerance
+    req.gjk_max_iterations = max(int(req.gjk_max_iterations), 256)
+    req.epa_max_iterations = max(int(req.epa_max_iterations), 256)
+    return req
+
+
+# coal takes the request by value, so one shared default is safe
+_DEFAULT_REQUEST = make_request()
+
+
+class ConvexShape:
+    """The convex hull of ``vertices`` (K, 3) in the body frame, as a ``coal.Convex``.
+
+    The hull is computed with scipy's Qhull (which raises on degenerate input) and
+    handed to ``coal.Convex(points, triangles)``; coal's own ``Convex.convexHull``
+    crashes the interpreter (segfault) on flat point sets in coal 3.0.3.  A vertex set
+    that does not span 3-D (fewer than 4 points, coplanar, collinear) raises
+    ``ValueError``; thicken such a body (or use a capsule) instead.
+
+    Attributes: ``vertices`` (M, 3) the hull vertices, ``triangles`` (F, 3) indices into
+    them, ``geometry`` the ``coal.Convex``.
+    """
+
+    def __init__(self, vertices: np.ndarray) -> None:
+        V = np.asarray(vertices, dtype=np.float64)
+        if V.ndim != 2 or V.shape[1] != 3:
+            raise ValueError(f"vertices must have shape (K, 3), got {V.shape}")
+        if not np.all(np.isfinite(V)):
+            raise ValueError("vertices must be finite")
+        if V.shape[0] < 4:
+            raise ValueError("a convex body needs at least 4 vertices that span 3-D")
+        X = V - V.mean(axis=0)
+        sv = np.linalg.svd(X, compute_uv=False)
+        if not sv[2] > 1e-9 * sv[0]:
+            raise ValueError("degenerate (flat or collinear) vertex set: no 3-D hull")
+        try:
+            hull = ConvexHull(V)
+        except QhullError as exc:
+            raise ValueError(f"convex hull failed: {exc}") from exc
+        idx = np.asarray(hull.vertices, dtype=np.int64)
+        remap = -np.ones(V.shape[0], dtype=np.int64)
+        remap[idx] = np.arange(idx.size)
+        tris = remap[np.asarray(hull.simplices, dtype=np.int64)]
+        self.vertices: np.ndarray = V[idx].copy()
+        self.triangles: np.ndarray = tris
+        pts = coal.StdVec_Vec3s()
+        for v in self.vertices:
+            pts.append(v)
+        ctris = coal.StdVec_Triangle()
+        for a, b, c in tris:
+            ctris.append(coal.Triangle(int(a), int(b), int(c)))
+        self.geometry: Any = coal.Convex(pts, ctris)
+
+    def world_vertices(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The hull vertices placed by ``R, p`` (M, 3)."""
+        return self.vertices @ np.asarray(R, dtype=np.float64).T + np.asarray(p, float)
+
+
+def _transform(R: np.ndarray, p: np.ndarray) -> Any:
+    return coal.Transform3s(np.asarray(R, dtype=np.float64).reshape(3, 3),
+                            np.asarray(p, dtype=np.float64).reshape(3))
+
+
+def mesh_distance(
+    shape_a: ConvexShape, R_a: np.ndarray, p_a: np.ndarray,
+    shape_b: ConvexShape, R_b: np.ndarray, p_b: np.ndarray,
+    request: Any = None,
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """``(phi, w_a, w_b, n)`` of two placed convex shapes (see the module docstring).
+
+    ``request`` is an optional ``coal.DistanceRequest`` (default :func:`make_request`).
+    For separated shapes ``n = (w_b - w_a)/phi`` (recomputed from the witness points);
+    otherwise coal's normal, or, should that not be a unit vector, the direction between
+    the body origins (``(1, 0, 0)`` if they coincide).
+    """
+    req = _DEFAULT_REQUEST if request is None else request
+    res = coal.DistanceResult()
+    phi = float(coal.distance(shape_a.geometry, _transform(R_a, p_a),
+                              shape_b.geometry, _transform(R_b, p_b), req, res))
+    w_a = np.array(res.getNearestPoint1(), dtype=np.float64).reshape(3)
+    w_b = np.array(res.getNearestPoint2(), dtype=np.float64).reshape(3)
+    if phi > 1e-12:
+        n = (w_b - w_a) / np.linalg.norm(w_b - w_a)
+    else:
+        n = np.array(res.normal, dtype=np.float64).reshape(3)
+        nn = float(np.linalg.norm(n))
+        if np.isfinite(nn) and abs(nn - 1.0) < 1e-6:
+            n = n / nn
+        else:
+            e = np.asarray(p_b, float) - np.asarray(p_a, float)
+            en = float(np.linalg.norm(e))
+            n = e / en if en > 1e-12 else np.array([1.0, 0.0, 0.0])
+    return phi, w_a, w_b, n
+
+
+def _point_jacobian(w: np.ndarray, o: np.ndarray, Jv: np.ndarray, Jw: np.ndarray) -> np.ndarray:
+    """``Jv - skew(w - o) Jw``: the Jacobian of the body-fixed point at w."""
+    r0, r1, r2 = w - o
+    S = np.array([[0.0, -r2, r1], [r2, 0.0, -r0], [-r1, r0, 0.0]])
+    return Jv - S @ Jw
+
+
+def mesh_pair_gradients(
+    shape_a: ConvexShape, R_a: np.ndarray, p_a: np.ndarray, Jv_a: np.ndarray,
+    Jw_a: np.ndarray,
+    shape_b: ConvexShape, R_b: np.ndarray, p_b: np.ndarray, Jv_b: np.ndarray,
+    Jw_b: np.ndarray,
+    o_a: np.ndarray | None = None, o_b: np.ndarray | None = None,
+    request: Any = None,
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(phi, g_a, g_b, t_a, t_b)`` of a convex-mesh pair.
+
+    ``Jv_x`` (3, N) is the Jacobian of the linear velocity of the point ``o_x`` of body x
+    (default: its origin ``p_x``) and ``Jw_x`` (3, N) that of its angular velocity, over
+    the stacked joint vector; the rows have the full width N.
+    """
+    phi, w_a, w_b, n = mesh_distance(shape_a, R_a, p_a, shape_b, R_b, p_b, request)
+    oa = np.asarray(p_a if o_a is None else o_a, dtype=np.float64).reshape(3)
+    ob = np.asarray(p_b if o_b is None else o_b, dtype=np.float64).reshape(3)
+    J_a = _point_jacobian(w_a, oa, np.asarray(Jv_a, float), np.asarray(Jw_a, float))
+    J_b = _point_jacobian(w_b, ob, np.asarray(Jv_b, float), np.asarray(Jw_b, float))
+    g_a = -(n @ J_a)
+    g_b = n @ J_b
+    rt = right_of(n)
+    return phi, g_a, g_b, rt @ J_a, -(rt @ J_b)
