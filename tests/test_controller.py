@@ -400,15 +400,17 @@ def test_stall_detector_states_and_amplitude(mirror):
         z = ctrl.initial_internal()
         sig = np.array([0.001, 0.002])
         for a, sl in enumerate(cell.slices):
-            z[sl.start + a: sl.stop + a] = sig
-            z[sl.stop + a] = c
+            zb, m = ctrl._zb(a), sl.stop - sl.start  # filtered qd (m), then the timer
+            z[zb:zb + m] = sig
+            z[zb + m] = c
         out = ctrl(s, z)
         np.testing.assert_allclose(out.eps_amp, amp, rtol=1e-12, atol=1e-15)
         for a, sl in enumerate(cell.slices):
             # filter: sigma_dot = (qd - sigma)/tau_f; timer: +1 while stalled below 2 T
-            np.testing.assert_allclose(out.zdot[sl.start + a: sl.stop + a],
+            zb, m = ctrl._zb(a), sl.stop - sl.start
+            np.testing.assert_allclose(out.zdot[zb:zb + m],
                                        (qd[sl] - sig) / gains[a].stall_filter, rtol=1e-13)
-            assert out.zdot[sl.stop + a] == (1.0 if c < 2 * T else 0.0)
+            assert out.zdot[zb + m] == (1.0 if c < 2 * T else 0.0)
             # direction: tangents weighted by -V_a', normalised, projected
             raw = -out.dVa[0] * s.tangent[0, sl]
             direction = orthogonal_direction(raw / np.linalg.norm(raw), out.u_a[sl], qd[sl])
@@ -418,10 +420,10 @@ def test_stall_detector_states_and_amplitude(mirror):
     # not stalled (fast filtered speed): the timer decays, c_dot = -c/T
     z = ctrl.initial_internal(np.array([1.0, 1.0, -1.0, 1.0]))
     for a, sl in enumerate(cell.slices):
-        z[sl.stop + a] = 0.4
+        z[ctrl._zb(a) + sl.stop - sl.start] = 0.4
     out = ctrl(s, z)
     for a, sl in enumerate(cell.slices):
-        assert out.zdot[sl.stop + a] == pytest.approx(-0.4 / T, rel=1e-14)
+        assert out.zdot[ctrl._zb(a) + sl.stop - sl.start] == pytest.approx(-0.4 / T, rel=1e-14)
 
 
 def test_paper_detector(paper, near_state):

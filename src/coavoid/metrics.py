@@ -106,6 +106,15 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
                                   for k, name in enumerate(cell.pair_names())}
     m["lyapunov_initial"] = _f(res.V[0]) if res.V.size else None
     m["lyapunov_final"] = _f(res.V[-1]) if res.V.size else None
+    switch_t = [t_ev for t_ev, lab in res.events if lab.startswith("detour")]
+    m["goal_switches"] = len(switch_t)
+    if dV.size and switch_t:
+        # a switch at sample t_k changes the goal for the step k -> k+1
+        keep = ~np.isin(np.round(t[:-1], 9), np.round(np.asarray(switch_t), 9))
+        m["lyapunov_max_increase_between_switches"] = _f(np.max(dV[keep])) if keep.any() \
+            else None
+    else:
+        m["lyapunov_max_increase_between_switches"] = m["lyapunov_max_increase"]
     m["vdot_max"] = _f(np.max(res.Vdot)) if res.Vdot.size else None
     work_eps = np.abs(np.sum(res.qd * res.u_eps, axis=1))
     m["perturbation_active_fraction"] = float(np.mean(np.any(res.eps_amp > 0, axis=1))) \

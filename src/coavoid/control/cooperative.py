@@ -133,7 +133,9 @@ def control_law(
     eps_amp = np.zeros(n_arms)
     for a in range(n_arms):
         s, e = offsets[a], offsets[a + 1]
-        err = q[s:e] - q_goal[s:e]
+        m = e - s
+        zb = 2 * s + 2 * a  # this arm's controller states, see Controller.n_internal
+        err = q[s:e] - q_goal[s:e] - z[zb + m + 1:zb + 2 * m + 1]  # goal + detour offset
         u_o[s:e] = tracking_torque(err, k_p[a], mu_o[a], reading)
         V += tracking_potential(err, k_p[a], mu_o[a], reading)
         qda = qd[s:e]
@@ -156,8 +158,7 @@ def control_law(
         amp = 0.0
         direction = np.zeros(e - s)
         if detector == 0:
-            zb = s + a  # this arm's controller states: filtered qd (m values), dwell timer
-            zm = zb + (e - s)
+            zm = zb + m
             sig2 = 0.0
             for j in range(e - s):
                 zdot[zb + j] = (qda[j] - z[zb + j]) / stall_filter[a]
@@ -262,6 +263,9 @@ class Controller:
     detector: str = "stall"
     eta: np.ndarray | None = None
     w_eps: np.ndarray | float = 0.0
+    detour_step: float = 0.0
+    detour_timeout: float = 2.0
+    detour_tol: float = 0.05
     _p: dict = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -283,6 +287,8 @@ class Controller:
         self.w_eps = np.ascontiguousarray(np.broadcast_to(self.w_eps, (c.n_pairs,)), dtype=float)
         if np.any(self.w_eps < 0) or not np.all(np.isfinite(self.w_eps)):
             raise InputError("w_eps must be finite and >= 0")
+        if not (self.detour_step >= 0 and self.detour_timeout > 0 and self.detour_tol > 0):
+            raise InputError("detour_step must be >= 0, detour_timeout and detour_tol > 0")
 
         def arr(name: str) -> np.ndarray:
             return np.array([getattr(g, name) for g in self.gains], dtype=float)
@@ -301,16 +307,88 @@ class Controller:
 
     @property
     def n_internal(self) -> int:
-        """Number of controller states: per arm its filtered joint velocity (m_i values)
-        and a dwell timer."""
-        return self.cell.n_dof + self.cell.n_arms
+        """Number of controller states.  Per arm with m joints, 2m + 2 values from index
+        ``2 s + 2 a`` (s its first joint, a its index): the filtered joint velocity (m), the
+        dwell timer, the detour goal offset (m, piecewise constant) and the detour start
+        time (0: no detour)."""
+        return 2 * self.cell.n_dof + 2 * self.cell.n_arms
+
+    def _zb(self, a: int) -> int:
+        return 2 * int(self.cell.offsets[a]) + 2 * a
 
     def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
         z = np.zeros(self.n_internal)
         if qd0 is not None:
             for a, s in enumerate(self.cell.slices):
-                z[s.start + a: s.stop + a] = np.asarray(qd0, dtype=float)[s]
+                zb = self._zb(a)
+                z[zb:zb + s.stop - s.start] = np.asarray(qd0, dtype=float)[s]
         return z
+
+    def goal_offsets(self, z: np.ndarray) -> np.ndarray:
+        """The detour offsets of the goals held in ``z`` (stacked, 0 without detours)."""
+        out = np.zeros(self.cell.n_dof)
+        for a, s in enumerate(self.cell.slices):
+            m = s.stop - s.start
+            zb = self._zb(a)
+            out[s] = z[zb + m + 1:zb + 2 * m + 1]
+        return out
+
+    def supervise(self, t: float, state: State, out: ControlOutput, z: np.ndarray
+                  ) -> tuple[np.ndarray, list[str]]:
+        """Detour supervisor, called by the integrator once per sample (discrete time).
+
+        A true local minimum of the potential cannot be left by a workless perturbation
+        (docs/math.md), so when an arm's stall timer has saturated (stalled for
+        ``2 T_dwell``) its goal is moved, for at most ``detour_timeout`` seconds or until
+        it is reached within ``detour_tol``, to ``q + detour_step t_k/|t_k|``: the arm's own
+        tie-break row of its most engaged pair (its witness point deflected to its own
+        right), clipped to the joint limits.  V jumps by a finite amount at each switch and
+        never rises between switches; the barrier, and with it safety, is untouched.
+        Returns the new states and event labels.
+        """
+        if self.detour_step <= 0.0:
+            return z, []
+        c = self.cell
+        events: list[str] = []
+        z_new = z
+        for a, s in enumerate(c.slices):
+            m = s.stop - s.start
+            zb = self._zb(a)
+            start = z[zb + 2 * m + 1]
+            offset = z[zb + m + 1:zb + 2 * m + 1]
+            qa = state.q[s]
+            if start == 0.0:
+                if z[zb + m] < 2.0 * self.gains[a].stall_dwell - 1e-9:
+                    continue
+                mine = [k for k in range(c.n_pairs) if (c.pair_arms[k, 0] == a)
+                        != (c.pair_arms[k, 1] == a) and state.phi[k] < c.R[k]]
+                if not mine:
+                    continue
+                k = max(mine, key=lambda k: -out.dVa[k])
+                row = state.tangent[k, s]
+                nr = float(np.linalg.norm(row))
+                if nr < 1e-12:
+                    continue
+                target = qa + self.detour_step * row / nr
+                arm = c.arms[a]
+                lo, hi = getattr(arm, "lower", None), getattr(arm, "upper", None)
+                if lo is not None and hi is not None:
+                    target = np.clip(target, lo, hi)
+                z_new = z_new.copy() if z_new is z else z_new
+                z_new[zb + m + 1:zb + 2 * m + 1] = target - self.q_goal[s]
+                z_new[zb + 2 * m + 1] = max(t, 1e-12)
+                z_new[zb + m] = 0.0
+                events.append(f"detour-start:{c.labels[a]}")
+            else:
+                reached = np.linalg.norm(qa - self.q_goal[s] - offset) < self.detour_tol
+                if reached or t - start > self.detour_timeout:
+                    z_new = z_new.copy() if z_new is z else z_new
+                    z_new[zb + m + 1:zb + 2 * m + 1] = 0.0
+                    z_new[zb + 2 * m + 1] = 0.0
+                    z_new[zb + m] = 0.0
+                    events.append(f"detour-end:{c.labels[a]}:"
+                                  f"{'reached' if reached else 'timeout'}")
+        return z_new, events
 
     def kernel_args(self) -> tuple:
         """The compiled law's parameters after the state arguments (for fused kernels)."""

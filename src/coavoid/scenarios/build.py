@@ -178,6 +178,8 @@ def build(scenario: Scenario) -> Setup:
     # factor delta it would coincide exactly with the distance-only barrier, docs/math.md)
     eta = None if ctl.eta is None else np.full(cell.n_pairs, float(ctl.eta))
     controller = Controller(cell=cell, kind=ctl.kind, q_goal=q_goal, gains=gains,
-                            kp_reading=ctl.kp_reading, detector=ctl.deadlock_detector, eta=eta)
+                            kp_reading=ctl.kp_reading, detector=ctl.deadlock_detector, eta=eta,
+                            detour_step=ctl.detour_step, detour_timeout=ctl.detour_timeout,
+                            detour_tol=ctl.detour_tol)
     return Setup(scenario=scenario, cell=cell, controller=controller, q0=q0, qd0=qd0,
                  q_goal=q_goal)

@@ -333,6 +333,9 @@ class ControllerSpec:
     stall_dwell: float = 0.3
     stall_filter: float = 0.05
     eta: float | None = None
+    detour_step: float = 0.0
+    detour_timeout: float = 2.0
+    detour_tol: float = 0.05
 
     def __post_init__(self) -> None:
         _set(self, "kind", _choice(self.kind, "kind", CONTROLLER_KINDS,
@@ -359,6 +362,13 @@ class ControllerSpec:
         for name in ("stall_speed", "stall_error", "stall_dwell", "stall_filter"):
             _set(self, name, _positive(getattr(self, name), name))
         _set(self, "eta", _optional_positive(self.eta, "eta"))
+        _set(self, "detour_step", _nonnegative(self.detour_step, "detour_step"))
+        _set(self, "detour_timeout", _positive(self.detour_timeout, "detour_timeout"))
+        _set(self, "detour_tol", _positive(self.detour_tol, "detour_tol"))
+        if self.detour_step > 0 and (self.mu_eps <= 0 or self.deadlock_detector != "stall"):
+            raise ScenarioError("detours are triggered by the stall detector: they need "
+                                "mu_eps > 0 and deadlock_detector = 'stall'",
+                                field="detour_step")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data, the keys of the ``[controller]`` table."""
@@ -796,7 +806,8 @@ def _check_keys(
             hint = f" (did you mean {guess[0]!r}?)" if guess else ""
             raise ScenarioError(
                 f"unknown key {str(key)!r} in {label}{hint}; valid keys: {', '.join(valid)}",
-                field=_join(path, key),
+                # a key may hold any character: quote it when it is not a plain word
+                field=_join(path, key if str(key).isidentifier() else repr(str(key))),
             )
     for key in required:
         if key not in table:

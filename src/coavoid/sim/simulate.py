@@ -338,6 +338,12 @@ def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: _Log,
             if time.perf_counter() - start > wall_limit:
                 return "timeout", f"wall-time limit of {wall_limit:g} s reached at t = {t:.3f} s", \
                     events
+            z_new, labels = plant.ctrl.supervise(t, st, out, x[2 * plant.n:])
+            if labels:
+                x = x.copy()
+                x[2 * plant.n:] = z_new
+                events.extend((t, lab) for lab in labels)
+                k1 = plant.derivative(x)
             x = plant.rk4_advance(x, k1, dt)
             if not np.all(np.isfinite(x)):
                 events.append(((i + 1) * dt, "diverged"))
@@ -472,6 +478,13 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
         if time.perf_counter() - start > wall_limit:
             return "timeout", f"wall-time limit of {wall_limit:g} s reached at t = {t:.3f} s", \
                 events
+        if plant.ctrl.detour_step > 0.0:
+            _, st_s, out_s = fil.full(x, [])
+            z_new, labels = plant.ctrl.supervise(t, st_s, out_s, x[2 * n:])
+            if labels:
+                x = x.copy()
+                x[2 * n:] = z_new
+                events.extend((t, lab) for lab in labels)
         st0 = cell.state(x[:n], x[n:2 * n])
         fil.modes[:] = MODE_NATURAL
         if cooperative:
@@ -514,7 +527,8 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
                 add("slide-exit-high", k, high, -1)
 
         with np.errstate(all="ignore"):
-            sol = solve_ivp(lambda _t, y: fil.rhs(y), (t, duration), x, method="Radau",
+            t_stop = duration if plant.ctrl.detour_step <= 0.0 else min(duration, t + 0.05)
+            sol = solve_ivp(lambda _t, y: fil.rhs(y), (t, t_stop), x, method="Radau",
                             rtol=rtol, atol=atol, events=ev_funcs or None, dense_output=True,
                             max_step=max(50 * dt, 1e-3))
         t_seg_end = float(sol.t[-1])

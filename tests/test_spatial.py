@@ -1,0 +1,137 @@
+"""URDF arms and link capsules in a scenario: building, refusals, and the two-Panda
+crossing (collides without avoidance; the cooperative law keeps it safe, and the detour
+supervisor ends its true local minimum)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coavoid.cli import main
+from coavoid.metrics import compute_metrics
+from coavoid.scenarios import Scenario, load_scenario
+from coavoid.scenarios.build import build
+
+
+def _ctl(s: Scenario, **kw: object) -> Scenario:
+    return dataclasses.replace(s, controller=dataclasses.replace(s.controller, **kw))
+
+
+@pytest.fixture(scope="module")
+def pandas() -> Scenario:
+    return load_scenario("two-pandas-crossing")
+
+
+def test_two_pandas_cell(pandas: Scenario) -> None:
+    setup = build(pandas)
+    cell = setup.cell
+    assert [a.n_dof for a in cell.arms] == [7, 7] and cell.n_dof == 14
+    # one fitted capsule per body that has collision geometry, fixed-fixed pairs pruned
+    assert all(len(c) == 8 for c in cell.capsules)
+    assert cell.n_pairs < 64
+    assert not any(p.prim_i >= 0 and p.prim_j >= 0 and cell.capsules[p.arm_i][p.prim_i].body == 0
+                   and cell.capsules[p.arm_j][p.prim_j].body == 0 for p in cell.pairs)
+    st = cell.state(setup.q0, setup.qd0)
+    assert st.phi.min() > pandas.safety.R  # a safe start, all pairs outside R
+    # pair gradients through the URDF kinematics agree with finite differences
+    q = setup.q0 + np.linspace(-0.3, 0.3, 14)
+    st = cell.state(q, np.zeros(14))
+    eps = 1e-6
+    for k in np.nonzero(st.narrow)[0][:6]:
+        for j in range(14):
+            dq = np.zeros(14)
+            dq[j] = eps
+            fd = (cell.state(q + dq, np.zeros(14)).phi[k]
+                  - cell.state(q - dq, np.zeros(14)).phi[k]) / (2 * eps)
+            assert abs(fd - st.grad[k, j]) < 1e-6
+
+
+def test_two_pandas_collide_without_avoidance(pandas: Scenario) -> None:
+    m = compute_metrics(build(_ctl(pandas, kind="none", mu_eps=0.0, detour_step=0.0)).simulate(
+        duration=2.0))
+    assert m["status"] == "collision" and m["collided"]
+
+
+def test_two_pandas_safe_and_certified(pandas: Scenario) -> None:
+    """The first 3 s (the approach and the stall): no collision, V never rises beyond the
+    RK4 error (relative 1e-6 of V(0))."""
+    res = build(_ctl(pandas, mu_eps=0.0, detour_step=0.0)).simulate(duration=3.0)
+    m = compute_metrics(res)
+    assert m["status"] == "ok" and not m["collided"]
+    assert m["min_distance"] > pandas.safety.r
+    assert m["lyapunov_max_increase"] <= 1e-6 * m["lyapunov_initial"]
+    assert m["final_error"] > 0.5  # stalled short of the goals
+
+
+@pytest.mark.slow
+def test_two_pandas_detour_ends_the_local_minimum(pandas: Scenario) -> None:
+    plain = compute_metrics(build(_ctl(pandas, mu_eps=10.0, detour_step=0.0)).simulate())
+    full = compute_metrics(build(pandas).simulate())
+    assert not plain["converged"] and plain["final_error"] > 0.5  # workless: stays stuck
+    assert full["converged"] and not full["collided"] and full["goal_switches"] >= 1
+    assert full["lyapunov_max_increase_between_switches"] <= 1e-6 * full["lyapunov_initial"]
+
+
+def _panda_text(**edits: str) -> str:
+    from coavoid.scenarios import builtin_scenarios
+
+    text = builtin_scenarios()["two-pandas-crossing"].read_text()
+    for old, new in edits.items():
+        assert old in text
+        text = text.replace(old, new, 1)
+    return text
+
+
+@pytest.mark.parametrize(("old", "new", "words"), [
+    ('model = "urdf:panda"', 'model = "urdf:pandaa"', ["arms[0].model", "panda", "ur5"]),
+    ('model = "urdf:panda"', 'model = "urdf:/no/such/robot.urdf"', ["arms[0].model",
+                                                                     "/no/such/robot.urdf"]),
+    ("q_goal = [-0.8, 0.3, 0.0, -1.8, 0.0, 2.1, 0.8]",
+     "q_goal = [-0.8, 0.3, 0.0, -0.01, 0.0, 2.1, 0.8]", ["arms[0].q_goal", "panda_joint4",
+                                                         "limits"]),
+    ("q0 = [0.8, 0.3, 0.0, -1.8, 0.0, 2.1, 0.8]", "q0 = [0.8, 0.3, 0.0, -1.8, 0.0, 2.1]",
+     ["arms[0]"]),
+    ("detour_step = 0.6 ", "detour_step = -1.0 ", ["controller.detour_step"]),
+])
+def test_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str], old: str, new: str,
+                  words: list[str]) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text(_panda_text(**{old: new}))
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    for w in words:
+        assert w in err, err
+
+
+def test_detour_supervisor_moves_and_restores_the_goal(pandas: Scenario) -> None:
+    setup = build(pandas)
+    ctrl = setup.controller
+    cell = setup.cell
+    res = setup.simulate(duration=3.0)  # stalled by now
+    q, qd = res.q[-1], res.qd[-1]
+    st = cell.state(q, qd)
+    z = ctrl.initial_internal(qd)
+    for a in range(cell.n_arms):  # a saturated stall timer on every arm
+        z[ctrl._zb(a) + cell.arms[a].n_dof] = 2.0 * ctrl.gains[a].stall_dwell
+    out = ctrl(st, z)
+    z1, events = ctrl.supervise(3.0, st, out, z)
+    assert events and all(e.startswith("detour-start") for e in events)
+    offsets = ctrl.goal_offsets(z1)
+    moved = [a for a, s in enumerate(cell.slices) if np.any(offsets[s] != 0)]
+    assert moved
+    for a in moved:
+        s = cell.slices[a]
+        target = setup.q_goal[s] + offsets[s]
+        assert np.linalg.norm(target - q[s]) <= pandas.controller.detour_step + 1e-12
+        assert np.all(target >= cell.arms[a].lower) and np.all(target <= cell.arms[a].upper)
+    # the tracking error the law sees is towards the detour target
+    out1 = ctrl(st, z1)
+    assert not np.allclose(out1.u_o, out.u_o)
+    # past the timeout the goal is restored
+    z2, events2 = ctrl.supervise(3.0 + pandas.controller.detour_timeout + 0.1, st, out1, z1)
+    assert all(e.startswith("detour-end") for e in events2) and len(events2) == len(moved)
+    assert np.all(ctrl.goal_offsets(z2) == 0)
