@@ -168,32 +168,48 @@ def _capsule_pairs(p0, p1, rad, J0, J1, pair_prims, R, qd):  # pragma: no cover 
     narrow = np.zeros(n_pairs, dtype=np.bool_)
     for k in range(n_pairs):
         a, b = pair_prims[k, 0], pair_prims[k, 1]
-        ca = 0.5 * (p0[a] + p1[a])
-        cb = 0.5 * (p0[b] + p1[b])
-        ra = 0.5 * np.sqrt(np.sum((p1[a] - p0[a]) ** 2)) + rad[a]
-        rb = 0.5 * np.sqrt(np.sum((p1[b] - p0[b]) ** 2)) + rad[b]
-        bound = np.sqrt(np.sum((cb - ca) ** 2)) - ra - rb
+        la2 = 0.0
+        lb2 = 0.0
+        dc2 = 0.0
+        for i in range(3):
+            la2 += (p1[a, i] - p0[a, i]) ** 2
+            lb2 += (p1[b, i] - p0[b, i]) ** 2
+            dc2 += (0.5 * (p0[b, i] + p1[b, i] - p0[a, i] - p1[a, i])) ** 2
+        bound = np.sqrt(dc2) - 0.5 * np.sqrt(la2) - rad[a] - 0.5 * np.sqrt(lb2) - rad[b]
         if bound > R[k]:
             phi[k] = bound
-            witness[k, 0] = ca
-            witness[k, 1] = cb
+            for i in range(3):
+                witness[k, 0, i] = 0.5 * (p0[a, i] + p1[a, i])
+                witness[k, 1, i] = 0.5 * (p0[b, i] + p1[b, i])
             continue
         narrow[k] = True
         dist, s, t, c_p, c_q = segment_segment(p0[a], p1[a], p0[b], p1[b])
-        d = c_q - c_p
         if dist > 1e-12:
-            nrm = d / dist
+            n0, n1, n2 = (c_q[0] - c_p[0]) / dist, (c_q[1] - c_p[1]) / dist, \
+                (c_q[2] - c_p[2]) / dist
         else:  # intersecting axes: deterministic fallback, phi <= 0 is a collision anyway
-            nrm = np.array([1.0, 0.0, 0.0])
+            n0, n1, n2 = 1.0, 0.0, 0.0
         phi[k] = dist - rad[a] - rad[b]
-        Ja = (1.0 - s) * J0[a] + s * J1[a]
-        Jb = (1.0 - t) * J0[b] + t * J1[b]
-        grad[k] = nrm @ Jb - nrm @ Ja
-        rt = right_of(nrm)
-        tangent[k] = rt @ Ja - rt @ Jb
-        phidot[k] = grad[k] @ qd
-        witness[k, 0] = c_p + rad[a] * nrm
-        witness[k, 1] = c_q - rad[b] * nrm
+        rt = right_of(np.array([n0, n1, n2]))
+        acc = 0.0
+        for j in range(n):  # rows n^T (J(c_q) - J(c_p)) and right^T (J(c_p) - J(c_q))
+            ja0 = (1.0 - s) * J0[a, 0, j] + s * J1[a, 0, j]
+            ja1 = (1.0 - s) * J0[a, 1, j] + s * J1[a, 1, j]
+            ja2 = (1.0 - s) * J0[a, 2, j] + s * J1[a, 2, j]
+            jb0 = (1.0 - t) * J0[b, 0, j] + t * J1[b, 0, j]
+            jb1 = (1.0 - t) * J0[b, 1, j] + t * J1[b, 1, j]
+            jb2 = (1.0 - t) * J0[b, 2, j] + t * J1[b, 2, j]
+            g = n0 * (jb0 - ja0) + n1 * (jb1 - ja1) + n2 * (jb2 - ja2)
+            grad[k, j] = g
+            tangent[k, j] = rt[0] * (ja0 - jb0) + rt[1] * (ja1 - jb1) + rt[2] * (ja2 - jb2)
+            acc += g * qd[j]
+        phidot[k] = acc
+        witness[k, 0, 0] = c_p[0] + rad[a] * n0
+        witness[k, 0, 1] = c_p[1] + rad[a] * n1
+        witness[k, 0, 2] = c_p[2] + rad[a] * n2
+        witness[k, 1, 0] = c_q[0] - rad[b] * n0
+        witness[k, 1, 1] = c_q[1] - rad[b] * n1
+        witness[k, 1, 2] = c_q[2] - rad[b] * n2
     return phi, grad, phidot, tangent, witness, narrow
 
 
@@ -206,7 +222,8 @@ class Cell:
     """
 
     def __init__(self, arms: Sequence[Any], pairs: Sequence[Pair],
-                 capsules: Sequence[Sequence[Capsule]] | None = None) -> None:
+                 capsules: Sequence[Sequence[Capsule]] | None = None, *,
+                 broad_phase: bool = True) -> None:
         if len(arms) < 1:
             raise InputError("a cell needs at least one arm")
         self.arms: tuple[Any, ...] = tuple(arms)
@@ -215,6 +232,8 @@ class Cell:
         if len(caps) != len(arms):
             raise InputError("capsules: need one sequence per arm")
         self.capsules: tuple[tuple[Capsule, ...], ...] = tuple(caps)
+        #: skip the exact distance of pairs whose bounding spheres are farther apart than R
+        self.broad_phase = bool(broad_phase)
         names = [a.name for a in self.arms]
         #: unique labels of the arms (their names, with the index appended when repeated)
         self.labels: tuple[str, ...] = tuple(
@@ -352,8 +371,9 @@ class Cell:
             h[sl] = ha
             G[sl] = Ga
         p0, p1, rad, J0, J1 = self.primitives(q)
+        cull = self.R if self.broad_phase else np.full(self.n_pairs, np.inf)
         phi, grad, phidot, tangent, witness, narrow = _capsule_pairs(
-            p0, p1, rad, J0, J1, self.pair_prims, self.R, qd)
+            p0, p1, rad, J0, J1, self.pair_prims, cull, qd)
         return State(q, qd, M, h, G, phi, grad, phidot, tangent, witness, narrow)
 
     def distances(self, q: np.ndarray) -> np.ndarray:

@@ -1,0 +1,110 @@
+"""Benchmarks of link-level avoidance (issue 3 targets).
+
+* one cooperative controller step for two Pandas with capsule pairs, kinematics included
+  (State computation + law), at an engaged state of the crossing (target: median <= 100 us);
+* how the step grows with the number of planar 3-link arms (2, 4, 8) with and without
+  the bounding-sphere broad phase, all link pairs between arms, in one run.
+
+    python benchmarks/bench_spatial.py --out benchmarks/results/spatial.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from coavoid import ArmGains, Controller, PlanarArm, __version__
+from coavoid.cell import Capsule, Cell, Pair
+from coavoid.scenarios import load_scenario
+from coavoid.scenarios.build import build
+
+
+def _stats(samples: list[float]) -> dict[str, float]:
+    us = np.asarray(samples) * 1e6
+    return {"median_us": float(np.median(us)), "p95_us": float(np.percentile(us, 95)),
+            "n": int(us.size)}
+
+
+def _time(fn, n: int, batch: int = 20) -> dict[str, float]:  # noqa: ANN001
+    for _ in range(50):
+        fn()
+    out = []
+    for _ in range(max(1, n // batch)):
+        t0 = time.perf_counter()
+        for _ in range(batch):
+            fn()
+        out.append((time.perf_counter() - t0) / batch)
+    return _stats(out)
+
+
+def _ring(n_arms: int, broad_phase: bool) -> tuple[Cell, Controller, np.ndarray, np.ndarray]:
+    radius = 0.55 * n_arms / math.pi + 0.6  # bases on a circle, neighbours can touch
+    arms, caps = [], []
+    for k in range(n_arms):
+        a = 2 * math.pi * k / n_arms
+        arm = PlanarArm(lengths=[0.5, 0.4, 0.3], base=[radius * math.cos(a), radius * math.sin(a),
+                                                       a + math.pi], name=f"a{k}")
+        arms.append(arm)
+        caps.append([Capsule(body=b, a=tuple(p), b=tuple(e), radius=r, name=f"l{b}")
+                     for b, p, e, r in arm.link_capsules(0.04)])
+    pairs = [Pair(arm_i=i, arm_j=j, prim_i=ci, prim_j=cj, r=0.02, R=0.2, k_a=0.5, delta=0.1)
+             for i in range(n_arms) for j in range(i + 1, n_arms) for ci in range(3)
+             for cj in range(3)]
+    cell = Cell(arms, pairs, caps, broad_phase=broad_phase)
+    q = np.tile([0.5, 0.4, 0.3], n_arms)
+    ctrl = Controller(cell=cell, kind="cooperative", q_goal=-q,
+                      gains=tuple(ArmGains(k_p=10.0, k_v=5.0) for _ in arms))
+    return cell, ctrl, q, np.full(cell.n_dof, 0.2)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path)
+    ap.add_argument("--calls", type=int, default=2000)
+    args = ap.parse_args()
+    results: dict[str, object] = {"coavoid": __version__, "python": platform.python_version(),
+                                  "machine": platform.machine(), "cpu": platform.processor()}
+    setup = build(load_scenario("two-pandas-crossing"))
+    res = setup.simulate(duration=1.0)  # approach: capsule pairs engaged by now
+    k = int(np.argmin(res.phi.min(axis=1)))
+    q, qd = res.q[k].copy(), res.qd[k].copy()
+    cell, ctrl = setup.cell, setup.controller
+    z = ctrl.initial_internal(qd)
+    st = cell.state(q, qd)
+    results["two_pandas"] = {
+        "pairs": cell.n_pairs, "narrow_pairs": int(st.narrow.sum()),
+        "min_phi": float(st.phi.min()),
+        "state": _time(lambda: cell.state(q, qd), args.calls),
+        "law": _time(lambda: ctrl(st, z), args.calls),
+        "step": _time(lambda: ctrl(cell.state(q, qd), z), args.calls),
+    }
+    scaling = []
+    for n_arms in (2, 4, 8):
+        row: dict[str, object] = {"arms": n_arms}
+        for bp in (True, False):
+            c, ct, qq, vv = _ring(n_arms, bp)
+            zz = ct.initial_internal()
+            s0 = c.state(qq, vv)
+            row["pairs"] = c.n_pairs
+            row["narrow_pairs" if bp else "all_pairs"] = int(s0.narrow.sum())
+            row["broad_phase" if bp else "no_broad_phase"] = _time(
+                lambda c=c, ct=ct, qq=qq, vv=vv, zz=zz: ct(c.state(qq, vv), zz), args.calls // 2)
+        scaling.append(row)
+    results["scaling_planar_3link"] = scaling
+    results["targets"] = {"two_pandas_step_median_us<=100":
+                          results["two_pandas"]["step"]["median_us"] <= 100.0}  # type: ignore
+    text = json.dumps(results, indent=2)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
