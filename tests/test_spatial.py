@@ -135,3 +135,35 @@ def test_detour_supervisor_moves_and_restores_the_goal(pandas: Scenario) -> None
     z2, events2 = ctrl.supervise(3.0 + pandas.controller.detour_timeout + 0.1, st, out1, z1)
     assert all(e.startswith("detour-end") for e in events2) and len(events2) == len(moved)
     assert np.all(ctrl.goal_offsets(z2) == 0)
+
+
+def test_broad_phase_changes_nothing_that_matters(pandas: Scenario) -> None:
+    """Culled pairs get a lower bound above R and zero rows; the torques are identical and
+    every distance at or below R is exact."""
+    from coavoid.cell import Cell
+
+    setup = build(pandas)
+    cell = setup.cell
+    off = Cell(cell.arms, cell.pairs, cell.capsules, broad_phase=False)
+    res = setup.simulate(duration=1.0)
+    for k in (0, 400, 999):
+        q, qd = res.q[k], res.qd[k]
+        a, b = cell.state(q, qd), off.state(q, qd)
+        assert b.narrow is not None and bool(b.narrow.all())
+        exact = b.phi <= cell.R
+        np.testing.assert_array_equal(a.phi[exact], b.phi[exact])
+        assert np.all(a.phi[~a.narrow] > cell.R[~a.narrow])
+        assert np.all(a.phi[~a.narrow] <= b.phi[~a.narrow] + 1e-12)  # a lower bound
+        z = setup.controller.initial_internal(qd)
+        np.testing.assert_allclose(setup.controller(a, z).u, setup.controller(b, z).u,
+                                   rtol=0, atol=1e-12)
+
+
+def test_spatial_figures(tmp_path: Path, pandas: Scenario) -> None:
+    from coavoid.plots import run_figures
+
+    res = build(pandas).simulate(duration=0.3)
+    files = run_figures(res, tmp_path, "pandas")
+    names = {f.name for f in files}
+    assert {"snapshots.png", "paths.png", "distance.png", "joint_angles.png"} <= names
+    assert all(f.stat().st_size > 5000 for f in files)

@@ -169,10 +169,92 @@ def step_study(rows: Sequence[Mapping[str, object]], path: Path) -> Path:
     return _save(fig, path)
 
 
+def _is_spatial(res: SimulationResult) -> bool:
+    from .arms.planar import PlanarArm
+
+    return any(not isinstance(a, PlanarArm) for a in res.cell.arms)
+
+
+def capsule_snapshots(res: SimulationResult, path: Path, times: Sequence[float] | None = None,
+                      title: str = "Arms and their capsules") -> Path:
+    """The arms' capsules (segments drawn with a width that grows with the radius) and
+    skeletons at a few times, in 3-D; one panel per time."""
+    cell = res.cell
+    if times is None:
+        k_min = int(np.argmin(res.phi.min(axis=1))) if cell.n_pairs else 0
+        times = [float(res.t[0]), float(res.t[k_min]), float(res.t[-1])]
+    fig = plt.figure(figsize=(4.2 * len(times), 4.2))
+    for i, t in enumerate(times):
+        k = int(np.argmin(np.abs(res.t - t)))
+        ax = fig.add_subplot(1, len(times), i + 1, projection="3d")
+        p0, p1, rad, _, _ = cell.primitives(res.q[k])
+        for a, (arm, sl) in enumerate(zip(cell.arms, cell.slices, strict=True)):
+            c = COLORS[a % len(COLORS)]
+            pts = arm.joint_positions(res.q[k, sl])
+            ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], color=c, lw=1, alpha=0.6)
+            i0 = int(cell._prim0[a])
+            for j in range(i0 + 1, int(cell._prim0[a + 1])):
+                ax.plot([p0[j, 0], p1[j, 0]], [p0[j, 1], p1[j, 1]], [p0[j, 2], p1[j, 2]],
+                        color=c, lw=max(1.0, 120 * rad[j]), alpha=0.45, solid_capstyle="round")
+        if cell.n_pairs:
+            kk = int(np.argmin(res.phi[k]))
+            ax.set_title(f"t = {res.t[k]:.2f} s, min phi = {res.phi[k, kk]:.3f} m", fontsize=9)
+        ax.set_box_aspect((1, 1, 0.7))
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def end_effector_paths_3d(res: SimulationResult, path: Path, title: str) -> Path:
+    """End-effector paths in 3-D with start (o) and end (x)."""
+    fig = plt.figure(figsize=(5.4, 4.8))
+    ax = fig.add_subplot(111, projection="3d")
+    paths = end_effector_paths(res)
+    for a, label in enumerate(res.cell.labels):
+        c = COLORS[a % len(COLORS)]
+        ax.plot(paths[:, a, 0], paths[:, a, 1], paths[:, a, 2], color=c, label=label)
+        ax.scatter(*paths[0, a], color=c, marker="o")
+        ax.scatter(*paths[-1, a], color=c, marker="x")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def arm_pair_distances(res: SimulationResult, path: Path, title: str = "Distances") -> Path:
+    """For every pair of arms, the smallest distance over its link pairs, with r and R."""
+    cell = res.cell
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    groups: dict[tuple[int, int], list[int]] = {}
+    for k, p in enumerate(cell.pairs):
+        groups.setdefault((p.arm_i, p.arm_j), []).append(k)
+    for g, ((i, j), ks) in enumerate(groups.items()):
+        label = (f"{cell.labels[i]} self" if i == j else f"{cell.labels[i]}-{cell.labels[j]}")
+        ax.plot(res.t, res.phi[:, ks].min(axis=1), color=COLORS[g % len(COLORS)], label=label)
+    ax.axhline(float(cell.r.min()), color="red", lw=1.0, label=f"r = {cell.r.min():g} m")
+    ax.axhline(float(cell.R.max()), color="gray", lw=0.8, ls="--", label=f"R = {cell.R.max():g} m")
+    ax.set_ylim(bottom=0.0, top=max(3 * float(cell.R.max()), 0.1))
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("min phi over link pairs [m]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
 def run_figures(res: SimulationResult, out: Path, label: str = "") -> list[Path]:
     """The standard figure set of one run, written into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     name = res.controller.kind
+    if _is_spatial(res):
+        files = [joint_angles(res, out / "joint_angles.png", f"Joint angles ({label or name})"),
+                 end_effector_paths_3d(res, out / "paths.png",
+                                       f"End-effector paths ({label or name})"),
+                 lyapunov({name: res}, out / "lyapunov.png")]
+        if res.cell.n_pairs:
+            files.append(arm_pair_distances(res, out / "distance.png"))
+            files.append(capsule_snapshots(res, out / "snapshots.png"))
+        return files
     files = [
         joint_angles(res, out / "joint_angles.png", f"Joint angles ({label or name})"),
         end_effector_paths_plot(res, out / "paths.png", f"End-effector paths ({label or name})"),

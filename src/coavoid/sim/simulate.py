@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -471,6 +472,17 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
     t = 0.0
     n_switch = 0
     pending: dict[int, int] = {}
+    memo: dict[str, Any] = {"y": None, "st": None}
+
+    def state_at(y: np.ndarray) -> State:
+        """The State at ``y``; every event function asks at the same points, so keep one."""
+        if memo["y"] is not None and np.array_equal(memo["y"], y):
+            return memo["st"]
+        st = cell.state(y[:n], y[n:2 * n])
+        memo["y"] = y.copy()
+        memo["st"] = st
+        return st
+
     st_start = cell.state(x[:n], x[n:2 * n])
     inside = st_start.phi < cell.R  # zone membership, updated by the zone events
 
@@ -504,17 +516,15 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
             kinds.append((kind, k))
 
         for k in range(cell.n_pairs):
-            add("collision", k,
-                lambda _t, y, k=k: cell.state(y[:n], y[n:2 * n]).phi[k] - cell.r[k], -1)
+            add("collision", k, lambda _t, y, k=k: state_at(y).phi[k] - cell.r[k], -1)
             if cooperative:
-                add("zone", k,
-                    lambda _t, y, k=k: cell.state(y[:n], y[n:2 * n]).phi[k] - cell.R[k],
+                add("zone", k, lambda _t, y, k=k: state_at(y).phi[k] - cell.R[k],
                     1 if inside[k] else -1)
             mode = fil.modes[k]
             if mode == MODE_APPROACH:
-                add("switch", k, lambda _t, y, k=k: cell.state(y[:n], y[n:2 * n]).phidot[k], 1)
+                add("switch", k, lambda _t, y, k=k: state_at(y).phidot[k], 1)
             elif mode == MODE_RECEDE:
-                add("switch", k, lambda _t, y, k=k: cell.state(y[:n], y[n:2 * n]).phidot[k], -1)
+                add("switch", k, lambda _t, y, k=k: state_at(y).phidot[k], -1)
             elif mode == MODE_SLIDE:
                 def low(_t, y, k=k):  # noqa: ANN001
                     fil.weights(y)
