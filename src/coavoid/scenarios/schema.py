@@ -289,6 +289,9 @@ def _plain(value: Any) -> Any:
             if v is None:
                 continue
             out[f.name] = _plain(v)
+        prune = getattr(value, "_prune", None)
+        if prune is not None:
+            prune(out)
         return out
     if isinstance(value, tuple | list):
         return [_plain(v) for v in value]
@@ -651,6 +654,15 @@ class ArmSpec:
     def n_dof(self) -> int:
         """Number of joints."""
         return len(self.q0)
+
+    def _prune(self, out: dict[str, Any]) -> None:
+        """Leave out a URDF arm's (empty) planar-only keys and empty capsule lists, so
+        that the plain data parses back."""
+        if self.is_urdf:
+            for key in ("links", "masses", "com", "inertias"):
+                out.pop(key, None)
+        if not self.capsules:
+            out.pop("capsules", None)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data, the keys of one ``[[arms]]`` table."""
