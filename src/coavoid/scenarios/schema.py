@@ -609,12 +609,15 @@ class ArmSpec:
         base = _vector(self.base, "base")
         _set(self, "base", base if len(base) == 3 else (*base, 0.0))
 
+        self._set_states_and_gains(n, why)
+
+    def _set_states_and_gains(self, n: int, why: str) -> None:
+        """Validate ``q0``, ``q_goal``, ``qd0`` (``n`` values each) and the gain overrides."""
         _set(self, "q0", _vector(self.q0, "q0", length=n, why=why))
         _set(self, "q_goal", _vector(self.q_goal, "q_goal", length=n, why=why))
         qd0 = (0.0,) * n if self._auto(self.qd0) else _vector(self.qd0, "qd0", length=n,
                                                                why=why)
         _set(self, "qd0", qd0)
-
         _set(self, "kp", _optional_positive(self.kp, "kp"))
         _set(self, "kv", _optional_positive(self.kv, "kv"))
         _set(self, "mu_o", _optional_positive(self.mu_o, "mu_o", allow_inf=True))
@@ -631,19 +634,9 @@ class ArmSpec:
                                 field="base")
         base = _vector(self.base, "base")
         _set(self, "base", base if len(base) == 6 else (*base, 0.0, 0.0, 0.0))
-        q0 = _vector(self.q0, "q0", min_length=1, why="one per joint")
-        n = len(q0)
-        why = f"one per joint; q0 has {n}"
-        _set(self, "q0", q0)
-        _set(self, "q_goal", _vector(self.q_goal, "q_goal", length=n, why=why))
-        qd0 = (0.0,) * n if self._auto(self.qd0) else _vector(self.qd0, "qd0", length=n,
-                                                               why=why)
-        _set(self, "qd0", qd0)
-        _set(self, "kp", _optional_positive(self.kp, "kp"))
-        _set(self, "kv", _optional_positive(self.kv, "kv"))
-        _set(self, "mu_o", _optional_positive(self.mu_o, "mu_o", allow_inf=True))
-        _set(self, "rho", _optional_nonnegative(self.rho, "rho"))
-        _set(self, "mu_eps", _optional_nonnegative(self.mu_eps, "mu_eps"))
+        # the joint count comes from the URDF (checked when the scenario is built)
+        n = len(_vector(self.q0, "q0", min_length=1, why="one per joint"))
+        self._set_states_and_gains(n, f"one per joint; q0 has {n}")
 
     @staticmethod
     def _auto(value: object) -> bool:
