@@ -167,3 +167,17 @@ def test_spatial_figures(tmp_path: Path, pandas: Scenario) -> None:
     names = {f.name for f in files}
     assert {"snapshots.png", "paths.png", "distance.png", "joint_angles.png"} <= names
     assert all(f.stat().st_size > 5000 for f in files)
+
+
+@pytest.mark.parametrize("name", ["three-arms-mixed", "four-planar-3link"])
+def test_multi_arm_cells_collide_without_avoidance_and_are_safe_with_it(name: str) -> None:
+    s = load_scenario(name)
+    none = compute_metrics(build(_ctl(s, kind="none", mu_eps=0.0, detour_step=0.0)).simulate(
+        duration=1.0))
+    assert none["status"] == "collision"
+    # 0.5 ms: at 1 ms the RK4 error where W switches lets V rise by 6e-6 V(0) in the
+    # four-arm jam (measured); at 0.5 ms by 2e-7 V(0)
+    coop = compute_metrics(build(s).simulate(duration=1.5, dt=5e-4))
+    assert coop["status"] == "ok" and not coop["collided"]
+    assert coop["min_distance"] > s.safety.r
+    assert coop["lyapunov_max_increase_between_switches"] <= 1e-6 * coop["lyapunov_initial"]
