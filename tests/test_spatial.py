@@ -69,7 +69,9 @@ def test_two_pandas_safe_and_certified(pandas: Scenario) -> None:
 @pytest.mark.slow
 def test_two_pandas_detour_ends_the_local_minimum(pandas: Scenario) -> None:
     plain = compute_metrics(build(_ctl(pandas, mu_eps=10.0, detour_step=0.0)).simulate())
-    full = compute_metrics(build(pandas).simulate())
+    # 0.25 ms: near the stiff barrier the RK4 error lets V rise by 6e-6 V(0) at 1 ms and
+    # 2e-6 at 0.5 ms (measured, shrinking about 3x per halving); 7e-7 at 0.25 ms
+    full = compute_metrics(build(pandas).simulate(dt=2.5e-4))
     assert not plain["converged"] and plain["final_error"] > 0.5  # workless: stays stuck
     assert full["converged"] and not full["collided"] and full["goal_switches"] >= 1
     assert full["lyapunov_max_increase_between_switches"] <= 1e-6 * full["lyapunov_initial"]
@@ -119,10 +121,11 @@ def test_detour_supervisor_moves_and_restores_the_goal(pandas: Scenario) -> None
         z[ctrl._zb(a) + cell.arms[a].n_dof] = 2.0 * ctrl.gains[a].stall_dwell
     out = ctrl(st, z)
     z1, events = ctrl.supervise(3.0, st, out, z)
-    assert events and all(e.startswith("detour-start") for e in events)
+    # turns: the two arms are engaged with each other, so only the first one detours
+    assert events == [f"detour-start:{cell.labels[0]}"]
     offsets = ctrl.goal_offsets(z1)
     moved = [a for a, s in enumerate(cell.slices) if np.any(offsets[s] != 0)]
-    assert moved
+    assert moved == [0]
     for a in moved:
         s = cell.slices[a]
         target = setup.q_goal[s] + offsets[s]
@@ -131,10 +134,12 @@ def test_detour_supervisor_moves_and_restores_the_goal(pandas: Scenario) -> None
     # the tracking error the law sees is towards the detour target
     out1 = ctrl(st, z1)
     assert not np.allclose(out1.u_o, out.u_o)
-    # past the timeout the goal is restored
+    # past the timeout arm 0's goal is restored, and the waiting arm takes its turn
     z2, events2 = ctrl.supervise(3.0 + pandas.controller.detour_timeout + 0.1, st, out1, z1)
-    assert all(e.startswith("detour-end") for e in events2) and len(events2) == len(moved)
-    assert np.all(ctrl.goal_offsets(z2) == 0)
+    assert events2 == [f"detour-end:{cell.labels[0]}:timeout",
+                       f"detour-start:{cell.labels[1]}"]
+    off2 = ctrl.goal_offsets(z2)
+    assert np.all(off2[cell.slices[0]] == 0) and np.any(off2[cell.slices[1]] != 0)
 
 
 def test_broad_phase_changes_nothing_that_matters(pandas: Scenario) -> None:

@@ -351,6 +351,10 @@ class Controller:
         c = self.cell
         events: list[str] = []
         z_new = z
+        # arms detouring now; an arm waits while one it is engaged with detours (turns are
+        # taken in index order, so the rule is the same from both sides of a pair)
+        busy = {a for a, s in enumerate(c.slices)
+                if z[self._zb(a) + 2 * (s.stop - s.start) + 1] != 0.0}
         for a, s in enumerate(c.slices):
             m = s.stop - s.start
             zb = self._zb(a)
@@ -363,6 +367,10 @@ class Controller:
                 mine = [k for k in range(c.n_pairs) if (c.pair_arms[k, 0] == a)
                         != (c.pair_arms[k, 1] == a) and state.phi[k] < c.R[k]]
                 if not mine:
+                    continue
+                partners = {int(c.pair_arms[k, 1] if c.pair_arms[k, 0] == a else c.pair_arms[k, 0])
+                            for k in mine}
+                if partners & busy:
                     continue
                 k = max(mine, key=lambda k: -out.dVa[k])
                 row = state.tangent[k, s]
@@ -378,6 +386,7 @@ class Controller:
                 z_new[zb + m + 1:zb + 2 * m + 1] = target - self.q_goal[s]
                 z_new[zb + 2 * m + 1] = max(t, 1e-12)
                 z_new[zb + m] = 0.0
+                busy.add(a)
                 events.append(f"detour-start:{c.labels[a]}")
             else:
                 reached = np.linalg.norm(qa - self.q_goal[s] - offset) < self.detour_tol
@@ -386,6 +395,7 @@ class Controller:
                     z_new[zb + m + 1:zb + 2 * m + 1] = 0.0
                     z_new[zb + 2 * m + 1] = 0.0
                     z_new[zb + m] = 0.0
+                    busy.discard(a)
                     events.append(f"detour-end:{c.labels[a]}:"
                                   f"{'reached' if reached else 'timeout'}")
         return z_new, events
