@@ -186,3 +186,27 @@ def test_multi_arm_cells_collide_without_avoidance_and_are_safe_with_it(name: st
     assert coop["status"] == "ok" and not coop["collided"]
     assert coop["min_distance"] > s.safety.r
     assert coop["lyapunov_max_increase_between_switches"] <= 1e-6 * coop["lyapunov_initial"]
+
+
+@pytest.mark.parametrize("robot", ["panda", "ur5", "xarm7"])
+def test_fitted_capsules_contain_every_collision_vertex(robot: str) -> None:
+    """Each body's capsule (fitted by the scenario builder) encloses every vertex of that
+    body's URDF collision geometry."""
+    from coavoid.arms.urdf import UrdfArm
+    from coavoid.geometry.capsules import segment_segment
+    from coavoid.scenarios.build import _capsules
+    from coavoid.scenarios.schema import ArmSpec, SafetySpec
+
+    arm = UrdfArm(source=robot)
+    spec = ArmSpec(model=f"urdf:{robot}", q0=(0.0,) * arm.n_dof, q_goal=(0.0,) * arm.n_dof)
+    caps = {c.body: c for c in _capsules(arm, spec, SafetySpec(r=0.01, R=0.1,
+                                                               geometry="capsules"))}
+    checked = 0
+    for body, verts, _name in arm.collision_vertices():
+        cap = caps[int(body)]
+        a, b = np.asarray(cap.a), np.asarray(cap.b)
+        for v in np.asarray(verts):
+            d = segment_segment(v, v, a, b)[0]
+            assert d <= cap.radius + 1e-9, (robot, body, d, cap.radius)
+            checked += 1
+    assert checked > 100
