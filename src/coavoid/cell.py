@@ -250,8 +250,7 @@ class Cell:
             for arm_idx, prim in ((p.arm_i, p.prim_i), (p.arm_j, p.prim_j)):
                 if not -1 <= prim < len(self.capsules[arm_idx]):
                     raise InputError(f"pair {label}: no primitive {prim} on arm {arm_idx}")
-            if p.arm_i == p.arm_j and (p.prim_i == p.prim_j or min(p.prim_i, p.prim_j) < 0
-                                       and self.capsules[p.arm_i] == ()):
+            if p.arm_i == p.arm_j and p.prim_i == p.prim_j:
                 raise InputError(f"pair {label}: a pair within one arm needs two distinct "
                                  "primitives")
             if not 0 < p.r < p.R:
