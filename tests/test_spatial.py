@@ -210,3 +210,31 @@ def test_fitted_capsules_contain_every_collision_vertex(robot: str) -> None:
             assert d <= cap.radius + 1e-9, (robot, body, d, cap.radius)
             checked += 1
     assert checked > 100
+
+
+def test_three_arms_converge_with_per_joint_damping() -> None:
+    s = load_scenario("three-arms-mixed")
+    assert s.arms[2].kv_joints  # the xArm7 has per-joint damping
+    m = compute_metrics(build(s).simulate())
+    assert m["status"] == "ok" and not m["collided"] and m["min_distance"] > s.safety.r
+    assert m["converged"] and m["convergence_time"] < s.duration
+    assert m["lyapunov_max_increase_between_switches"] <= 1e-6 * m["lyapunov_initial"]
+
+
+def test_per_joint_damping_enters_torque_and_certificate() -> None:
+    from coavoid import ArmGains, Cell, Controller, InputError, Pair, PlanarArm
+
+    arms = [PlanarArm(lengths=[1.0, 1.0], name="a"),
+            PlanarArm(lengths=[1.0, 1.0], base=[0.3, 0.0], name="b")]
+    cell = Cell(arms, [Pair(arm_i=0, arm_j=1, r=0.1, R=0.6, k_a=0.5, delta=0.1)])
+    kv = (3.0, 0.5)
+    ctrl = Controller(cell=cell, kind="none", q_goal=np.zeros(4),
+                      gains=(ArmGains(k_p=2.0, k_v_joints=kv), ArmGains(k_p=2.0, k_v=1.5)))
+    q, qd = np.array([2.0, 1.5, 1.0, 2.3]), np.array([0.3, -0.7, 0.2, 0.4])
+    out = ctrl(cell.state(q, qd))
+    K = np.array([*kv, 1.5, 1.5])
+    np.testing.assert_allclose(out.u - out.u_o, -K * qd, rtol=1e-14)
+    np.testing.assert_allclose(out.Vdot, -np.sum(K * qd * qd), rtol=1e-14)
+    with pytest.raises(InputError):
+        Controller(cell=cell, kind="none", q_goal=np.zeros(4),
+                   gains=(ArmGains(k_v_joints=(1.0,)), ArmGains()))

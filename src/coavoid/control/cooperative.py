@@ -3,7 +3,7 @@ baselines, and the Lyapunov certificate (SPEC section 4).
 
 For arm ``i`` with stacked pair rows ``g_k`` (see :mod:`coavoid.cell`)::
 
-    u_i = u_o,i + u_a,i - k_v,i qd_i + u_d,i + u_eps,i
+    u_i = u_o,i + u_a,i - K_v,i qd_i + u_d,i + u_eps,i      (K_v,i = k_v,i I or diagonal)
     u_a  = -sum_k k_a,k W_k V_a'(phi_k) g_k^T                  (all arms at once)
     W_k  = delta_k - phidot_k  if phidot_k <= 0,  else 0       (cooperative)
 
@@ -19,7 +19,7 @@ The controller kinds change only the avoidance term:
 The certificate, with gravity compensated exactly and disturbance ``d``::
 
     V    = sum_i [P_i(q_i) + 1/2 qd_i^T M_i qd_i] + sum_k B_k(phi_k)
-    Vdot = -sum_i k_v,i |qd_i|^2 + sum_i qd_i^T (u_d,i + d_i) + sum_i qd_i^T u_eps,i
+    Vdot = -sum_i qd_i^T K_v,i qd_i + sum_i qd_i^T (u_d,i + d_i) + sum_i qd_i^T u_eps,i
            + sum_k k_a,k (delta_k - W_k) V_a'(phi_k) phidot_k
 
 with ``B_k = delta_k k_a,k V_a`` (cooperative, distance-only; the last sum is 0 for
@@ -144,7 +144,10 @@ def control_law(
                 V += 0.5 * qd[i] * M[i, j] * qd[j]
         u_d[s:e] = robust_term(qda, rho[a], rho_eps[a])
         speed = np.sqrt(np.sum(qda * qda))
-        Vdot += -k_v[a] * speed * speed + qda @ (u_d[s:e] + d[s:e])
+        damp = 0.0
+        for j in range(s, e):  # k_v holds one damping gain per joint (diagonal K_v)
+            damp += k_v[j] * qd[j] * qd[j]
+        Vdot += -damp + qda @ (u_d[s:e] + d[s:e])
         if mu_eps[a] <= 0.0:
             continue
         ua = u_a[s:e]
@@ -194,7 +197,7 @@ def control_law(
     u_v = np.zeros(n)
     for a in range(n_arms):
         s, e = offsets[a], offsets[a + 1]
-        u_v[s:e] = -k_v[a] * qd[s:e]
+        u_v[s:e] = -k_v[s:e] * qd[s:e]
     u = u_o + u_a + u_v + u_d + u_eps
     return u, u_o, u_a, u_d, u_eps, W, Va, dVa, V, Vdot, zdot, eps_amp
 
@@ -203,13 +206,16 @@ def control_law(
 class ArmGains:
     """Per-arm gains of the law.  ``k_p``: tracking gain (its meaning depends on the
     reading, see :func:`~coavoid.control.terms.tracking_potential`); ``mu_o``: tracking
-    saturation (``inf``: none); ``k_v`` [N m s/rad]: damping; ``rho`` [N m]: robust-term
+    saturation (``inf``: none); ``k_v`` [N m s/rad]: damping, or ``k_v_joints`` one per
+    joint (a diagonal K_v keeps -qd^T K_v qd <= 0, and suits arms whose inertia matrix is
+    badly conditioned); ``rho`` [N m]: robust-term
     bound, ``rho_eps`` [rad/s] its boundary layer (0: pure switching); ``mu_eps`` [N m]:
     perturbation amplitude, ``k_eps``: the paper detector's threshold."""
 
     k_p: float = 100.0
     mu_o: float = np.inf
     k_v: float = 1000.0
+    k_v_joints: tuple[float, ...] | None = None
     rho: float = 0.0
     rho_eps: float = 0.0
     mu_eps: float = 0.0
@@ -293,6 +299,14 @@ class Controller:
         def arr(name: str) -> np.ndarray:
             return np.array([getattr(g, name) for g in self.gains], dtype=float)
 
+        k_v_dof = []
+        for g, arm in zip(self.gains, c.arms, strict=True):
+            if g.k_v_joints is None:
+                k_v_dof += [g.k_v] * arm.n_dof
+            else:
+                if len(g.k_v_joints) != arm.n_dof or min(g.k_v_joints) <= 0:
+                    raise InputError(f"k_v_joints of arm {arm.name}: need {arm.n_dof} values > 0")
+                k_v_dof += [float(v) for v in g.k_v_joints]
         self._p = {
             "kind": _KIND_CODE[self.kind],
             "reading": READINGS[self.kp_reading],
@@ -301,6 +315,7 @@ class Controller:
                 "k_p", "mu_o", "k_v", "rho", "rho_eps", "mu_eps", "k_eps",
                 "stall_speed", "stall_error", "stall_dwell", "stall_filter")},
         }
+        self._p["k_v"] = np.array(k_v_dof, dtype=float)  # per joint (the kernel's layout)
         self._natural = np.full(c.n_pairs, BRANCH_NATURAL, dtype=np.int64)
         self._zero_d = np.zeros(c.n_dof)
         self._zero_w = np.zeros(c.n_pairs)

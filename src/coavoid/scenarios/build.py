@@ -155,6 +155,7 @@ def build(scenario: Scenario) -> Setup:
     gains = tuple(
         ArmGains(
             k_p=_pick(a.kp, ctl.kp), mu_o=_pick(a.mu_o, ctl.mu_o), k_v=_pick(a.kv, ctl.kv),
+            k_v_joints=tuple(a.kv_joints) if a.kv_joints else None,
             rho=_pick(a.rho, ctl.rho), rho_eps=ctl.rho_eps, mu_eps=_pick(a.mu_eps, ctl.mu_eps),
             k_eps=ctl.k_eps, stall_speed=ctl.stall_speed, stall_error=ctl.stall_error,
             stall_dwell=ctl.stall_dwell, stall_filter=ctl.stall_filter,

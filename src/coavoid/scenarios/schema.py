@@ -545,6 +545,7 @@ class ArmSpec:
     mu_eps: float | None = None
     link_radius: float | None = None
     capsules: tuple[CapsuleSpec, ...] = ()
+    kv_joints: tuple[float, ...] = ()
 
     @property
     def is_urdf(self) -> bool:
@@ -623,6 +624,9 @@ class ArmSpec:
         _set(self, "mu_o", _optional_positive(self.mu_o, "mu_o", allow_inf=True))
         _set(self, "rho", _optional_nonnegative(self.rho, "rho"))
         _set(self, "mu_eps", _optional_nonnegative(self.mu_eps, "mu_eps"))
+        if not self._auto(self.kv_joints):
+            _set(self, "kv_joints", _positive_vector(self.kv_joints, "kv_joints", length=n,
+                                                     why=why))
 
     def _post_init_urdf(self) -> None:
         for key in ("links", "masses", "com", "inertias"):
@@ -656,6 +660,8 @@ class ArmSpec:
                 out.pop(key, None)
         if not self.capsules:
             out.pop("capsules", None)
+        if not self.kv_joints:
+            out.pop("kv_joints", None)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data, the keys of one ``[[arms]]`` table."""
