@@ -14,33 +14,19 @@ import argparse
 import json
 import math
 import platform
-import time
 from pathlib import Path
 
 import numpy as np
 
+from _timing import time_calls
 from coavoid import ArmGains, Controller, PlanarArm, __version__
 from coavoid.cell import Capsule, Cell, Pair
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
 
 
-def _stats(samples: list[float]) -> dict[str, float]:
-    us = np.asarray(samples) * 1e6
-    return {"median_us": float(np.median(us)), "p95_us": float(np.percentile(us, 95)),
-            "n": int(us.size)}
-
-
-def _time(fn, n: int, batch: int = 20) -> dict[str, float]:  # noqa: ANN001
-    for _ in range(50):
-        fn()
-    out = []
-    for _ in range(max(1, n // batch)):
-        t0 = time.perf_counter()
-        for _ in range(batch):
-            fn()
-        out.append((time.perf_counter() - t0) / batch)
-    return _stats(out)
+def _time(fn, n: int) -> dict[str, float]:  # noqa: ANN001
+    return time_calls(fn, n, batch=20, warmup=50)
 
 
 def _ring(n_arms: int, broad_phase: bool) -> tuple[Cell, Controller, np.ndarray, np.ndarray]:

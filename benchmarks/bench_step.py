@@ -23,6 +23,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from _timing import time_calls
 from coavoid import __version__
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
@@ -39,22 +40,8 @@ def _cpu() -> str:
     return platform.processor() or platform.machine()
 
 
-def _stats(samples_s: list[float]) -> dict[str, float]:
-    us = np.asarray(samples_s) * 1e6
-    return {"median_us": float(np.median(us)), "p95_us": float(np.percentile(us, 95)),
-            "min_us": float(us.min()), "n": int(us.size)}
-
-
-def _time_calls(fn, n: int, batch: int = 50) -> dict[str, float]:  # noqa: ANN001
-    for _ in range(200):
-        fn()
-    samples = []
-    for _ in range(n // batch):
-        t0 = time.perf_counter()
-        for _ in range(batch):
-            fn()
-        samples.append((time.perf_counter() - t0) / batch)
-    return _stats(samples)
+def _time_calls(fn, n: int) -> dict[str, float]:  # noqa: ANN001
+    return time_calls(fn, n, batch=50, warmup=200)
 
 
 def main() -> None:

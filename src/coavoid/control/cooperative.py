@@ -316,6 +316,11 @@ class Controller:
                 "stall_speed", "stall_error", "stall_dwell", "stall_filter")},
         }
         self._p["k_v"] = np.array(k_v_dof, dtype=float)  # per joint (the kernel's layout)
+        p = self._p
+        self._law_args = (c.offsets, p["k_p"], p["mu_o"], p["k_v"], p["rho"], p["rho_eps"],
+                          p["mu_eps"], p["k_eps"], p["stall_speed"], p["stall_error"],
+                          p["stall_dwell"], p["stall_filter"], c.pair_arms, c.r, c.R, c.k_a,
+                          c.delta, self.eta, self.w_eps)
         self._natural = np.full(c.n_pairs, BRANCH_NATURAL, dtype=np.int64)
         self._zero_d = np.zeros(c.n_dof)
         self._zero_w = np.zeros(c.n_pairs)
@@ -417,11 +422,7 @@ class Controller:
 
     def kernel_args(self) -> tuple:
         """The compiled law's parameters after the state arguments (for fused kernels)."""
-        p = self._p
-        c = self.cell
-        return (c.offsets, p["k_p"], p["mu_o"], p["k_v"], p["rho"], p["rho_eps"], p["mu_eps"],
-                p["k_eps"], p["stall_speed"], p["stall_error"], p["stall_dwell"],
-                p["stall_filter"], c.pair_arms, c.r, c.R, c.k_a, c.delta, self.eta, self.w_eps)
+        return self._law_args
 
     def __call__(
         self, state: State, z: np.ndarray | None = None, *, branch: np.ndarray | None = None,
@@ -442,10 +443,7 @@ class Controller:
         out = control_law(
             p["kind"], p["reading"], p["detector"],
             state.q, state.qd, self.q_goal, state.M, state.phi, state.grad, state.phidot,
-            state.tangent, self._zero_d if d is None else d,
-            c.offsets, p["k_p"], p["mu_o"], p["k_v"], p["rho"], p["rho_eps"], p["mu_eps"],
-            p["k_eps"], p["stall_speed"], p["stall_error"], p["stall_dwell"], p["stall_filter"],
-            c.pair_arms, c.r, c.R, c.k_a, c.delta, self.eta, self.w_eps,
+            state.tangent, self._zero_d if d is None else d, *self._law_args,
             self._natural if branch is None else branch,
             self._zero_w if w_given is None else w_given, z,
         )

@@ -212,11 +212,17 @@ class _Plant:
         return _rk4_advance(x, k1, dt, qg, kind, reading, det, cargs, largs, self._natural,
                             self._d)
 
-    def evaluate(self, x: np.ndarray, branch: np.ndarray | None = None
+    def evaluate(self, x: np.ndarray, branch: np.ndarray | None = None, *,
+                 w_given: np.ndarray | None = None, step_times: list[float] | None = None
                  ) -> tuple[np.ndarray, State, ControlOutput]:
+        """``(xdot, State, ControlOutput)`` at ``x``; ``step_times`` collects the wall time
+        of the controller evaluation (the figure ``step_time_us`` reports)."""
         n = self.n
         st = self.cell.state(x[:n], x[n:2 * n])
-        out = self.ctrl(st, x[2 * n:], branch=branch)
+        t0 = time.perf_counter()
+        out = self.ctrl(st, x[2 * n:], branch=branch, w_given=w_given)
+        if step_times is not None:
+            step_times.append(time.perf_counter() - t0)
         u_star = out.u + st.G  # exact gravity compensation
         qdd = block_solve(st.M, u_star - st.h - st.G, self.cell.offsets)
         self.n_rhs += 1
@@ -279,18 +285,6 @@ def simulate(
     )
 
 
-def _timed_eval(plant: _Plant, x: np.ndarray, step_times: list[float],
-                branch: np.ndarray | None = None) -> tuple[np.ndarray, State, ControlOutput]:
-    n = plant.n
-    st = plant.cell.state(x[:n], x[n:2 * n])
-    t0 = time.perf_counter()
-    out = plant.ctrl(st, x[2 * n:], branch=branch)
-    step_times.append(time.perf_counter() - t0)
-    qdd = block_solve(st.M, out.u + st.G - st.h - st.G, plant.cell.offsets)
-    plant.n_rhs += 1
-    return np.concatenate((st.qd, qdd, out.zdot)), st, out
-
-
 DIVERGENCE_FACTOR = 10.0
 """V never increases along exact solutions (SPEC section 4), so a logged V above
 ``DIVERGENCE_FACTOR * (V(0) + 1)`` means the integration itself is unstable."""
@@ -322,7 +316,7 @@ def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: _Log,
     with np.errstate(all="ignore"):
         for i in range(n_steps + 1):
             t = i * dt
-            k1, st, out = _timed_eval(plant, x, step_times)
+            k1, st, out = plant.evaluate(x, step_times=step_times)
             log.add(t, st, out)
             if v0 is None:
                 v0 = float(out.V)
@@ -377,22 +371,12 @@ class _Filippov:
         self.cell = plant.cell
         self.tau = tau
         self.modes = np.full(self.cell.n_pairs, MODE_NATURAL, dtype=np.int64)
-        self.w = np.zeros(self.cell.n_pairs)
         self.w_raw = np.zeros(self.cell.n_pairs)
 
-    def _eval(self, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, State, ControlOutput]:
-        n = self.plant.n
-        st = self.cell.state(y[:n], y[n:2 * n])
-        out = self.plant.ctrl(st, y[2 * n:], branch=self.modes, w_given=w)
-        qdd = block_solve(st.M, out.u + st.G - st.h - st.G, self.cell.offsets)
-        self.plant.n_rhs += 1
-        return np.concatenate((st.qd, qdd, out.zdot)), st, out
-
-    def pair_accel(self, y: np.ndarray, k: int, w: np.ndarray, st: State | None = None
-                   ) -> float:
+    def pair_accel(self, y: np.ndarray, k: int, w: np.ndarray) -> float:
         """``phidd_k`` at ``y`` with the weights ``w`` for the pairs in MODE_SLIDE."""
         n = self.plant.n
-        xd, st_y, _ = self._eval(y, w)
+        xd, st_y, _ = self.plant.evaluate(y, self.modes, w_given=w)
         q, qd = y[:n], y[n:2 * n]
         eps = 1e-7 / max(1.0, float(np.linalg.norm(qd)))
         shifted = self.cell.state(q + eps * qd, qd)
@@ -420,18 +404,13 @@ class _Filippov:
     def rhs(self, y: np.ndarray) -> np.ndarray:
         if not np.any(self.modes == MODE_SLIDE):
             return self.plant.derivative(y, self.modes)
-        return self._eval(y, self.weights(y))[0]
+        return self.plant.evaluate(y, self.modes, w_given=self.weights(y))[0]
 
-    def full(self, y: np.ndarray, step_times: list[float]
+    def full(self, y: np.ndarray, step_times: list[float] | None = None
              ) -> tuple[np.ndarray, State, ControlOutput]:
-        w = self.weights(y)
-        n = self.plant.n
-        st = self.cell.state(y[:n], y[n:2 * n])
-        t0 = time.perf_counter()
-        out = self.plant.ctrl(st, y[2 * n:], branch=self.modes, w_given=w)
-        step_times.append(time.perf_counter() - t0)
-        qdd = block_solve(st.M, out.u + st.G - st.h - st.G, self.cell.offsets)
-        return np.concatenate((st.qd, qdd, out.zdot)), st, out
+        """Evaluation with diagnostics, for logging (sliding weights included)."""
+        return self.plant.evaluate(y, self.modes, w_given=self.weights(y),
+                                   step_times=step_times)
 
     def classify(self, y: np.ndarray, k: int) -> int:
         """Filippov classification at ``phidot_k = 0``: cross to a branch, or slide."""
@@ -491,7 +470,7 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
             return "timeout", f"wall-time limit of {wall_limit:g} s reached at t = {t:.3f} s", \
                 events
         if plant.ctrl.detour_step > 0.0:
-            _, st_s, out_s = fil.full(x, [])
+            _, st_s, out_s = fil.full(x)
             z_new, labels = plant.ctrl.supervise(t, st_s, out_s, x[2 * n:])
             if labels:
                 x = x.copy()
