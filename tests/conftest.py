@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from coavoid.scenarios import builtin_scenarios
@@ -22,3 +23,14 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[
     """Run ``python -m coavoid.cli ARGS`` in a subprocess (as a user would)."""
     return subprocess.run([sys.executable, "-m", "coavoid.cli", *args], capture_output=True,
                           text=True, cwd=cwd, timeout=600)
+
+
+def central_fd(f, x: np.ndarray, h: float = 1e-6) -> np.ndarray:  # noqa: ANN001
+    """Central finite differences of ``f`` at ``x``; the last axis of the result is the
+    coordinate index (a scalar ``f`` gives the gradient vector)."""
+    cols = []
+    for k in range(x.shape[0]):
+        e = np.zeros_like(x)
+        e[k] = h
+        cols.append((np.asarray(f(x + e)) - np.asarray(f(x - e))) / (2 * h))
+    return np.stack(cols, axis=-1)

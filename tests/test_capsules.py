@@ -16,6 +16,7 @@ from coavoid.geometry.capsules import (
     segment_segment,
 )
 from coavoid.geometry.points import right_of
+from conftest import central_fd
 
 seeds = st.integers(0, 2**32 - 1)
 
@@ -256,15 +257,6 @@ class Chain:
         return pts, jacs
 
 
-def fd_gradient(fun, q, h):
-    g = np.zeros_like(q)
-    for k in range(q.size):
-        e = np.zeros_like(q)
-        e[k] = h
-        g[k] = (fun(q + e) - fun(q - e)) / (2 * h)
-    return g
-
-
 @settings(max_examples=100, deadline=None)
 @given(seeds, st.sampled_from(["linear", "chain", "near_parallel"]))
 def test_capsule_gradients_against_finite_differences(seed, kind):
@@ -308,8 +300,8 @@ def test_capsule_gradients_against_finite_differences(seed, kind):
                                                      Ja0, Ja1, Jb0, Jb1)
     assert phi == pytest.approx(dseg - ra - rb, abs=1e-14)
     h = 1e-6
-    fd = fd_gradient(phi_of, q, h)
-    fd2 = fd_gradient(phi_of, q, h / 4)
+    fd = central_fd(phi_of, q, h)
+    fd2 = central_fd(phi_of, q, h / 4)
     # a kink (switch of the closest feature) inside the stencil: FDs disagree
     assume(np.allclose(fd, fd2, atol=1e-6, rtol=1e-5))
     np.testing.assert_allclose(g_a + g_b, fd, atol=1e-6, rtol=1e-5)

@@ -15,6 +15,7 @@ from scipy.spatial import ConvexHull
 from coavoid.geometry.capsules import capsule_distance, fit_capsule, segment_segment
 from coavoid.geometry.meshes import ConvexShape, mesh_distance, mesh_pair_gradients
 from coavoid.geometry.points import right_of
+from conftest import central_fd
 
 seeds = st.integers(0, 2**32 - 1)
 CUBE = np.array(list(itertools.product((-0.5, 0.5), repeat=3)))
@@ -264,15 +265,6 @@ class Body:
         return R @ self.R0, p, Jv, Jw
 
 
-def fd_gradient(fun, q, h):
-    g = np.zeros_like(q)
-    for k in range(q.size):
-        e = np.zeros_like(q)
-        e[k] = h
-        g[k] = (fun(q + e) - fun(q - e)) / (2 * h)
-    return g
-
-
 @settings(max_examples=40, deadline=None)
 @given(seeds, st.booleans(), st.booleans())
 def test_mesh_gradients_against_finite_differences(seed, shared_column, overlap):
@@ -297,7 +289,7 @@ def test_mesh_gradients_against_finite_differences(seed, shared_column, overlap)
     phi, g_a, g_b, t_a, t_b = mesh_pair_gradients(A, Ra, pa, Jva, Jwa, B, Rb, pb, Jvb, Jwb)
     assume(phi < -1e-3 if overlap else phi > 1e-3)
     h = 1e-6
-    fd, fd2 = fd_gradient(phi_of, q, h), fd_gradient(phi_of, q, h / 4)
+    fd, fd2 = central_fd(phi_of, q, h), central_fd(phi_of, q, h / 4)
     assume(np.allclose(fd, fd2, atol=1e-5))  # no feature switch inside the stencil
     np.testing.assert_allclose(g_a + g_b, fd, atol=1e-5)
     # the tangent rows: velocities of the body-fixed witness points along right(n)

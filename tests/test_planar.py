@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 from coavoid import PlanarArm
 from coavoid.errors import InputError
+from conftest import central_fd
 
 FD_H = 1e-6
 
@@ -48,17 +49,6 @@ def arm_q_qd(draw, n_min: int = 1, n_max: int = 5, gravity: bool = True):
     q = draw(vec(arm.n_dof, -math.pi, math.pi))
     qd = draw(vec(arm.n_dof, -3.0, 3.0))
     return arm, q, qd
-
-
-def central_fd(f, x: np.ndarray, h: float = FD_H) -> np.ndarray:
-    """Central finite differences of f at x; the last axis of the result is the
-    coordinate index."""
-    cols = []
-    for k in range(x.shape[0]):
-        e = np.zeros_like(x)
-        e[k] = h
-        cols.append((np.asarray(f(x + e)) - np.asarray(f(x - e))) / (2 * h))
-    return np.stack(cols, axis=-1)
 
 
 def com_positions(arm: PlanarArm, q: np.ndarray) -> np.ndarray:

@@ -12,10 +12,6 @@ from coavoid.scenarios import Scenario, load_scenario
 from coavoid.scenarios.build import build
 
 
-def _with(s: Scenario, **controller: object) -> Scenario:
-    return dataclasses.replace(s, controller=dataclasses.replace(s.controller, **controller))
-
-
 @pytest.fixture(scope="module")
 def paper() -> Scenario:
     return load_scenario("paper-dual-2dof")
@@ -30,7 +26,7 @@ def test_paper_example_safe_and_converged(paper: Scenario) -> None:
 
 
 def test_paper_example_collides_without_avoidance(paper: Scenario) -> None:
-    m = compute_metrics(build(_with(paper, kind="none")).simulate())
+    m = compute_metrics(build(paper.replace(controller=dict(kind="none"))).simulate())
     assert m["status"] == "collision" and m["collided"]
     assert 0.05 < m["t_min_distance"] < 0.2  # closest approach about 0.1 s after the start
 
@@ -46,7 +42,8 @@ def test_paper_example_adaptive_agrees_and_certifies(paper: Scenario) -> None:
 
 
 def test_section5_reading_is_slow_and_misses_collision(paper: Scenario) -> None:
-    m = compute_metrics(build(_with(paper, kind="none", kp_reading="section5")).simulate())
+    s = paper.replace(controller=dict(kind="none", kp_reading="section5"))
+    m = compute_metrics(build(s).simulate())
     assert m["status"] == "ok" and m["min_distance"] > paper.safety.r
     assert m["final_error"] > 0.5
 
@@ -59,7 +56,7 @@ def deadlock() -> Scenario:
 def test_deadlock_stalls_without_perturbation(deadlock: Scenario) -> None:
     """The stall lasts beyond 8 s (it is a saddle: round-off asymmetry ends it after about
     22 s under 1 ms RK4 and about 10 s on the event-located solution, see the docs)."""
-    m = compute_metrics(build(_with(deadlock, mu_eps=0.0)).simulate())
+    m = compute_metrics(build(deadlock.replace(controller=dict(mu_eps=0.0))).simulate())
     assert m["status"] == "ok" and not m["collided"]
     assert m["final_error"] > 0.3 and not m["converged"]
 
@@ -75,14 +72,14 @@ def test_deadlock_removed_by_perturbation(deadlock: Scenario) -> None:
 
 
 def test_deadlock_collides_without_avoidance(deadlock: Scenario) -> None:
-    m = compute_metrics(build(_with(deadlock, kind="none")).simulate())
+    m = compute_metrics(build(deadlock.replace(controller=dict(kind="none"))).simulate())
     assert m["status"] == "collision"
 
 
 def test_remark1_receding_converges_exactly() -> None:
     s = load_scenario("remark1-goals-inside")
     coop = compute_metrics(build(s).simulate())
-    dist = compute_metrics(build(_with(s, kind="distance-only")).simulate())
+    dist = compute_metrics(build(s.replace(controller=dict(kind="distance-only"))).simulate())
     assert coop["status"] == "ok" and coop["final_error"] < 1e-9
     # the distance-only barrier is still on at the goal: an offset remains
     assert dist["final_error"] > 1e3 * coop["final_error"]

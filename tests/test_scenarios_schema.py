@@ -662,3 +662,13 @@ def test_bad_input_only_raises_scenario_error(
         assert "\n" not in str(exc)
     else:
         assert isinstance(s, Scenario)
+
+
+def test_scenario_replace_changes_keys_and_validates_again() -> None:
+    s = load_scenario(PAPER)
+    t = s.replace(duration=2.0, controller={"kind": "none", "kv": 50.0})
+    assert (t.duration, t.controller.kind, t.controller.kv) == (2.0, "none", 50.0)
+    assert t.controller.ka == s.controller.ka and t.arms == s.arms and s.duration == 8.0
+    with pytest.raises(ScenarioError) as info:
+        s.replace(controller={"kv": -1.0})
+    assert info.value.field == "kv"

@@ -4,7 +4,6 @@ supervisor ends its true local minimum)."""
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -15,9 +14,8 @@ from coavoid.metrics import compute_metrics
 from coavoid.scenarios import Scenario, load_scenario
 from coavoid.scenarios.build import build
 
-
-def _ctl(s: Scenario, **kw: object) -> Scenario:
-    return dataclasses.replace(s, controller=dataclasses.replace(s.controller, **kw))
+NONE = {"kind": "none", "mu_eps": 0.0, "detour_step": 0.0}
+"""Controller keys for "no avoidance": the perturbation and detours off as well."""
 
 
 @pytest.fixture(scope="module")
@@ -50,15 +48,14 @@ def test_two_pandas_cell(pandas: Scenario) -> None:
 
 
 def test_two_pandas_collide_without_avoidance(pandas: Scenario) -> None:
-    m = compute_metrics(build(_ctl(pandas, kind="none", mu_eps=0.0, detour_step=0.0)).simulate(
-        duration=2.0))
+    m = compute_metrics(build(pandas.replace(controller=NONE)).simulate(duration=2.0))
     assert m["status"] == "collision" and m["collided"]
 
 
 def test_two_pandas_safe_and_certified(pandas: Scenario) -> None:
     """The first 3 s (the approach and the stall): no collision, V never rises beyond the
     RK4 error (relative 1e-6 of V(0))."""
-    res = build(_ctl(pandas, mu_eps=0.0, detour_step=0.0)).simulate(duration=3.0)
+    res = build(pandas.replace(controller=dict(mu_eps=0.0, detour_step=0.0))).simulate(duration=3.0)
     m = compute_metrics(res)
     assert m["status"] == "ok" and not m["collided"]
     assert m["min_distance"] > pandas.safety.r
@@ -68,7 +65,8 @@ def test_two_pandas_safe_and_certified(pandas: Scenario) -> None:
 
 @pytest.mark.slow
 def test_two_pandas_detour_ends_the_local_minimum(pandas: Scenario) -> None:
-    plain = compute_metrics(build(_ctl(pandas, mu_eps=10.0, detour_step=0.0)).simulate())
+    plain = compute_metrics(
+        build(pandas.replace(controller=dict(mu_eps=10.0, detour_step=0.0))).simulate())
     # 0.25 ms: near the stiff barrier the RK4 error lets V rise by 6e-6 V(0) at 1 ms and
     # 2e-6 at 0.5 ms (measured, shrinking about 3x per halving); 7e-7 at 0.25 ms
     full = compute_metrics(build(pandas).simulate(dt=2.5e-4))
@@ -177,8 +175,7 @@ def test_spatial_figures(tmp_path: Path, pandas: Scenario) -> None:
 @pytest.mark.parametrize("name", ["three-arms-mixed", "four-planar-3link"])
 def test_multi_arm_cells_collide_without_avoidance_and_are_safe_with_it(name: str) -> None:
     s = load_scenario(name)
-    none = compute_metrics(build(_ctl(s, kind="none", mu_eps=0.0, detour_step=0.0)).simulate(
-        duration=1.0))
+    none = compute_metrics(build(s.replace(controller=NONE)).simulate(duration=1.0))
     assert none["status"] == "collision"
     # 0.5 ms: at 1 ms the RK4 error where W switches lets V rise by 6e-6 V(0) in the
     # four-arm jam (measured); at 0.5 ms by 2e-7 V(0)

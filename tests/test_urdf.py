@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import central_fd
+
 pin = pytest.importorskip("pinocchio")
 
 from coavoid.arms.planar import PlanarArm  # noqa: E402
@@ -31,15 +33,6 @@ def random_q(a: UrdfArm, rng: np.random.Generator) -> np.ndarray:
     hi = np.where(np.isfinite(a.upper), a.upper, np.pi)
     lo, hi = np.maximum(lo, -np.pi), np.minimum(hi, np.pi)
     return lo + (hi - lo) * rng.uniform(0.05, 0.95, a.n_dof)
-
-
-def fd_jacobian(f, q: np.ndarray, h: float = 1e-6) -> np.ndarray:
-    cols = []
-    for k in range(q.shape[0]):
-        e = np.zeros_like(q)
-        e[k] = h
-        cols.append((np.asarray(f(q + e)) - np.asarray(f(q - e))) / (2 * h))
-    return np.stack(cols, axis=-1)
 
 
 def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -211,16 +204,16 @@ def test_robot_dynamics_and_kinematics(name: str) -> None:
         np.testing.assert_allclose(S, -S.T, atol=1e-7 * scale)
         # dM/dq (exact, from C) against finite differences
         np.testing.assert_allclose(a.mass_matrix_derivative(q),
-                                   fd_jacobian(a.mass_matrix, q), atol=1e-7 * scale)
+                                   central_fd(a.mass_matrix, q), atol=1e-7 * scale)
 
         # G = dU/dq with U from Pinocchio's potential energy
         assert a.model.nq == n
-        dU = fd_jacobian(lambda x: pin.computePotentialEnergy(a.model, fresh, x), q)
+        dU = central_fd(lambda x: pin.computePotentialEnergy(a.model, fresh, x), q)
         np.testing.assert_allclose(G, dU, atol=1e-6 * max(1.0, float(np.abs(G).max())))
 
         # end-effector Jacobian
         p, J = a.end_effector(q)
-        np.testing.assert_allclose(J, fd_jacobian(lambda x: a.end_effector(x)[0], q),
+        np.testing.assert_allclose(J, central_fd(lambda x: a.end_effector(x)[0], q),
                                    atol=1e-7)
         np.testing.assert_allclose(a.joint_positions(q)[-1], p, atol=1e-12)
 
@@ -234,7 +227,7 @@ def test_robot_dynamics_and_kinematics(name: str) -> None:
             local = rng.uniform(-0.1, 0.1, 3)
             pb, Jb = a.point(q, body, local)
             np.testing.assert_allclose(pb, R[body] @ local + o[body], atol=1e-12)
-            np.testing.assert_allclose(Jb, fd_jacobian(lambda x, b=body, lp=local:
+            np.testing.assert_allclose(Jb, central_fd(lambda x, b=body, lp=local:
                                                        a.point(x, b, lp)[0], q), atol=1e-7)
             # angular Jacobian: rotating body frame, dR/dq_k = skew(Jw_k) R
             for k in range(n):

@@ -28,11 +28,6 @@ STEPS_FULL = (0.01, 2e-3, 1e-3, 5e-4, 2.5e-4)
 STEPS_QUICK = (0.01, 1e-3, 5e-4)
 
 
-def _with(s: Scenario, *, controller: dict[str, Any] | None = None, **top: Any) -> Scenario:
-    ctl = dataclasses.replace(s.controller, **(controller or {}))
-    return dataclasses.replace(s, controller=ctl, **top)
-
-
 def _fmt(x: Any, digits: int = 4) -> str:
     if x is None:
         return "n/a"
@@ -123,14 +118,14 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     runs: dict[str, SimulationResult] = {}
     main: dict[str, dict[str, Any]] = {}
     for kind in BASELINES:
-        _, res, m = R.run(_with(paper, controller={"kind": kind}), f"paper-{kind}")
+        _, res, m = R.run(paper.replace(controller={"kind": kind}), f"paper-{kind}")
         runs[kind] = res
         main[kind] = m
-    _, free, m_free = R.run(_with(paper, controller={"kind": "none"}), "paper-none-continued",
+    _, free, m_free = R.run(paper.replace(controller={"kind": "none"}), "paper-none-continued",
                             stop_on_collision=False)
     adaptive: dict[str, dict[str, Any]] = {}
     for kind in BASELINES[1:]:
-        _, _, m = R.run(_with(paper, controller={"kind": kind}, integrator="adaptive"),
+        _, _, m = R.run(paper.replace(controller={"kind": kind}, integrator="adaptive"),
                         f"paper-{kind}-adaptive")
         adaptive[kind] = m
     summary["paper"] = main
@@ -154,10 +149,10 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     study: list[dict[str, Any]] = []
     for kind in ("cooperative", "distance-only"):
         for dt in steps:
-            _, _, m = R.run(_with(paper, controller={"kind": kind}, dt=dt),
+            _, _, m = R.run(paper.replace(controller={"kind": kind}, dt=dt),
                             f"step-{kind}-{dt:g}")
             study.append({"controller": kind, "integrator": "rk4", **m})
-        _, _, m = R.run(_with(paper, controller={"kind": kind}, integrator="adaptive"),
+        _, _, m = R.run(paper.replace(controller={"kind": kind}, integrator="adaptive"),
                         f"step-{kind}-adaptive")
         study.append({"controller": kind, "integrator": "adaptive", **m})
     summary["step_study"] = study
@@ -167,7 +162,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     readings: list[dict[str, Any]] = []
     for reading in ("eq11", "section5"):
         for kind in ("none", "cooperative"):
-            _, _, m = R.run(_with(paper, controller={"kind": kind, "kp_reading": reading}),
+            _, _, m = R.run(paper.replace(controller={"kind": kind, "kp_reading": reading}),
                             f"reading-{reading}-{kind}", stop_on_collision=False)
             readings.append({"reading": reading, "controller": kind, **m})
     summary["kp_readings"] = readings
@@ -179,16 +174,16 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     dl_rows: list[dict[str, Any]] = []
     dl_runs: dict[str, SimulationResult] = {}
     cases: list[tuple[str, Scenario, dict[str, Any]]] = [
-        ("no perturbation", _with(dead, controller={"mu_eps": 0.0}, duration=dl_dur), {}),
-        ("paper detector", _with(dead, controller={"deadlock_detector": "paper",
+        ("no perturbation", dead.replace(controller={"mu_eps": 0.0}, duration=dl_dur), {}),
+        ("paper detector", dead.replace(controller={"deadlock_detector": "paper",
                                                    "k_eps": 100.0}, duration=dl_dur), {}),
-        ("stall detector", _with(dead, duration=dl_dur), {}),
-        ("no perturbation, adaptive", _with(dead, controller={"mu_eps": 0.0},
+        ("stall detector", dead.replace(duration=dl_dur), {}),
+        ("no perturbation, adaptive", dead.replace(controller={"mu_eps": 0.0},
                                              integrator="adaptive", duration=dl_ad), {}),
-        ("paper detector, adaptive", _with(dead, controller={"deadlock_detector": "paper",
+        ("paper detector, adaptive", dead.replace(controller={"deadlock_detector": "paper",
                                                              "k_eps": 100.0},
                                             integrator="adaptive", duration=dl_ad), {}),
-        ("stall detector, adaptive", _with(dead, integrator="adaptive", duration=dl_ad), {}),
+        ("stall detector, adaptive", dead.replace(integrator="adaptive", duration=dl_ad), {}),
     ]
     balance: dict[str, dict[str, float]] = {}
     for label, scn, kw in cases:
@@ -198,7 +193,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
         dl_runs[label] = res
         if label.startswith("no perturbation"):
             balance["adaptive" if "adaptive" in label else "rk4"] = _stall_balance(setup, res)
-    _, none_dl, m_none_dl = R.run(_with(dead, controller={"kind": "none"}), "deadlock-none")
+    _, none_dl, m_none_dl = R.run(dead.replace(controller={"kind": "none"}), "deadlock-none")
     summary["deadlock"] = {"runs": dl_rows, "none": m_none_dl, "stall_balance": balance}
     _deadlock_figure(dl_runs, figs / "deadlock.png")
     plots.end_effector_paths_plot(dl_runs["stall detector"], figs / "deadlock_paths.png",
@@ -214,7 +209,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     rem_runs: dict[str, SimulationResult] = {}
     for case, scn in (("receding to the goals", rem), ("approaching the goals", rem_app)):
         for kind in ("cooperative", "distance-only"):
-            _, res, m = R.run(_with(scn, controller={"kind": kind}),
+            _, res, m = R.run(scn.replace(controller={"kind": kind}),
                               f"remark1-{case.split()[0]}-{kind}")
             m.update(case=case, controller=kind)
             rem_rows.append(m)

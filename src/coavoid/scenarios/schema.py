@@ -770,6 +770,13 @@ class Scenario:
         """Number of arms."""
         return len(self.arms)
 
+    def replace(self, *, controller: Mapping[str, Any] | None = None, **top: Any) -> Scenario:
+        """A copy with some top-level keys and some ``[controller]`` keys changed (given as
+        a mapping), validated again like a file, e.g.
+        ``s.replace(duration=2.0, controller={"kind": "none"})``."""
+        ctl = dataclasses.replace(self.controller, **dict(controller or {}))
+        return dataclasses.replace(self, controller=ctl, **top)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data with the TOML keys (``source`` left out, ``None`` overrides
         dropped, ``inf`` as the string ``"inf"``); ``parse_scenario(s.to_dict(),
