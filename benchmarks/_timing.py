@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,3 +31,12 @@ def time_calls(fn: Callable[[], object], n: int, *, batch: int, warmup: int
             fn()
         samples.append((time.perf_counter() - t0) / batch)
     return stats(samples)
+
+
+def report(results: dict[str, Any], out: Path | None) -> None:
+    """Print the results as JSON and, when ``out`` is given, write them there."""
+    text = json.dumps(results, indent=2)
+    print(text)
+    if out:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")

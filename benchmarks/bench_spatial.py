@@ -11,14 +11,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import platform
 from pathlib import Path
 
 import numpy as np
 
-from _timing import time_calls
+from _timing import report, time_calls
 from coavoid import ArmGains, Controller, PlanarArm, __version__
 from coavoid.cell import Capsule, Cell, Pair
 from coavoid.scenarios import load_scenario
@@ -85,11 +84,7 @@ def main() -> None:
     results["scaling_planar_3link"] = scaling
     results["targets"] = {"two_pandas_step_median_us<=100":
                           results["two_pandas"]["step"]["median_us"] <= 100.0}  # type: ignore
-    text = json.dumps(results, indent=2)
-    print(text)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+    report(results, args.out)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import platform
 import time
 from pathlib import Path
@@ -23,7 +22,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from _timing import time_calls
+from _timing import report, time_calls
 from coavoid import __version__
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
@@ -93,11 +92,7 @@ def main() -> None:
         "controller_evaluation_median_us<=20": kinds["cooperative"]["median_us"] <= 20.0,
         "paper_run_median_s<1": float(np.median(walls)) < 1.0,
     }
-    text = json.dumps(results, indent=2)
-    print(text)
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
+    report(results, args.out)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ from coavoid.geometry.capsules import (
     segment_segment,
 )
 from coavoid.geometry.points import right_of
-from conftest import central_fd
+from conftest import central_fd, random_rotation
 
 seeds = st.integers(0, 2**32 - 1)
 
@@ -347,14 +347,6 @@ def test_gradient_exactly_parallel_translation():
 def capsule_contains(a, b, r, V, tol):
     d = np.array([segment_segment(a, b, x, x)[0] for x in V])
     return np.all(d <= r + tol), d
-
-
-def random_rotation(rng):
-    Q, Rr = np.linalg.qr(rng.normal(size=(3, 3)))
-    Q = Q * np.sign(np.diag(Rr))
-    if np.linalg.det(Q) < 0:
-        Q[:, 0] = -Q[:, 0]
-    return Q
 
 
 @settings(max_examples=60, deadline=None)

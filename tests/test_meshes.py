@@ -15,7 +15,7 @@ from scipy.spatial import ConvexHull
 from coavoid.geometry.capsules import capsule_distance, fit_capsule, segment_segment
 from coavoid.geometry.meshes import ConvexShape, mesh_distance, mesh_pair_gradients
 from coavoid.geometry.points import right_of
-from conftest import central_fd
+from conftest import central_fd, random_rotation
 
 seeds = st.integers(0, 2**32 - 1)
 CUBE = np.array(list(itertools.product((-0.5, 0.5), repeat=3)))
@@ -30,14 +30,6 @@ def rot(axis, ang):
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     return np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K
-
-
-def random_rotation(rng):
-    Q, Rr = np.linalg.qr(rng.normal(size=(3, 3)))
-    Q = Q * np.sign(np.diag(Rr))
-    if np.linalg.det(Q) < 0:
-        Q[:, 0] = -Q[:, 0]
-    return Q
 
 
 def random_cloud(rng):
