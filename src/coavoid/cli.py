@@ -127,10 +127,16 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .reproduce import reproduce_paper
 
-    if args.what != "paper":
-        raise InputError(f"unknown reproduction {args.what!r}; valid: paper")
-    report = reproduce_paper(Path(args.out), quick=args.quick, progress=not args.quiet,
-                             trajectories=not args.no_trajectories)
+    if args.what == "paper":
+        report = reproduce_paper(Path(args.out), quick=args.quick, progress=not args.quiet,
+                                 trajectories=not args.no_trajectories)
+    elif args.what == "deadlocks":
+        from .deadlocks import reproduce_deadlocks
+
+        report = reproduce_deadlocks(Path(args.out), quick=args.quick,
+                                     progress=not args.quiet)
+    else:
+        raise InputError(f"unknown reproduction {args.what!r}; valid: paper, deadlocks")
     print(f"wrote {report}")
     return 0
 
@@ -154,10 +160,12 @@ def make_parser() -> argparse.ArgumentParser:
             s.add_argument("--controller", help="shorthand for --set controller.kind=KIND")
             s.add_argument("--no-figures", action="store_true", help="skip the figures")
         s.set_defaults(func=func)
-    s = sub.add_parser("reproduce", help="reproduce the paper's example with all controllers")
-    s.add_argument("what", help="what to reproduce: paper")
+    s = sub.add_parser("reproduce", help="reproduce the paper's example with all controllers "
+                       "(paper), or the deadlock study of the multi-arm cells (deadlocks)")
+    s.add_argument("what", help="what to reproduce: paper or deadlocks")
     s.add_argument("--out", required=True, help="output directory")
-    s.add_argument("--quick", action="store_true", help="fewer step sizes (for tests)")
+    s.add_argument("--quick", action="store_true",
+                   help="fewer step sizes, shorter runs (for tests)")
     s.add_argument("--quiet", action="store_true", help="no progress lines")
     s.add_argument("--no-trajectories", action="store_true",
                    help="write only the report, figures and summary.json (no runs/)")

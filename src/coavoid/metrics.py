@@ -106,7 +106,7 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
                                   for k, name in enumerate(cell.pair_names())}
     m["lyapunov_initial"] = _f(res.V[0]) if res.V.size else None
     m["lyapunov_final"] = _f(res.V[-1]) if res.V.size else None
-    switch_t = [t_ev for t_ev, lab in res.events if lab.startswith("detour")]
+    switch_t = [t_ev for t_ev, lab in res.events if lab.startswith(("detour", "yield"))]
     m["goal_switches"] = len(switch_t)
     if dV.size and switch_t:
         # a switch at sample t_k changes the goal for the step k -> k+1

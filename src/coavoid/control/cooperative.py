@@ -69,6 +69,7 @@ from .terms import (
 KINDS = ("cooperative", "none", "distance-only", "apf")
 _KIND_CODE = {k: i for i, k in enumerate(KINDS)}
 DETECTORS = ("stall", "paper")
+DETOUR_MODES = ("deflect", "yield")
 READINGS = {"eq11": READING_EQ11, "section5": READING_SECTION5}
 
 BRANCH_NATURAL = -1
@@ -126,15 +127,17 @@ def control_law(
             W[k] = 0.0
     u_a = np.zeros(n)
     for k in range(n_pairs):
-        if coef[k] != 0.0:
-            u_a -= coef[k] * grad[k]
+        ck = coef[k]
+        if ck != 0.0:
+            for j in range(n):
+                u_a[j] -= ck * grad[k, j]
     # --- per arm: tracking, damping, robust term, perturbation ---------------------------
     zdot = np.zeros(z.shape[0])
     eps_amp = np.zeros(n_arms)
     for a in range(n_arms):
         s, e = offsets[a], offsets[a + 1]
         m = e - s
-        zb = 2 * s + 2 * a  # this arm's controller states, see Controller.n_internal
+        zb = 2 * s + 4 * a  # this arm's controller states, see Controller.n_internal
         err = q[s:e] - q_goal[s:e] - z[zb + m + 1:zb + 2 * m + 1]  # goal + detour offset
         u_o[s:e] = tracking_torque(err, k_p[a], mu_o[a], reading)
         V += tracking_potential(err, k_p[a], mu_o[a], reading)
@@ -157,7 +160,9 @@ def control_law(
         for k in range(n_pairs):
             if (pair_arms[k, 0] == a or pair_arms[k, 1] == a) and phi[k] < R[k]:
                 engaged = True
-                raw -= dVa[k] * tangent[k, s:e]
+                dk = dVa[k]
+                for j in range(e - s):
+                    raw[j] -= dk * tangent[k, s + j]
         amp = 0.0
         direction = np.zeros(e - s)
         if detector == 0:
@@ -272,6 +277,7 @@ class Controller:
     detour_step: float = 0.0
     detour_timeout: float = 2.0
     detour_tol: float = 0.05
+    detour_mode: str = "deflect"
     _p: dict = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -293,6 +299,9 @@ class Controller:
         self.w_eps = np.ascontiguousarray(np.broadcast_to(self.w_eps, (c.n_pairs,)), dtype=float)
         if np.any(self.w_eps < 0) or not np.all(np.isfinite(self.w_eps)):
             raise InputError("w_eps must be finite and >= 0")
+        if self.detour_mode not in DETOUR_MODES:
+            raise InputError(f"unknown detour_mode {self.detour_mode!r}; valid: "
+                             f"{', '.join(DETOUR_MODES)}")
         if not (self.detour_step >= 0 and self.detour_timeout > 0 and self.detour_tol > 0):
             raise InputError("detour_step must be >= 0, detour_timeout and detour_tol > 0")
 
@@ -327,14 +336,15 @@ class Controller:
 
     @property
     def n_internal(self) -> int:
-        """Number of controller states.  Per arm with m joints, 2m + 2 values from index
-        ``2 s + 2 a`` (s its first joint, a its index): the filtered joint velocity (m), the
-        dwell timer, the detour goal offset (m, piecewise constant) and the detour start
-        time (0: no detour)."""
-        return 2 * self.cell.n_dof + 2 * self.cell.n_arms
+        """Number of controller states.  Per arm with m joints, 2m + 4 values from index
+        ``2 s + 4 a`` (s its first joint, a its index): the filtered joint velocity (m), the
+        dwell timer, the detour goal offset (m, piecewise constant), the detour start
+        time (0: no detour) and, for ``detour_mode = "yield"``, the set of arms it yields
+        to (a bit mask, 0: none) and whether it has reached its goal once (0 or 1)."""
+        return 2 * self.cell.n_dof + 4 * self.cell.n_arms
 
     def _zb(self, a: int) -> int:
-        return 2 * int(self.cell.offsets[a]) + 2 * a
+        return 2 * int(self.cell.offsets[a]) + 4 * a
 
     def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
         z = np.zeros(self.n_internal)
@@ -368,6 +378,8 @@ class Controller:
         """
         if self.detour_step <= 0.0:
             return z, []
+        if self.detour_mode == "yield":
+            return self._supervise_yield(t, state, z)
         c = self.cell
         events: list[str] = []
         z_new = z
@@ -419,6 +431,117 @@ class Controller:
                     events.append(f"detour-end:{c.labels[a]}:"
                                   f"{'reached' if reached else 'timeout'}")
         return z_new, events
+
+    def _supervise_yield(self, t: float, state: State, z: np.ndarray
+                         ) -> tuple[np.ndarray, list[str]]:
+        """Priority yielding (``detour_mode = "yield"``): arms listed first have priority.
+
+        When an arm's stall timer saturates while it is engaged (some pair within R) with
+        other arms, each engaged partner of lower priority, or already at its goal (a
+        parked arm blocking the way), is made to *yield* to it: the yielding arm's goal is
+        moved ``detour_step`` along the direction that increases its distance to the arms
+        it yields to (the sum of its gradient rows of those pairs, weighted by ``R - phi``),
+        and moved on again each time it is reached while any of those arms is still
+        within R.  If all its engaged partners have priority and are not parked, the
+        stalled arm yields itself.  A yield ends when every arm it yields to is within
+        ``stall_error`` of its goal, or after ``detour_timeout``; the arm then tracks its
+        own goal again.  Between switches V never rises; at each switch it jumps.
+        """
+        c = self.cell
+        n_arms = c.n_arms
+        events: list[str] = []
+        z = z.copy()
+        sl = c.slices
+        m = [s.stop - s.start for s in sl]
+        zb = [self._zb(a) for a in range(n_arms)]
+        err = [float(np.linalg.norm(state.q[sl[a]] - self.q_goal[sl[a]])) for a in range(n_arms)]
+        parked = [err[a] < self.gains[a].stall_error for a in range(n_arms)]
+        for a in range(n_arms):
+            if parked[a]:
+                z[zb[a] + 2 * m[a] + 3] = 1.0
+        # arms that have not reached their goals yet go first, then by their order
+        rank = [(z[zb[a] + 2 * m[a] + 3], a) for a in range(n_arms)]
+        mask = [int(z[zb[a] + 2 * m[a] + 2]) for a in range(n_arms)]
+        engaged: list[set[int]] = [set() for _ in range(n_arms)]
+        for k in range(c.n_pairs):
+            i, j = int(c.pair_arms[k, 0]), int(c.pair_arms[k, 1])
+            if i != j and state.phi[k] < c.R[k]:
+                engaged[i].add(j)
+                engaged[j].add(i)
+
+        def members(bits: int) -> list[int]:
+            return [b for b in range(n_arms) if bits >> b & 1]
+
+        def retreat(y: int, bits: int) -> np.ndarray | None:
+            d = np.zeros(m[y])
+            for k in range(c.n_pairs):
+                i, j = int(c.pair_arms[k, 0]), int(c.pair_arms[k, 1])
+                other = j if i == y else i if j == y else -1
+                if other < 0 or other == y or not bits >> other & 1:
+                    continue
+                if state.phi[k] < c.R[k]:
+                    d += (c.R[k] - state.phi[k]) * state.grad[k, sl[y]]
+            nd = float(np.linalg.norm(d))
+            if nd < 1e-12:
+                return None
+            target = state.q[sl[y]] + self.detour_step * d / nd
+            arm = c.arms[y]
+            lo, hi = getattr(arm, "lower", None), getattr(arm, "upper", None)
+            if lo is not None and hi is not None:
+                target = np.clip(target, lo, hi)
+            return target
+
+        def set_target(y: int, target: np.ndarray) -> None:
+            z[zb[y] + m[y] + 1:zb[y] + 2 * m[y] + 1] = target - self.q_goal[sl[y]]
+
+        # 1. end the yields whose arms have arrived, or that took too long
+        for y in range(n_arms):
+            if not mask[y]:
+                continue
+            start = z[zb[y] + 2 * m[y] + 1]
+            done = all(parked[h] for h in members(mask[y]))
+            if done or t - start > self.detour_timeout:
+                z[zb[y] + m[y] + 1:zb[y] + 2 * m[y] + 3] = 0.0
+                z[zb[y] + m[y]] = 0.0
+                mask[y] = 0
+                events.append(f"yield-end:{c.labels[y]}:{'clear' if done else 'timeout'}")
+        # 2. stalled arms make their partners (or themselves) yield
+        for a in range(n_arms):
+            if z[zb[a] + m[a]] < 2.0 * self.gains[a].stall_dwell - 1e-9 or not engaged[a]:
+                continue
+            if mask[a]:
+                continue  # already yielding: its retreat is refreshed below
+            lower = [b for b in sorted(engaged[a]) if (rank[b] > rank[a] or parked[b])
+                     and not mask[b] >> a & 1]
+            if lower:
+                yielders = [(b, 1 << a) for b in lower]
+            else:
+                higher = sum(1 << b for b in engaged[a] if rank[b] < rank[a] and not parked[b])
+                yielders = [(a, higher)] if higher else []
+            for y, bits in yielders:
+                new = (mask[y] | bits) != mask[y]
+                if not new:
+                    continue
+                if not mask[y]:
+                    z[zb[y] + 2 * m[y] + 1] = max(t, 1e-12)
+                mask[y] |= bits
+                target = retreat(y, mask[y])
+                set_target(y, state.q[sl[y]] if target is None else target)
+                z[zb[y] + 2 * m[y] + 2] = float(mask[y])
+                events.append(f"yield-start:{c.labels[y]}:to:"
+                              + "+".join(c.labels[h] for h in members(bits)))
+            z[zb[a] + m[a]] = 0.0  # wait a full dwell before asking again
+        # 3. a yielding arm that reached its retreat moves on while still in the way
+        for y in range(n_arms):
+            if not mask[y]:
+                continue
+            offset = z[zb[y] + m[y] + 1:zb[y] + 2 * m[y] + 1]
+            if np.linalg.norm(state.q[sl[y]] - self.q_goal[sl[y]] - offset) < self.detour_tol:
+                target = retreat(y, mask[y])
+                if target is not None:
+                    set_target(y, target)
+                    events.append(f"yield-step:{c.labels[y]}")
+        return z, events
 
     def kernel_args(self) -> tuple:
         """The compiled law's parameters after the state arguments (for fused kernels)."""

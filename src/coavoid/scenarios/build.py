@@ -181,6 +181,6 @@ def build(scenario: Scenario) -> Setup:
     controller = Controller(cell=cell, kind=ctl.kind, q_goal=q_goal, gains=gains,
                             kp_reading=ctl.kp_reading, detector=ctl.deadlock_detector, eta=eta,
                             detour_step=ctl.detour_step, detour_timeout=ctl.detour_timeout,
-                            detour_tol=ctl.detour_tol)
+                            detour_tol=ctl.detour_tol, detour_mode=ctl.detour_mode)
     return Setup(scenario=scenario, cell=cell, controller=controller, q0=q0, qd0=qd0,
                  q_goal=q_goal)

@@ -77,6 +77,9 @@ KP_READINGS: tuple[str, ...] = ("eq11", "section5")
 #: Deadlock detectors: "stall" (filtered low speed away from the goal, with a dwell time)
 #: or "paper" (the paper's activation test).
 DEADLOCK_DETECTORS: tuple[str, ...] = ("stall", "paper")
+#: Detour supervisor modes: "deflect" (move the stalled arm's goal to its own right) or
+#: "yield" (priority yielding: the arms without way back off).
+DETOUR_MODES: tuple[str, ...] = ("deflect", "yield")
 #: Collision geometries implemented in this version.
 GEOMETRIES: tuple[str, ...] = ("end-effector", "capsules")
 #: Collision geometries named in the SPEC but not implemented yet.
@@ -316,7 +319,11 @@ class ControllerSpec:
     values tune the "stall" deadlock detector: joint speed (rad/s) and joint error (rad)
     thresholds, dwell time (s) and filter time constant (s).  ``eta`` is the gain of the
     artificial-potential-field baseline (``kind = "apf"``); ``None`` leaves it to the
-    controller's default.
+    controller's default.  ``detour_step`` (rad, 0: off) turns on the detour supervisor
+    for true local minima, with ``detour_mode`` "deflect" (the stalled arm's goal moves
+    along its tie-break row) or "yield" (priority yielding: arms that have not reached
+    their goals, then arms listed first, have way; the others back off), each detour
+    lasting at most ``detour_timeout`` (s) and ending within ``detour_tol`` (rad).
     """
 
     kind: str = "cooperative"
@@ -339,6 +346,7 @@ class ControllerSpec:
     detour_step: float = 0.0
     detour_timeout: float = 2.0
     detour_tol: float = 0.05
+    detour_mode: str = "deflect"
 
     def __post_init__(self) -> None:
         _set(self, "kind", _choice(self.kind, "kind", CONTROLLER_KINDS,
@@ -368,6 +376,8 @@ class ControllerSpec:
         _set(self, "detour_step", _nonnegative(self.detour_step, "detour_step"))
         _set(self, "detour_timeout", _positive(self.detour_timeout, "detour_timeout"))
         _set(self, "detour_tol", _positive(self.detour_tol, "detour_tol"))
+        _set(self, "detour_mode", _choice(self.detour_mode, "detour_mode", DETOUR_MODES,
+                                          what="detour mode"))
         if self.detour_step > 0 and (self.mu_eps <= 0 or self.deadlock_detector != "stall"):
             raise ScenarioError("detours are triggered by the stall detector: they need "
                                 "mu_eps > 0 and deadlock_detector = 'stall'",
