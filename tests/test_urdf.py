@@ -454,3 +454,26 @@ def test_mass_matrix_symmetrised_when_binding_fills_one_triangle() -> None:
     expected = a.mass_matrix(q)
     a._crba_symmetric = False          # the path taken when CRBA fills the upper part only
     np.testing.assert_array_equal(a.mass_matrix(q), expected)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED_DOF))
+def test_compiled_serial_dynamics_equal_pinocchio(name: str) -> None:
+    """The compiled Jacobian-based M, C qd and G (used by fused cell kernels) equal
+    Pinocchio's CRBA and RNEA on every shipped robot, with a tilted base."""
+    from coavoid.arms.urdf import _serial_dynamics
+
+    arm = UrdfArm(source=name, base=[0.1, -0.2, 0.3, 0.2, -0.1, 0.4])
+    if not arm._fast:
+        pytest.skip("not a plain revolute chain")
+    rng = np.random.default_rng(7)
+    lo = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    for _ in range(10):
+        q = rng.uniform(lo, hi)
+        qd = rng.normal(scale=2.0, size=arm.n_dof)
+        M, h, G = arm.dynamics(q, qd)
+        M2, h2, G2 = _serial_dynamics(q, qd, arm._placements, arm._axes, arm._base_h,
+                                      arm._masses, arm._levers, arm._inertias, arm.gravity)
+        np.testing.assert_allclose(M2, M, rtol=0, atol=1e-12 * np.abs(M).max())
+        np.testing.assert_allclose(h2, h, rtol=0, atol=1e-11 * max(np.abs(h).max(), 1.0))
+        np.testing.assert_allclose(G2, G, rtol=0, atol=1e-12 * max(np.abs(G).max(), 1.0))

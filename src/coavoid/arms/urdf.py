@@ -327,6 +327,115 @@ def _serial_point(q, placements, axes, base, body, local):  # pragma: no cover -
     return p, J
 
 
+@njit(cache=True)
+def _serial_dynamics(q, qd, placements, axes, base, masses, levers, inertias, gravity
+                     ):  # pragma: no cover - compiled
+    """``(M, C qd, G)`` of a serial revolute chain from its body Jacobians (world axes).
+
+    Body b (1..n) has mass ``masses[b-1]``, centre of mass ``levers[b-1]`` and rotational
+    inertia about it ``inertias[b-1]`` (both in the body frame).  With ``Jc_b``/``Jw_b`` the
+    linear Jacobian of its centre of mass and its angular Jacobian::
+
+        M  = sum_b m_b Jc_b^T Jc_b + Jw_b^T I_b Jw_b,        G = -sum_b m_b Jc_b^T g
+        Cqd = sum_b m_b Jc_b^T a_b + Jw_b^T (I_b alpha_b + w_b x I_b w_b)
+
+    where ``a_b = dJc_b/dt qd`` and ``alpha_b = dJw_b/dt qd`` are the velocity-product
+    accelerations.  Axis j is fixed in body j+1, so ``d w_j/dt = omega_{j+1} x w_j``, and
+    column j of ``Jc_b`` is ``w_j x (c_b - o_{j+1})``.
+    """
+    n = q.shape[0]
+    R, o, Jv, Jw = _serial_frames(q, placements, axes, base)
+    M = np.zeros((n, n))
+    h = np.zeros(n)
+    G = np.zeros(n)
+    w = np.zeros((n, 3))  # world axes
+    om = np.zeros((n + 1, 3))  # body angular velocities
+    vo = np.zeros((n + 1, 3))  # velocities of the body origins
+    for b in range(1, n + 1):
+        for i in range(3):
+            w[b - 1, i] = Jw[b, i, b - 1]
+            acc_w = 0.0
+            acc_v = 0.0
+            for j in range(b):
+                acc_w += Jw[b, i, j] * qd[j]
+                acc_v += Jv[b, i, j] * qd[j]
+            om[b, i] = acc_w
+            vo[b, i] = acc_v
+    Jc = np.zeros((3, n))
+    Iw = np.zeros((3, 3))
+    tmp = np.zeros((3, 3))
+    c = np.zeros(3)
+    vc = np.zeros(3)
+    a = np.zeros(3)
+    al = np.zeros(3)
+    for b in range(1, n + 1):
+        mb = masses[b - 1]
+        for i in range(3):
+            c[i] = o[b, i] + R[b, i, 0] * levers[b - 1, 0] + R[b, i, 1] * levers[b - 1, 1] \
+                + R[b, i, 2] * levers[b - 1, 2]
+        for i in range(3):  # Iw = R I R^T
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += R[b, i, k] * inertias[b - 1, k, j]
+                tmp[i, j] = acc
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += tmp[i, k] * R[b, j, k]
+                Iw[i, j] = acc
+        Jc[:, :] = 0.0
+        for j in range(b):
+            d0, d1, d2 = c[0] - o[j + 1, 0], c[1] - o[j + 1, 1], c[2] - o[j + 1, 2]
+            Jc[0, j] = w[j, 1] * d2 - w[j, 2] * d1
+            Jc[1, j] = w[j, 2] * d0 - w[j, 0] * d2
+            Jc[2, j] = w[j, 0] * d1 - w[j, 1] * d0
+        for i in range(3):
+            acc = 0.0
+            for j in range(b):
+                acc += Jc[i, j] * qd[j]
+            vc[i] = acc
+        a[:] = 0.0
+        al[:] = 0.0
+        for j in range(b):
+            if qd[j] == 0.0:
+                continue
+            o1 = om[j + 1]  # d w_j / dt = omega_{j+1} x w_j
+            e0 = o1[1] * w[j, 2] - o1[2] * w[j, 1]
+            e1 = o1[2] * w[j, 0] - o1[0] * w[j, 2]
+            e2 = o1[0] * w[j, 1] - o1[1] * w[j, 0]
+            al[0] += e0 * qd[j]
+            al[1] += e1 * qd[j]
+            al[2] += e2 * qd[j]
+            d0, d1, d2 = c[0] - o[j + 1, 0], c[1] - o[j + 1, 1], c[2] - o[j + 1, 2]
+            u0, u1, u2 = vc[0] - vo[j + 1, 0], vc[1] - vo[j + 1, 1], vc[2] - vo[j + 1, 2]
+            a[0] += qd[j] * (e1 * d2 - e2 * d1 + w[j, 1] * u2 - w[j, 2] * u1)
+            a[1] += qd[j] * (e2 * d0 - e0 * d2 + w[j, 2] * u0 - w[j, 0] * u2)
+            a[2] += qd[j] * (e0 * d1 - e1 * d0 + w[j, 0] * u1 - w[j, 1] * u0)
+        ob = om[b]
+        Io0 = Iw[0, 0] * ob[0] + Iw[0, 1] * ob[1] + Iw[0, 2] * ob[2]
+        Io1 = Iw[1, 0] * ob[0] + Iw[1, 1] * ob[1] + Iw[1, 2] * ob[2]
+        Io2 = Iw[2, 0] * ob[0] + Iw[2, 1] * ob[1] + Iw[2, 2] * ob[2]
+        tq0 = Iw[0, 0] * al[0] + Iw[0, 1] * al[1] + Iw[0, 2] * al[2] + ob[1] * Io2 - ob[2] * Io1
+        tq1 = Iw[1, 0] * al[0] + Iw[1, 1] * al[1] + Iw[1, 2] * al[2] + ob[2] * Io0 - ob[0] * Io2
+        tq2 = Iw[2, 0] * al[0] + Iw[2, 1] * al[1] + Iw[2, 2] * al[2] + ob[0] * Io1 - ob[1] * Io0
+        for i in range(b):
+            h[i] += mb * (Jc[0, i] * a[0] + Jc[1, i] * a[1] + Jc[2, i] * a[2]) \
+                + w[i, 0] * tq0 + w[i, 1] * tq1 + w[i, 2] * tq2
+            G[i] -= mb * (Jc[0, i] * gravity[0] + Jc[1, i] * gravity[1] + Jc[2, i] * gravity[2])
+            for j in range(i, b):
+                acc = mb * (Jc[0, i] * Jc[0, j] + Jc[1, i] * Jc[1, j] + Jc[2, i] * Jc[2, j])
+                for k in range(3):
+                    acc += w[i, k] * (Iw[k, 0] * w[j, 0] + Iw[k, 1] * w[j, 1]
+                                      + Iw[k, 2] * w[j, 2])
+                M[i, j] += acc
+    for i in range(n):
+        for j in range(i):
+            M[i, j] = M[j, i]
+    return M, h, G
+
+
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0),
          "JointModelRZ": (0.0, 0.0, 1.0)}
 
@@ -417,6 +526,10 @@ class UrdfArm:
         self._ee_local = np.array(frame.placement.translation, dtype=float)
         self._placements = placements
         self._axes = axes
+        inert = [self.model.inertias[k] for k in range(1, self.n_dof + 1)]
+        self._masses = np.array([float(i.mass) for i in inert])
+        self._levers = np.array([np.asarray(i.lever, dtype=float) for i in inert])
+        self._inertias = np.array([np.asarray(i.inertia, dtype=float) for i in inert])
         self._base_h = np.array(self.base_placement.homogeneous, dtype=float)
         self._fast = True
 

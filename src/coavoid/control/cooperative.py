@@ -252,6 +252,10 @@ class ControlOutput:
     Vdot: float
     zdot: np.ndarray
     eps_amp: np.ndarray
+    feasible: bool = True
+    """False when an optimisation-based controller found no admissible torque."""
+    info: str = ""
+    """Solver diagnostics of optimisation-based controllers ("" for the closed form)."""
 
 
 @dataclass(eq=False)

@@ -37,7 +37,8 @@ class Setup:
         s = self.scenario
         kwargs: dict[str, object] = dict(duration=s.duration, dt=s.dt, integrator=s.integrator,
                                          rtol=s.rtol, atol=s.atol,
-                                         wall_time_limit=s.wall_time_limit)
+                                         wall_time_limit=s.wall_time_limit,
+                                         control_period=s.control_period)
         kwargs.update(overrides)
         return simulate(self.cell, self.controller, self.q0, self.qd0, **kwargs)  # type: ignore[arg-type]
 

@@ -686,7 +686,9 @@ class Scenario:
     ``duration`` and ``dt`` in s (``0 < dt <= duration``; ``dt`` is the RK4 step and the log
     interval), ``rtol``/``atol`` the tolerances of the adaptive integrator, ``gravity`` the
     gravity vector in the plane of planar arms (m/s^2, world frame, may be zero),
-    ``wall_time_limit`` a wall-clock budget for the run (s).  ``source`` says where the
+    ``wall_time_limit`` a wall-clock budget for the run (s), ``control_period`` the period
+    of a digital controller whose torque is held in between (s, a multiple of ``dt``, RK4
+    only; 0: the controller acts continuously).  ``source`` says where the
     scenario came from (a file path, ``<string>``, ``<dict>``); it is not a TOML key.
     """
 
@@ -700,6 +702,7 @@ class Scenario:
     gravity: tuple[float, float] = (0.0, -9.81)
     gravity_3d: tuple[float, float, float] = (0.0, 0.0, -9.81)
     wall_time_limit: float = 600.0
+    control_period: float = 0.0
     controller: ControllerSpec = dataclasses.field(default_factory=ControllerSpec)
     safety: SafetySpec
     arms: tuple[ArmSpec, ...]
@@ -723,6 +726,15 @@ class Scenario:
         _set(self, "gravity", _vector(self.gravity, "gravity", length=2,
                                       why="[gx, gy] in the plane of the arms"))
         _set(self, "wall_time_limit", _positive(self.wall_time_limit, "wall_time_limit"))
+        _set(self, "control_period", _nonnegative(self.control_period, "control_period"))
+        if self.control_period > 0:
+            ratio = self.control_period / self.dt
+            if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+                raise ScenarioError(f"must be a positive multiple of dt ({self.dt!r}), got "
+                                    f"{self.control_period!r}", field="control_period")
+            if self.integrator != "rk4":
+                raise ScenarioError("a held (digital) controller needs integrator = 'rk4'",
+                                    field="control_period")
         _set(self, "source", _string(self.source, "source"))
         if not isinstance(self.controller, ControllerSpec):
             raise ScenarioError(

@@ -34,7 +34,7 @@ from ..control.cooperative import (
 from ..errors import InputError
 
 INTEGRATORS = ("rk4", "adaptive")
-STATUSES = ("ok", "collision", "diverged", "timeout")
+STATUSES = ("ok", "collision", "diverged", "timeout", "infeasible")
 
 
 @njit(cache=True)
@@ -183,10 +183,12 @@ class _Plant:
         self.ctrl = controller
         self.n = cell.n_dof
         self.n_rhs = 0
-        p = controller._p
-        self.fast = cell.fast
-        self._fused = (controller.q_goal, p["kind"], p["reading"], p["detector"],
-                       cell.kernel_args() if cell.fast else None, controller.kernel_args())
+        # the fused compiled stages exist for the closed-form law on planar fast cells
+        self.fast = cell.fast and isinstance(controller, Controller)
+        if self.fast:
+            p = controller._p
+            self._fused = (controller.q_goal, p["kind"], p["reading"], p["detector"],
+                           cell.kernel_args(), controller.kernel_args())
         self._natural = np.full(cell.n_pairs, BRANCH_NATURAL, dtype=np.int64)
         self._d = np.zeros(cell.n_dof)
 
@@ -200,8 +202,23 @@ class _Plant:
                                 self._natural if branch is None else branch, self._d,
                                 np.zeros(self.cell.n_pairs))
 
-    def rk4_advance(self, x: np.ndarray, k1: np.ndarray, dt: float) -> np.ndarray:
-        """Finish an RK4 step (stages 2-4 in one compiled call on planar fast cells)."""
+    def held_derivative(self, x: np.ndarray, held: ControlOutput) -> np.ndarray:
+        """``xdot`` with the torque and controller-state rates ``held`` (zero-order hold)."""
+        n = self.n
+        st = self.cell.state(x[:n], x[n:2 * n])
+        self.n_rhs += 1
+        qdd = block_solve(st.M, held.u - st.h, self.cell.offsets)  # u + G - h - G
+        return np.concatenate((st.qd, qdd, held.zdot))
+
+    def rk4_advance(self, x: np.ndarray, k1: np.ndarray, dt: float,
+                    held: ControlOutput | None = None) -> np.ndarray:
+        """Finish an RK4 step (stages 2-4 in one compiled call on planar fast cells);
+        with ``held``, under that held torque."""
+        if held is not None:
+            k2 = self.held_derivative(x + 0.5 * dt * k1, held)
+            k3 = self.held_derivative(x + 0.5 * dt * k2, held)
+            k4 = self.held_derivative(x + dt * k3, held)
+            return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         if not self.fast:
             k2 = self.derivative(x + 0.5 * dt * k1)
             k3 = self.derivative(x + 0.5 * dt * k2)
@@ -243,6 +260,7 @@ def simulate(
     wall_time_limit: float = 600.0,
     max_switch_events: int = 5000,
     stop_on_collision: bool = True,
+    control_period: float = 0.0,
 ) -> SimulationResult:
     """Simulate ``cell`` under ``controller`` from ``(q0, qd0)`` for ``duration`` seconds.
 
@@ -250,6 +268,13 @@ def simulate(
     scipy's Radau with error control ``rtol``/``atol`` between events.
     ``stop_on_collision=False`` (RK4 only, for figures of what would have happened)
     keeps integrating after ``phi <= r``; the status is still ``collision``.
+
+    ``control_period`` (RK4 only; a multiple of ``dt``; 0: continuous) evaluates the
+    controller only every ``control_period`` seconds and holds its torque (zero-order
+    hold) in between, as a digital controller does.  The samples in between log the held
+    output (torque, W, V of the last control instant) with the current state.  A
+    controller that reports an infeasible problem ends the run with status
+    ``infeasible``.
     """
     if integrator not in INTEGRATORS:
         raise InputError(f"unknown integrator {integrator!r}; valid: {', '.join(INTEGRATORS)}")
@@ -263,6 +288,16 @@ def simulate(
                          f"{q0.shape} and {qd0.shape}")
     if controller.cell is not cell:
         raise InputError("the controller was built for another cell")
+    hold = 0
+    if control_period:
+        ratio = control_period / dt
+        if not (np.isfinite(ratio) and ratio >= 1.0 - 1e-9
+                and abs(ratio - round(ratio)) < 1e-6):
+            raise InputError(f"control_period must be a positive multiple of dt ({dt:g} s), "
+                             f"got {control_period!r}")
+        if integrator != "rk4":
+            raise InputError("control_period needs integrator = 'rk4'")
+        hold = int(round(ratio))
     x0 = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
     plant = _Plant(cell, controller)
     n_steps = int(round(duration / dt))
@@ -271,7 +306,7 @@ def simulate(
     start = time.perf_counter()
     if integrator == "rk4":
         status, message, events = _run_rk4(plant, x0, dt, n_steps, log, step_times, start,
-                                           wall_time_limit, stop_on_collision)
+                                           wall_time_limit, stop_on_collision, hold)
     else:
         status, message, events = _run_adaptive(plant, x0, dt, duration, log, step_times, start,
                                                 wall_time_limit, rtol, atol, max_switch_events)
@@ -292,6 +327,9 @@ DIVERGENCE_FACTOR = 10.0
 
 def _check(st: State, out: ControlOutput, cell: Cell, v0: float | None = None
            ) -> tuple[str, str] | None:
+    if not out.feasible:
+        return "infeasible", "the controller's problem is infeasible" + (
+            f" ({out.info})" if out.info else "")
     if v0 is not None and np.isfinite(v0) and out.V > DIVERGENCE_FACTOR * (v0 + 1.0):
         return "diverged", (f"the Lyapunov function grew from {v0:.4g} to {out.V:.4g}: the "
                             "integration is unstable")
@@ -308,21 +346,32 @@ def _check(st: State, out: ControlOutput, cell: Cell, v0: float | None = None
 
 def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: _Log,
              step_times: list[float], start: float, wall_limit: float,
-             stop_on_collision: bool = True) -> tuple[str, str, list[tuple[float, str]]]:
+             stop_on_collision: bool = True, hold: int = 0
+             ) -> tuple[str, str, list[tuple[float, str]]]:
     events: list[tuple[float, str]] = []
     cell = plant.cell
+    n = plant.n
     first_hit: tuple[str, str] | None = None
     v0: float | None = None
+    held: ControlOutput | None = None
     with np.errstate(all="ignore"):
         for i in range(n_steps + 1):
             t = i * dt
-            k1, st, out = plant.evaluate(x, step_times=step_times)
+            instant = hold == 0 or i % hold == 0
+            if instant:
+                k1, st, out = plant.evaluate(x, step_times=step_times)
+                held = out if hold else None
+            else:
+                assert held is not None
+                out = held
+                st = cell.state(x[:n], x[n:2 * n])
+                k1 = plant.held_derivative(x, held)
             log.add(t, st, out)
             if v0 is None:
                 v0 = float(out.V)
             bad = _check(st, out, cell, v0)
             if bad is not None:
-                if bad[0] == "diverged" or stop_on_collision:
+                if bad[0] != "collision" or stop_on_collision:
                     events.append((t, bad[0]))
                     return bad[0], f"{bad[1]} at t = {t:.4f} s", events
                 if first_hit is None:
@@ -333,13 +382,17 @@ def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: _Log,
             if time.perf_counter() - start > wall_limit:
                 return "timeout", f"wall-time limit of {wall_limit:g} s reached at t = {t:.3f} s", \
                     events
-            z_new, labels = plant.ctrl.supervise(t, st, out, x[2 * plant.n:])
+            z_new, labels = plant.ctrl.supervise(t, st, out, x[2 * plant.n:]) if instant \
+                else (x[2 * n:], [])
             if labels:
                 x = x.copy()
                 x[2 * plant.n:] = z_new
                 events.extend((t, lab) for lab in labels)
-                k1 = plant.derivative(x)
-            x = plant.rk4_advance(x, k1, dt)
+                if held is None:
+                    k1 = plant.derivative(x)
+                else:  # re-evaluate at the switched controller states and hold that
+                    k1, st, held = plant.evaluate(x)
+            x = plant.rk4_advance(x, k1, dt, held)
             if not np.all(np.isfinite(x)):
                 events.append(((i + 1) * dt, "diverged"))
                 return "diverged", f"non-finite state at t = {(i + 1) * dt:.4f} s " \
@@ -469,7 +522,7 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
         if time.perf_counter() - start > wall_limit:
             return "timeout", f"wall-time limit of {wall_limit:g} s reached at t = {t:.3f} s", \
                 events
-        if plant.ctrl.detour_step > 0.0:
+        if getattr(plant.ctrl, "detour_step", 0.0) > 0.0:
             _, st_s, out_s = fil.full(x)
             z_new, labels = plant.ctrl.supervise(t, st_s, out_s, x[2 * n:])
             if labels:
