@@ -33,11 +33,13 @@ from typing import Any
 
 import coal
 import numpy as np
+from numba import njit
 from scipy.spatial import ConvexHull, QhullError
 
 from coavoid.geometry.points import right_of
 
-__all__ = ["ConvexShape", "make_request", "mesh_distance", "mesh_pair_gradients"]
+__all__ = ["ConvexShape", "make_request", "mesh_distance", "mesh_pair_gradients",
+           "separation_normal"]
 
 #: GJK / EPA tolerance used by default (coal's default is 1e-6; on polytopes GJK ends
 #: on an exact simplex, and this tolerance only stops the iteration earlier).
@@ -107,6 +109,33 @@ class ConvexShape:
         return self.vertices @ np.asarray(R, dtype=np.float64).T + np.asarray(p, float)
 
 
+@njit(cache=True)
+def separation_normal(phi: float, w_a: np.ndarray, w_b: np.ndarray, coal_normal: np.ndarray,
+                      p_a: np.ndarray, p_b: np.ndarray) -> np.ndarray:
+    """The unit normal ``n`` from A towards B of one coal distance query.
+
+    Separated (``phi > 1e-12``): ``(w_b - w_a)/|w_b - w_a|``, recomputed from the witness
+    points.  Otherwise coal's ``normal`` if it is a unit vector (to 1e-6, renormalised),
+    else the direction ``p_b - p_a`` between the body origins, ``(1, 0, 0)`` if they
+    coincide.
+    """
+    out = np.empty(3)
+    if phi > 1e-12:
+        d = w_b - w_a
+        nd = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        if nd > 0.0:
+            return d / nd
+    nn = np.sqrt(coal_normal[0] ** 2 + coal_normal[1] ** 2 + coal_normal[2] ** 2)
+    if np.isfinite(nn) and abs(nn - 1.0) < 1e-6:
+        return coal_normal / nn
+    e = p_b - p_a
+    en = np.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    if en > 1e-12:
+        return e / en
+    out[0], out[1], out[2] = 1.0, 0.0, 0.0
+    return out
+
+
 def _transform(R: np.ndarray, p: np.ndarray) -> Any:
     return coal.Transform3s(np.asarray(R, dtype=np.float64).reshape(3, 3),
                             np.asarray(p, dtype=np.float64).reshape(3))
@@ -120,9 +149,7 @@ def mesh_distance(
     """``(phi, w_a, w_b, n)`` of two placed convex shapes (see the module docstring).
 
     ``request`` is an optional ``coal.DistanceRequest`` (default :func:`make_request`).
-    For separated shapes ``n = (w_b - w_a)/phi`` (recomputed from the witness points);
-    otherwise coal's normal, or, should that not be a unit vector, the direction between
-    the body origins (``(1, 0, 0)`` if they coincide).
+    ``n`` is :func:`separation_normal` (for separated shapes ``(w_b - w_a)/phi``).
     """
     req = _DEFAULT_REQUEST if request is None else request
     res = coal.DistanceResult()
@@ -130,17 +157,9 @@ def mesh_distance(
                               shape_b.geometry, _transform(R_b, p_b), req, res))
     w_a = np.array(res.getNearestPoint1(), dtype=np.float64).reshape(3)
     w_b = np.array(res.getNearestPoint2(), dtype=np.float64).reshape(3)
-    if phi > 1e-12:
-        n = (w_b - w_a) / np.linalg.norm(w_b - w_a)
-    else:
-        n = np.array(res.normal, dtype=np.float64).reshape(3)
-        nn = float(np.linalg.norm(n))
-        if np.isfinite(nn) and abs(nn - 1.0) < 1e-6:
-            n = n / nn
-        else:
-            e = np.asarray(p_b, float) - np.asarray(p_a, float)
-            en = float(np.linalg.norm(e))
-            n = e / en if en > 1e-12 else np.array([1.0, 0.0, 0.0])
+    n = separation_normal(phi, w_a, w_b, np.array(res.normal, dtype=np.float64).reshape(3),
+                          np.asarray(p_a, np.float64).reshape(3),
+                          np.asarray(p_b, np.float64).reshape(3))
     return phi, w_a, w_b, n
 
 
