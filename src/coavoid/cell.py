@@ -12,6 +12,15 @@ i's columns and ``g_kj`` in arm j's, so that ``phidot = grad @ qd`` and the
 avoidance torque of every arm is ``-grad.T @ (k_a W V_a')``: no term can land in
 the wrong joint columns.
 
+Convex meshes.  Optionally each capsule has a convex hull of its body's collision geometry
+(``Cell(..., meshes=...)``), which the capsule encloses.  A pair whose two primitives both
+have a hull takes the exact convex-mesh distance (coal; signed, ``-(penetration depth)``
+under overlap) as ``phi``, with its witness points and the rows from the body Jacobians
+at them.  The capsules stay the broad phase: a hull inside a capsule is at least as far
+from anything as the capsule, so the capsule ``phi`` is a lower bound of the mesh ``phi``
+and a pair whose capsule ``phi`` (or bounding-sphere bound) is above its R cannot act;
+only pairs whose capsule ``phi <= R`` are refined with coal.
+
 The State is computed once per evaluation from ``(q, qd)`` and is read-only to
 the controller, the integrator and the recorder.
 """
@@ -22,12 +31,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import coal
 import numpy as np
 from numba import njit
 
 from .arms.planar import PlanarArm, dynamics_terms, point_kinematics
 from .errors import InputError
 from .geometry.capsules import segment_segment
+from .geometry.meshes import ConvexShape, make_request, separation_normal
 from .geometry.points import point_pair, right_of
 
 
@@ -72,6 +83,9 @@ class State:
     ``h = C qd`` and ``G`` are (N,); ``phi``, ``phidot`` (P,); ``grad`` and
     ``tangent`` (P, N); ``witness`` (P, 2, 3) the witness points of each pair.  Pairs that
     the broad phase skipped have ``phi`` = a lower bound above their R and zero rows.
+    Mesh pairs whose capsule ``phi`` is above R keep the capsule values (``phi`` a lower
+    bound above R, the capsule's rows); ``phi <= R`` holds exactly where the mesh
+    distance is ``<= R``.
     """
 
     q: np.ndarray
@@ -86,6 +100,9 @@ class State:
     witness: np.ndarray
     narrow: np.ndarray | None = None
     """Pairs that passed the broad phase (``None``: no broad phase, all exact)."""
+    refined: np.ndarray | None = None
+    """Pairs whose ``phi`` is the exact convex-mesh distance (coal) at this instant
+    (``None``: the cell has no mesh pairs)."""
 
 
 @njit(cache=True)
@@ -213,17 +230,72 @@ def _capsule_pairs(p0, p1, rad, J0, J1, pair_prims, R, qd):  # pragma: no cover 
     return phi, grad, phidot, tangent, witness, narrow
 
 
+@njit(cache=True)
+def _mesh_rows(ks, phi_m, points, bodies, O, JV, JW, qd, phi, grad, phidot, tangent, witness
+               ):  # pragma: no cover - compiled
+    """Overwrite the rows of the refined pairs ``ks`` with their mesh results.
+
+    Per refined pair ``m``: coal's distance ``phi_m[m]``, ``points[m]`` = (witness point on
+    A, witness point on B, coal's normal); ``bodies[m]`` the rows of A's and B's frames in
+    the stacked body origins ``O`` (B, 3) and linear and angular Jacobians ``JV``, ``JW``
+    (B, 3, N) over the stacked joints.  A witness point moves as a material point of its
+    body, ``J(w) = Jv + Jw x (w - o)``; the rows are ``n^T (J(w_b) - J(w_a))`` and
+    ``right(n)^T (J(w_a) - J(w_b))``, as for capsules."""
+    n = qd.shape[0]
+    for m in range(ks.shape[0]):
+        k = ks[m]
+        a, b = bodies[m, 0], bodies[m, 1]
+        w_a, w_b = points[m, 0], points[m, 1]
+        nv = separation_normal(phi_m[m], w_a, w_b, points[m, 2], O[a], O[b])
+        rt = right_of(nv)
+        da0, da1, da2 = w_a[0] - O[a, 0], w_a[1] - O[a, 1], w_a[2] - O[a, 2]
+        db0, db1, db2 = w_b[0] - O[b, 0], w_b[1] - O[b, 1], w_b[2] - O[b, 2]
+        acc = 0.0
+        for j in range(n):
+            ja0 = JV[a, 0, j] + JW[a, 1, j] * da2 - JW[a, 2, j] * da1
+            ja1 = JV[a, 1, j] + JW[a, 2, j] * da0 - JW[a, 0, j] * da2
+            ja2 = JV[a, 2, j] + JW[a, 0, j] * da1 - JW[a, 1, j] * da0
+            jb0 = JV[b, 0, j] + JW[b, 1, j] * db2 - JW[b, 2, j] * db1
+            jb1 = JV[b, 1, j] + JW[b, 2, j] * db0 - JW[b, 0, j] * db2
+            jb2 = JV[b, 2, j] + JW[b, 0, j] * db1 - JW[b, 1, j] * db0
+            g = nv[0] * (jb0 - ja0) + nv[1] * (jb1 - ja1) + nv[2] * (jb2 - ja2)
+            grad[k, j] = g
+            tangent[k, j] = rt[0] * (ja0 - jb0) + rt[1] * (ja1 - jb1) + rt[2] * (ja2 - jb2)
+            acc += g * qd[j]
+        phi[k] = phi_m[m]
+        phidot[k] = acc
+        for i in range(3):
+            witness[k, 0, i] = w_a[i]
+            witness[k, 1, i] = w_b[i]
+
+
 class Cell:
     """Arms sharing a workspace and the collision pairs between them.
 
     ``capsules`` gives each arm's capsules (a sequence per arm, may be empty); pairs refer
     to them by index.  Arms may have different joint counts and kinds (anything with the
     interface of :class:`~coavoid.arms.planar.PlanarArm`).
+
+    ``meshes`` (optional) gives, per arm, one entry per capsule (same indexing): the
+    :class:`~coavoid.geometry.meshes.ConvexShape` of that capsule's body in the body frame,
+    which the capsule must enclose, or ``None``.  A pair whose two primitives both have a
+    hull gets the exact convex-mesh distance as ``phi`` (coal: GJK, EPA under
+    penetration), the witness points coal returns, and the rows from the body Jacobians
+    at them (``grad = n^T (J(w_b) - J(w_a))``, ``tangent = right(n)^T (J(w_a) - J(w_b))``,
+    ``phidot = grad qd``).  The capsules are its broad phase: since each capsule encloses
+    its hull, the capsule ``phi`` is a lower bound of the mesh ``phi`` (separated, and
+    under overlap while the capsule axes do not cross), so a pair whose capsule ``phi`` or
+    bounding-sphere bound is above its R is left exactly as without meshes, and only pairs
+    with capsule ``phi <= R`` are refined (all mesh pairs with ``broad_phase=False``).
+    ``State.refined`` marks them.  Primitives without a hull (the end-effector point, or
+    ``None``) keep their capsule results.  The cell keeps the hulls alive: coal's distance
+    functors hold raw references to them.
     """
 
     def __init__(self, arms: Sequence[Any], pairs: Sequence[Pair],
                  capsules: Sequence[Sequence[Capsule]] | None = None, *,
-                 broad_phase: bool = True) -> None:
+                 broad_phase: bool = True,
+                 meshes: Sequence[Sequence[ConvexShape | None]] | None = None) -> None:
         if len(arms) < 1:
             raise InputError("a cell needs at least one arm")
         self.arms: tuple[Any, ...] = tuple(arms)
@@ -282,6 +354,7 @@ class Cell:
             self._radii[self._prim0[a] + 1:self._prim0[a + 1]] = radii
         self._ee_used = [any((p.arm_i == a and p.prim_i == -1) or (p.arm_j == a and p.prim_j == -1)
                              for p in self.pairs) for a in range(len(self.arms))]
+        self._setup_meshes(meshes)
         self.fast = (all(isinstance(a, PlanarArm) for a in self.arms)
                      and all(p.prim_i == -1 and p.prim_j == -1 and p.arm_i != p.arm_j
                              for p in self.pairs))
@@ -294,6 +367,57 @@ class Cell:
             self._gravity = np.asarray(self.arms[0].gravity, dtype=float)
             if any(not np.array_equal(a.gravity, self._gravity) for a in self.arms):
                 raise InputError("all arms of a cell share one gravity vector")
+
+    def _setup_meshes(self, meshes: Sequence[Sequence[ConvexShape | None]] | None) -> None:
+        """Validate ``meshes`` and prepare one coal distance functor per mesh pair."""
+        self._needs_frames = [len(c) > 0 for c in self.capsules]
+        #: per arm, the hull of each capsule's body (``None``: capsules only)
+        self.meshes: tuple[tuple[ConvexShape | None, ...], ...] | None = None
+        self._mesh_k = np.zeros(0, dtype=np.int64)  # pairs with a hull on both sides
+        if meshes is None:
+            return
+        ms = [tuple(m) for m in meshes]
+        if len(ms) != len(self.arms):
+            raise InputError("meshes: need one sequence per arm")
+        for a, (arm, m, cs) in enumerate(zip(self.arms, ms, self.capsules, strict=True)):
+            if len(m) != len(cs):
+                raise InputError(f"meshes of arm {a} ({arm.name}): need one entry per capsule "
+                                 f"({len(cs)}), got {len(m)}")
+            for c, shape in enumerate(m):
+                if shape is not None and not isinstance(shape, ConvexShape):
+                    raise InputError(f"meshes of arm {a} ({arm.name}), entry {c}: expected a "
+                                     f"ConvexShape or None, got {type(shape).__name__}")
+        self.meshes = tuple(ms)
+        # stacked bodies of all arms: arm a's body b is row body0[a] + b
+        self._body0 = np.cumsum([0] + [arm.n_dof + 1 for arm in self.arms]).astype(np.int64)
+        ks, rows, funcs = [], [], []
+        for k, p in enumerate(self.pairs):
+            if p.prim_i < 0 or p.prim_j < 0:
+                continue
+            sa, sb = ms[p.arm_i][p.prim_i], ms[p.arm_j][p.prim_j]
+            if sa is None or sb is None:
+                continue
+            ba = int(self._body0[p.arm_i]) + self.capsules[p.arm_i][p.prim_i].body
+            bb = int(self._body0[p.arm_j]) + self.capsules[p.arm_j][p.prim_j].body
+            ks.append(k)
+            rows.append((ba, bb))
+            # the functor references the two geometries, which self.meshes keeps alive
+            funcs.append(coal.ComputeDistance(sa.geometry, sb.geometry))
+        self._mesh_k = np.array(ks, dtype=np.int64)
+        self._mesh_bodies = np.array(rows, dtype=np.int64).reshape(-1, 2)
+        self._mesh_calls = [(f, ba, bb) for f, (ba, bb) in zip(funcs, rows, strict=True)]
+        self._mesh_slot = -np.ones(self.n_pairs, dtype=np.int64)
+        self._mesh_slot[self._mesh_k] = np.arange(len(ks))
+        n_bodies = int(self._body0[-1])
+        self._transforms = [coal.Transform3s() for _ in range(n_bodies)]
+        self._coal_request = make_request()
+        self._coal_result = coal.DistanceResult()
+        arm_of = np.repeat(np.arange(len(self.arms)), np.diff(self._body0))
+        used = sorted({b for pair in rows for b in pair})
+        #: arms with mesh pairs, and per arm the bodies (local index) whose hulls are used
+        self._mesh_arms = sorted({int(arm_of[b]) for b in used})
+        self._mesh_locals = {a: [b - int(self._body0[a]) for b in used if arm_of[b] == a]
+                             for a in self._mesh_arms}
 
     @property
     def n_arms(self) -> int:
@@ -332,10 +456,21 @@ class Cell:
             return State(q, qd, M, h, G, phi, grad, phidot, tangent, witness)
         return self._generic_state(q, qd)
 
+    def _frames(self, q: np.ndarray) -> list[tuple[np.ndarray, ...] | None]:
+        """``arm.link_frames`` of every arm that has capsules (``None`` for the others),
+        computed once per evaluation and shared by the capsules and the meshes."""
+        return [arm.link_frames(q[sl]) if need else None
+                for arm, sl, need in zip(self.arms, self.slices, self._needs_frames, strict=True)]
+
     def primitives(self, q: np.ndarray) -> tuple[np.ndarray, ...]:
         """World end points, radii and end-point Jacobians of every primitive at ``q``:
         ``(p0 (C,3), p1 (C,3), radius (C,), J0 (C,3,N), J1 (C,3,N))``.  End-effector
         points that no pair uses are left at zero."""
+        q = np.ascontiguousarray(q, dtype=float)
+        return self._place(q, self._frames(q))
+
+    def _place(self, q: np.ndarray, frames: list[tuple[np.ndarray, ...] | None]
+               ) -> tuple[np.ndarray, ...]:
         n = self.n_dof
         n_prim = int(self._prim0[-1])
         p0 = np.zeros((n_prim, 3))
@@ -344,20 +479,60 @@ class Cell:
         J1 = np.zeros((n_prim, 3, n))
         for a, arm in enumerate(self.arms):
             sl = self.slices[a]
-            qa = q[sl]
             i0 = int(self._prim0[a])
             if self._ee_used[a]:
-                pe, Je = arm.end_effector(qa)
+                pe, Je = arm.end_effector(q[sl])
                 p0[i0] = pe
                 p1[i0] = pe
                 J0[i0, :, sl] = Je
                 J1[i0, :, sl] = Je
-            bodies, a_loc, b_loc, _ = self._cap_arrays[a]
-            if bodies.size:
-                Rm, o, Jv, Jw = arm.link_frames(qa)
+            fr = frames[a]
+            if fr is not None:
+                bodies, a_loc, b_loc, _ = self._cap_arrays[a]
+                Rm, o, Jv, Jw = fr
                 _place_capsules(Rm, o, Jv, Jw, bodies, a_loc, b_loc, sl.start, i0 + 1,
                                 p0, p1, J0, J1)
         return p0, p1, self._radii, J0, J1
+
+    def _refine_meshes(self, frames: list[tuple[np.ndarray, ...] | None], qd: np.ndarray,
+                       cull: np.ndarray, phi: np.ndarray, grad: np.ndarray,
+                       phidot: np.ndarray, tangent: np.ndarray, witness: np.ndarray
+                       ) -> np.ndarray:
+        """Replace the capsule results of the mesh pairs whose capsule ``phi <= cull`` by
+        their convex-mesh results (in place); return the mask of refined pairs."""
+        refined = np.zeros(self.n_pairs, dtype=bool)
+        cand = self._mesh_k[phi[self._mesh_k] <= cull[self._mesh_k]]
+        if cand.shape[0] == 0:
+            return refined
+        refined[cand] = True
+        slots = self._mesh_slot[cand]
+        bodies = self._mesh_bodies[slots]
+        n_bodies = int(self._body0[-1])
+        O = np.zeros((n_bodies, 3))
+        JV = np.zeros((n_bodies, 3, self.n_dof))
+        JW = np.zeros((n_bodies, 3, self.n_dof))
+        tfs = self._transforms
+        for a in self._mesh_arms:
+            fr = frames[a]
+            assert fr is not None  # an arm with hulls has capsules, hence frames
+            Rm, o, Jv, Jw = fr
+            b0, b1, sl = int(self._body0[a]), int(self._body0[a + 1]), self.slices[a]
+            O[b0:b1] = o
+            JV[b0:b1, :, sl] = Jv
+            JW[b0:b1, :, sl] = Jw
+            for local in self._mesh_locals[a]:  # place every body of this arm with a hull
+                tfs[b0 + local].setTransform(Rm[local], o[local])
+        req, res = self._coal_request, self._coal_result
+        dist: list[float] = []
+        points: list[np.ndarray] = []  # w_a, w_b, coal's normal per pair, converted once
+        for slot in slots.tolist():
+            func, ba, bb = self._mesh_calls[slot]
+            res.clear()  # a DistanceResult keeps the minimum over calls unless cleared
+            dist.append(func(tfs[ba], tfs[bb], req, res))
+            points += (res.getNearestPoint1(), res.getNearestPoint2(), res.normal)
+        _mesh_rows(cand, np.array(dist), np.array(points).reshape(-1, 3, 3), bodies, O, JV, JW,
+                   qd, phi, grad, phidot, tangent, witness)
+        return refined
 
     def _generic_state(self, q: np.ndarray, qd: np.ndarray) -> State:
         n = self.n_dof
@@ -369,11 +544,16 @@ class Cell:
             M[sl, sl] = Ma
             h[sl] = ha
             G[sl] = Ga
-        p0, p1, rad, J0, J1 = self.primitives(q)
+        frames = self._frames(q)
+        p0, p1, rad, J0, J1 = self._place(q, frames)
         cull = self.R if self.broad_phase else np.full(self.n_pairs, np.inf)
         phi, grad, phidot, tangent, witness, narrow = _capsule_pairs(
             p0, p1, rad, J0, J1, self.pair_prims, cull, qd)
-        return State(q, qd, M, h, G, phi, grad, phidot, tangent, witness, narrow)
+        refined = None
+        if self._mesh_k.size:
+            refined = self._refine_meshes(frames, qd, cull, phi, grad, phidot, tangent,
+                                          witness)
+        return State(q, qd, M, h, G, phi, grad, phidot, tangent, witness, narrow, refined)
 
     def distances(self, q: np.ndarray) -> np.ndarray:
         """Pair distances at configuration ``q`` (stacked)."""
