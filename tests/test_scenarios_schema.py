@@ -503,9 +503,11 @@ CHOICES = [
     (_set_in(("controller", "deadlock_detector"), "off"), "controller.deadlock_detector",
      ("'stall'", "'paper'")),
     (_set_in(("integrator",), "euler"), "integrator", ("'rk4'", "'adaptive'")),
+    # meshes is a valid choice, refused for arms without collision meshes (planar ones)
     (_set_in(("safety", "geometry"), "meshes"), "safety.geometry",
-     ("not available in this version", "'end-effector'", "'capsules'")),
-    (_set_in(("safety", "geometry"), "spheres"), "safety.geometry", ("'end-effector'",)),
+     ("'meshes'", "planar arm", "'capsules'")),
+    (_set_in(("safety", "geometry"), "spheres"), "safety.geometry",
+     ("'end-effector'", "'capsules'", "'meshes'")),
     (_set_in(("arms", 1, "model"), "urdf:"), "arms[1].model", ("urdf:", "robot name")),
     (_set_in(("arms", 0, "model"), "scara"), "arms[0].model", ("'scara'", "'planar'")),
 ]

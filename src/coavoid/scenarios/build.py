@@ -73,6 +73,14 @@ def _make_arm(spec: ArmSpec, index: int, scenario: Scenario) -> Any:
     return arm
 
 
+def _body_vertices(arm: Any) -> dict[int, np.ndarray]:
+    """Every vertex of the arm's URDF collision geometry, grouped by body (body frames)."""
+    per_body: dict[int, list[np.ndarray]] = {}
+    for body, verts, _name in arm.collision_vertices():
+        per_body.setdefault(int(body), []).append(np.asarray(verts, dtype=float))
+    return {body: np.vstack(per_body[body]) for body in sorted(per_body)}
+
+
 def _capsules(arm: Any, spec: ArmSpec, saf: SafetySpec) -> list[Capsule]:
     """The arm's capsules: given in the scenario, along planar links, or fitted to each
     body's URDF collision geometry (one capsule enclosing every vertex of the body)."""
@@ -86,15 +94,31 @@ def _capsules(arm: Any, spec: ArmSpec, saf: SafetySpec) -> list[Capsule]:
                         name=f"link{b}") for b, a, e, rad in arm.link_capsules(radius)]
     from ..geometry.capsules import fit_capsule
 
-    per_body: dict[int, list[np.ndarray]] = {}
-    for body, verts, _name in arm.collision_vertices():
-        per_body.setdefault(int(body), []).append(np.asarray(verts, dtype=float))
     caps = []
-    for body in sorted(per_body):
-        a, b, radius = fit_capsule(np.vstack(per_body[body]))
+    for body, verts in _body_vertices(arm).items():
+        a, b, radius = fit_capsule(verts)
         caps.append(Capsule(body=body, a=tuple(map(float, a)), b=tuple(map(float, b)),
                             radius=float(radius) + margin, name=f"body{body}"))
     return caps
+
+
+def _meshes(arm: Any, caps: Sequence[Capsule], index: int) -> list[Any]:
+    """One convex hull per capsule of a URDF arm: the hull of every collision vertex of the
+    capsule's body (the vertex set the capsule was fitted to, so the capsule encloses it;
+    the hull is not inflated by ``capsule_margin``).  The schema has already refused
+    planar arms and explicit capsules for this geometry."""
+    from ..geometry.meshes import ConvexShape
+
+    verts = _body_vertices(arm)
+    shapes = []
+    for cap in caps:
+        try:
+            shapes.append(ConvexShape(verts[cap.body]))
+        except ValueError as exc:
+            raise ScenarioError(f"body {cap.body} of {arm.name} has no convex hull for "
+                                f"geometry 'meshes': {exc}", field=f"arms[{index}].model"
+                                ) from None
+    return shapes
 
 
 def _reach(arm: Any, caps: Sequence[Capsule], q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -115,9 +139,13 @@ def build(scenario: Scenario) -> Setup:
     saf = scenario.safety
     overrides = {tuple(sorted(p.arms)): p for p in saf.pairs}
     capsules: list[list[Capsule]] = [[] for _ in arms]
-    if saf.geometry == "capsules":
+    meshes: list[list[Any]] | None = None
+    if saf.geometry in ("capsules", "meshes"):
         capsules = [_capsules(arm, spec, saf) for arm, spec in zip(arms, scenario.arms,
                                                                     strict=True)]
+    if saf.geometry == "meshes":  # the capsules become the broad phase of the hulls
+        meshes = [_meshes(arm, caps, i) for i, (arm, caps) in enumerate(zip(arms, capsules,
+                                                                             strict=True))]
 
     def make_pair(i: int, j: int, pi: int, pj: int, name: str) -> Pair:
         o = overrides.get((i, j))
@@ -151,7 +179,7 @@ def build(scenario: Scenario) -> Setup:
                     if abs(caps[ci].body - caps[cj].body) >= 2:
                         pairs.append(make_pair(i, i, ci, cj, f"{arms[i].name}:{caps[ci].name}-"
                                                         f"{arms[i].name}:{caps[cj].name}"))
-    cell = Cell(arms, pairs, capsules)
+    cell = Cell(arms, pairs, capsules, meshes=meshes)
     gains = tuple(
         ArmGains(
             k_p=_pick(a.kp, ctl.kp), mu_o=_pick(a.mu_o, ctl.mu_o), k_v=_pick(a.kv, ctl.kv),

@@ -78,9 +78,9 @@ KP_READINGS: tuple[str, ...] = ("eq11", "section5")
 #: or "paper" (the paper's activation test).
 DEADLOCK_DETECTORS: tuple[str, ...] = ("stall", "paper")
 #: Collision geometries implemented in this version.
-GEOMETRIES: tuple[str, ...] = ("end-effector", "capsules")
-#: Collision geometries named in the SPEC but not implemented yet.
-PLANNED_GEOMETRIES: tuple[str, ...] = ("meshes",)
+GEOMETRIES: tuple[str, ...] = ("end-effector", "capsules", "meshes")
+#: Collision geometries named in the SPEC but not implemented yet (none left).
+PLANNED_GEOMETRIES: tuple[str, ...] = ()
 #: Arm models: "planar", or "urdf:NAME" (a robot shipped by example-robot-data) or
 #: "urdf:PATH" (any URDF file); the URDF itself is checked when the scenario is built.
 ARM_MODELS: tuple[str, ...] = ("planar", "urdf:NAME", "urdf:PATH")
@@ -428,8 +428,12 @@ class SafetySpec:
     ``geometry`` picks the primitives whose distance is ``phi`` ("end-effector": the two
     end-effector points, as in the paper; "capsules": one capsule per link, fitted to a
     URDF's collision geometry or along planar links with ``link_radius``, inflated by
-    ``capsule_margin``).  ``self_collision`` adds pairs between non-adjacent links of one
-    arm.  ``pairs`` holds per-pair overrides; arm pairs
+    ``capsule_margin``; "meshes": the same capsules and pairs as "capsules", used as the
+    broad phase, and for URDF arms the exact distance between the convex hulls of each
+    body's collision geometry, computed with coal; ``capsule_margin`` inflates only the
+    capsules, never the hulls; planar arms and arms with explicit ``capsules`` have no
+    mesh data and are refused).  ``self_collision`` adds pairs between non-adjacent links
+    of one arm.  ``pairs`` holds per-pair overrides; arm pairs
     not listed use ``r`` and ``R`` here and ``ka``, ``delta`` of the controller.
     """
 
@@ -755,6 +759,19 @@ class Scenario:
                 )
         _set(self, "arms", tuple(arms))
 
+        if self.safety.geometry == "meshes":
+            for i, arm in enumerate(arms):
+                if not arm.is_urdf:
+                    raise ScenarioError(
+                        f"geometry 'meshes' needs collision meshes, and arms[{i}] "
+                        f"({arm.name}) is a planar arm, which has none; use 'capsules' for "
+                        "planar arms", field="safety.geometry")
+                if arm.capsules:
+                    raise ScenarioError(
+                        f"geometry 'meshes' fits capsules and hulls to the URDF's collision "
+                        f"geometry, and arms[{i}] ({arm.name}) gives its capsules "
+                        "explicitly; drop its [[arms.capsules]] or use 'capsules'",
+                        field="safety.geometry")
         n = len(arms)
         for k, pair in enumerate(self.safety.pairs):
             for index in pair.arms:
