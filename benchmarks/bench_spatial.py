@@ -3,7 +3,10 @@
 * one cooperative controller step for two Pandas with capsule pairs, kinematics included
   (State computation + law), at an engaged state of the crossing (target: median <= 100 us);
 * how the step grows with the number of planar 3-link arms (2, 4, 8) with and without
-  the bounding-sphere broad phase, all link pairs between arms, in one run.
+  the bounding-sphere broad phase, all link pairs between arms, in one run;
+* one State evaluation for the same two Pandas at the same state with
+  ``geometry = "meshes"`` (coal on the convex hulls, capsules as the broad phase) against
+  ``"capsules"``, and the time to build each cell from the scenario.
 
     python benchmarks/bench_spatial.py --out benchmarks/results/spatial.json
 """
@@ -11,8 +14,10 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import platform
+import time
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +53,32 @@ def _ring(n_arms: int, broad_phase: bool) -> tuple[Cell, Controller, np.ndarray,
     return cell, ctrl, q, np.full(cell.n_dof, 0.2)
 
 
+def _meshes_vs_capsules(q: np.ndarray, qd: np.ndarray, calls: int) -> dict[str, object]:
+    """State evaluation (kinematics, dynamics, distances) in both geometries at ``q, qd``;
+    the cells are built twice and the second build is timed (compiled code cached)."""
+    base = load_scenario("two-pandas-crossing")
+    out: dict[str, object] = {}
+    states = {}
+    for geometry in ("capsules", "meshes"):
+        scenario = base.replace(safety=dataclasses.replace(base.safety, geometry=geometry))
+        build(scenario)
+        t0 = time.perf_counter()
+        cell = build(scenario).cell
+        build_s = time.perf_counter() - t0
+        st = cell.state(q, qd)
+        states[geometry] = st
+        out[geometry] = {
+            "build_s": build_s, "pairs": cell.n_pairs, "narrow_pairs": int(st.narrow.sum()),
+            "refined_pairs": 0 if st.refined is None else int(st.refined.sum()),
+            "min_phi": float(st.phi.min()),
+            "state": _time(lambda cell=cell: cell.state(q, qd), calls),
+        }
+    caps, mesh = out["capsules"], out["meshes"]
+    out["state_median_ratio_meshes_over_capsules"] = (
+        mesh["state"]["median_us"] / caps["state"]["median_us"])  # type: ignore[index]
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path)
@@ -69,6 +100,7 @@ def main() -> None:
         "law": _time(lambda: ctrl(st, z), args.calls),
         "step": _time(lambda: ctrl(cell.state(q, qd), z), args.calls),
     }
+    results["two_pandas_meshes"] = _meshes_vs_capsules(q, qd, args.calls)
     scaling = []
     for n_arms in (2, 4, 8):
         row: dict[str, object] = {"arms": n_arms}
