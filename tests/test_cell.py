@@ -267,3 +267,38 @@ def test_wrong_length_stacked_vectors_are_refused(n):
                       gains=(ArmGains(), ArmGains()))
     with pytest.raises(InputError):
         simulate(cell, ctrl, np.full(n, 1.0), duration=0.01, dt=1e-3)
+
+
+@pytest.mark.parametrize("name, geometry", [
+    ("two-pandas-crossing", "capsules"), ("two-pandas-crossing", "meshes"),
+    ("two-pandas-crossing", "end-effector"), ("three-arms-mixed", "capsules"),
+    ("four-planar-3link", "capsules")])
+def test_compiled_chain_state_equals_the_per_arm_path(name: str, geometry: str) -> None:
+    """The one-call compiled State equals the per-arm Python path (Pinocchio dynamics,
+    per-arm frames) to rounding, broad phase and mesh refinement included."""
+    import dataclasses
+
+    from coavoid.cell import Cell
+    from coavoid.scenarios import load_scenario
+    from coavoid.scenarios.build import build
+
+    s = load_scenario(name)
+    s = dataclasses.replace(s, safety=dataclasses.replace(s.safety, geometry=geometry))
+    cell = build(s).cell
+    assert cell._chain is not None
+    ref = Cell(cell.arms, cell.pairs, cell.capsules, meshes=cell.meshes, compiled=False)
+    assert ref._chain is None
+    rng = np.random.default_rng(3)
+    for _ in range(15):
+        q = np.concatenate([rng.uniform(np.maximum(getattr(a, "lower", -np.pi), -np.pi),
+                                        np.minimum(getattr(a, "upper", np.pi), np.pi),
+                                        size=a.n_dof) for a in cell.arms])
+        qd = rng.normal(size=cell.n_dof)
+        a, b = cell.state(q, qd), ref.state(q, qd)
+        for f in ("M", "h", "G", "phi", "grad", "phidot", "tangent", "witness"):
+            x, y = getattr(a, f), getattr(b, f)
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * max(1.0, np.abs(y).max()),
+                                       err_msg=f)
+        np.testing.assert_array_equal(a.narrow, b.narrow)
+        if geometry == "meshes":
+            np.testing.assert_array_equal(a.refined, b.refined)

@@ -35,7 +35,8 @@ import coal
 import numpy as np
 from numba import njit
 
-from .arms.planar import PlanarArm, dynamics_terms, point_kinematics
+from .arms.planar import PlanarArm, dynamics_terms, link_frames_kernel, point_kinematics
+from .arms.urdf import UrdfArm, _serial_frames, serial_dynamics_from_frames
 from .errors import InputError
 from .geometry.capsules import segment_segment
 from .geometry.meshes import ConvexShape, make_request, separation_normal
@@ -144,6 +145,70 @@ def _planar_cell_state(
         witness[k, 0] = ee_p[i]
         witness[k, 1] = ee_p[j]
     return M, h, G, phi, grad, phidot, tangent, witness
+
+
+@njit(cache=True)
+def _chain_cell_state(q, qd, offsets, kinds, prim0, body0, planar, serial, prim_body,
+                      prim_a, prim_b, rad, pair_prims, cull, want_frames
+                      ):  # pragma: no cover - compiled
+    """The whole generic State in one compiled call, for cells whose arms are all
+    compiled chains: planar arms (``kinds[a] = 0``) and plain revolute URDF chains (1).
+
+    ``planar = (lengths, masses, com, inertias, bases (A,3), gravity (A,2))`` and
+    ``serial = (placements (N,4,4), axes (N,3), bases (A,4,4), masses, levers (N,3),
+    inertias (N,3,3), gravity (A,3))`` are indexed by stacked joint (per arm for bases and
+    gravity; rows of the other kind are unused).  Every primitive, the end-effector point
+    included, is a capsule on a body of its arm.  With ``want_frames`` the body frames are
+    returned too, stacked (``body0``), with each arm's Jacobians in its own columns.
+    """
+    n = q.shape[0]
+    n_arms = offsets.shape[0] - 1
+    M = np.zeros((n, n))
+    h = np.zeros(n)
+    G = np.zeros(n)
+    n_prim = prim_body.shape[0]
+    p0 = np.zeros((n_prim, 3))
+    p1 = np.zeros((n_prim, 3))
+    J0 = np.zeros((n_prim, 3, n))
+    J1 = np.zeros((n_prim, 3, n))
+    n_bodies = body0[-1] if want_frames else 0
+    m_max = 0
+    for a in range(n_arms):
+        m_max = max(m_max, offsets[a + 1] - offsets[a])
+    FR = np.zeros((n_bodies, 3, 3))
+    FO = np.zeros((n_bodies, 3))
+    FJv = np.zeros((n_bodies, 3, m_max))
+    FJw = np.zeros((n_bodies, 3, m_max))
+    lengths, masses, com, inertias, p_bases, p_gravity = planar
+    place, axes, s_bases, s_masses, levers, s_inertias, s_gravity = serial
+    for a in range(n_arms):
+        s, e = offsets[a], offsets[a + 1]
+        qa = q[s:e]
+        qda = qd[s:e]
+        if kinds[a] == 0:
+            Rm, o, Jv, Jw = link_frames_kernel(qa, lengths[s:e], p_bases[a])
+            Ma, ha, Ga = dynamics_terms(qa, qda, lengths[s:e], masses[s:e], com[s:e],
+                                        inertias[s:e], p_bases[a], p_gravity[a])
+        else:
+            Rm, o, Jv, Jw = _serial_frames(qa, place[s:e], axes[s:e], s_bases[a])
+            Ma, ha, Ga = serial_dynamics_from_frames(qda, Rm, o, Jv, Jw, s_masses[s:e],
+                                                     levers[s:e], s_inertias[s:e], s_gravity[a])
+        M[s:e, s:e] = Ma
+        h[s:e] = ha
+        G[s:e] = Ga
+        i0, i1 = prim0[a], prim0[a + 1]
+        _place_capsules(Rm, o, Jv, Jw, prim_body[i0:i1], prim_a[i0:i1], prim_b[i0:i1], s, i0,
+                        p0, p1, J0, J1)
+        if want_frames:
+            b0 = body0[a]
+            for b in range(e - s + 1):
+                FR[b0 + b] = Rm[b]
+                FO[b0 + b] = o[b]
+                FJv[b0 + b, :, :e - s] = Jv[b]
+                FJw[b0 + b, :, :e - s] = Jw[b]
+    phi, grad, phidot, tangent, witness, narrow = _capsule_pairs(p0, p1, rad, J0, J1,
+                                                                 pair_prims, cull, qd)
+    return M, h, G, phi, grad, phidot, tangent, witness, narrow, FR, FO, FJv, FJw
 
 
 @njit(cache=True)
@@ -290,12 +355,18 @@ class Cell:
     ``State.refined`` marks them.  Primitives without a hull (the end-effector point, or
     ``None``) keep their capsule results.  The cell keeps the hulls alive: coal's distance
     functors hold raw references to them.
+
+    ``compiled`` (default): when every arm is a compiled chain (planar, or a plain
+    revolute URDF chain), the whole State (dynamics, frames, primitives, pairs) comes from
+    one compiled call, :func:`_chain_cell_state`; ``False`` keeps the per-arm Python path
+    (Pinocchio's CRBA and RNEA for URDF arms), which it equals to rounding.
     """
 
     def __init__(self, arms: Sequence[Any], pairs: Sequence[Pair],
                  capsules: Sequence[Sequence[Capsule]] | None = None, *,
                  broad_phase: bool = True,
-                 meshes: Sequence[Sequence[ConvexShape | None]] | None = None) -> None:
+                 meshes: Sequence[Sequence[ConvexShape | None]] | None = None,
+                 compiled: bool = True) -> None:
         if len(arms) < 1:
             raise InputError("a cell needs at least one arm")
         self.arms: tuple[Any, ...] = tuple(arms)
@@ -355,6 +426,9 @@ class Cell:
         self._ee_used = [any((p.arm_i == a and p.prim_i == -1) or (p.arm_j == a and p.prim_j == -1)
                              for p in self.pairs) for a in range(len(self.arms))]
         self._setup_meshes(meshes)
+        self._chain: tuple | None = None
+        if compiled:
+            self._setup_chain_kernel()
         self.fast = (all(isinstance(a, PlanarArm) for a in self.arms)
                      and all(p.prim_i == -1 and p.prim_j == -1 and p.arm_i != p.arm_j
                              for p in self.pairs))
@@ -367,6 +441,55 @@ class Cell:
             self._gravity = np.asarray(self.arms[0].gravity, dtype=float)
             if any(not np.array_equal(a.gravity, self._gravity) for a in self.arms):
                 raise InputError("all arms of a cell share one gravity vector")
+
+    def _setup_chain_kernel(self) -> None:
+        """Flat parameter tables for :func:`_chain_cell_state`, when every arm is a
+        compiled chain (planar, or a plain revolute URDF chain); else ``None``."""
+        kinds = []
+        for arm in self.arms:
+            if isinstance(arm, PlanarArm):
+                kinds.append(0)
+            elif isinstance(arm, UrdfArm) and arm._fast:
+                kinds.append(1)
+            else:
+                return
+        n, A = self.n_dof, len(self.arms)
+        lengths, masses, com, inertias = (np.zeros(n) for _ in range(4))
+        p_bases, p_gravity = np.zeros((A, 3)), np.zeros((A, 2))
+        place, axes = np.zeros((n, 4, 4)), np.zeros((n, 3))
+        s_bases, s_masses = np.zeros((A, 4, 4)), np.zeros(n)
+        levers, s_inertias, s_gravity = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((A, 3))
+        bodies: list[int] = []
+        a_loc: list[tuple[float, ...]] = []
+        b_loc: list[tuple[float, ...]] = []
+        for a, (arm, sl, kind) in enumerate(zip(self.arms, self.slices, kinds, strict=True)):
+            if kind == 0:
+                lengths[sl], masses[sl], com[sl] = arm.lengths, arm.masses, arm.com
+                inertias[sl], p_bases[a] = arm.inertias, arm.base
+                p_gravity[a] = np.asarray(arm.gravity, dtype=float)[:2]
+                ee_body = arm.n_dof
+                ee_local: tuple[float, ...] = (float(arm.lengths[-1]), 0.0, 0.0)
+            else:
+                place[sl], axes[sl], s_bases[a] = arm._placements, arm._axes, arm._base_h
+                s_masses[sl], levers[sl], s_inertias[sl] = arm._masses, arm._levers, \
+                    arm._inertias
+                s_gravity[a] = arm.gravity
+                ee_body, ee_local = arm._ee_parent, tuple(arm._ee_local)
+            # the end-effector point is the degenerate capsule of primitive 0 of the arm
+            bodies.append(ee_body)
+            a_loc.append(ee_local)
+            b_loc.append(ee_local)
+            for c in self.capsules[a]:
+                bodies.append(c.body)
+                a_loc.append(c.a)
+                b_loc.append(c.b)
+        body0 = np.cumsum([0] + [arm.n_dof + 1 for arm in self.arms]).astype(np.int64)
+        self._chain = (
+            self.offsets, np.array(kinds, dtype=np.int64), self._prim0, body0,
+            (lengths, masses, com, inertias, p_bases, p_gravity),
+            (place, axes, s_bases, s_masses, levers, s_inertias, s_gravity),
+            np.array(bodies, dtype=np.int64), np.array(a_loc, dtype=float).reshape(-1, 3),
+            np.array(b_loc, dtype=float).reshape(-1, 3), self._radii, self.pair_prims)
 
     def _setup_meshes(self, meshes: Sequence[Sequence[ConvexShape | None]] | None) -> None:
         """Validate ``meshes`` and prepare one coal distance functor per mesh pair."""
@@ -535,6 +658,23 @@ class Cell:
         return refined
 
     def _generic_state(self, q: np.ndarray, qd: np.ndarray) -> State:
+        cull = self.R if self.broad_phase else np.full(self.n_pairs, np.inf)
+        if self._chain is not None:
+            (offsets, kinds, prim0, body0, planar, serial, bodies, a_loc, b_loc, rad,
+             pair_prims) = self._chain
+            meshes = bool(self._mesh_k.size)
+            M, h, G, phi, grad, phidot, tangent, witness, narrow, FR, FO, FJv, FJw = \
+                _chain_cell_state(q, qd, offsets, kinds, prim0, body0, planar, serial, bodies,
+                                  a_loc, b_loc, rad, pair_prims, cull, meshes)
+            refined = None
+            if meshes:
+                frames: list[tuple[np.ndarray, ...] | None] = []
+                for a, arm in enumerate(self.arms):
+                    b0, b1, m = int(body0[a]), int(body0[a + 1]), arm.n_dof
+                    frames.append((FR[b0:b1], FO[b0:b1], FJv[b0:b1, :, :m], FJw[b0:b1, :, :m]))
+                refined = self._refine_meshes(frames, qd, cull, phi, grad, phidot, tangent,
+                                              witness)
+            return State(q, qd, M, h, G, phi, grad, phidot, tangent, witness, narrow, refined)
         n = self.n_dof
         M = np.zeros((n, n))
         h = np.zeros(n)
@@ -546,7 +686,6 @@ class Cell:
             G[sl] = Ga
         frames = self._frames(q)
         p0, p1, rad, J0, J1 = self._place(q, frames)
-        cull = self.R if self.broad_phase else np.full(self.n_pairs, np.inf)
         phi, grad, phidot, tangent, witness, narrow = _capsule_pairs(
             p0, p1, rad, J0, J1, self.pair_prims, cull, qd)
         refined = None

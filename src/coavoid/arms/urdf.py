@@ -330,7 +330,16 @@ def _serial_point(q, placements, axes, base, body, local):  # pragma: no cover -
 @njit(cache=True)
 def _serial_dynamics(q, qd, placements, axes, base, masses, levers, inertias, gravity
                      ):  # pragma: no cover - compiled
-    """``(M, C qd, G)`` of a serial revolute chain from its body Jacobians (world axes).
+    """``(M, C qd, G)`` of a serial revolute chain (see :func:`serial_dynamics_from_frames`)."""
+    R, o, Jv, Jw = _serial_frames(q, placements, axes, base)
+    return serial_dynamics_from_frames(qd, R, o, Jv, Jw, masses, levers, inertias, gravity)
+
+
+@njit(cache=True)
+def serial_dynamics_from_frames(qd, R, o, Jv, Jw, masses, levers, inertias, gravity
+                                ):  # pragma: no cover - compiled
+    """``(M, C qd, G)`` of a serial revolute chain from its body frames and Jacobians
+    (world axes, as :func:`_serial_frames` returns them).
 
     Body b (1..n) has mass ``masses[b-1]``, centre of mass ``levers[b-1]`` and rotational
     inertia about it ``inertias[b-1]`` (both in the body frame).  With ``Jc_b``/``Jw_b`` the
@@ -343,8 +352,7 @@ def _serial_dynamics(q, qd, placements, axes, base, masses, levers, inertias, gr
     accelerations.  Axis j is fixed in body j+1, so ``d w_j/dt = omega_{j+1} x w_j``, and
     column j of ``Jc_b`` is ``w_j x (c_b - o_{j+1})``.
     """
-    n = q.shape[0]
-    R, o, Jv, Jw = _serial_frames(q, placements, axes, base)
+    n = qd.shape[0]
     M = np.zeros((n, n))
     h = np.zeros(n)
     G = np.zeros(n)
