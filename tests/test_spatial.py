@@ -235,3 +235,48 @@ def test_per_joint_damping_enters_torque_and_certificate() -> None:
     with pytest.raises(InputError):
         Controller(cell=cell, kind="none", q_goal=np.zeros(4),
                    gains=(ArmGains(k_v_joints=(1.0,)), ArmGains()))
+
+
+def _folding_arm(broad_phase: bool = True):  # noqa: ANN202
+    from coavoid import Cell, Pair, PlanarArm
+    from coavoid.cell import Capsule
+
+    arm = PlanarArm(lengths=[0.5, 0.4, 0.4, 0.3], gravity=(0.0, 0.0), name="folder")
+    caps = [Capsule(body=b, a=tuple(a), b=tuple(e), radius=r, name=f"l{b}")
+            for b, a, e, r in arm.link_capsules(0.03)]
+    pairs = [Pair(arm_i=0, arm_j=0, prim_i=i, prim_j=j, r=0.01, R=0.15, k_a=0.5, delta=0.1)
+             for i in range(4) for j in range(i + 2, 4)]
+    return Cell([arm], pairs, [caps], broad_phase=broad_phase)
+
+
+def test_self_collision_rows_match_finite_differences() -> None:
+    from conftest import central_fd
+
+    cell = _folding_arm(broad_phase=False)  # exact rows for every pair
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q = rng.uniform(-2.5, 2.5, size=cell.n_dof)
+        st = cell.state(q, rng.normal(size=cell.n_dof))
+        ok = st.phi > 0.02  # away from contact, where phi is smooth
+        fd = central_fd(lambda x: cell.distances(x), q, h=1e-6)
+        np.testing.assert_allclose(st.grad[ok], fd[ok], atol=1e-6)
+        np.testing.assert_allclose(st.phidot, st.grad @ st.qd, rtol=1e-12, atol=1e-12)
+
+
+def test_self_collision_pairs_keep_the_certificate() -> None:
+    """An arm told to fold onto itself: without avoidance its links collide; with the
+    cooperative law over its own link pairs they stay apart and V does not rise (beyond
+    RK4 error at the barrier)."""
+    from coavoid import ArmGains, Controller, simulate
+
+    cell = _folding_arm()
+    q0, goal = np.array([0.0, 0.3, 0.3, 0.3]), np.array([0.0, 2.4, 2.4, 1.5])
+    runs = {}
+    for kind in ("none", "cooperative"):
+        ctrl = Controller(cell=cell, kind=kind, q_goal=goal,
+                          gains=(ArmGains(k_p=5.0, k_v=3.0),))
+        runs[kind] = compute_metrics(simulate(cell, ctrl, q0, duration=4.0, dt=1e-3))
+    assert runs["none"]["status"] == "collision"
+    coop = runs["cooperative"]
+    assert coop["status"] == "ok" and coop["min_distance"] > 0.01
+    assert coop["lyapunov_max_increase"] <= 1e-5 * coop["lyapunov_initial"]
