@@ -1,4 +1,4 @@
-"""Command line: ``coavoid run | scenarios | validate | reproduce``.
+"""Command line: ``coavoid run | scenarios | validate | reproduce | compare``.
 
 Exit status: 0 for a run that finished (whatever it measured), 2 for input that was
 refused (one line on stderr, no traceback), 1 for an internal error.
@@ -141,6 +141,23 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import DEFAULT_CONTROLLERS, compare, parse_controllers, resolve_scenarios
+    from .scenarios import CONTROLLER_KINDS
+
+    if args.controllers is None:
+        kinds = tuple(k for k in DEFAULT_CONTROLLERS if k in CONTROLLER_KINDS)
+    else:
+        kinds = parse_controllers(args.controllers)
+    if args.duration is not None and not args.duration > 0:
+        raise InputError(f"--duration must be > 0, got {args.duration!r}")
+    scenarios = resolve_scenarios(args.scenarios)
+    report = compare(scenarios, kinds, Path(args.out), duration=args.duration,
+                     progress=not args.quiet)
+    print(f"wrote {report} ({len(scenarios)} scenarios x {len(kinds)} controllers)")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="coavoid", description=(
         "Closed-form cooperative collision avoidance for several robot arms "
@@ -170,6 +187,15 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-trajectories", action="store_true",
                    help="write only the report, figures and summary.json (no runs/)")
     s.set_defaults(func=cmd_reproduce)
+    s = sub.add_parser("compare", help="every controller on every scenario: table, CSV, figures")
+    s.add_argument("scenarios", nargs="+", help="built-in names, TOML files, random-swap-SEED, "
+                   "or the groups 'random-swaps' and 'comparison'")
+    s.add_argument("--controllers", help="comma-separated kinds (default: cooperative, "
+                   "distance-only, apf, cbf-qp, mpc, those available)")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--duration", type=float, help="cap every run at this many seconds")
+    s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.set_defaults(func=cmd_compare)
     return p
 
 

@@ -1,0 +1,273 @@
+"""``coavoid compare``: every controller on every scenario, in one process, with the same
+metrics (SPEC section 7), a Markdown table, a CSV file and figures.
+
+Scenarios are built-in names, TOML files, generated random swaps (``random-swap-SEED``),
+or the groups ``random-swaps`` (seeds 0-4) and ``comparison`` (the built-in comparison
+set: :data:`COMPARISON_SET`).
+
+Each controller runs the scenario as written, with only ``controller.kind`` changed,
+except where a controller needs something the others do not:
+
+* ``cooperative``, ``distance-only``, ``apf`` and ``none`` share the framework of the
+  closed-form law and keep the scenario's deadlock handling (perturbation, detours):
+  the ablation isolates the weight ``W``;
+* ``cbf-qp`` and ``mpc`` are optimisation-based and have no deadlock handling; ``mpc``
+  runs as a digital controller (the scenario's ``control_period``, or
+  ``MPC_CONTROL_PERIOD``) and only on planar end-effector cells (elsewhere its row says
+  ``not applicable``).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from . import __version__  # noqa: E402
+from .errors import InputError, ScenarioError  # noqa: E402
+from .metrics import SPEC_KEYS, compute_metrics  # noqa: E402
+from .report import write_json  # noqa: E402
+from .scenarios import CONTROLLER_KINDS, Scenario, load_scenario  # noqa: E402
+from .scenarios.build import build  # noqa: E402
+from .scenarios.random import is_random_swap, random_planar_swap  # noqa: E402
+from .sim.simulate import SimulationResult  # noqa: E402
+
+DEFAULT_CONTROLLERS = ("cooperative", "distance-only", "apf", "cbf-qp", "mpc")
+COMPARISON_SET = ("paper-dual-2dof", "mirror-deadlock", "remark1-goals-inside",
+                  "random-swaps", "two-pandas-crossing", "three-arms-mixed",
+                  "four-planar-3link")
+RANDOM_SEEDS = tuple(range(5))
+MPC_CONTROL_PERIOD = 0.01
+"""Control period [s] given to ``mpc`` when the scenario sets none."""
+NOT_APPLICABLE = "not applicable"
+#: CSV columns after ``scenario`` and ``controller``: SPEC section 7, then extras
+EXTRA_KEYS = ("step_time_p95_us", "t_end", "goal_switches", "wall_time_s", "message")
+
+
+def resolve_scenarios(names: Sequence[str]) -> list[Scenario]:
+    """Scenarios for the command line's names (groups expanded, order kept)."""
+    out: list[Scenario] = []
+    for name in names:
+        if name == "comparison":
+            out += resolve_scenarios(COMPARISON_SET)
+        elif name == "random-swaps":
+            out += [random_planar_swap(s) for s in RANDOM_SEEDS]
+        elif is_random_swap(name):
+            out.append(random_planar_swap(int(name.rsplit("-", 1)[1])))
+        else:
+            out.append(load_scenario(name))
+    seen: set[str] = set()
+    unique = []
+    for s in out:
+        if s.name not in seen:
+            seen.add(s.name)
+            unique.append(s)
+    return unique
+
+
+def parse_controllers(text: str) -> tuple[str, ...]:
+    kinds = tuple(k.strip() for k in text.split(",") if k.strip())
+    if not kinds:
+        raise InputError("--controllers: give at least one controller kind")
+    bad = [k for k in kinds if k not in CONTROLLER_KINDS]
+    if bad:
+        raise InputError(f"--controllers: unknown or unavailable kind {bad[0]!r}; valid: "
+                         f"{', '.join(CONTROLLER_KINDS)}")
+    return kinds
+
+
+def controller_variant(s: Scenario, kind: str) -> Scenario | str:
+    """Scenario ``s`` under controller ``kind``, or the reason it does not apply."""
+    if kind == "mpc":
+        planar = all(a.model == "planar" for a in s.arms)
+        if not planar or s.safety.geometry != "end-effector":
+            return f"{NOT_APPLICABLE}: mpc supports planar end-effector cells"
+        period = s.control_period or MPC_CONTROL_PERIOD
+        return dataclasses.replace(s, control_period=period).replace(
+            controller=dict(kind="mpc", mu_eps=0.0, detour_step=0.0))
+    if kind == "cbf-qp":
+        return s.replace(controller=dict(kind="cbf-qp", mu_eps=0.0, detour_step=0.0))
+    return s.replace(controller=dict(kind=kind))
+
+
+@dataclasses.dataclass
+class _Run:
+    scenario: str
+    controller: str
+    metrics: dict[str, Any]
+    result: SimulationResult | None
+
+
+def _row(run: _Run) -> dict[str, Any]:
+    row: dict[str, Any] = {"scenario": run.scenario, "controller": run.controller}
+    for key in (*SPEC_KEYS, *EXTRA_KEYS):
+        row[key] = run.metrics.get(key)
+    return row
+
+
+def _fmt(x: Any) -> str:
+    if x is None:
+        return ""
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        if x == 0.0:
+            return "0"
+        return f"{x:.3e}" if abs(x) >= 1e5 or abs(x) < 1e-3 else f"{x:.4g}"
+    return str(x)
+
+
+def _distance_figure(runs: list[_Run], r: float, path: Path, title: str) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for run in runs:
+        res = run.result
+        if res is None or res.phi.size == 0:
+            continue
+        ax.plot(res.t, res.phi.min(axis=1), label=f"{run.controller} ({run.metrics['status']})")
+    ax.axhline(r, color="k", ls="--", lw=1, label="r")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("min over pairs of phi [m]")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _bars(runs: list[_Run], scenarios: list[str], controllers: Sequence[str], key: str,
+          ylabel: str, path: Path, log: bool) -> Path:
+    fig, ax = plt.subplots(figsize=(max(7.0, 1.2 * len(scenarios) + 3), 4))
+    width = 0.8 / max(1, len(controllers))
+    x = np.arange(len(scenarios))
+    for c, kind in enumerate(controllers):
+        vals = []
+        for s in scenarios:
+            m = next((r.metrics for r in runs if r.scenario == s and r.controller == kind), {})
+            v = m.get(key)
+            vals.append(float(v) if isinstance(v, int | float) and not isinstance(v, bool)
+                        and math.isfinite(v) and (v > 0 or not log) else np.nan)
+        ax.bar(x + (c - (len(controllers) - 1) / 2) * width, vals, width, label=kind)
+    ax.set_xticks(x, scenarios, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel(ylabel)
+    if log:
+        ax.set_yscale("log")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _step_time_figure(runs: list[_Run], controllers: Sequence[str], path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    data, labels = [], []
+    for kind in controllers:
+        times = [r.result.step_times_us for r in runs
+                 if r.controller == kind and r.result is not None and r.result.step_times_us.size]
+        if times:
+            data.append(np.concatenate(times))
+            labels.append(kind)
+    if data:
+        ax.boxplot(data, whis=(5, 95), showfliers=False)
+        ax.set_xticks(range(1, len(labels) + 1), labels)
+    ax.set_yscale("log")
+    ax.set_ylabel("controller evaluation [µs] (box: quartiles, whiskers: 5-95 %)")
+    ax.set_title("Per-step compute time, all scenarios")
+    ax.grid(True, axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def compare(scenarios: Sequence[Scenario], controllers: Sequence[str], out: Path, *,
+            duration: float | None = None, progress: bool = True) -> Path:
+    """Run every controller on every scenario; write ``comparison.md``,
+    ``comparison.csv``, ``summary.json`` and figures into ``out``; return the report."""
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    runs: list[_Run] = []
+    for s in scenarios:
+        if duration is not None:
+            s = dataclasses.replace(s, duration=min(duration, s.duration))
+        for kind in controllers:
+            variant = controller_variant(s, kind)
+            if isinstance(variant, str):
+                runs.append(_Run(s.name, kind, {"status": NOT_APPLICABLE,
+                                                "message": variant}, None))
+                continue
+            try:
+                res = build(variant).simulate()
+            except ScenarioError as exc:  # e.g. a start the baseline's model refuses
+                runs.append(_Run(s.name, kind, {"status": "refused", "message": str(exc)},
+                                 None))
+                continue
+            m = compute_metrics(res)
+            runs.append(_Run(s.name, kind, m, res))
+            if progress:
+                print(f"[{time.perf_counter() - t0:7.1f} s] {s.name} / {kind}: {m['status']}, "
+                      f"min distance {_fmt(m['min_distance'])} m, converged {m['converged']}",
+                      file=sys.stderr, flush=True)
+    names = [s.name for s in scenarios]
+    rows = [_row(r) for r in runs]
+    columns = ["scenario", "controller", *SPEC_KEYS, *EXTRA_KEYS]
+    with (out / "comparison.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns)
+        w.writeheader()
+        for row in rows:
+            w.writerow({k: ("" if row[k] is None else row[k]) for k in columns})
+    figs = []
+    for s in scenarios:
+        sel = [r for r in runs if r.scenario == s.name]
+        figs.append(_distance_figure(sel, s.safety.r, out / f"distance_{s.name}.png", s.name))
+    figs.append(_bars(runs, names, controllers, "control_energy", "control energy [N² m² s]",
+                      out / "energy.png", log=True))
+    figs.append(_bars(runs, names, controllers, "min_distance", "minimum distance [m]",
+                      out / "min_distance.png", log=False))
+    figs.append(_step_time_figure(runs, controllers, out / "step_times.png"))
+    write_json({"coavoid": __version__, "controllers": list(controllers),
+                "scenarios": names, "rows": json.loads(json.dumps(rows, default=str))},
+               out / "summary.json")
+    table_cols = [("controller", "controller"), ("status", "status"),
+                  ("min_distance", "closest [m]"), ("converged", "converged"),
+                  ("convergence_time", "converged at [s]"), ("final_error", "final error"),
+                  ("control_energy", "energy"), ("max_torque", "max |u|"),
+                  ("step_time_us", "step [µs]"), ("step_time_p95_us", "step p95 [µs]")]
+    lines = ["# Controller comparison", "",
+             f"Generated by `coavoid compare` (coavoid {__version__}) for "
+             f"{len(scenarios)} scenarios and the controllers {', '.join(controllers)}. "
+             "Every row is one run with the metrics of SPEC section 7; the full set is in "
+             "`comparison.csv`. *step* is the median wall time of one controller "
+             "evaluation (State excluded) on this machine.", ""]
+    for s in scenarios:
+        lines += [f"## {s.name}", "", s.description, "",
+                  "| " + " | ".join(h for _, h in table_cols) + " |",
+                  "|" + "|".join("---" for _ in table_cols) + "|"]
+        for r in runs:
+            if r.scenario == s.name:
+                lines.append("| " + " | ".join(_fmt(r.metrics.get(k)) if k != "controller"
+                                               else r.controller for k, _ in table_cols) + " |")
+        notes = [f"{r.controller}: {r.metrics['message']}" for r in runs if r.scenario == s.name
+                 and r.metrics.get("status") in (NOT_APPLICABLE, "refused")]
+        lines += [""] + [f"- {n}" for n in notes] + ([""] if notes else [])
+        lines += [f"![distance](distance_{s.name}.png)", ""]
+    lines += ["## All scenarios", "", "![energy](energy.png)", "",
+              "![minimum distance](min_distance.png)", "", "![step times](step_times.png)", ""]
+    report = out / "comparison.md"
+    report.write_text("\n".join(lines))
+    return report

@@ -1,0 +1,75 @@
+"""``coavoid compare`` writes every file it promises, with one CSV row per scenario and
+controller; and the seeded random swaps are reproducible."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coavoid.compare import COMPARISON_SET, resolve_scenarios
+from coavoid.metrics import SPEC_KEYS
+from coavoid.scenarios.build import build
+from coavoid.scenarios.random import random_planar_swap
+from conftest import run_cli
+
+
+def test_compare_writes_every_file(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    proc = run_cli("compare", "paper-dual-2dof", "random-swap-2", "--controllers",
+                   "cooperative,distance-only,none", "--duration", "0.3", "--out", str(out),
+                   "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    for name in ("comparison.md", "comparison.csv", "summary.json", "energy.png",
+                 "min_distance.png", "step_times.png", "distance_paper-dual-2dof.png",
+                 "distance_random-swap-2.png"):
+        assert (out / name).stat().st_size > 0, name
+    with (out / "comparison.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 6
+    assert set(rows[0]) >= {"scenario", "controller", *SPEC_KEYS}
+    by = {(r["scenario"], r["controller"]): r for r in rows}
+    assert by[("paper-dual-2dof", "none")]["status"] == "collision"
+    assert by[("paper-dual-2dof", "cooperative")]["status"] == "ok"
+    assert float(by[("paper-dual-2dof", "cooperative")]["min_distance"]) > 0.1
+    md = (out / "comparison.md").read_text()
+    assert "## random-swap-2" in md and "| distance-only |" in md
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["controllers"] == ["cooperative", "distance-only", "none"]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["paper-dual-2dof", "--controllers", "cooperative,frobnicate"], ["frobnicate", "valid"]),
+    (["no-such-scenario"], ["no-such-scenario"]),
+    (["paper-dual-2dof", "--duration", "-1"], ["--duration"]),
+])
+def test_compare_refusals(tmp_path: Path, args: list[str], words: list[str]) -> None:
+    proc = run_cli("compare", *args, "--out", str(tmp_path / "x"))
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    for w in words:
+        assert w in proc.stderr, proc.stderr
+
+
+def test_random_swaps_are_seeded_and_safe_at_both_ends() -> None:
+    a, b = random_planar_swap(7), random_planar_swap(7)
+    assert a == b and a != random_planar_swap(8)
+    for seed in range(10):
+        setup = build(random_planar_swap(seed))
+        r = setup.scenario.safety.R
+        # hands start (and end) outside the detection radius, and must pass each other
+        assert setup.cell.distances(setup.q0)[0] > r
+        assert setup.cell.distances(setup.q_goal)[0] > r
+        ee0, ee1 = setup.cell.end_effectors(setup.q0), setup.cell.end_effectors(setup.q_goal)
+        np.testing.assert_allclose(ee1[0], ee0[1], atol=1e-9)
+        np.testing.assert_allclose(ee1[1], ee0[0], atol=1e-9)
+
+
+def test_comparison_group_expands() -> None:
+    names = [s.name for s in resolve_scenarios(["comparison"])]
+    assert names[:3] == list(COMPARISON_SET[:3])
+    assert sum(n.startswith("random-swap-") for n in names) == 5
+    assert "two-pandas-crossing" in names
