@@ -73,3 +73,27 @@ def test_comparison_group_expands() -> None:
     assert names[:3] == list(COMPARISON_SET[:3])
     assert sum(n.startswith("random-swap-") for n in names) == 5
     assert "two-pandas-crossing" in names
+
+
+def test_claim_verdicts_count_only_finished_runs() -> None:
+    from coavoid.compare import _Run, claims
+
+    def run(s: str, kind: str, status: str = "ok", **m: float) -> _Run:
+        return _Run(s, kind, {"status": status, **m}, None)
+
+    runs = [run("a", "cooperative", min_distance=0.12, control_energy=5.0, step_time_us=10.0),
+            run("a", "distance-only", min_distance=0.15, control_energy=4.0),
+            run("b", "cooperative", min_distance=0.20, control_energy=3.0, step_time_us=9.0),
+            run("b", "distance-only", min_distance=0.18, control_energy=4.0),
+            run("c", "cooperative", "collision", min_distance=0.01),
+            run("c", "distance-only", min_distance=0.3),
+            run("a", "cbf-qp", step_time_us=400.0), run("b", "cbf-qp", "infeasible")]
+    v = claims(runs, ["a", "b", "c"])
+    closer = next(c for c in v if c["claim"] == "3")
+    assert closer["scenarios"] == 2 and closer["wins"] == 1
+    assert closer["verdict"] == "holds in 1 of 2"
+    energy = next(c for c in v if "energy" in c["statement"])
+    assert energy["verdict"] == "holds in 1 of 2"
+    assert next(c for c in v if "smoother" in c["statement"])["verdict"] == "not measured"
+    cheaper = [c for c in v if c["claim"] == "5"]
+    assert {c["verdict"] for c in cheaper} == {"holds", "not measured"}

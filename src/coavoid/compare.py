@@ -53,7 +53,8 @@ MPC_CONTROL_PERIOD = 0.01
 """Control period [s] given to ``mpc`` when the scenario sets none."""
 NOT_APPLICABLE = "not applicable"
 #: CSV columns after ``scenario`` and ``controller``: SPEC section 7, then extras
-EXTRA_KEYS = ("step_time_p95_us", "t_end", "goal_switches", "wall_time_s", "message")
+EXTRA_KEYS = ("step_time_p95_us", "smoothness", "t_end", "goal_switches", "wall_time_s",
+              "message")
 
 
 def resolve_scenarios(names: Sequence[str]) -> list[Scenario]:
@@ -195,6 +196,52 @@ def _step_time_figure(runs: list[_Run], controllers: Sequence[str], path: Path) 
     return path
 
 
+def _value(runs: list[_Run], scenario: str, kind: str, key: str) -> float | None:
+    m = next((r.metrics for r in runs if r.scenario == scenario and r.controller == kind), None)
+    if m is None or m.get("status") != "ok":
+        return None
+    v = m.get(key)
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+
+def claims(runs: list[_Run], scenarios: Sequence[str]) -> list[dict[str, Any]]:
+    """Verdicts of the paper's comparative claims (SPEC section 6: 3, 4 and 5) measured
+    on these runs.  A scenario counts only where both controllers finished ``ok``."""
+    out: list[dict[str, Any]] = []
+
+    def tally(claim: str, text: str, a: str, b: str, key: str, better: str) -> None:
+        wins, total, detail = 0, 0, []
+        for s in scenarios:
+            va, vb = _value(runs, s, a, key), _value(runs, s, b, key)
+            if va is None or vb is None:
+                continue
+            total += 1
+            ok = va < vb if better == "lower" else va > vb
+            wins += ok
+            detail.append(f"{s}: {_fmt(va)} vs {_fmt(vb)}")
+        if total == 0:
+            verdict = "not measured"
+        elif wins == total:
+            verdict = "holds"
+        elif wins == 0:
+            verdict = "does not hold"
+        else:
+            verdict = f"holds in {wins} of {total}"
+        out.append({"claim": claim, "statement": text, "verdict": verdict, "wins": wins,
+                    "scenarios": total, "detail": detail})
+
+    tally("3", "cooperative passes closer to r than distance-only (less conservative)",
+          "cooperative", "distance-only", "min_distance", "lower")
+    tally("4", "cooperative needs less control energy than distance-only",
+          "cooperative", "distance-only", "control_energy", "lower")
+    tally("4", "cooperative is smoother (lower integral of |du/dt|^2) than distance-only",
+          "cooperative", "distance-only", "smoothness", "lower")
+    for other in ("cbf-qp", "mpc"):
+        tally("5", f"cooperative is cheaper per step than {other} (median controller "
+              "evaluation)", "cooperative", other, "step_time_us", "lower")
+    return out
+
+
 def compare(scenarios: Sequence[Scenario], controllers: Sequence[str], out: Path, *,
             duration: float | None = None, progress: bool = True) -> Path:
     """Run every controller on every scenario; write ``comparison.md``,
@@ -240,8 +287,10 @@ def compare(scenarios: Sequence[Scenario], controllers: Sequence[str], out: Path
     figs.append(_bars(runs, names, controllers, "min_distance", "minimum distance [m]",
                       out / "min_distance.png", log=False))
     figs.append(_step_time_figure(runs, controllers, out / "step_times.png"))
+    verdicts = claims(runs, names)
     write_json({"coavoid": __version__, "controllers": list(controllers),
-                "scenarios": names, "rows": json.loads(json.dumps(rows, default=str))},
+                "scenarios": names, "claims": verdicts,
+                "rows": json.loads(json.dumps(rows, default=str))},
                out / "summary.json")
     table_cols = [("controller", "controller"), ("status", "status"),
                   ("min_distance", "closest [m]"), ("converged", "converged"),
@@ -266,7 +315,14 @@ def compare(scenarios: Sequence[Scenario], controllers: Sequence[str], out: Path
                  and r.metrics.get("status") in (NOT_APPLICABLE, "refused")]
         lines += [""] + [f"- {n}" for n in notes] + ([""] if notes else [])
         lines += [f"![distance](distance_{s.name}.png)", ""]
-    lines += ["## All scenarios", "", "![energy](energy.png)", "",
+    lines += ["## The paper's comparative claims, measured here", "",
+              "A scenario counts where both controllers finished `ok`.", "",
+              "| claim | statement | verdict | values (cooperative vs other) |",
+              "|---|---|---|---|"]
+    for v in verdicts:
+        lines.append(f"| {v['claim']} | {v['statement']} | **{v['verdict']}** | "
+                     + "; ".join(v["detail"]) + " |")
+    lines += ["", "## All scenarios", "", "![energy](energy.png)", "",
               "![minimum distance](min_distance.png)", "", "![step times](step_times.png)", ""]
     report = out / "comparison.md"
     report.write_text("\n".join(lines))
