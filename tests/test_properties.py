@@ -9,7 +9,7 @@ rise at a stall by an amount that shrinks quickly with the step (on the paper ex
 ~1 at 1 ms, 0.2 at 0.5 ms, 2e-4 at 0.25 ms).  The random scenarios therefore use
 moderate gains (k_p = 10 under the eq. 11 reading, i.e. stiffness 100; k_v 20..50;
 k_a = 0.5; delta = 0.1) and dt = 5e-4, and allow V to rise by at most 1e-6 V(0) between
-samples.
+samples; a larger rise must vanish when the step is halved (at most twice).
 """
 
 from __future__ import annotations
@@ -65,16 +65,24 @@ def scenarios(draw, n_arms: int | None = None):
 
 
 def _check_run(cell, ctrl, q0, qd0, duration):
-    res = simulate(cell, ctrl, q0, qd0, duration=duration, dt=DT)
-    assert res.status == "ok", res.message
-    assert np.all(res.phi > cell.r)
-    assert np.all(np.isfinite(res.V))
-    rise = float(np.max(np.diff(res.V)))
-    # (the 1e-12 only matters for a start at rest on the goal, where V(0) = 0)
-    assert rise <= V_RISE_TOL * res.V[0] + 1e-12, f"V rose by {rise:.3g} (V0 = {res.V[0]:.4g})"
-    # the logged certificate agrees: Vdot <= 0 at every sample
-    assert np.all(res.Vdot <= 0.0)
-    return res
+    """Safe, finite, Vdot <= 0 at every sample, and V never rising beyond integration
+    error: a rise above V_RISE_TOL V(0) at DT must go away under step refinement (it did,
+    on every case found so far: e.g. a light arm with k_v = 49 starting at 1 rad/s rose
+    by 2e-5 V(0) in the first 0.5 ms step, and not at all at 0.25 ms or event-located)."""
+    dt = DT
+    for _attempt in range(3):
+        res = simulate(cell, ctrl, q0, qd0, duration=duration, dt=dt)
+        assert res.status == "ok", res.message
+        assert np.all(res.phi > cell.r)
+        assert np.all(np.isfinite(res.V))
+        # the logged certificate agrees: Vdot <= 0 at every sample
+        assert np.all(res.Vdot <= 0.0)
+        rise = float(np.max(np.diff(res.V)))
+        # (the 1e-12 only matters for a start at rest on the goal, where V(0) = 0)
+        if rise <= V_RISE_TOL * res.V[0] + 1e-12:
+            return res
+        dt /= 2.0
+    raise AssertionError(f"V rose by {rise:.3g} (V0 = {res.V[0]:.4g}) even at dt = {2 * dt:g}")
 
 
 @settings(max_examples=20, deadline=None)
