@@ -1,0 +1,92 @@
+"""The planar n-link arm of :mod:`coavoid.arms.planar` as CasADi expressions.
+
+The optimisation-based baselines (:mod:`coavoid.control.mpc`) need the same model in a
+form that CasADi can differentiate.  It is derived here independently of the compiled
+kernels, from the kinematics alone, and the tests check that both agree to 1e-10:
+
+    p_c,l = p_l + c_l (cos theta_l, sin theta_l)        centre of mass of link l
+    M(q)  = sum_l [ m_l J_c,l^T J_c,l + I_l e_l e_l^T ]  (e_l: ones in joints 0..l)
+    h     = C(q, qd) qd = (dM/dq . qd) qd - 1/2 d(qd^T M qd)/dq   (Christoffel)
+    G(q)  = dU/dq,   U = -sum_l m_l g . p_c,l
+
+with ``theta_l = yaw + q_0 + ... + q_l`` and ``J_c,l = dp_c,l/dq``.  The Christoffel form
+of ``C qd`` is the one whose ``Mdot - 2C`` is skew-symmetric, as in the numba model.
+
+Every function takes CasADi symbols (``SX`` or ``MX`` column vectors of length n) and
+returns CasADi expressions; nothing here evaluates numbers.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+
+from .planar import PlanarArm
+
+
+def _angles(arm: PlanarArm, q: Any) -> list[Any]:
+    """Absolute link angles ``theta_l = yaw + q_0 + ... + q_l``."""
+    out, acc = [], float(arm.base[2])
+    for k in range(arm.n_dof):
+        acc = acc + q[k]
+        out.append(acc)
+    return out
+
+
+def joint_points(arm: PlanarArm, q: Any) -> list[Any]:
+    """Joint positions ``p_0 .. p_n`` (each a 2-vector expression); ``p_n`` is the tip."""
+    th = _angles(arm, q)
+    p = ca.vertcat(float(arm.base[0]), float(arm.base[1]))
+    pts = [p]
+    for k in range(arm.n_dof):
+        p = p + float(arm.lengths[k]) * ca.vertcat(ca.cos(th[k]), ca.sin(th[k]))
+        pts.append(p)
+    return pts
+
+
+def end_effector(arm: PlanarArm, q: Any) -> Any:
+    """End-effector position (2-vector expression) in the world plane."""
+    return joint_points(arm, q)[-1]
+
+
+def centres_of_mass(arm: PlanarArm, q: Any) -> list[Any]:
+    """Centre of mass of every link (2-vector expressions)."""
+    th = _angles(arm, q)
+    pts = joint_points(arm, q)
+    return [pts[k] + float(arm.com[k]) * ca.vertcat(ca.cos(th[k]), ca.sin(th[k]))
+            for k in range(arm.n_dof)]
+
+
+def mass_matrix(arm: PlanarArm, q: Any) -> Any:
+    """``M(q) = sum_l m_l J_c,l^T J_c,l + I_l e_l e_l^T`` (n x n expression)."""
+    n = arm.n_dof
+    M = ca.DM.zeros(n, n)
+    for link, pc in enumerate(centres_of_mass(arm, q)):
+        J = ca.jacobian(pc, q)
+        e = ca.DM([1.0 if k <= link else 0.0 for k in range(n)])
+        M = M + float(arm.masses[link]) * (J.T @ J) + float(arm.inertias[link]) * (e @ e.T)
+    return M
+
+
+def coriolis_vector(arm: PlanarArm, q: Any, qd: Any, M: Any | None = None) -> Any:
+    """``h = C(q, qd) qd`` with the Christoffel ``C``: ``(dM/dq . qd) qd - 1/2 grad(qd^T M qd)``."""
+    M = mass_matrix(arm, q) if M is None else M
+    Mqd = M @ qd
+    return ca.jacobian(Mqd, q) @ qd - 0.5 * ca.gradient(ca.dot(qd, Mqd), q)
+
+
+def gravity_vector(arm: PlanarArm, q: Any) -> Any:
+    """``G(q) = dU/dq`` with ``U = -sum_l m_l g . p_c,l`` (in-plane gravity ``arm.gravity``)."""
+    g = ca.DM([float(arm.gravity[0]), float(arm.gravity[1])])
+    U = 0
+    for link, pc in enumerate(centres_of_mass(arm, q)):
+        U = U - float(arm.masses[link]) * ca.dot(g, pc)
+    return ca.gradient(U, q)
+
+
+def compensated_acceleration(arm: PlanarArm, q: Any, qd: Any, u: Any) -> Any:
+    """``qdd`` of the gravity-compensated plant ``M qdd + C qd = u`` (the plant receives
+    ``u + G``, as in :mod:`coavoid.sim.simulate`)."""
+    M = mass_matrix(arm, q)
+    return ca.solve(M, u - coriolis_vector(arm, q, qd, M))
