@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numba import njit
@@ -32,6 +32,9 @@ from ..control.cooperative import (
     control_law,
 )
 from ..errors import InputError
+
+if TYPE_CHECKING:
+    from ..control.mpc import MpcController
 
 INTEGRATORS = ("rk4", "adaptive")
 STATUSES = ("ok", "collision", "diverged", "timeout", "infeasible")
@@ -104,7 +107,7 @@ class SimulationResult:
     """
 
     cell: Cell
-    controller: Controller
+    controller: Controller | MpcController
     t: np.ndarray
     q: np.ndarray
     qd: np.ndarray
@@ -178,7 +181,7 @@ class _Log:
 class _Plant:
     """Closed-loop right-hand side; counts evaluations."""
 
-    def __init__(self, cell: Cell, controller: Controller) -> None:
+    def __init__(self, cell: Cell, controller: Controller | MpcController) -> None:
         self.cell = cell
         self.ctrl = controller
         self.n = cell.n_dof
@@ -186,6 +189,7 @@ class _Plant:
         # the fused compiled stages exist for the closed-form law on planar fast cells
         self.fast = cell.fast and isinstance(controller, Controller)
         if self.fast:
+            assert isinstance(controller, Controller)
             p = controller._p
             self._fused = (controller.q_goal, p["kind"], p["reading"], p["detector"],
                            cell.kernel_args(), controller.kernel_args())
@@ -248,7 +252,7 @@ class _Plant:
 
 def simulate(
     cell: Cell,
-    controller: Controller,
+    controller: Controller | MpcController,
     q0: np.ndarray,
     qd0: np.ndarray | None = None,
     *,
