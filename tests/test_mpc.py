@@ -3,12 +3,24 @@ the planar model it predicts with (coavoid.arms.planar_symbolic)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import casadi as ca
 import numpy as np
 import pytest
 
 from coavoid import PlanarArm
 from coavoid.arms import planar_symbolic as sym
+from coavoid.cell import Cell
+from coavoid.cli import main
+from coavoid.control.cooperative import READINGS
+from coavoid.control.mpc import MpcController
+from coavoid.errors import ScenarioError
+from coavoid.metrics import SPEC_KEYS, compute_metrics
+from coavoid.scenarios import Scenario, load_scenario, parse_scenario
+from coavoid.scenarios.build import Setup, build
+from coavoid.sim.simulate import simulate
 
 # --- the symbolic planar model ----------------------------------------------------------
 
@@ -43,3 +55,296 @@ def test_symbolic_model_equals_the_compiled_one(n: int) -> None:
             np.testing.assert_allclose(Gs, Gn, rtol=0, atol=1e-10)
             np.testing.assert_allclose(ps, pn[:2], rtol=0, atol=1e-10)
             np.testing.assert_allclose(qdds, np.linalg.solve(Mn, uv - hn), rtol=0, atol=1e-9)
+
+
+# --- the controller -----------------------------------------------------------------------
+
+T_MPC = 0.01
+
+
+def _mpc_scenario(**controller: object) -> Scenario:
+    return load_scenario("paper-dual-2dof").replace(
+        control_period=T_MPC, controller={"kind": "mpc", **controller})
+
+
+@pytest.fixture(scope="module")
+def paper_mpc() -> Setup:
+    return build(_mpc_scenario())
+
+
+@pytest.fixture(scope="module")
+def engaged() -> tuple[np.ndarray, np.ndarray]:
+    """A state of the paper example where the end effectors are 0.30 m apart and closing
+    at 9.7 m/s: the state of the tracking law without avoidance (which collides at
+    t = 0.096 s) at t = 0.07 s."""
+    none = build(load_scenario("paper-dual-2dof").replace(controller={"kind": "none"}))
+    res = none.simulate(duration=0.07)
+    assert 0.25 < res.phi[-1, 0] < 0.35 and res.phidot[-1, 0] < -5.0
+    return res.q[-1].copy(), res.qd[-1].copy()
+
+
+def _plant_rk4(cell: Cell, x: np.ndarray, u: np.ndarray, T: float, steps: int) -> np.ndarray:
+    """The plant of the simulator (compiled model, gravity compensated) under a held
+    torque, integrated with ``steps`` RK4 steps: an independent check of the prediction."""
+    n = cell.n_dof
+
+    def f(y: np.ndarray) -> np.ndarray:
+        st = cell.state(y[:n], y[n:])
+        return np.concatenate([st.qd, np.linalg.solve(st.M, u - st.h)])
+
+    h = T / steps
+    for _ in range(steps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+@pytest.mark.parametrize("torque_limit", [np.inf, 60.0])
+def test_prediction_respects_its_constraints(paper_mpc: Setup, engaged, torque_limit: float
+                                             ) -> None:
+    """After a solve at an engaged state, every predicted node keeps phi >= r + margin
+    (within IPOPT's tolerance), the constraint binds somewhere (the state is truly
+    engaged), the torques stay in their box, and the predicted states are the plant's."""
+    c = paper_mpc.cell
+    ctrl = paper_mpc.controller
+    assert isinstance(ctrl, MpcController)
+    if np.isfinite(torque_limit):
+        ctrl = MpcController(cell=c, q_goal=ctrl.q_goal, gains=ctrl.gains,
+                             control_period=T_MPC, torque_limit=torque_limit)
+    q, qd = engaged
+    sol = ctrl.solve(c.state(q, qd))
+    assert sol.feasible and sol.status == "Solve_Succeeded", sol.status
+    bound = c.r[0] + ctrl.margin
+    assert ctrl.margin > 0
+    assert sol.phi.shape == (ctrl.horizon + 1, 1)
+    assert np.all(sol.phi[1:] >= bound - 1e-6), sol.phi.ravel()
+    assert np.min(sol.phi[1:]) < bound + 1e-5  # active: without it the ends would meet
+    assert np.all(np.abs(sol.U) <= torque_limit + 1e-6)
+    if np.isfinite(torque_limit):
+        assert np.max(np.abs(sol.U)) > 0.99 * torque_limit  # the box binds too
+    # distances recomputed from the predicted joint values with the compiled model
+    for k in range(ctrl.horizon + 1):
+        np.testing.assert_allclose(c.distances(sol.X[k, :c.n_dof]), sol.phi[k], atol=1e-12)
+    # the prediction is the plant under the held input (one RK4 step of the model per
+    # period against 20 steps of the compiled plant)
+    for k in range(ctrl.horizon):
+        x_next = _plant_rk4(c, sol.X[k], sol.U[k], T_MPC, 20)
+        np.testing.assert_allclose(sol.X[k + 1], x_next, atol=1e-5)
+
+
+def test_impossible_avoidance_is_reported_not_raised(paper_mpc: Setup, engaged) -> None:
+    """With 1 N m per joint the closing arms cannot be stopped: the output says
+    infeasible with IPOPT's status, and a run from there ends as 'infeasible'."""
+    c = paper_mpc.cell
+    base = paper_mpc.controller
+    ctrl = MpcController(cell=c, q_goal=base.q_goal, gains=base.gains, control_period=T_MPC,
+                         torque_limit=1.0)
+    q, qd = engaged
+    out = ctrl(c.state(q, qd))
+    assert not out.feasible and "Infeasible" in out.info
+    assert np.all(np.abs(out.u) <= 1.0 + 1e-6)
+    res = simulate(c, ctrl, q, qd, duration=0.05, dt=1e-3, control_period=T_MPC)
+    assert res.status == "infeasible" and "Infeasible" in res.message
+
+
+def test_output_and_certificate(paper_mpc: Setup, engaged) -> None:
+    """V is the law's tracking potential + kinetic energy, Vdot its exact rate under the
+    held torque (checked by finite differences along the plant), u_a = u - u_o."""
+    c = paper_mpc.cell
+    ctrl = paper_mpc.controller
+    assert isinstance(ctrl, MpcController)
+    assert ctrl.kind == "mpc" and ctrl.n_internal == 0 and ctrl.detour_step == 0.0
+    q, qd = engaged
+    z = ctrl.initial_internal(qd)
+    assert z.shape == (0,)
+    np.testing.assert_array_equal(ctrl.goal_offsets(z), np.zeros(c.n_dof))
+    st = c.state(q, qd)
+    out = ctrl(st, z)
+    assert ctrl.supervise(0.0, st, out, z) == (z, [])
+    assert out.feasible and "Solve_Succeeded" in out.info
+    assert ctrl.last is not None
+    np.testing.assert_array_equal(out.u, ctrl.last.U[0])
+    np.testing.assert_allclose(out.u_a, out.u - out.u_o)
+    assert out.W.shape == (c.n_pairs,) and not np.any(out.W)
+    assert out.zdot.shape == (0,) and out.eps_amp.shape == (c.n_arms,)
+    e = q - ctrl.q_goal
+    k_p = ctrl.gains[0].k_p
+    V_expected = 0.5 * k_p**2 * e @ e + 0.5 * qd @ st.M @ qd  # eq. 11 reading
+    assert out.V == pytest.approx(V_expected, rel=1e-12)
+    np.testing.assert_allclose(out.u_o, -k_p**2 * e - ctrl.gains[0].k_v * qd, rtol=1e-12)
+
+    def V_at(x: np.ndarray) -> float:
+        s = c.state(x[:c.n_dof], x[c.n_dof:])
+        return float(ctrl(s).V)
+
+    x = np.concatenate([q, qd])
+    h = 1e-6
+    fd = (V_at(_plant_rk4(c, x, out.u, h, 1)) - V_at(_plant_rk4(c, x, out.u, -h, 1))) / (2 * h)
+    assert out.Vdot == pytest.approx(fd, rel=1e-6, abs=1e-3)
+
+
+def test_short_closed_loop_run_is_safe(paper_mpc: Setup) -> None:
+    """0.3 s of the paper example (the closest approach is near 0.1 s): safe, the error
+    falls; every plan kept its constraints.  (Convergence needs ~0.7 s: see the slow test.)"""
+    res = paper_mpc.simulate(duration=0.3)
+    m = compute_metrics(res)
+    assert res.status == "ok" and not m["collided"]
+    assert m["min_distance"] > paper_mpc.cell.r[0] + 0.05
+    err = np.linalg.norm(res.q - paper_mpc.q_goal, axis=1)
+    assert err[-1] < 0.3 * err[0]
+    ctrl = paper_mpc.controller
+    assert isinstance(ctrl, MpcController)
+    assert len(ctrl.history) == 31 and all(h[0] == "Solve_Succeeded" for h in ctrl.history)
+    assert not ctrl.history[0][3] and all(h[3] for h in ctrl.history[1:])  # cold, then warm
+
+
+def test_closed_loop_from_an_engaged_state_rides_the_constraint(paper_mpc: Setup, engaged
+                                                                ) -> None:
+    """From the closing state the constraint binds in closed loop: the distance comes
+    down to r + margin and no further than the margin allows between control instants."""
+    c = paper_mpc.cell
+    q, qd = engaged
+    res = simulate(c, paper_mpc.controller, q, qd, duration=0.1, dt=1e-3,
+                   control_period=T_MPC)
+    assert res.status == "ok"
+    ctrl = paper_mpc.controller
+    assert isinstance(ctrl, MpcController)
+    bound = c.r[0] + ctrl.margin
+    assert res.phi.min() < bound + 1e-3  # it came down to the constraint
+    assert res.phi.min() > c.r[0] + 0.5 * ctrl.margin  # the margin held between instants
+    assert np.all(res.phi[::10] >= bound - 1e-4)  # and at the control instants
+
+
+def test_identical_runs_are_identical(paper_mpc: Setup) -> None:
+    """The warm start is reset at the start of a run: the same controller object run twice,
+    and a fresh one, give bit-identical trajectories."""
+    a = paper_mpc.simulate(duration=0.1)
+    b = paper_mpc.simulate(duration=0.1)
+    fresh = build(_mpc_scenario()).simulate(duration=0.1)
+    for other in (b, fresh):
+        np.testing.assert_array_equal(a.q, other.q)
+        np.testing.assert_array_equal(a.qd, other.qd)
+        np.testing.assert_array_equal(a.u, other.u)
+
+
+def test_warm_start_only_where_the_plan_predicted(paper_mpc: Setup, engaged) -> None:
+    c = paper_mpc.cell
+    ctrl = paper_mpc.controller
+    assert isinstance(ctrl, MpcController)
+    ctrl.reset()
+    q, qd = engaged
+    first = ctrl.solve(c.state(q, qd))
+    x1 = first.X[1]
+    assert ctrl.solve(c.state(x1[:c.n_dof], x1[c.n_dof:])).warm
+    elsewhere = ctrl.solve(c.state(paper_mpc.q0, paper_mpc.qd0))
+    assert not elsewhere.warm and elsewhere.feasible
+    ctrl.reset()
+    assert ctrl.last is None and ctrl.history == []
+
+
+@pytest.mark.slow
+def test_paper_example_under_mpc_is_safe_and_converges() -> None:
+    """The whole 8 s paper example at T = 0.01 s, horizon 15 (docs/mpc.md)."""
+    m = compute_metrics(build(_mpc_scenario()).simulate())
+    assert m["status"] == "ok" and not m["collided"]
+    assert m["converged"] and m["convergence_time"] < 1.5
+    assert m["min_distance"] > 0.2
+
+
+# --- the scenario schema and the command line ----------------------------------------------
+
+
+def _cli_refusal(args: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    code = main(["run", *args, "--out", str(tmp_path / "out"), "--no-figures"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.count("\n") == 1 and err.startswith("coavoid: error:"), err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out" / "metrics.json").exists()
+    return err
+
+
+REFUSALS = [
+    ("no control_period", ["paper-dual-2dof", "--controller", "mpc"],
+     ["control_period", "'mpc'"]),
+    ("capsules", ["paper-dual-2dof", "--controller", "mpc", "--set", "control_period=0.01",
+                  "--set", 'safety.geometry="capsules"'],
+     ["mpc supports planar end-effector cells", "controller.kind"]),
+    ("urdf", ["two-pandas-crossing", "--controller", "mpc", "--set", "control_period=0.01"],
+     ["mpc supports planar end-effector cells"]),
+    ("horizon 0", ["paper-dual-2dof", "--controller", "mpc", "--set", "control_period=0.01",
+                   "--set", "controller.mpc_horizon=0"], ["controller.mpc_horizon", "integer"]),
+    ("horizon 2.5", ["paper-dual-2dof", "--controller", "mpc", "--set", "control_period=0.01",
+                     "--set", "controller.mpc_horizon=2.5"], ["controller.mpc_horizon"]),
+    ("horizon bool", ["paper-dual-2dof", "--controller", "mpc", "--set",
+                      "control_period=0.01", "--set", "controller.mpc_horizon=true"],
+     ["controller.mpc_horizon"]),
+    ("negative weight", ["paper-dual-2dof", "--controller", "mpc", "--set",
+                         "control_period=0.01", "--set", "controller.mpc_torque_weight=-1.0"],
+     ["controller.mpc_torque_weight", ">= 0"]),
+    ("negative margin", ["paper-dual-2dof", "--controller", "mpc", "--set",
+                         "control_period=0.01", "--set", "controller.mpc_margin=-0.01"],
+     ["controller.mpc_margin"]),
+    ("zero torque limit", ["paper-dual-2dof", "--controller", "mpc", "--set",
+                           "control_period=0.01", "--set", "controller.torque_limit=0.0"],
+     ["controller.torque_limit", "> 0"]),
+    ("torque limit without mpc", ["paper-dual-2dof", "--set", "controller.torque_limit=50.0"],
+     ["controller.torque_limit", "'mpc'"]),
+]
+
+
+@pytest.mark.parametrize("what,args,words", REFUSALS, ids=[r[0] for r in REFUSALS])
+def test_cli_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str], what: str,
+                      args: list[str], words: list[str]) -> None:
+    err = _cli_refusal(args, tmp_path, capsys)
+    for w in words:
+        assert w in err, (what, err)
+
+
+def test_cli_run_writes_the_spec_metrics(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                         ) -> None:
+    code = main(["run", "paper-dual-2dof", "--controller", "mpc", "--set", "control_period=0.01",
+                 "--set", "duration=0.2", "--set", "controller.torque_limit=5000.0",
+                 "--out", str(tmp_path), "--no-figures"])
+    assert code == 0, capsys.readouterr().err
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(SPEC_KEYS) <= set(m)
+    assert m["controller"] == "mpc" and m["status"] == "ok" and not m["collided"]
+    assert m["step_time_us"] > 0 and m["max_torque"] <= 5000.0 + 1e-6
+    scenario = json.loads((tmp_path / "scenario.json").read_text())
+    assert scenario["control_period"] == 0.01
+    assert scenario["controller"]["mpc_horizon"] == 15
+    assert parse_scenario(scenario) == parse_scenario(scenario)  # the written keys parse
+
+
+def test_schema_round_trip_keeps_the_mpc_keys() -> None:
+    s = _mpc_scenario(mpc_horizon=7, mpc_torque_weight=0.5, mpc_margin=0.02,
+                      torque_limit=80.0)
+    again = parse_scenario(s.to_dict(), source=s.source)
+    assert again == s and again.controller.mpc_horizon == 7
+    assert isinstance(again.controller.mpc_horizon, int)
+    with pytest.raises(ScenarioError, match="mpc_horizon"):
+        _mpc_scenario(mpc_horizon=np.float64(3.0))
+
+
+@pytest.mark.parametrize("reading", ["eq11", "section5"])
+@pytest.mark.parametrize("mu_o", [np.inf, 30.0])
+def test_potential_of_the_cost_is_the_laws(reading: str, mu_o: float) -> None:
+    """The CasADi tracking potential equals the closed-form law's, saturated or not, and
+    its gradient is minus the law's tracking torque."""
+    from coavoid.control.mpc import _tracking_potential_expr
+    from coavoid.control.terms import tracking_potential, tracking_torque
+
+    code = READINGS[reading]
+    e = ca.SX.sym("e", 2)
+    P = _tracking_potential_expr(e, 100.0, mu_o, code)
+    f = ca.Function("f", [e], [P, ca.gradient(P, e)])
+    rng = np.random.default_rng(3)
+    for scale in (1e-3, 0.1, 0.5, 2.0):
+        ev = rng.normal(0, scale, 2)
+        Pv, gv = (np.asarray(v).ravel() for v in f(ev))
+        assert Pv[0] == pytest.approx(tracking_potential(ev, 100.0, mu_o, code), rel=1e-12)
+        np.testing.assert_allclose(-gv, tracking_torque(ev, 100.0, mu_o, code), rtol=1e-10)

@@ -494,8 +494,7 @@ PAIR_ARMS = [
 CHOICES = [
     (_set_in(("controller", "kind"), "cbf-qp"), "controller.kind",
      ("not available in this version", "'cooperative'", "'apf'")),
-    (_set_in(("controller", "kind"), "mpc"), "controller.kind",
-     ("not available in this version", "'distance-only'")),
+    (_set_in(("controller", "kind"), "mpc"), "control_period", ("'mpc'", "control_period > 0")),
     (_set_in(("controller", "kind"), "pid"), "controller.kind",
      ("'pid'", "'cooperative'", "'none'", "'distance-only'", "'apf'")),
     (_set_in(("controller", "kp_reading"), "eq12"), "controller.kp_reading",

@@ -8,7 +8,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from ..errors import InputError, ScenarioError, UnsafeStateError
 from ..sim.simulate import SimulationResult, simulate
 from .schema import ArmSpec, SafetySpec, Scenario
 
+if TYPE_CHECKING:
+    from ..control.mpc import MpcController
+
 
 @dataclass(frozen=True, kw_only=True)
 class Setup:
@@ -26,7 +29,7 @@ class Setup:
 
     scenario: Scenario
     cell: Cell
-    controller: Controller
+    controller: Controller | MpcController
     q0: np.ndarray
     qd0: np.ndarray
     q_goal: np.ndarray
@@ -207,6 +210,15 @@ def build(scenario: Scenario) -> Setup:
     # None: the Controller's default, the unit-weight FIRAS gain 2 k_a (R - r)^2 (with a
     # factor delta it would coincide exactly with the distance-only barrier, docs/math.md)
     eta = None if ctl.eta is None else np.full(cell.n_pairs, float(ctl.eta))
+    if ctl.kind == "mpc":  # the schema has checked the cell kind and control_period
+        from ..control.mpc import MpcController
+
+        mpc = MpcController(cell=cell, q_goal=q_goal, gains=gains,
+                            control_period=scenario.control_period, horizon=ctl.mpc_horizon,
+                            torque_weight=ctl.mpc_torque_weight, margin=ctl.mpc_margin,
+                            torque_limit=ctl.torque_limit, kp_reading=ctl.kp_reading)
+        return Setup(scenario=scenario, cell=cell, controller=mpc, q0=q0, qd0=qd0,
+                     q_goal=q_goal)
     controller = Controller(cell=cell, kind=ctl.kind, q_goal=q_goal, gains=gains,
                             kp_reading=ctl.kp_reading, detector=ctl.deadlock_detector, eta=eta,
                             detour_step=ctl.detour_step, detour_timeout=ctl.detour_timeout,

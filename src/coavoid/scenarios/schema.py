@@ -68,9 +68,9 @@ __all__ = [
 ]
 
 #: Controller kinds implemented in this version.
-CONTROLLER_KINDS: tuple[str, ...] = ("cooperative", "none", "distance-only", "apf")
+CONTROLLER_KINDS: tuple[str, ...] = ("cooperative", "none", "distance-only", "apf", "mpc")
 #: Controller kinds named in the SPEC but not implemented yet (refused with a clear message).
-PLANNED_CONTROLLER_KINDS: tuple[str, ...] = ("cbf-qp", "mpc")
+PLANNED_CONTROLLER_KINDS: tuple[str, ...] = ("cbf-qp",)
 #: Readings of the tracking gain: "eq11" (stiffness kp^2, the paper's eq. 11) or "section5"
 #: (stiffness kp, as the paper's section 5 writes it).  See SPEC section 3.
 KP_READINGS: tuple[str, ...] = ("eq11", "section5")
@@ -324,6 +324,13 @@ class ControllerSpec:
     along its tie-break row) or "yield" (priority yielding: arms that have not reached
     their goals, then arms listed first, have way; the others back off), each detour
     lasting at most ``detour_timeout`` (s) and ending within ``detour_tol`` (rad).
+
+    ``kind = "mpc"`` is the receding-horizon baseline (planar end-effector cells, and the
+    scenario's ``control_period`` > 0 as its step): ``mpc_horizon`` intervals (an integer
+    >= 1), ``mpc_torque_weight`` the weight of ``|u|^2`` against the tracking potential and
+    kinetic energy (>= 0), ``mpc_margin`` (m, >= 0) added to ``r`` in its distance
+    constraints, ``torque_limit`` (N m, > 0, ``inf``: none) a box on every joint torque,
+    applied by ``mpc`` only in this version.  See ``docs/mpc.md``.
     """
 
     kind: str = "cooperative"
@@ -347,6 +354,10 @@ class ControllerSpec:
     detour_timeout: float = 2.0
     detour_tol: float = 0.05
     detour_mode: str = "deflect"
+    mpc_horizon: int = 15
+    mpc_torque_weight: float = 0.1
+    mpc_margin: float = 0.01
+    torque_limit: float = math.inf
 
     def __post_init__(self) -> None:
         _set(self, "kind", _choice(self.kind, "kind", CONTROLLER_KINDS,
@@ -382,6 +393,18 @@ class ControllerSpec:
             raise ScenarioError("detours are triggered by the stall detector: they need "
                                 "mu_eps > 0 and deadlock_detector = 'stall'",
                                 field="detour_step")
+        h = self.mpc_horizon
+        if isinstance(h, bool) or not isinstance(h, numbers.Integral) or h < 1:
+            raise ScenarioError(f"must be an integer >= 1 (intervals of the plan), got "
+                                f"{_describe(h)}", field="mpc_horizon")
+        _set(self, "mpc_horizon", int(h))
+        _set(self, "mpc_torque_weight", _nonnegative(self.mpc_torque_weight,
+                                                     "mpc_torque_weight"))
+        _set(self, "mpc_margin", _nonnegative(self.mpc_margin, "mpc_margin"))
+        _set(self, "torque_limit", _positive(self.torque_limit, "torque_limit", allow_inf=True))
+        if math.isfinite(self.torque_limit) and self.kind != "mpc":
+            raise ScenarioError(f"is applied by kind 'mpc' only in this version (kind is "
+                                f"{self.kind!r}); leave it at inf", field="torque_limit")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data, the keys of the ``[controller]`` table."""
@@ -794,6 +817,14 @@ class Scenario:
                         f"geometry, and arms[{i}] ({arm.name}) gives its capsules "
                         "explicitly; drop its [[arms.capsules]] or use 'capsules'",
                         field="safety.geometry")
+        if self.controller.kind == "mpc":
+            if self.safety.geometry != "end-effector" or any(a.is_urdf for a in arms):
+                raise ScenarioError("mpc supports planar end-effector cells (planar arms, "
+                                    "safety.geometry = 'end-effector')", field="controller.kind")
+            if not self.control_period > 0:
+                raise ScenarioError("controller kind 'mpc' plans in steps of control_period: "
+                                    "set control_period > 0 (e.g. 0.01 s, a multiple of dt)",
+                                    field="control_period")
         n = len(arms)
         for k, pair in enumerate(self.safety.pairs):
             for index in pair.arms:
