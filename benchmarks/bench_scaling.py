@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from _timing import report, time_calls
 
+from _timing import report, time_calls
 from coavoid import ArmGains, Controller, PlanarArm, __version__
 from coavoid.cell import Capsule, Cell, Pair
 
@@ -94,16 +94,16 @@ def main() -> None:
                                "engaged_pairs": int(np.sum(st.phi < cell.R)),
                                "narrow_pairs": int(st.narrow.sum()),
                                "min_phi": float(st.phi.min()),
-                               "state": time_calls(lambda c=cell: c.state(q, qd), args.calls,
-                                                   batch=10, warmup=20)}
+                               "state": time_calls(lambda c=cell, q=q, qd=qd: c.state(q, qd),
+                                                   args.calls, batch=10, warmup=20)}
         for kind in kinds:
             ctrl = controller(kind, cell, q)
             z = ctrl.initial_internal(qd)
             entry[kind] = {
-                "controller": time_calls(lambda c=ctrl, z=z: c(st, z), args.calls, batch=10,
-                                         warmup=20),
+                "controller": time_calls(lambda c=ctrl, z=z, st=st: c(st, z), args.calls,
+                                         batch=10, warmup=20),
                 "state_and_controller": time_calls(
-                    lambda c=ctrl, z=z, cl=cell: c(cl.state(q, qd), z), args.calls,
+                    lambda c=ctrl, z=z, cl=cell, q=q, qd=qd: c(cl.state(q, qd), z), args.calls,
                     batch=10, warmup=20),
             }
         results["rows"].append(entry)
