@@ -10,7 +10,7 @@ import pytest
 
 from coavoid.cli import main
 
-VERDICTS = {"holds", "partly", "does not hold", "not yet measured"}
+VERDICTS = {"holds", "partly", "does not hold", "not yet measured", "partly measured"}
 
 
 @pytest.fixture(scope="module")
@@ -47,6 +47,13 @@ def test_claims_are_measured(reproduction: Path) -> None:
     assert (claims[2]["verdict"] == "holds") == (
         closer and summary["paper_adaptive"]["cooperative"]["min_distance"]
         < summary["paper_adaptive"]["apf"]["min_distance"])
+    # claim 5 follows the measured per-step medians of the optimisation baselines
+    optim = summary["paper_optimisation"]
+    assert "mpc" in optim and optim["mpc"]["status"] == "ok"
+    coop_step = paper["cooperative"]["step_time_us"]
+    if set(optim) == {"cbf-qp", "mpc"}:
+        cheaper = all(m["step_time_us"] > coop_step for m in optim.values())
+        assert claims[4]["verdict"] == ("holds" if cheaper else "does not hold")
     # the paper's own step diverges, and is reported as such
     coarse = [s for s in summary["step_study"] if s["integrator"] == "rk4" and s["dt"] == 0.01]
     assert coarse and all(s["status"] == "diverged" for s in coarse)

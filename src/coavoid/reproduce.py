@@ -24,6 +24,7 @@ from .scenarios.build import Setup, build
 from .sim.simulate import SimulationResult
 
 BASELINES = ("none", "distance-only", "apf", "cooperative")
+OPTIMISATION_BASELINES = ("cbf-qp", "mpc")
 STEPS_FULL = (0.01, 2e-3, 1e-3, 5e-4, 2.5e-4)
 STEPS_QUICK = (0.01, 1e-3, 5e-4)
 
@@ -218,8 +219,23 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     plots.distance_comparison(rem_runs, figs / "remark1_distance.png",
                               "Remark 1: goals 0.4 m apart, inside R", t_max=2.0)
 
-    # 6. claims ----------------------------------------------------------------------------
-    claims = _claims(main, adaptive, study, readings, dl_rows, m_none_dl, rem_rows, balance)
+    # 6. optimisation-based baselines on the paper example (claim 5) ---------------------
+    from .compare import controller_variant
+    from .scenarios import CONTROLLER_KINDS
+
+    optim: dict[str, dict[str, Any]] = {}
+    for kind in OPTIMISATION_BASELINES:
+        if kind not in CONTROLLER_KINDS:
+            continue
+        variant = controller_variant(paper, kind)
+        assert not isinstance(variant, str)
+        _, _, m = R.run(variant, f"paper-{kind}")
+        optim[kind] = m
+    summary["paper_optimisation"] = optim
+
+    # 7. claims ----------------------------------------------------------------------------
+    claims = _claims(main, adaptive, study, readings, dl_rows, m_none_dl, rem_rows, balance,
+                     optim)
     summary["claims"] = claims
     write_json(summary, out / "summary.json")
     report = out / "report.md"
@@ -253,8 +269,8 @@ def _deadlock_figure(runs: dict[str, SimulationResult], path: Path) -> Path:
 def _claims(main: dict[str, dict[str, Any]], adaptive: dict[str, dict[str, Any]],
             study: list[dict[str, Any]],
             readings: list[dict[str, Any]], dl: list[dict[str, Any]], dl_none: dict[str, Any],
-            rem: list[dict[str, Any]], balance: dict[str, dict[str, float]]
-            ) -> list[dict[str, str]]:
+            rem: list[dict[str, Any]], balance: dict[str, dict[str, float]],
+            optim: dict[str, dict[str, Any]] | None = None) -> list[dict[str, str]]:
     """Verdicts computed from the measurements (holds / partly / does not hold)."""
     c = main["cooperative"]
     adap = adaptive["cooperative"]
@@ -330,11 +346,34 @@ def _claims(main: dict[str, dict[str, Any]], adaptive: dict[str, dict[str, Any]]
         f" / {_fmt(s_a)} (dominated by the start of the task); convergence time {_fmt(t_c)} s"
         f" vs {_fmt(t_d)} s (distance-only)")
     # 5 closed form
-    add(5, "Closed form: cheaper per step than optimisation-based safety (CBF-QP, MPC)",
-        "not yet measured",
-        f"one cooperative controller evaluation: median {_fmt(c['step_time_us'])} us "
-        f"(p95 {_fmt(c['step_time_p95_us'])} us) from Python on this machine; the CBF-QP and "
-        f"MPC baselines that this claim needs are not implemented yet, so no ratio is claimed")
+    optim = optim or {}
+    if not optim:
+        add(5, "Closed form: cheaper per step than optimisation-based safety (CBF-QP, MPC)",
+            "not yet measured",
+            f"one cooperative controller evaluation: median {_fmt(c['step_time_us'])} us; no "
+            f"optimisation-based baseline was run")
+    else:
+        parts, cheaper = [], True
+        for kind, m in optim.items():
+            ratio = (m["step_time_us"] / c["step_time_us"]
+                     if m.get("step_time_us") and c.get("step_time_us") else None)
+            cheaper = cheaper and ratio is not None and ratio > 1.0
+            parts.append(
+                f"{kind}: median {_fmt(m['step_time_us'])} us per evaluation "
+                f"(p95 {_fmt(m['step_time_p95_us'])} us), {_fmt(ratio)} times the cooperative "
+                f"law's, run {m['status']}, min distance {_fmt(m['min_distance'])} m, "
+                f"converged {_fmt(m['converged'])} at {_fmt(m['convergence_time'])} s, energy "
+                f"{_fmt(m['control_energy'])}")
+        missing = [k for k in OPTIMISATION_BASELINES if k not in optim]
+        add(5, "Closed form: cheaper per step than optimisation-based safety (CBF-QP, MPC)",
+            ("holds" if cheaper else "does not hold") if not missing else "partly measured",
+            f"cooperative: median {_fmt(c['step_time_us'])} us per evaluation (p95 "
+            f"{_fmt(c['step_time_p95_us'])} us); " + "; ".join(parts)
+            + ". Medians of the runs' own controller evaluations in this one process; the "
+            "benchmarks (benchmarks/bench_qp.py, bench_mpc.py) time them on the same states. "
+            "Cheaper per step is not the whole story: the MPC acts every 10 ms, and the "
+            "closed-form law held for 10 ms diverges on this stiff example (k_v = 1000)"
+            + (f"; not run: {', '.join(missing)}" if missing else ""))
     # 6 perturbation
     rows = {x["case"]: x for x in dl}
     nop, stall = rows["no perturbation"], rows["stall detector"]
@@ -444,8 +483,8 @@ def _report(main: dict[str, dict[str, Any]], free: dict[str, Any],
         "",
         "## The example under every controller (RK4, 1 ms)",
         "",
-        _table([main[k] for k in BASELINES] + [adaptive[k] for k in BASELINES[1:]],
-               _METRIC_COLS),
+        _table([main[k] for k in BASELINES] + [adaptive[k] for k in BASELINES[1:]]
+               + list(summary.get("paper_optimisation", {}).values()), _METRIC_COLS),
         "",
         "`none` stops at its collision (status `collision`); the `-adaptive` rows use the "
         "event-locating integrator (Radau between events, Filippov sliding on phidot = 0), "
@@ -455,6 +494,10 @@ def _report(main: dict[str, dict[str, Any]], free: dict[str, Any],
         "is *identical* to the distance-only barrier: the paper's V_a = ((phi-R)/(phi-r))^2 "
         "equals (R-r)^2 (1/(phi-r) - 1/(R-r))^2, so the paper's \"typical APF\" comparison "
         "is a comparison with distance-only avoidance at some gain.",
+        "",
+        "The optimisation-based rows (`paper-cbf-qp`, `paper-mpc`, when run) are the "
+        "baselines of claim 5: the CBF-QP filter acts continuously like the closed form, the "
+        "MPC as a digital controller every 10 ms (docs/baselines.md, docs/mpc.md).",
         "",
         fig("fig2_joint_angles.png", "joint angles"),
         "",
