@@ -195,6 +195,34 @@ def test_broad_phase_skips_the_same_pairs_and_only_the_rest_reach_coal(
     assert refined_total > 0 and calls[0] == refined_total
 
 
+@pytest.mark.parametrize("which", ["capsules", "meshes"])
+def test_pair_rates_are_the_exact_state_values_of_the_selected_pairs(
+        caps: Setup, mesh: Setup, configs: np.ndarray, which: str) -> None:
+    """``Cell.pair_rates`` (no dynamics, no broad phase for the selected pairs) gives
+    the State's phi and phidot of every pair within R, and the broad-phase-free values of
+    the others.  Under penetration (mesh phi < 0) EPA's witness points, hence the rows,
+    depend on coal's warm start from the previous call: those rates are left out."""
+    setup = caps if which == "capsules" else mesh
+    cell, full = setup.cell, all_pairs(setup)
+    rng = np.random.default_rng(3)
+    seen = 0
+    for q in configs[::3]:
+        qd = rng.normal(size=cell.n_dof)
+        st, ex = cell.state(q, qd), full.state(q, qd)
+        inside = np.nonzero(st.phi <= cell.R)[0]
+        for sel in (inside, np.arange(cell.n_pairs)):
+            phi, phidot = cell.pair_rates(q, qd, sel)
+            apart = ex.phi[sel] > 0
+            np.testing.assert_allclose(phi, ex.phi[sel], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(phidot[apart], ex.phidot[sel][apart], rtol=0, atol=1e-12)
+        phi, phidot = cell.pair_rates(q, qd, inside)
+        apart = st.phi[inside] > 0
+        np.testing.assert_allclose(phi, st.phi[inside], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(phidot[apart], st.phidot[inside][apart], rtol=0, atol=1e-12)
+        seen += inside.size
+    assert seen > 0
+
+
 def test_primitives_without_a_hull_keep_their_capsule_results(caps: Setup,
                                                               mesh: Setup) -> None:
     c = mesh.cell

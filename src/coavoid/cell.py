@@ -555,6 +555,42 @@ class Cell:
                                           witness)
         return State(q, qd, M, h, G, phi, grad, phidot, tangent, witness, narrow, refined)
 
+    def pair_rates(self, q: np.ndarray, qd: np.ndarray, pairs: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """``(phi, phidot)`` of the pairs ``pairs`` (indices) at ``(q, qd)``, without the
+        dynamics (M, C, G) and without the broad phase for those pairs, so every selected
+        pair gets its exact distance and rate (mesh pairs their convex-mesh values).
+
+        For pairs with ``phi <= R`` this agrees with :meth:`state` (there the broad phase
+        never culls them and mesh pairs are refined).  It is the cheap kernel for finite
+        differences of ``phidot`` along a motion: only the kinematics and the selected
+        pairs are evaluated.
+        """
+        q = np.ascontiguousarray(q, dtype=float)
+        qd = np.ascontiguousarray(qd, dtype=float)
+        sel = np.asarray(pairs, dtype=np.int64)
+        if self.fast:  # the fused planar kernel is already cheaper than any selection
+            st = self.state(q, qd)
+            return st.phi[sel], st.phidot[sel]
+        frames = self._frames(q)
+        p0, p1, rad, J0, J1 = self._place(q, frames)
+        phi_s, grad_s, phidot_s, tangent_s, witness_s, _ = _capsule_pairs(
+            p0, p1, rad, J0, J1, self.pair_prims[sel], np.full(sel.shape[0], np.inf), qd)
+        if not self._mesh_k.size:
+            return phi_s, phidot_s
+        n_pairs = self.n_pairs
+        phi = np.full(n_pairs, np.inf)
+        grad = np.zeros((n_pairs, self.n_dof))
+        phidot = np.zeros(n_pairs)
+        tangent = np.zeros((n_pairs, self.n_dof))
+        witness = np.zeros((n_pairs, 2, 3))
+        phi[sel], grad[sel], phidot[sel] = phi_s, grad_s, phidot_s
+        tangent[sel], witness[sel] = tangent_s, witness_s
+        cull = np.full(n_pairs, -np.inf)
+        cull[sel] = np.inf  # refine exactly the selected mesh pairs
+        self._refine_meshes(frames, qd, cull, phi, grad, phidot, tangent, witness)
+        return phi[sel], phidot[sel]
+
     def distances(self, q: np.ndarray) -> np.ndarray:
         """Pair distances at configuration ``q`` (stacked)."""
         return self.state(q, np.zeros_like(np.asarray(q, dtype=float))).phi
