@@ -31,6 +31,7 @@ from ..control.cooperative import (
     ControlOutput,
     control_law,
 )
+from ..control.protocol import ControllerLike
 from ..errors import InputError
 
 INTEGRATORS = ("rk4", "adaptive")
@@ -104,7 +105,7 @@ class SimulationResult:
     """
 
     cell: Cell
-    controller: Controller
+    controller: ControllerLike
     t: np.ndarray
     q: np.ndarray
     qd: np.ndarray
@@ -178,14 +179,15 @@ class _Log:
 class _Plant:
     """Closed-loop right-hand side; counts evaluations."""
 
-    def __init__(self, cell: Cell, controller: Controller) -> None:
+    def __init__(self, cell: Cell, controller: ControllerLike) -> None:
         self.cell = cell
         self.ctrl = controller
         self.n = cell.n_dof
         self.n_rhs = 0
         # the fused compiled stages exist for the closed-form law on planar fast cells
-        self.fast = cell.fast and isinstance(controller, Controller)
-        if self.fast:
+        self.fast = False
+        if cell.fast and isinstance(controller, Controller):
+            self.fast = True
             p = controller._p
             self._fused = (controller.q_goal, p["kind"], p["reading"], p["detector"],
                            cell.kernel_args(), controller.kernel_args())
@@ -248,7 +250,7 @@ class _Plant:
 
 def simulate(
     cell: Cell,
-    controller: Controller,
+    controller: ControllerLike,
     q0: np.ndarray,
     qd0: np.ndarray | None = None,
     *,

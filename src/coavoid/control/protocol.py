@@ -1,0 +1,51 @@
+"""What the simulator, the metrics and the reports need of a controller.
+
+The closed-form law (:class:`~coavoid.control.cooperative.Controller`) and the CBF-QP
+filter (:class:`~coavoid.control.cbf_qp.CbfQpController`) both provide it.  A controller
+reads a :class:`~coavoid.cell.State` and its own states ``z`` and returns a
+:class:`~coavoid.control.cooperative.ControlOutput`; ``u`` excludes the gravity
+compensation, which the plant adds.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from ..cell import Cell, State
+from .cooperative import ArmGains, ControlOutput
+
+
+class ControllerLike(Protocol):
+    """The controller interface of :func:`~coavoid.sim.simulate.simulate`."""
+
+    cell: Cell
+    kind: str
+    q_goal: np.ndarray
+    gains: tuple[ArmGains, ...]
+    detour_step: float
+
+    @property
+    def n_internal(self) -> int:
+        """Number of the controller's own states (0: none)."""
+        ...
+
+    def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
+        """The controller states at the start."""
+        ...
+
+    def goal_offsets(self, z: np.ndarray) -> np.ndarray:
+        """Offsets of the goals held in ``z`` (stacked joints)."""
+        ...
+
+    def supervise(self, t: float, state: State, out: ControlOutput, z: np.ndarray
+                  ) -> tuple[np.ndarray, list[str]]:
+        """Discrete-time supervision once per sample: new states and event labels."""
+        ...
+
+    def __call__(self, state: State, z: np.ndarray | None = None, *,
+                 branch: np.ndarray | None = None, d: np.ndarray | None = None,
+                 w_given: np.ndarray | None = None) -> ControlOutput:
+        """Evaluate at ``state``."""
+        ...
