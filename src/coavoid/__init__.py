@@ -9,11 +9,13 @@ __version__ = "0.1.0"
 
 from .arms.planar import PlanarArm
 from .cell import Cell, Pair, State
+from .control.cbf_qp import CbfQpController
 from .control.cooperative import KINDS, ArmGains, Controller, ControlOutput
 from .errors import CoavoidError, InputError, ScenarioError
 from .sim.simulate import SimulationResult, simulate
 
 __all__ = [
-    "KINDS", "ArmGains", "Cell", "CoavoidError", "ControlOutput", "Controller", "InputError",
-    "Pair", "PlanarArm", "ScenarioError", "SimulationResult", "State", "__version__", "simulate",
+    "KINDS", "ArmGains", "CbfQpController", "Cell", "CoavoidError", "ControlOutput", "Controller",
+    "InputError", "Pair", "PlanarArm", "ScenarioError", "SimulationResult", "State",
+    "__version__", "simulate",
 ]
