@@ -301,6 +301,25 @@ def test_controller_defaults() -> None:
     assert c.eta is None
 
 
+def test_cbf_qp_defaults_match_the_controller() -> None:
+    from coavoid.control import cbf_qp
+
+    c = ControllerSpec()
+    assert (c.cbf_alpha1, c.cbf_alpha2) == (cbf_qp.DEFAULT_ALPHA1, cbf_qp.DEFAULT_ALPHA2)
+    assert c.qp_solver == cbf_qp.DEFAULT_QP_SOLVER == cbf_qp.QP_SOLVERS[0]
+    assert c.cbf_weight == cbf_qp.WEIGHTS[0] and c.cbf_margin == 0.0
+    assert c.torque_limit == math.inf
+
+
+def test_torque_limit_inf_and_round_trip() -> None:
+    text = MINIMAL_TOML.replace("[safety]", "[controller]\nkind = \"cbf-qp\"\n"
+                                "torque_limit = 50.0\nqp_solver = \"osqp\"\n\n[safety]")
+    text = text.replace('links = [1.0, 0.5]\nbase', 'links = [1.0, 0.5]\ntorque_limit = inf\nbase')
+    s = loads_scenario(text)
+    assert s.controller.torque_limit == 50.0 and s.arms[1].torque_limit == math.inf
+    assert parse_scenario(s.to_dict(), source=s.source) == s
+
+
 def test_integers_accepted_as_floats() -> None:
     s = loads_scenario(MINIMAL_TOML.replace("duration = 2.0", "duration = 2"))
     assert s.duration == 2.0 and isinstance(s.duration, float)
@@ -437,11 +456,16 @@ WRONG_LENGTHS = [
 NOT_POSITIVE = [
     *[(_set_in(("controller", k), v), f"controller.{k}", "> 0")
       for k in ("kp", "kv", "ka", "delta", "stall_speed", "stall_error", "stall_dwell",
-                "stall_filter", "eta", "mu_o")
+                "stall_filter", "eta", "mu_o", "cbf_alpha1", "cbf_alpha2", "torque_limit")
       for v in (0.0, -1.0)],
     (_set_in(("controller", "mu_o"), -math.inf), "controller.mu_o", "inf"),
+    (_set_in(("controller", "torque_limit"), -math.inf), "controller.torque_limit", "inf"),
     *[(_set_in(("controller", k), -0.1), f"controller.{k}", ">= 0")
-      for k in ("rho", "rho_eps", "mu_eps", "k_eps")],
+      for k in ("rho", "rho_eps", "mu_eps", "k_eps", "cbf_margin")],
+    (_set_in(("controller", "cbf_margin"), 0.5), "controller.cbf_margin", "R - r"),
+    (lambda d: (d["controller"].update(cbf_margin=0.3),
+                d["safety"].update(pairs=[{"arms": [0, 1], "R": 0.35}])),
+     "controller.cbf_margin", "R - r"),
     (_set_in(("duration",), 0.0), "duration", "> 0"),
     (_set_in(("duration",), -8.0), "duration", "> 0"),
     (_set_in(("dt",), 0.0), "dt", "> 0"),
@@ -454,7 +478,8 @@ NOT_POSITIVE = [
     (_set_in(("arms", 1, "inertias"), [1.0, 0.0]), "arms[1].inertias", "> 0"),
     (_set_in(("arms", 0, "com"), [-0.1, 0.5]), "arms[0].com", "between 0"),
     (_set_in(("arms", 0, "com"), [0.5, 1.5]), "arms[0].com", "link length"),
-    *[(_set_in(("arms", 1, k), 0.0), f"arms[1].{k}", "> 0") for k in ("kp", "kv", "mu_o")],
+    *[(_set_in(("arms", 1, k), 0.0), f"arms[1].{k}", "> 0")
+      for k in ("kp", "kv", "mu_o", "torque_limit")],
     *[(_set_in(("arms", 1, k), -1.0), f"arms[1].{k}", ">= 0") for k in ("rho", "mu_eps")],
     (_pairs({"arms": [0, 1], "r": 0.0}), "safety.pairs[0].r", "> 0"),
     (_pairs({"arms": [0, 1], "R": -1.0}), "safety.pairs[0].R", "> 0"),
@@ -492,10 +517,12 @@ PAIR_ARMS = [
 ]
 
 CHOICES = [
-    (_set_in(("controller", "kind"), "cbf-qp"), "controller.kind",
-     ("not available in this version", "'cooperative'", "'apf'")),
     (_set_in(("controller", "kind"), "mpc"), "controller.kind",
-     ("not available in this version", "'distance-only'")),
+     ("not available in this version", "'distance-only'", "'cbf-qp'")),
+    (_set_in(("controller", "qp_solver"), "gurobi"), "controller.qp_solver",
+     ("'gurobi'", "'daqp'", "'proxqp'", "'osqp'")),
+    (_set_in(("controller", "cbf_weight"), "mass"), "controller.cbf_weight",
+     ("'identity'", "'inverse-inertia'")),
     (_set_in(("controller", "kind"), "pid"), "controller.kind",
      ("'pid'", "'cooperative'", "'none'", "'distance-only'", "'apf'")),
     (_set_in(("controller", "kp_reading"), "eq12"), "controller.kp_reading",
@@ -589,6 +616,8 @@ NON_FINITE = [
     ("ka = 0.5", "ka = -inf", "controller.ka"),
     ("mu_o = inf", "mu_o = nan", "controller.mu_o"),
     ("mu_o = inf", "mu_o = -inf", "controller.mu_o"),
+    ("mu_o = inf", "mu_o = inf\ntorque_limit = nan", "controller.torque_limit"),
+    ("mu_o = inf", "mu_o = inf\ncbf_alpha1 = inf", "controller.cbf_alpha1"),
     ("duration = 8.0", "duration = inf", "duration"),
     ("dt = 0.001", "dt = nan", "dt"),
     ("r = 0.1 ", "r = nan ", "safety.r"),

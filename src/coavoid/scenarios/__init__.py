@@ -2,6 +2,7 @@
 
 from coavoid.scenarios.schema import (
     ARM_MODELS,
+    CBF_WEIGHTS,
     CONTROLLER_KINDS,
     DEADLOCK_DETECTORS,
     DETOUR_MODES,
@@ -10,6 +11,7 @@ from coavoid.scenarios.schema import (
     KP_READINGS,
     PLANNED_CONTROLLER_KINDS,
     PLANNED_GEOMETRIES,
+    QP_SOLVERS,
     ArmSpec,
     CapsuleSpec,
     ControllerSpec,
@@ -25,6 +27,7 @@ from coavoid.scenarios.schema import (
 
 __all__ = [
     "ARM_MODELS",
+    "CBF_WEIGHTS",
     "CONTROLLER_KINDS",
     "DEADLOCK_DETECTORS",
     "DETOUR_MODES",
@@ -33,6 +36,7 @@ __all__ = [
     "KP_READINGS",
     "PLANNED_CONTROLLER_KINDS",
     "PLANNED_GEOMETRIES",
+    "QP_SOLVERS",
     "ArmSpec",
     "CapsuleSpec",
     "ControllerSpec",

@@ -14,7 +14,9 @@ import numpy as np
 
 from ..arms.planar import PlanarArm
 from ..cell import Capsule, Cell, Pair
+from ..control.cbf_qp import CbfQpController
 from ..control.cooperative import ArmGains, Controller
+from ..control.protocol import ControllerLike
 from ..errors import InputError, ScenarioError, UnsafeStateError
 from ..sim.simulate import SimulationResult, simulate
 from .schema import ArmSpec, SafetySpec, Scenario
@@ -26,7 +28,7 @@ class Setup:
 
     scenario: Scenario
     cell: Cell
-    controller: Controller
+    controller: ControllerLike
     q0: np.ndarray
     qd0: np.ndarray
     q_goal: np.ndarray
@@ -207,9 +209,20 @@ def build(scenario: Scenario) -> Setup:
     # None: the Controller's default, the unit-weight FIRAS gain 2 k_a (R - r)^2 (with a
     # factor delta it would coincide exactly with the distance-only barrier, docs/math.md)
     eta = None if ctl.eta is None else np.full(cell.n_pairs, float(ctl.eta))
-    controller = Controller(cell=cell, kind=ctl.kind, q_goal=q_goal, gains=gains,
-                            kp_reading=ctl.kp_reading, detector=ctl.deadlock_detector, eta=eta,
-                            detour_step=ctl.detour_step, detour_timeout=ctl.detour_timeout,
-                            detour_tol=ctl.detour_tol, detour_mode=ctl.detour_mode)
+    controller: ControllerLike
+    if ctl.kind == "cbf-qp":
+        tau = np.concatenate([np.full(arm.n_dof, _pick(a.torque_limit, ctl.torque_limit))
+                              for a, arm in zip(scenario.arms, arms, strict=True)])
+        controller = CbfQpController(cell=cell, q_goal=q_goal, gains=gains,
+                                     alpha1=ctl.cbf_alpha1, alpha2=ctl.cbf_alpha2,
+                                     margin=ctl.cbf_margin, weight=ctl.cbf_weight,
+                                     qp_solver=ctl.qp_solver, torque_limit=tau,
+                                     kp_reading=ctl.kp_reading)
+    else:
+        controller = Controller(cell=cell, kind=ctl.kind, q_goal=q_goal, gains=gains,
+                                kp_reading=ctl.kp_reading, detector=ctl.deadlock_detector,
+                                eta=eta, detour_step=ctl.detour_step,
+                                detour_timeout=ctl.detour_timeout, detour_tol=ctl.detour_tol,
+                                detour_mode=ctl.detour_mode)
     return Setup(scenario=scenario, cell=cell, controller=controller, q0=q0, qd0=qd0,
                  q_goal=q_goal)

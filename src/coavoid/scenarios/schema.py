@@ -20,9 +20,9 @@ key (``controller.kv``, ``arms[1].q0``, ``safety.pairs[0].r``) and whose text is
 that says what is wrong and, for choices, lists the valid values.
 
 NaN and infinite values are refused everywhere except ``mu_o`` (controller or per arm),
-where ``inf`` means "no tracking saturation".  In a mapping given to :func:`parse_scenario`
-(for instance one produced by :meth:`Scenario.to_dict`) ``mu_o`` may also be the string
-``"inf"``.
+where ``inf`` means "no tracking saturation", and ``torque_limit`` (controller or per arm),
+where it means "no limit".  In a mapping given to :func:`parse_scenario` (for instance one
+produced by :meth:`Scenario.to_dict`) these may also be the string ``"inf"``.
 """
 
 from __future__ import annotations
@@ -54,6 +54,8 @@ __all__ = [
     "KP_READINGS",
     "PLANNED_CONTROLLER_KINDS",
     "PLANNED_GEOMETRIES",
+    "QP_SOLVERS",
+    "CBF_WEIGHTS",
     "ArmSpec",
     "CapsuleSpec",
     "ControllerSpec",
@@ -68,9 +70,13 @@ __all__ = [
 ]
 
 #: Controller kinds implemented in this version.
-CONTROLLER_KINDS: tuple[str, ...] = ("cooperative", "none", "distance-only", "apf")
+CONTROLLER_KINDS: tuple[str, ...] = ("cooperative", "none", "distance-only", "apf", "cbf-qp")
 #: Controller kinds named in the SPEC but not implemented yet (refused with a clear message).
-PLANNED_CONTROLLER_KINDS: tuple[str, ...] = ("cbf-qp", "mpc")
+PLANNED_CONTROLLER_KINDS: tuple[str, ...] = ("mpc",)
+#: QP solvers of the CBF-QP filter (``kind = "cbf-qp"``); the first is the default.
+QP_SOLVERS: tuple[str, ...] = ("daqp", "proxqp", "osqp")
+#: Weights of the CBF-QP objective: ``|u - u_nom|^2`` or ``(u - u_nom)^T M^-1 (u - u_nom)``.
+CBF_WEIGHTS: tuple[str, ...] = ("identity", "inverse-inertia")
 #: Readings of the tracking gain: "eq11" (stiffness kp^2, the paper's eq. 11) or "section5"
 #: (stiffness kp, as the paper's section 5 writes it).  See SPEC section 3.
 KP_READINGS: tuple[str, ...] = ("eq11", "section5")
@@ -324,6 +330,14 @@ class ControllerSpec:
     along its tie-break row) or "yield" (priority yielding: arms that have not reached
     their goals, then arms listed first, have way; the others back off), each detour
     lasting at most ``detour_timeout`` (s) and ending within ``detour_tol`` (rad).
+
+    The CBF-QP filter (``kind = "cbf-qp"``, :mod:`coavoid.control.cbf_qp`) uses ``kp``,
+    ``kp_reading``, ``mu_o`` and ``kv`` for its nominal torque and ``cbf_alpha1``,
+    ``cbf_alpha2`` (1/s, > 0) as the gains of its exponential barrier, ``cbf_margin`` (m,
+    >= 0, below every pair's R - r) as a clearance added to r in the barrier,
+    ``cbf_weight`` for its objective, ``qp_solver`` for its solver and ``torque_limit``
+    (N m, > 0, ``inf``: none) as a bound on each joint's torque without the gravity
+    compensation.  The other controllers ignore these keys.
     """
 
     kind: str = "cooperative"
@@ -347,6 +361,13 @@ class ControllerSpec:
     detour_timeout: float = 2.0
     detour_tol: float = 0.05
     detour_mode: str = "deflect"
+    # defaults as coavoid.control.cbf_qp.DEFAULT_ALPHA1/2 (a test keeps them equal)
+    cbf_alpha1: float = 40.0
+    cbf_alpha2: float = 40.0
+    cbf_margin: float = 0.0
+    cbf_weight: str = "identity"
+    qp_solver: str = "daqp"
+    torque_limit: float = math.inf
 
     def __post_init__(self) -> None:
         _set(self, "kind", _choice(self.kind, "kind", CONTROLLER_KINDS,
@@ -378,6 +399,14 @@ class ControllerSpec:
         _set(self, "detour_tol", _positive(self.detour_tol, "detour_tol"))
         _set(self, "detour_mode", _choice(self.detour_mode, "detour_mode", DETOUR_MODES,
                                           what="detour mode"))
+        _set(self, "cbf_alpha1", _positive(self.cbf_alpha1, "cbf_alpha1"))
+        _set(self, "cbf_alpha2", _positive(self.cbf_alpha2, "cbf_alpha2"))
+        _set(self, "cbf_margin", _nonnegative(self.cbf_margin, "cbf_margin"))
+        _set(self, "cbf_weight", _choice(self.cbf_weight, "cbf_weight", CBF_WEIGHTS,
+                                         what="CBF weight"))
+        _set(self, "qp_solver", _choice(self.qp_solver, "qp_solver", QP_SOLVERS,
+                                        what="QP solver"))
+        _set(self, "torque_limit", _positive(self.torque_limit, "torque_limit", allow_inf=True))
         if self.detour_step > 0 and (self.mu_eps <= 0 or self.deadlock_detector != "stall"):
             raise ScenarioError("detours are triggered by the stall detector: they need "
                                 "mu_eps > 0 and deadlock_detector = 'stall'",
@@ -535,8 +564,8 @@ class ArmSpec:
     inertia of each link about its centre of mass (kg m^2, default ``m l^2 / 12``), ``base``
     ``[x, y, yaw]`` (m, m, rad; stored with yaw 0 when given as ``[x, y]``).  ``q0`` and
     ``q_goal`` (rad) are the start and goal, ``qd0`` (rad/s, default 0) the start velocity.
-    ``kp``, ``kv``, ``mu_o``, ``rho`` and ``mu_eps`` override the controller's values for
-    this arm (``None``: keep them).
+    ``kp``, ``kv``, ``mu_o``, ``rho``, ``mu_eps`` and ``torque_limit`` override the
+    controller's values for this arm (``None``: keep them).
 
     Built directly, empty tuples mean "use the default" and an empty ``name`` is replaced
     by ``arm<index>`` when the arm becomes part of a :class:`Scenario`.
@@ -557,6 +586,7 @@ class ArmSpec:
     mu_o: float | None = None
     rho: float | None = None
     mu_eps: float | None = None
+    torque_limit: float | None = None
     link_radius: float | None = None
     capsules: tuple[CapsuleSpec, ...] = ()
     kv_joints: tuple[float, ...] = ()
@@ -638,6 +668,8 @@ class ArmSpec:
         _set(self, "mu_o", _optional_positive(self.mu_o, "mu_o", allow_inf=True))
         _set(self, "rho", _optional_nonnegative(self.rho, "rho"))
         _set(self, "mu_eps", _optional_nonnegative(self.mu_eps, "mu_eps"))
+        _set(self, "torque_limit", _optional_positive(self.torque_limit, "torque_limit",
+                                                      allow_inf=True))
         if not self._auto(self.kv_joints):
             _set(self, "kv_joints", _positive_vector(self.kv_joints, "kv_joints", length=n,
                                                      why=why))
@@ -803,6 +835,12 @@ class Scenario:
                         f"arm{'s' if n != 1 else ''} (indices 0 to {n - 1})",
                         field=f"safety.pairs[{k}].arms",
                     )
+        saf = self.safety
+        gap = min([saf.R - saf.r] + [(p.R if p.R is not None else saf.R)
+                                     - (p.r if p.r is not None else saf.r) for p in saf.pairs])
+        if not self.controller.cbf_margin < gap:
+            raise ScenarioError(f"must be smaller than every pair's R - r ({gap:g} m), got "
+                                f"{self.controller.cbf_margin!r}", field="controller.cbf_margin")
 
     @property
     def n_arms(self) -> int:
