@@ -171,6 +171,59 @@ def _place_capsules(Rm, o, Jv, Jw, bodies, a_loc, b_loc, col0, row0, p0, p1, J0,
 
 
 @njit(cache=True)
+def _place_rates(Rm, o, Jv, Jw, bodies, a_loc, b_loc, qd, row0, p0, p1, v0, v1
+                 ):  # pragma: no cover - compiled
+    """World end points and their velocities of one arm's capsules into rows ``row0:``
+    (``qd`` the arm's own joint rates): ``v = Jv qd + (Jw qd) x (p - o)``."""
+    n = Jv.shape[2]
+    for c in range(bodies.shape[0]):
+        b = bodies[c]
+        vo = np.zeros(3)
+        w = np.zeros(3)
+        for i in range(3):
+            for j in range(n):
+                vo[i] += Jv[b, i, j] * qd[j]
+                w[i] += Jw[b, i, j] * qd[j]
+        row = row0 + c
+        for side in range(2):
+            loc = a_loc[c] if side == 0 else b_loc[c]
+            P = p0 if side == 0 else p1
+            V = v0 if side == 0 else v1
+            for i in range(3):
+                P[row, i] = o[b, i] + Rm[b, i, 0] * loc[0] + Rm[b, i, 1] * loc[1] \
+                    + Rm[b, i, 2] * loc[2]
+            d0, d1, d2 = P[row, 0] - o[b, 0], P[row, 1] - o[b, 1], P[row, 2] - o[b, 2]
+            V[row, 0] = vo[0] + w[1] * d2 - w[2] * d1
+            V[row, 1] = vo[1] + w[2] * d0 - w[0] * d2
+            V[row, 2] = vo[2] + w[0] * d1 - w[1] * d0
+
+
+@njit(cache=True)
+def _capsule_rates(p0, p1, v0, v1, rad, pair_prims):  # pragma: no cover - compiled
+    """``phi`` and ``phidot`` of the given primitive pairs, exact (no broad phase), from the
+    end points and their velocities: ``phidot = n^T (v(c_q) - v(c_p))`` with the witness
+    points moving as material points of their segments (the State's ``grad qd``)."""
+    m = pair_prims.shape[0]
+    phi = np.zeros(m)
+    phidot = np.zeros(m)
+    for k in range(m):
+        a, b = pair_prims[k, 0], pair_prims[k, 1]
+        dist, s, t, c_p, c_q = segment_segment(p0[a], p1[a], p0[b], p1[b])
+        phi[k] = dist - rad[a] - rad[b]
+        if dist > 1e-12:
+            acc = 0.0
+            for i in range(3):
+                va = (1.0 - s) * v0[a, i] + s * v1[a, i]
+                vb = (1.0 - t) * v0[b, i] + t * v1[b, i]
+                acc += (c_q[i] - c_p[i]) / dist * (vb - va)
+            phidot[k] = acc
+        else:  # the State's fallback normal (1, 0, 0)
+            phidot[k] = (1.0 - t) * v0[b, 0] + t * v1[b, 0] - (1.0 - s) * v0[a, 0] \
+                - s * v1[a, 0]
+    return phi, phidot
+
+
+@njit(cache=True)
 def _capsule_pairs(p0, p1, rad, J0, J1, pair_prims, R, qd):  # pragma: no cover - compiled
     """Distances, gradient rows, rates and tie-break rows of every pair of primitives, with
     a bounding-sphere broad phase: a pair whose spheres are farther apart than its R gets
@@ -573,11 +626,11 @@ class Cell:
             st = self.state(q, qd)
             return st.phi[sel], st.phidot[sel]
         frames = self._frames(q)
+        if not (self._mesh_k.size and np.any(self._mesh_slot[sel] >= 0)):
+            return self._capsule_rates(q, qd, frames, sel)
         p0, p1, rad, J0, J1 = self._place(q, frames)
         phi_s, grad_s, phidot_s, tangent_s, witness_s, _ = _capsule_pairs(
             p0, p1, rad, J0, J1, self.pair_prims[sel], np.full(sel.shape[0], np.inf), qd)
-        if not self._mesh_k.size:
-            return phi_s, phidot_s
         n_pairs = self.n_pairs
         phi = np.full(n_pairs, np.inf)
         grad = np.zeros((n_pairs, self.n_dof))
@@ -590,6 +643,30 @@ class Cell:
         cull[sel] = np.inf  # refine exactly the selected mesh pairs
         self._refine_meshes(frames, qd, cull, phi, grad, phidot, tangent, witness)
         return phi[sel], phidot[sel]
+
+    def _capsule_rates(self, q: np.ndarray, qd: np.ndarray,
+                       frames: list[tuple[np.ndarray, ...] | None], sel: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`pair_rates` of capsule (and end-effector) pairs: end points and their
+        velocities only, no Jacobian rows."""
+        n_prim = int(self._prim0[-1])
+        p0 = np.zeros((n_prim, 3))
+        p1 = np.zeros((n_prim, 3))
+        v0 = np.zeros((n_prim, 3))
+        v1 = np.zeros((n_prim, 3))
+        for a, arm in enumerate(self.arms):
+            sl = self.slices[a]
+            i0 = int(self._prim0[a])
+            if self._ee_used[a]:
+                pe, Je = arm.end_effector(q[sl])
+                p0[i0] = p1[i0] = pe
+                v0[i0] = v1[i0] = Je @ qd[sl]
+            fr = frames[a]
+            if fr is not None:
+                bodies, a_loc, b_loc, _ = self._cap_arrays[a]
+                Rm, o, Jv, Jw = fr
+                _place_rates(Rm, o, Jv, Jw, bodies, a_loc, b_loc, qd[sl], i0 + 1, p0, p1, v0, v1)
+        return _capsule_rates(p0, p1, v0, v1, self._radii, self.pair_prims[sel])
 
     def distances(self, q: np.ndarray) -> np.ndarray:
         """Pair distances at configuration ``q`` (stacked)."""
