@@ -89,7 +89,12 @@ structure is fixed; ``update`` and warm start from the previous solution between
 and ``"osqp"`` (sparse ADMM with polishing, one row per pair on a fixed sparsity pattern:
 the columns of the pair's two arms; matrices and bounds updated in place, warm started).
 The default, DAQP, is the fastest of the three as measured by ``benchmarks/bench_qp.py``
-(``benchmarks/results/qp.json``, ``docs/baselines.md``).  A failed or infeasible solve gives
+(``benchmarks/results/qp.json``, ``docs/baselines.md``).  Medians of one filter step
+with the State given, at engaged states (paper example: 1 row; two Pandas with capsules:
+30 rows, 8 active): DAQP 36 / 95 us, ProxQP 45 / 143 us, OSQP 79 / 227 us, against 15 /
+11 us for the closed-form law on the same states (ratios 2.4 and 8.7; 1.7 and 2.4
+including the State).  On two Pandas the two central-difference evaluations take about
+50 us of DAQP's 95.  A failed or infeasible solve gives
 ``feasible = False`` (the simulator then ends the run with status ``infeasible``) and the
 solver's status in ``info``; it never raises.
 
@@ -122,7 +127,9 @@ from .terms import tracking_potential, tracking_torque
 KIND = "cbf-qp"
 QP_SOLVERS = ("daqp", "proxqp", "osqp")
 DEFAULT_QP_SOLVER = "daqp"
-"""The fastest of the three on both benchmark cells (``benchmarks/results/qp.json``)."""
+"""The fastest of the three on both benchmark cells (``benchmarks/results/qp.json``): a
+solve over neighbouring samples takes 5.7 / 9.1 us (paper / two Pandas) against 18 / 92
+for warm-started ProxQP and 32 / 227 for OSQP."""
 DEFAULT_ALPHA1 = 40.0
 """s^-1.  In the paper example the pair enters R = 0.6 m at 12.7 m/s, and the nominal motion
 reaches 16 m/s; ``psi1 >= 0`` at entry needs ``alpha1 >= 16/(R - r) = 32``.  40 leaves a
