@@ -311,7 +311,6 @@ class QpProblem:
     holds at ``u_nom`` and ``u_nom`` is within the limits (``delta = 0`` is the answer);
     ``V``, ``Vdot`` the certificate under ``u_nom``; ``finite``: all data are finite."""
 
-
     H: np.ndarray
     A: np.ndarray
     c: np.ndarray
@@ -327,7 +326,8 @@ class QpProblem:
     slack: bool
     finite: bool
     psi1_negative: int
-    """Rows with ``psi1 < 0`` (entered R too fast for the guarantee, see the module text)."""
+    """Rows with ``psi1 < -PSI1_TOL``: the pair entered R too fast for the guarantee, or its
+    ``phidot`` jumped (see the module text)."""
     h: np.ndarray
     """The barriers ``phi_k - r_k`` of all pairs."""
 
