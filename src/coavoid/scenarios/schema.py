@@ -20,9 +20,9 @@ key (``controller.kv``, ``arms[1].q0``, ``safety.pairs[0].r``) and whose text is
 that says what is wrong and, for choices, lists the valid values.
 
 NaN and infinite values are refused everywhere except ``mu_o`` (controller or per arm),
-where ``inf`` means "no tracking saturation".  In a mapping given to :func:`parse_scenario`
-(for instance one produced by :meth:`Scenario.to_dict`) ``mu_o`` may also be the string
-``"inf"``.
+where ``inf`` means "no tracking saturation", and ``torque_limit`` (controller or per arm),
+where it means "no limit".  In a mapping given to :func:`parse_scenario` (for instance one
+produced by :meth:`Scenario.to_dict`) these may also be the string ``"inf"``.
 """
 
 from __future__ import annotations
@@ -54,6 +54,8 @@ __all__ = [
     "KP_READINGS",
     "PLANNED_CONTROLLER_KINDS",
     "PLANNED_GEOMETRIES",
+    "QP_SOLVERS",
+    "CBF_WEIGHTS",
     "ArmSpec",
     "CapsuleSpec",
     "ControllerSpec",
@@ -68,9 +70,14 @@ __all__ = [
 ]
 
 #: Controller kinds implemented in this version.
-CONTROLLER_KINDS: tuple[str, ...] = ("cooperative", "none", "distance-only", "apf", "mpc")
+CONTROLLER_KINDS: tuple[str, ...] = ("cooperative", "none", "distance-only", "apf", "cbf-qp",
+                                     "mpc")
 #: Controller kinds named in the SPEC but not implemented yet (refused with a clear message).
-PLANNED_CONTROLLER_KINDS: tuple[str, ...] = ("cbf-qp",)
+PLANNED_CONTROLLER_KINDS: tuple[str, ...] = ()
+#: QP solvers of the CBF-QP filter (``kind = "cbf-qp"``); the first is the default.
+QP_SOLVERS: tuple[str, ...] = ("daqp", "proxqp", "osqp")
+#: Weights of the CBF-QP objective: ``|u - u_nom|^2`` or ``(u - u_nom)^T M^-1 (u - u_nom)``.
+CBF_WEIGHTS: tuple[str, ...] = ("identity", "inverse-inertia")
 #: Readings of the tracking gain: "eq11" (stiffness kp^2, the paper's eq. 11) or "section5"
 #: (stiffness kp, as the paper's section 5 writes it).  See SPEC section 3.
 KP_READINGS: tuple[str, ...] = ("eq11", "section5")
@@ -329,8 +336,17 @@ class ControllerSpec:
     scenario's ``control_period`` > 0 as its step): ``mpc_horizon`` intervals (an integer
     >= 1), ``mpc_torque_weight`` the weight of ``|u|^2`` against the tracking potential and
     kinetic energy (>= 0), ``mpc_margin`` (m, >= 0) added to ``r`` in its distance
-    constraints, ``torque_limit`` (N m, > 0, ``inf``: none) a box on every joint torque,
-    applied by ``mpc`` only in this version.  See ``docs/mpc.md``.
+    constraints.  See ``docs/mpc.md``.
+
+    The CBF-QP filter (``kind = "cbf-qp"``, :mod:`coavoid.control.cbf_qp`) uses ``kp``,
+    ``kp_reading``, ``mu_o`` and ``kv`` for its nominal torque and ``cbf_alpha1``,
+    ``cbf_alpha2`` (1/s, > 0) as the gains of its exponential barrier, ``cbf_margin`` (m,
+    >= 0, below every pair's R - r) as a clearance added to r in the barrier,
+    ``cbf_weight`` for its objective, ``qp_solver`` for its solver and ``torque_limit``
+    (N m, > 0, ``inf``: none) as a bound on each joint's torque without the gravity
+    compensation.  ``torque_limit`` is a constraint of the optimisation-based kinds
+    (``cbf-qp`` and ``mpc``); the closed-form kinds refuse a finite one (actuator
+    saturation of the plant is a separate setting).
     """
 
     kind: str = "cooperative"
@@ -357,6 +373,12 @@ class ControllerSpec:
     mpc_horizon: int = 15
     mpc_torque_weight: float = 0.1
     mpc_margin: float = 0.01
+    # defaults as coavoid.control.cbf_qp.DEFAULT_ALPHA1/2 (a test keeps them equal)
+    cbf_alpha1: float = 40.0
+    cbf_alpha2: float = 40.0
+    cbf_margin: float = 0.0
+    cbf_weight: str = "identity"
+    qp_solver: str = "daqp"
     torque_limit: float = math.inf
 
     def __post_init__(self) -> None:
@@ -389,6 +411,14 @@ class ControllerSpec:
         _set(self, "detour_tol", _positive(self.detour_tol, "detour_tol"))
         _set(self, "detour_mode", _choice(self.detour_mode, "detour_mode", DETOUR_MODES,
                                           what="detour mode"))
+        _set(self, "cbf_alpha1", _positive(self.cbf_alpha1, "cbf_alpha1"))
+        _set(self, "cbf_alpha2", _positive(self.cbf_alpha2, "cbf_alpha2"))
+        _set(self, "cbf_margin", _nonnegative(self.cbf_margin, "cbf_margin"))
+        _set(self, "cbf_weight", _choice(self.cbf_weight, "cbf_weight", CBF_WEIGHTS,
+                                         what="CBF weight"))
+        _set(self, "qp_solver", _choice(self.qp_solver, "qp_solver", QP_SOLVERS,
+                                        what="QP solver"))
+        _set(self, "torque_limit", _positive(self.torque_limit, "torque_limit", allow_inf=True))
         if self.detour_step > 0 and (self.mu_eps <= 0 or self.deadlock_detector != "stall"):
             raise ScenarioError("detours are triggered by the stall detector: they need "
                                 "mu_eps > 0 and deadlock_detector = 'stall'",
@@ -401,9 +431,8 @@ class ControllerSpec:
         _set(self, "mpc_torque_weight", _nonnegative(self.mpc_torque_weight,
                                                      "mpc_torque_weight"))
         _set(self, "mpc_margin", _nonnegative(self.mpc_margin, "mpc_margin"))
-        _set(self, "torque_limit", _positive(self.torque_limit, "torque_limit", allow_inf=True))
-        if math.isfinite(self.torque_limit) and self.kind != "mpc":
-            raise ScenarioError(f"is applied by kind 'mpc' only in this version (kind is "
+        if math.isfinite(self.torque_limit) and self.kind not in ("mpc", "cbf-qp"):
+            raise ScenarioError(f"is a constraint of the kinds 'cbf-qp' and 'mpc' only (kind is "
                                 f"{self.kind!r}); leave it at inf", field="torque_limit")
 
     def to_dict(self) -> dict[str, Any]:
@@ -558,8 +587,8 @@ class ArmSpec:
     inertia of each link about its centre of mass (kg m^2, default ``m l^2 / 12``), ``base``
     ``[x, y, yaw]`` (m, m, rad; stored with yaw 0 when given as ``[x, y]``).  ``q0`` and
     ``q_goal`` (rad) are the start and goal, ``qd0`` (rad/s, default 0) the start velocity.
-    ``kp``, ``kv``, ``mu_o``, ``rho`` and ``mu_eps`` override the controller's values for
-    this arm (``None``: keep them).
+    ``kp``, ``kv``, ``mu_o``, ``rho``, ``mu_eps`` and ``torque_limit`` override the
+    controller's values for this arm (``None``: keep them).
 
     Built directly, empty tuples mean "use the default" and an empty ``name`` is replaced
     by ``arm<index>`` when the arm becomes part of a :class:`Scenario`.
@@ -580,6 +609,7 @@ class ArmSpec:
     mu_o: float | None = None
     rho: float | None = None
     mu_eps: float | None = None
+    torque_limit: float | None = None
     link_radius: float | None = None
     capsules: tuple[CapsuleSpec, ...] = ()
     kv_joints: tuple[float, ...] = ()
@@ -661,6 +691,8 @@ class ArmSpec:
         _set(self, "mu_o", _optional_positive(self.mu_o, "mu_o", allow_inf=True))
         _set(self, "rho", _optional_nonnegative(self.rho, "rho"))
         _set(self, "mu_eps", _optional_nonnegative(self.mu_eps, "mu_eps"))
+        _set(self, "torque_limit", _optional_positive(self.torque_limit, "torque_limit",
+                                                      allow_inf=True))
         if not self._auto(self.kv_joints):
             _set(self, "kv_joints", _positive_vector(self.kv_joints, "kv_joints", length=n,
                                                      why=why))
@@ -834,6 +866,12 @@ class Scenario:
                         f"arm{'s' if n != 1 else ''} (indices 0 to {n - 1})",
                         field=f"safety.pairs[{k}].arms",
                     )
+        saf = self.safety
+        gap = min([saf.R - saf.r] + [(p.R if p.R is not None else saf.R)
+                                     - (p.r if p.r is not None else saf.r) for p in saf.pairs])
+        if not self.controller.cbf_margin < gap:
+            raise ScenarioError(f"must be smaller than every pair's R - r ({gap:g} m), got "
+                                f"{self.controller.cbf_margin!r}", field="controller.cbf_margin")
 
     @property
     def n_arms(self) -> int:

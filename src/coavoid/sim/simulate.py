@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -31,10 +31,8 @@ from ..control.cooperative import (
     ControlOutput,
     control_law,
 )
+from ..control.protocol import ControllerLike
 from ..errors import InputError
-
-if TYPE_CHECKING:
-    from ..control.mpc import MpcController
 
 INTEGRATORS = ("rk4", "adaptive")
 STATUSES = ("ok", "collision", "diverged", "timeout", "infeasible")
@@ -107,7 +105,7 @@ class SimulationResult:
     """
 
     cell: Cell
-    controller: Controller | MpcController
+    controller: ControllerLike
     t: np.ndarray
     q: np.ndarray
     qd: np.ndarray
@@ -181,7 +179,7 @@ class _Log:
 class _Plant:
     """Closed-loop right-hand side; counts evaluations."""
 
-    def __init__(self, cell: Cell, controller: Controller | MpcController) -> None:
+    def __init__(self, cell: Cell, controller: ControllerLike) -> None:
         self.cell = cell
         self.ctrl = controller
         self.n = cell.n_dof
@@ -252,7 +250,7 @@ class _Plant:
 
 def simulate(
     cell: Cell,
-    controller: Controller | MpcController,
+    controller: ControllerLike,
     q0: np.ndarray,
     qd0: np.ndarray | None = None,
     *,
