@@ -95,3 +95,26 @@ def test_infeasible_controller_ends_the_run_with_its_status(paper_setup) -> None
     assert res.t[-1] < 1.0
     m = compute_metrics(res)
     assert m["status"] == "infeasible"
+
+
+class _FarDetour(Controller):
+    """Moves arm 0's goal 6 rad away once, at t = 0.3 s (V jumps above 10 V(0))."""
+
+    def supervise(self, t, state, out, z):  # noqa: ANN001, ANN201
+        if abs(t - 0.3) < 1e-9:
+            z = z.copy()
+            m = self.cell.arms[0].n_dof
+            z[self._zb(0) + m + 1:self._zb(0) + 2 * m + 1] = 6.0
+            return z, ["detour-start:test"]
+        return z, []
+
+
+def test_a_goal_switch_is_not_a_divergence(paper_setup) -> None:  # noqa: ANN001
+    c = paper_setup.controller
+    ctrl = _FarDetour(cell=c.cell, kind=c.kind, q_goal=c.q_goal, gains=c.gains,
+                      detour_step=1.0)
+    res = simulate(c.cell, ctrl, paper_setup.q0, paper_setup.qd0, duration=0.6, dt=1e-3)
+    k = int(round(0.3 / 1e-3))
+    # the jump exceeds the divergence threshold measured from V(0)
+    assert res.V[k + 1] > 10 * (res.V[0] + 1.0)
+    assert res.status == "ok", res.message

@@ -324,7 +324,9 @@ def simulate(
 
 DIVERGENCE_FACTOR = 10.0
 """V never increases along exact solutions (SPEC section 4), so a logged V above
-``DIVERGENCE_FACTOR * (V(0) + 1)`` means the integration itself is unstable."""
+``DIVERGENCE_FACTOR * (V_ref + 1)`` means the integration itself is unstable.  ``V_ref`` is
+V(0), raised to the V right after each goal switch of a detour supervisor (a switch moves
+V by a finite jump)."""
 
 
 def _check(st: State, out: ControlOutput, cell: Cell, v0: float | None = None
@@ -355,6 +357,7 @@ def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: _Log,
     n = plant.n
     first_hit: tuple[str, str] | None = None
     v0: float | None = None
+    rebase = False
     held: ControlOutput | None = None
     with np.errstate(all="ignore"):
         for i in range(n_steps + 1):
@@ -369,8 +372,9 @@ def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: _Log,
                 st = cell.state(x[:n], x[n:2 * n])
                 k1 = plant.held_derivative(x, held)
             log.add(t, st, out)
-            if v0 is None:
-                v0 = float(out.V)
+            if v0 is None or rebase:  # the reference is V(0), or V right after a switch
+                v0 = float(out.V) if v0 is None else max(v0, float(out.V))
+                rebase = False
             bad = _check(st, out, cell, v0)
             if bad is not None:
                 if bad[0] != "collision" or stop_on_collision:
@@ -390,6 +394,7 @@ def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: _Log,
                 x = x.copy()
                 x[2 * plant.n:] = z_new
                 events.extend((t, lab) for lab in labels)
+                rebase = True  # a goal switch moves V by a finite jump
                 if held is None:
                     k1 = plant.derivative(x)
                 else:  # re-evaluate at the switched controller states and hold that
@@ -519,6 +524,8 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
 
     st_start = cell.state(x[:n], x[n:2 * n])
     inside = st_start.phi < cell.R  # zone membership, updated by the zone events
+    v_ref = -np.inf  # V(0) at the first sample, raised after each goal switch
+    rebase = True
 
     while t < duration - 1e-12:
         if time.perf_counter() - start > wall_limit:
@@ -531,6 +538,7 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
                 x = x.copy()
                 x[2 * n:] = z_new
                 events.extend((t, lab) for lab in labels)
+                rebase = True
         st0 = cell.state(x[:n], x[n:2 * n])
         fil.modes[:] = MODE_NATURAL
         if cooperative:
@@ -581,7 +589,10 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
             y = sol.sol(tg) if tg > t else x
             _, st, out = fil.full(y, step_times)
             log.add(tg, st, out)
-            bad = _check(st, out, cell, float(log.V[0]))
+            if rebase:
+                v_ref = max(v_ref, float(out.V))
+                rebase = False
+            bad = _check(st, out, cell, v_ref)
             if bad is not None:
                 events.append((tg, bad[0]))
                 return bad[0], f"{bad[1]} at t = {tg:.4f} s", events
