@@ -1,0 +1,4 @@
+"""Plants other than coavoid's own integrator: MuJoCo (the independent physics check).
+
+:func:`~coavoid.plant.mujoco_model.compose` builds one MuJoCo model of a cell.
+"""
