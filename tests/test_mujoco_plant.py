@@ -1,4 +1,5 @@
-"""The MuJoCo plant: the composed model against coavoid's own models (issue 5)."""
+"""The MuJoCo plant: the composed model against coavoid's own models, and MuJoCo runs
+against coavoid's own simulation (issue 5)."""
 
 from __future__ import annotations
 
@@ -13,8 +14,11 @@ mujoco = pytest.importorskip("mujoco")
 
 from coavoid.arms.planar import PlanarArm  # noqa: E402
 from coavoid.arms.urdf import UrdfArm, robot_names  # noqa: E402
-from coavoid.cell import Cell, Pair  # noqa: E402
+from coavoid.cell import Capsule, Cell, Pair  # noqa: E402
+from coavoid.errors import InputError  # noqa: E402
+from coavoid.metrics import compute_metrics  # noqa: E402
 from coavoid.plant.mujoco_model import compose  # noqa: E402
+from coavoid.plant.mujoco_sim import MujocoResult, PlantProbe, simulate_mujoco  # noqa: E402
 from coavoid.scenarios import load_scenario  # noqa: E402
 from coavoid.scenarios.build import Setup, build  # noqa: E402
 
@@ -217,6 +221,72 @@ def test_per_arm_gravity_when_arms_disagree() -> None:
         np.testing.assert_allclose(data.qacc[jmap.dof], qdd, rtol=0, atol=1e-9)
 
 
+def test_contact_rule_and_distances() -> None:
+    """End-effector spheres of radius r/2 (MuJoCo distance = phi - r) that touch only each
+    other; planar capsules that are the cell's own (MuJoCo distance = phi); no contact
+    within one arm."""
+    s = setup("paper-dual-2dof")
+    model, jmap = compose(s.cell)
+    r = s.cell.r[0]
+    np.testing.assert_array_equal(jmap.ee_radius, [r / 2, r / 2])
+    assert model.npair == 1 and model.geom_contype[jmap.ee_sphere].tolist() == [0, 0]
+    np.testing.assert_array_equal(jmap.pair_offset, [r])
+    probe = PlantProbe(model, jmap, np.full(1, np.inf))
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        q = rng.uniform(-np.pi, np.pi, 4)
+        jmap.set_state(data, q)
+        mujoco.mj_fwdPosition(model, data)
+        phi = s.cell.distances(q)
+        np.testing.assert_allclose(probe.gaps(data), phi - r, atol=1e-12)
+        touching, _ = probe.contacts(data)
+        assert bool(touching) == bool(phi[0] < r)
+
+    cell = setup("four-planar-3link").cell
+    model, jmap = compose(cell)
+    assert model.ngeom == sum(len(c) for c in cell.capsules)
+    for a in range(cell.n_arms):  # one bit per arm, never its own
+        for g in jmap.body_geoms[a][1]:
+            assert model.geom_contype[g] == 1 << a
+            assert model.geom_conaffinity[g] & (1 << a) == 0
+    probe = PlantProbe(model, jmap, cell.R)
+    data = mujoco.MjData(model)
+    hits = 0
+    for _ in range(40):
+        q = rng.uniform(-1.5, 1.5, cell.n_dof)
+        jmap.set_state(data, q)
+        mujoco.mj_fwdPosition(model, data)
+        phi = cell.distances(q)
+        gap = probe.gaps(data)
+        near = phi <= cell.R
+        hits += int(near.sum())
+        np.testing.assert_allclose(gap[near], phi[near], atol=1e-9)
+        assert np.all(gap[~near] >= cell.R[~near] - 1e-9)  # lower bounds above the cutoff
+        touching, same = probe.contacts(data)
+        assert same == 0
+        assert bool(touching) == bool(np.any(phi < 0.0))
+    assert hits > 0
+
+
+def test_end_effector_spheres_on_urdf_arms() -> None:
+    """End-effector pairs of URDF arms: spheres at the tool points, touching only each
+    other, while the links keep their meshes (which collide across arms)."""
+    left = UrdfArm(source="panda", name="left")
+    right = UrdfArm(source="panda", name="right", base=[0.9, 0.0, 0.0, 0.0, 0.0, np.pi])
+    cell = Cell([left, right], [Pair(arm_i=0, arm_j=1, r=0.06, R=0.3, k_a=0.5, delta=0.1)])
+    model, jmap = compose(cell)
+    assert model.npair == 1
+    assert {model.geom(int(g)).name for g in jmap.ee_sphere} == {"left/ee_sphere",
+                                                                 "right/ee_sphere"}
+    probe = PlantProbe(model, jmap, np.full(1, np.inf))
+    data = mujoco.MjData(model)
+    q = np.tile([0.0, 0.6, 0.0, -1.2, 0.0, 1.8, 0.8], 2)
+    jmap.set_state(data, q)
+    mujoco.mj_fwdPosition(model, data)
+    np.testing.assert_allclose(probe.gaps(data), cell.distances(q) - 0.06, atol=1e-12)
+
+
 def test_self_collision_pairs_become_contact_pairs() -> None:
     base = setup("two-pandas-crossing").cell
     own = Pair(arm_i=1, arm_j=1, prim_i=2, prim_j=6, r=0.01, R=0.05, k_a=0.5, delta=0.1)
@@ -229,3 +299,119 @@ def test_self_collision_pairs_become_contact_pairs() -> None:
         assert jmap.geom_arm[g1] == jmap.geom_arm[g2]
     plain, _ = compose(cell)
     assert plain.npair == 0
+
+
+# --- runs -------------------------------------------------------------------------------------
+def run(s: Setup, duration: float, **kw: object) -> MujocoResult:
+    return simulate_mujoco(s.cell, s.controller, s.q0, s.qd0, duration=duration,
+                           dt=s.scenario.dt, **kw)  # type: ignore[arg-type]
+
+
+def test_paper_example_agrees_with_coavoids_own_simulation() -> None:
+    """Perfect model, no limits, no noise, RK4 at 1 ms with the torque held over each step:
+    MuJoCo and coavoid's own RK4 (``control_period = dt``) agree to rounding (measured over
+    8 s: 6.0e-11 rad, 8.0e-8 rad/s).  Against the continuous-time controller the 1 ms hold
+    itself makes a difference (measured 5.8e-3 rad: k_v dt / lambda_min(M) = 1.45)."""
+    s = setup("paper-dual-2dof")
+    mj = run(s, 2.0)
+    ref = s.simulate(duration=2.0, control_period=s.scenario.dt)
+    assert mj.status == ref.status == "ok"
+    assert mj.t.shape == ref.t.shape
+    assert np.abs(mj.q - ref.q).max() < 1e-9
+    assert np.abs(mj.qd - ref.qd).max() < 1e-6
+    assert np.abs(mj.phi - ref.phi).max() < 1e-9
+    np.testing.assert_allclose(mj.plant_phi, mj.phi, atol=1e-12)  # spheres: phi exactly
+    cont = s.simulate(duration=2.0)
+    assert np.abs(mj.q - cont.q).max() < 1e-2
+    held = run(s, 2.0, gravity_compensation="held")  # G(q) of each instant, held over dt
+    assert 1e-7 < np.abs(held.q - ref.q).max() < 1e-4  # measured 1.6e-5 rad
+
+
+def test_two_pandas_agree_with_coavoids_own_simulation() -> None:
+    """Measured over 20 s: 2.7e-13 rad, 1.5e-11 rad/s; here 1 s, also with a 2 ms period."""
+    s = setup("two-pandas-crossing")
+    for period in (0.0, 0.002):
+        mj = run(s, 1.0, control_period=period)
+        ref = s.simulate(duration=1.0, control_period=period or s.scenario.dt)
+        assert mj.status == ref.status == "ok"
+        assert np.abs(mj.q - ref.q).max() < 1e-10
+        assert np.abs(mj.qd - ref.qd).max() < 1e-8
+        assert mj.control_period == pytest.approx(period or s.scenario.dt)
+        assert len(mj.step_times_us) == len(ref.step_times_us)
+    # MuJoCo measures the meshes, which the controller's capsules enclose (compared where
+    # both are exact: within R; farther out both report lower bounds)
+    assert mj.plant_contacts == 0
+    near = mj.phi <= s.cell.R
+    assert near.any() and np.all(mj.plant_phi[near] >= mj.phi[near] - 1e-6)
+    # a 4 ms hold is too slow for the wrists: both plants diverge at the same sample
+    mj = run(s, 0.2, control_period=0.004)
+    ref = s.simulate(duration=0.2, control_period=0.004)
+    assert mj.status == ref.status == "diverged" and mj.message == ref.message
+
+
+def test_cooperative_paper_example_never_touches() -> None:
+    s = setup("paper-dual-2dof")
+    mj = run(s, s.scenario.duration)
+    assert mj.status == "ok"
+    assert mj.plant_contacts == 0 and mj.plant_contact_steps == 0
+    assert mj.plant_first_contact is None
+    m = compute_metrics(mj)
+    m.update(mj.plant_metrics())
+    assert m["converged"]
+    assert m["plant_min_distance"] == pytest.approx(m["min_distance"], abs=1e-12)
+    assert m["plant_min_gap"] == pytest.approx(m["min_distance"] - s.cell.r[0], abs=1e-12)
+
+
+def test_none_makes_the_paper_arms_touch() -> None:
+    s = setup("paper-dual-2dof", "none")
+    mj = run(s, s.scenario.duration)
+    assert mj.status == "collision"
+    assert mj.plant_contacts >= 1
+    assert mj.plant_first_contact == pytest.approx(mj.t[-1])
+    t, g1, g2, dist = mj.plant_contact_log[0]
+    assert {g1, g2} == {"arm0/ee_sphere", "arm1/ee_sphere"} and dist < 0
+    on = run(s, 0.3, stop_on_collision=False)  # the spheres touch, push and part
+    assert on.status == "collision" and "continued" in on.message
+    assert on.plant_contacts > mj.plant_contacts
+    assert on.plant_min_gap < 0
+    assert on.t[-1] == pytest.approx(0.3)
+
+
+def test_none_makes_the_pandas_touch() -> None:
+    """The controller's capsules (r = 0.04) are hit first; MuJoCo's meshes touch later."""
+    s = setup("two-pandas-crossing", "none")
+    mj = run(s, 0.5, stop_on_collision=False)
+    assert mj.status == "collision"
+    t_hit = next(t for t, lab in mj.events if lab == "collision")
+    assert mj.plant_contacts > 0
+    assert mj.plant_first_contact is not None and mj.plant_first_contact > t_hit
+    assert all(g1.split("/")[0] != g2.split("/")[0] for _, g1, g2, _ in mj.plant_contact_log)
+
+
+def test_refused_input() -> None:
+    s = setup("paper-dual-2dof")
+    with pytest.raises(InputError, match="integrator"):
+        run(s, 0.01, integrator="leapfrog")
+    with pytest.raises(InputError, match="gravity_compensation"):
+        run(s, 0.01, gravity_compensation="none")
+    with pytest.raises(InputError, match="multiple of dt"):
+        run(s, 0.01, control_period=0.0015)
+    other = setup("two-pandas-crossing")
+    with pytest.raises(InputError, match="joint map"):
+        run(s, 0.01, plant=compose(other.cell))
+    lone = Cell([PlanarArm(lengths=[1.0]), PlanarArm(lengths=[1.0], base=[0.5, 0.0])],
+                [Pair(arm_i=0, arm_j=1, r=0.1, R=0.3, k_a=0.5, delta=0.1)],
+                [[Capsule(body=1, a=(0, 0, 0), b=(1, 0, 0), radius=0.0)], []])
+    with pytest.raises(InputError, match="sphere"):
+        compose(lone, r_spheres=0.0)
+
+
+def test_implicitfast_runs_and_a_prebuilt_plant_is_used() -> None:
+    s = setup("paper-dual-2dof")
+    plant = compose(s.cell)
+    mj = run(s, 0.5, integrator="implicitfast", plant=plant)
+    ref = s.simulate(duration=0.5, control_period=s.scenario.dt)
+    assert mj.status == "ok" and mj.model is plant[0]
+    assert mj.integrator == "mujoco-implicitfast"
+    assert np.abs(mj.q - ref.q).max() < 1e-2  # a first-order method: close, not equal
+    assert plant[0].opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST

@@ -1,0 +1,453 @@
+"""A run of a coavoid controller on the MuJoCo plant of its cell (issue 5).
+
+The loop mirrors the fixed-step RK4 loop of :func:`coavoid.sim.simulate.simulate` with a
+control period, with MuJoCo as the plant:
+
+1. read MuJoCo's ``qpos``/``qvel`` and map them to coavoid's stacked ``(q, qd)``;
+2. compute the :class:`~coavoid.cell.State` from the controller's own cell (its
+   Pinocchio or analytic model: ``M``, ``G``, kinematics, ``phi``) and, at a control
+   instant, evaluate the controller and its supervisor (detours), exactly as the
+   reference does; between instants the output is held;
+3. measure the plant at that state: MuJoCo's contacts between different arms and
+   MuJoCo's own distance between the two primitives of every cell pair;
+4. log, check the status (the reference's rule: ``collision`` when the controller's
+   ``phi <= r``, ``diverged``, ``infeasible``, ``timeout``; MuJoCo contacts are counted,
+   they do not stop the run);
+5. apply the joint torque ``u + G`` through ``qfrc_applied`` and take one ``mj_step`` of
+   ``dt``.  ``u`` is held over the control period (zero-order hold).  ``G`` comes from
+   the *controller's* model, never from MuJoCo's, so that a model mismatch shows:
+
+   * ``gravity_compensation = "continuous"`` (default): ``G(q)`` at the state of every
+     stage of MuJoCo's integrator (through ``mjcb_control``), the plant convention of
+     the reference simulator (SPEC section 1: ``u* = u + G(q)``, so that with a perfect
+     model gravity cancels exactly and only ``u`` is held);
+   * ``"held"``: ``G(q)`` of the control instant, held with ``u``, as a digital
+     controller that sends ``u + G`` once per period would.
+
+The controller's internal states advance by ``dt * zdot`` per step with ``zdot`` held,
+as under the reference's held torque.  A control period of 0 means ``dt``: MuJoCo cannot
+evaluate a controller with internal states inside its own integrator stages, so the
+continuous-time controller of the reference has no MuJoCo counterpart.
+
+Logging: one sample per MuJoCo step ``dt``, as the reference.  The result is a
+:class:`MujocoResult`, a :class:`~coavoid.sim.simulate.SimulationResult` (so
+:func:`coavoid.metrics.compute_metrics` and the plots work unchanged) with the plant's
+measurements added (see there).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from ..cell import Cell, State
+from ..control.cooperative import Controller, ControlOutput
+from ..errors import InputError
+from ..sim.simulate import SimulationResult, _check, _Log
+from .mujoco_model import JointMap, compose, mujoco_warnings
+
+__all__ = ["GRAVITY_COMPENSATIONS", "MUJOCO_INTEGRATORS", "MujocoResult", "PlantProbe",
+           "simulate_mujoco"]
+
+MUJOCO_INTEGRATORS: dict[str, Any] = {
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+}
+"""MuJoCo integrators by name (case-insensitive); RK4 for agreement with the reference."""
+
+GRAVITY_COMPENSATIONS = ("continuous", "held")
+
+_STAGES = {"rk4": 4}
+"""Dynamics evaluations per MuJoCo step (1 for the others)."""
+
+_BAD = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC)
+"""MuJoCo warnings after which it resets the state: the run has diverged."""
+
+CONTACT_LOG_LIMIT = 1000
+"""At most this many contact events are kept in :attr:`MujocoResult.plant_contact_log`."""
+
+
+@dataclass
+class MujocoResult(SimulationResult):
+    """A :class:`~coavoid.sim.simulate.SimulationResult` of a MuJoCo run, with the plant's
+    own measurements.
+
+    Per sample (``T`` samples, ``P`` cell pairs):
+
+    * ``plant_gap`` (T, P): MuJoCo's signed surface distance (``mj_geomDistance``, m)
+      between the geoms of the two primitives of each pair, the minimum over their geom
+      pairs (negative: penetration);
+    * ``plant_phi`` (T, P): ``plant_gap + pair_offset``, MuJoCo's measurement of the
+      controller's ``phi``.  End-effector pairs: the spheres of radius ``r/2`` make
+      ``plant_gap = phi - r``, so ``plant_phi`` is MuJoCo's end-effector distance;
+      planar capsules are the controller's own capsules, so ``plant_phi`` is their
+      distance; URDF bodies are MuJoCo's collision meshes (convex hulls), which the
+      controller's capsules enclose, so there ``plant_phi >= phi`` up to the sampling of
+      curved primitives.  Values are exact up to ``plant_distance_cutoff`` (per pair,
+      on the ``phi`` scale) and above it only a lower bound that is itself above the
+      cutoff (bounding spheres, and MuJoCo's ``distmax``);
+    * ``plant_ncontacts`` (T,): MuJoCo contacts between different arms at that state,
+      counted as distinct geom pairs in contact (a mesh pair touching at several points
+      counts once).
+
+    Totals: ``plant_contacts`` is the number of (step, geom pair) contacts between
+    different arms over the run (the sum of ``plant_ncontacts``), ``plant_contact_steps``
+    the number of samples with any, ``plant_first_contact`` the time of the first (None:
+    none); ``plant_self_contacts`` the same count within one arm (only with
+    ``self_collision``).  ``plant_min_distance`` is the smallest ``plant_phi`` over the
+    run and pairs (comparable with the ``min_distance`` metric), at
+    ``plant_t_min_distance``; ``plant_min_gap`` the smallest ``plant_gap``.
+    ``plant_contact_log`` holds the first contact events as ``(t, geom 1, geom 2, dist)``,
+    ``plant_warnings`` what MuJoCo warned about during the run (collected, not printed).
+    :meth:`plant_metrics` returns the totals as a JSON-ready dict.
+    """
+
+    plant_gap: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    plant_phi: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    plant_ncontacts: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    plant_contacts: int = 0
+    plant_contact_steps: int = 0
+    plant_first_contact: float | None = None
+    plant_self_contacts: int = 0
+    plant_min_distance: float | None = None
+    plant_t_min_distance: float | None = None
+    plant_min_gap: float | None = None
+    plant_contact_log: list[tuple[float, str, str, float]] = field(default_factory=list)
+    plant_warnings: list[str] = field(default_factory=list)
+    plant_distance_cutoff: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    control_period: float = 0.0
+    gravity_compensation: str = "continuous"
+    mujoco_integrator: str = "rk4"
+    model: Any = field(default=None, repr=False)
+    joint_map: JointMap | None = field(default=None, repr=False)
+
+    def plant_metrics(self) -> dict[str, Any]:
+        """The plant's totals, keys prefixed ``plant_`` (to merge into ``metrics.json``)."""
+        return {
+            "plant": "mujoco",
+            "plant_contacts": int(self.plant_contacts),
+            "plant_contact_steps": int(self.plant_contact_steps),
+            "plant_first_contact": self.plant_first_contact,
+            "plant_self_contacts": int(self.plant_self_contacts),
+            "plant_min_distance": self.plant_min_distance,
+            "plant_t_min_distance": self.plant_t_min_distance,
+            "plant_min_gap": self.plant_min_gap,
+            "plant_integrator": self.mujoco_integrator,
+            "plant_control_period": self.control_period,
+            "plant_gravity_compensation": self.gravity_compensation,
+            "plant_warnings": list(self.plant_warnings),
+        }
+
+
+class PlantProbe:
+    """MuJoCo's contacts and pair distances at the current state of ``data``.
+
+    Call :meth:`measure` after the position stage (``mj_fwdPosition``).  Distances use a
+    bounding-sphere broad phase: a geom pair whose bounding spheres are farther apart
+    than the cutoff gets that lower bound instead of a call to ``mj_geomDistance``.
+    """
+
+    def __init__(self, model: mujoco.MjModel, jmap: JointMap, cutoff: np.ndarray) -> None:
+        self.model = model
+        self.jmap = jmap
+        rows, g1, g2 = [], [], []
+        for k, (gi, gj) in enumerate(jmap.pair_geoms):
+            for a in gi:
+                for b in gj:
+                    rows.append(k)
+                    g1.append(int(a))
+                    g2.append(int(b))
+        self.rows = np.array(rows, dtype=np.int64)
+        self.g1 = np.array(g1, dtype=np.int64)
+        self.g2 = np.array(g2, dtype=np.int64)
+        self.n_pairs = len(jmap.pair_geoms)
+        self.cutoff_gap = np.asarray(cutoff, dtype=float) - jmap.pair_offset
+        self.entry_cut = self.cutoff_gap[self.rows] if self.rows.size else np.zeros(0)
+        self.rb = model.geom_rbound[self.g1] + model.geom_rbound[self.g2] if self.rows.size \
+            else np.zeros(0)
+        self.geom_arm = jmap.geom_arm
+
+    def gaps(self, data: mujoco.MjData) -> np.ndarray:
+        """Per pair, MuJoCo's surface distance (exact up to the cutoff)."""
+        out = np.full(self.n_pairs, np.inf)
+        if not self.rows.size:
+            return out
+        xpos = data.geom_xpos
+        lb = np.linalg.norm(xpos[self.g1] - xpos[self.g2], axis=1) - self.rb
+        val = lb.copy()
+        near = np.nonzero(lb <= self.entry_cut)[0]
+        m, g1, g2, cut = self.model, self.g1, self.g2, self.entry_cut
+        for e in near.tolist():
+            distmax = float(cut[e]) if math.isfinite(cut[e]) else 1e9
+            val[e] = mujoco.mj_geomDistance(m, data, int(g1[e]), int(g2[e]), distmax, None)
+        np.minimum.at(out, self.rows, val)
+        return out
+
+    def contacts(self, data: mujoco.MjData) -> tuple[list[tuple[int, int, float]], int]:
+        """Distinct geom pairs in contact between different arms ``(g1, g2, dist)``, and
+        the number of distinct pairs in contact within one arm."""
+        n = data.ncon
+        if n == 0:
+            return [], 0
+        geoms = data.contact.geom[:n]
+        dist = data.contact.dist[:n]
+        arm1 = self.geom_arm[geoms[:, 0]]
+        arm2 = self.geom_arm[geoms[:, 1]]
+        inter: dict[tuple[int, int], float] = {}
+        same: set[tuple[int, int]] = set()
+        for c in range(n):
+            a, b = int(arm1[c]), int(arm2[c])
+            key = (int(min(geoms[c])), int(max(geoms[c])))
+            if a >= 0 and b >= 0 and a != b:
+                inter[key] = min(inter.get(key, np.inf), float(dist[c]))
+            elif a >= 0 and a == b:
+                same.add(key)
+        return [(g1, g2, d) for (g1, g2), d in inter.items()], len(same)
+
+
+def _gravity_function(cell: Cell) -> Callable[[np.ndarray], np.ndarray]:
+    """``q -> G(q)`` (stacked) from the arms of the controller's cell."""
+    arms = cell.arms
+    slices = cell.slices
+    n = cell.n_dof
+
+    def gravity(q: np.ndarray) -> np.ndarray:
+        G = np.empty(n)
+        for arm, sl in zip(arms, slices, strict=True):
+            G[sl] = arm.gravity_vector(q[sl])
+        return G
+
+    return gravity
+
+
+def _period_steps(control_period: float, dt: float) -> int:
+    if not control_period:
+        return 1
+    ratio = control_period / dt
+    if not (np.isfinite(ratio) and ratio >= 1.0 - 1e-9 and abs(ratio - round(ratio)) < 1e-6):
+        raise InputError(f"control_period must be a positive multiple of dt ({dt:g} s), "
+                         f"got {control_period!r}")
+    return int(round(ratio))
+
+
+def simulate_mujoco(
+    cell: Cell,
+    controller: Controller,
+    q0: np.ndarray,
+    qd0: np.ndarray | None = None,
+    *,
+    duration: float,
+    dt: float,
+    control_period: float = 0.0,
+    integrator: str = "rk4",
+    gravity_compensation: str = "continuous",
+    stop_on_collision: bool = True,
+    wall_time_limit: float = 600.0,
+    distance_cutoff: float | Sequence[float] | None = None,
+    plant: tuple[mujoco.MjModel, JointMap] | None = None,
+    r_spheres: float | Sequence[float] | None = None,
+    joint_limits: bool = False,
+    self_collision: bool = False,
+) -> MujocoResult:
+    """Run ``controller`` (built for ``cell``) on the MuJoCo plant of ``cell``.
+
+    ``dt`` is MuJoCo's time step and the log interval; ``control_period`` (a multiple of
+    ``dt``, 0: ``dt``) the controller's period, its torque held in between;
+    ``integrator`` MuJoCo's (``"rk4"``, ``"implicitfast"``, ``"implicit"``, ``"euler"``);
+    ``gravity_compensation`` ``"continuous"`` or ``"held"`` (see the module docstring).
+    ``stop_on_collision=False`` keeps running after the controller's ``phi <= r`` (the
+    status is still ``collision``), so that MuJoCo's contacts show what happens next.
+
+    ``distance_cutoff`` (on the ``phi`` scale, one value or one per pair; ``None``: each
+    pair's ``R``; ``inf``: always exact): plant distances above it are lower bounds.
+    ``plant``: a prebuilt ``(MjModel, JointMap)`` (e.g. of a cell with other masses, for
+    a model mismatch; its ``opt.timestep`` and ``opt.integrator`` are overwritten);
+    otherwise :func:`~coavoid.plant.mujoco_model.compose` builds it from ``cell`` with
+    ``r_spheres``, ``joint_limits`` and ``self_collision``.
+    """
+    key = integrator.lower()
+    if key not in MUJOCO_INTEGRATORS:
+        raise InputError(f"unknown MuJoCo integrator {integrator!r}; valid: "
+                         f"{', '.join(MUJOCO_INTEGRATORS)}")
+    if gravity_compensation not in GRAVITY_COMPENSATIONS:
+        raise InputError(f"unknown gravity_compensation {gravity_compensation!r}; valid: "
+                         f"{', '.join(GRAVITY_COMPENSATIONS)}")
+    if not (dt > 0 and duration > 0 and np.isfinite(dt) and np.isfinite(duration)):
+        raise InputError("dt and duration must be finite and > 0")
+    if controller.cell is not cell:
+        raise InputError("the controller was built for another cell")
+    n = cell.n_dof
+    q0 = np.asarray(q0, dtype=float)
+    qd0 = np.zeros(n) if qd0 is None else np.asarray(qd0, dtype=float)
+    if q0.shape != (n,) or qd0.shape != (n,):
+        raise InputError(f"q0 and qd0: expected {n} stacked joint values each, got shapes "
+                         f"{q0.shape} and {qd0.shape}")
+    hold = _period_steps(control_period, dt)
+    if plant is None:
+        model, jmap = compose(cell, r_spheres=r_spheres, joint_limits=joint_limits,
+                              self_collision=self_collision)
+    else:
+        model, jmap = plant
+        if jmap.n_dof != n or len(jmap.pair_geoms) != cell.n_pairs:
+            raise InputError(f"plant: its joint map has {jmap.n_dof} joints and "
+                             f"{len(jmap.pair_geoms)} pairs, the cell {n} and {cell.n_pairs}")
+    model.opt.timestep = dt
+    model.opt.integrator = MUJOCO_INTEGRATORS[key]
+    cutoff = (cell.R.copy() if distance_cutoff is None
+              else np.broadcast_to(np.asarray(distance_cutoff, dtype=float),
+                                   (cell.n_pairs,)).copy())
+    probe = PlantProbe(model, jmap, cutoff)
+    data = mujoco.MjData(model)
+    jmap.set_state(data, q0, qd0)
+    jmap.prepare(data)
+    gravity = _gravity_function(cell)
+    n_steps = int(round(duration / dt))
+    log = _Log(n_steps + 1, n, cell.n_pairs, cell.n_arms)
+    gap_log = np.empty((n_steps + 1, cell.n_pairs))
+    ncon_log = np.zeros(n_steps + 1, dtype=np.int64)
+    contact_log: list[tuple[float, str, str, float]] = []
+    counters = {"self": 0}
+    step_times: list[float] = []
+    torque = np.zeros(n)  # the held u (continuous) or u + G (held)
+    failure: list[BaseException] = []
+
+    def control_callback(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        try:
+            d.qfrc_applied[jmap.dof] = torque + gravity(d.qpos[jmap.qpos])
+        except Exception as exc:  # noqa: BLE001 - reported after the step
+            failure.append(exc)
+            d.qfrc_applied[jmap.dof] = np.nan
+
+    continuous = gravity_compensation == "continuous"
+    previous = mujoco.get_mjcb_control()
+    if continuous:
+        mujoco.set_mjcb_control(control_callback)
+    start = time.perf_counter()
+    try:
+        with mujoco_warnings() as warned:
+            status, message, events, n_done = _loop(
+                cell, controller, model, data, jmap, probe, log, gap_log, ncon_log,
+                contact_log, counters, step_times, torque, continuous, gravity, hold, dt,
+                n_steps, start, wall_time_limit, stop_on_collision, failure, qd0)
+    finally:
+        mujoco.set_mjcb_control(previous)
+    if warned and status == "diverged":
+        message = f"{message}: {warned[0]}"
+    wall = time.perf_counter() - start
+    arrs = log.arrays()
+    k = log.k
+    gap = gap_log[:k]
+    ncon = ncon_log[:k]
+    phi_plant = gap + jmap.pair_offset
+    total = int(ncon.sum())
+    first = np.nonzero(ncon)[0]
+    min_phi = t_min = min_gap = None
+    if phi_plant.size and np.isfinite(phi_plant).any():
+        flat = int(np.nanargmin(phi_plant.min(axis=1)))
+        min_phi = float(phi_plant[flat].min())
+        t_min = float(arrs["t"][flat])
+        min_gap = float(np.nanmin(gap))
+    return MujocoResult(
+        cell=cell, controller=controller, status=status, message=message,
+        integrator=f"mujoco-{key}", dt=dt, duration=duration,
+        step_times_us=np.asarray(step_times) * 1e6, wall_time_s=wall, events=events,
+        n_rhs=n_done * _STAGES.get(key, 1), **arrs,
+        plant_gap=gap, plant_phi=phi_plant, plant_ncontacts=ncon, plant_contacts=total,
+        plant_contact_steps=int(np.count_nonzero(ncon)),
+        plant_first_contact=float(arrs["t"][first[0]]) if first.size else None,
+        plant_self_contacts=counters["self"], plant_min_distance=min_phi,
+        plant_t_min_distance=t_min, plant_min_gap=min_gap, plant_contact_log=contact_log,
+        plant_warnings=list(dict.fromkeys(warned)),
+        plant_distance_cutoff=cutoff, control_period=hold * dt,
+        gravity_compensation=gravity_compensation, mujoco_integrator=key, model=model,
+        joint_map=jmap,
+    )
+
+
+def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoco.MjData,
+          jmap: JointMap, probe: PlantProbe, log: _Log, gap_log: np.ndarray,
+          ncon_log: np.ndarray, contact_log: list[tuple[float, str, str, float]],
+          counters: dict[str, int], step_times: list[float], torque: np.ndarray,
+          continuous: bool, gravity: Callable[[np.ndarray], np.ndarray], hold: int, dt: float,
+          n_steps: int, start: float, wall_limit: float, stop_on_collision: bool,
+          failure: list[BaseException], qd0: np.ndarray
+          ) -> tuple[str, str, list[tuple[float, str]], int]:
+    """The stepping loop of :func:`simulate_mujoco`; returns the status, its message, the
+    events and the number of MuJoCo steps taken."""
+    events: list[tuple[float, str]] = []
+    z = controller.initial_internal(qd0)
+    held: ControlOutput | None = None
+    v0: float | None = None
+    first_hit: tuple[str, str] | None = None
+    names = [model.geom(g).name for g in range(model.ngeom)]
+    with np.errstate(all="ignore"):
+        for i in range(n_steps + 1):
+            t = i * dt
+            q, qd = jmap.get_state(data)
+            st: State = cell.state(q, qd)
+            instant = i % hold == 0
+            if instant or held is None:
+                t0 = time.perf_counter()
+                out = controller(st, z)
+                step_times.append(time.perf_counter() - t0)
+                held = out
+            else:
+                out = held
+            mujoco.mj_fwdPosition(model, data)
+            gap_log[i] = probe.gaps(data)
+            touching, same = probe.contacts(data)
+            ncon_log[i] = len(touching)
+            counters["self"] += same
+            for g1, g2, dist in touching:
+                if len(contact_log) < CONTACT_LOG_LIMIT:
+                    contact_log.append((t, names[g1], names[g2], dist))
+            log.add(t, st, out)
+            if v0 is None:
+                v0 = float(out.V)
+            bad = _check(st, out, cell, v0)
+            if bad is not None:
+                if bad[0] != "collision" or stop_on_collision:
+                    events.append((t, bad[0]))
+                    return bad[0], f"{bad[1]} at t = {t:.4f} s", events, i
+                if first_hit is None:
+                    events.append((t, bad[0]))
+                    first_hit = (bad[0], f"{bad[1]} at t = {t:.4f} s (run continued)")
+            if i == n_steps:
+                break
+            if time.perf_counter() - start > wall_limit:
+                return "timeout", f"wall-time limit of {wall_limit:g} s reached at " \
+                    f"t = {t:.3f} s", events, i
+            if instant:
+                z_new, labels = controller.supervise(t, st, out, z)
+                if labels:
+                    z = z_new
+                    events.extend((t, lab) for lab in labels)
+                    held = out = controller(st, z)
+                torque[:] = out.u if continuous else out.u + st.G
+            if not continuous:
+                jmap.set_force(data, torque)
+            mujoco.mj_step(model, data)
+            z = z + dt * held.zdot
+            t_next = (i + 1) * dt
+            if failure:
+                events.append((t_next, "diverged"))
+                return "diverged", f"the gravity model failed at t = {t_next:.4f} s: " \
+                    f"{failure[0]}", events, i + 1
+            warned = [w for w in _BAD if data.warning[int(w)].number > 0]
+            if warned or not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))):
+                events.append((t_next, "diverged"))
+                what = ", ".join(w.name for w in warned) or "non-finite state"
+                return "diverged", f"MuJoCo: {what} at t = {t_next:.4f} s (step {dt:g} s too " \
+                    "large for this stiff loop?)", events, i + 1
+    if first_hit is not None:
+        return first_hit[0], first_hit[1], events, n_steps
+    return "ok", "finished", events, n_steps
