@@ -421,6 +421,10 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
                 if first_hit is None:
                     events.append((t, bad[0]))
                     first_hit = (bad[0], f"{bad[1]} at t = {t:.4f} s (run continued)")
+            if not np.all(np.isfinite(out.u)):  # reachable past a collision: _check said so
+                events.append((t, "diverged"))
+                return "diverged", f"the controller returned a non-finite torque at " \
+                    f"t = {t:.4f} s", events, i
             if i == n_steps:
                 break
             if time.perf_counter() - start > wall_limit:
