@@ -135,6 +135,8 @@ def main() -> None:
                 y = [r[k]["state_and_controller"]["median_us"] for r in rows]
                 slope = results["slopes"][k][f"vs_{xkey}"]
                 ax.loglog(x, y, "o-", label=f"{k} (slope {slope:.2f})")
+            ax.set_xticks([r[xkey] for r in rows], [str(r[xkey]) for r in rows])
+            ax.minorticks_off()
             ax.set_xlabel(xlabel)
             ax.set_ylabel("State + controller, median [µs]")
             ax.grid(True, which="both", alpha=0.3)

@@ -130,7 +130,9 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
-def _distance_figure(runs: list[_Run], r: float, path: Path, title: str) -> Path:
+def _distance_figure(runs: list[_Run], r: float, R: float, path: Path, title: str) -> Path:
+    """min over pairs of phi(t) for every run, zoomed on the band below 3 R where the
+    controllers act (the arms' far-apart phases are off the top)."""
     fig, ax = plt.subplots(figsize=(8, 4))
     for run in runs:
         res = run.result
@@ -138,6 +140,14 @@ def _distance_figure(runs: list[_Run], r: float, path: Path, title: str) -> Path
             continue
         ax.plot(res.t, res.phi.min(axis=1), label=f"{run.controller} ({run.metrics['status']})")
     ax.axhline(r, color="k", ls="--", lw=1, label="r")
+    ax.axhline(R, color="0.5", ls=":", lw=1, label="R")
+    ax.set_ylim(0.0, 3.0 * R)
+    busy = [float(r.result.t[np.nonzero(r.result.phi.min(axis=1) < 3.0 * R)[0][-1]])
+            for r in runs if r.result is not None and r.result.phi.size
+            and np.any(r.result.phi.min(axis=1) < 3.0 * R)]
+    if busy:  # the time window where some run is in the band
+        ax.set_xlim(0.0, min(max(1.3 * max(busy), 0.5), max(r.result.t[-1] for r in runs
+                                                             if r.result is not None)))
     ax.set_xlabel("t [s]")
     ax.set_ylabel("min over pairs of phi [m]")
     ax.set_title(title)
@@ -281,7 +291,8 @@ def compare(scenarios: Sequence[Scenario], controllers: Sequence[str], out: Path
     figs = []
     for s in scenarios:
         sel = [r for r in runs if r.scenario == s.name]
-        figs.append(_distance_figure(sel, s.safety.r, out / f"distance_{s.name}.png", s.name))
+        figs.append(_distance_figure(sel, s.safety.r, s.safety.R, out / f"distance_{s.name}.png",
+                                     s.name))
     figs.append(_bars(runs, names, controllers, "control_energy", "control energy [N² m² s]",
                       out / "energy.png", log=True))
     figs.append(_bars(runs, names, controllers, "min_distance", "minimum distance [m]",
