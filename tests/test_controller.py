@@ -513,3 +513,30 @@ def test_controller_output_depends_only_on_arguments(paper, near_state, kind):
     np.testing.assert_array_equal(s1.q, q_copy)
     # and a different state does give a different answer
     assert not np.array_equal(ctrl(s2).u, a.u)
+
+
+def test_perturbation_direction_inside_the_collision_set(mirror):
+    """On a plant with contacts the arms can sit inside phi <= r, where V_a' = -inf.  The
+    stall perturbation's direction is then the limit phi -> r+ (finite, and still
+    orthogonal to qd); it used to be inf/inf = NaN."""
+    cell = mirror.cell
+    gains = tuple(dataclasses.replace(g, mu_eps=5.0) for g in mirror.controller.gains)
+    ctrl = Controller(cell=cell, kind="none", q_goal=mirror.q_goal, gains=gains)
+    # the arms head-on, end effectors 0.05 m apart (r = 0.1)
+    q = mirror.q0.copy()
+    for _ in range(60):  # walk the start toward the goal until phi <= r / 2
+        s = cell.state(q, np.zeros(cell.n_dof))
+        if s.phi[0] <= 0.5 * cell.r[0]:
+            break
+        q = q + 0.02 * (mirror.q_goal - mirror.q0)
+    qd = np.array([0.001, -0.002, 0.0015, 0.0005])
+    s = cell.state(q, qd)
+    assert s.phi[0] <= cell.r[0]
+    z = ctrl.initial_internal()
+    for a, sl in enumerate(cell.slices):
+        z[ctrl._zb(a) + sl.stop - sl.start] = 2.0 * gains[a].stall_dwell  # amplitude 1
+    out = ctrl(s, z)
+    assert np.all(np.isfinite(out.u)) and np.all(out.eps_amp == 1.0)
+    for sl in cell.slices:
+        assert np.linalg.norm(out.u_eps[sl]) > 0
+        assert abs(qd[sl] @ out.u_eps[sl]) <= 1e-12

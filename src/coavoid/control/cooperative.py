@@ -38,6 +38,11 @@ geometric and consistent across the pair: every pair of arm i deflects its witne
 point to its own right of the separation direction (``tangent`` rows), weighted
 by ``-V_a'(phi_k)``, normalised, then projected orthogonal to ``u_a,i`` and ``qd_i``
 (:func:`~coavoid.control.terms.orthogonal_direction`), so ``qd_i^T u_eps,i = 0``.
+Inside a collision set (``phi_k <= r_k``, reachable only on a plant with real contacts
+or a run continued past a collision) ``V_a' = -inf``; the direction is then its limit
+as those ``phi_k -> r_k+``: equal weights on the pairs inside, none on the others (the
+weighted sum would be inf/inf).  The avoidance term itself has no finite limit there:
+the law is undefined inside the collision set, and its ``u_a`` is not finite.
 Detector ``paper``: the paper's test ``u_a != 0``, ``|u_o + u_a| <= k_eps``,
 ``u_a^T qd = -|u_a||qd|`` with the direction ``Phi(pi/2) u_a/|u_a|`` (m = 2).
 """
@@ -155,14 +160,24 @@ def control_law(
             continue
         ua = u_a[s:e]
         # geometric tie-break direction from every engaged pair of this arm
+        # (weights -V_a'(phi_k) >= 0; inside a collision set V_a' = -inf, and the weights'
+        # limit as phi_k -> r_k+ is used: equal weights on the pairs inside, 0 elsewhere)
         raw = np.zeros(e - s)
         engaged = False
+        inside = False
         for k in range(n_pairs):
             if (pair_arms[k, 0] == a or pair_arms[k, 1] == a) and phi[k] < R[k]:
                 engaged = True
-                dk = dVa[k]
+                if np.isinf(dVa[k]):
+                    inside = True
+        for k in range(n_pairs):
+            if (pair_arms[k, 0] == a or pair_arms[k, 1] == a) and phi[k] < R[k]:
+                if inside:
+                    wk = 1.0 if np.isinf(dVa[k]) else 0.0
+                else:
+                    wk = -dVa[k]
                 for j in range(e - s):
-                    raw[j] -= dk * tangent[k, s + j]
+                    raw[j] += wk * tangent[k, s + j]
         amp = 0.0
         direction = np.zeros(e - s)
         if detector == 0:

@@ -423,7 +423,9 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
                     first_hit = (bad[0], f"{bad[1]} at t = {t:.4f} s (run continued)")
             if not np.all(np.isfinite(out.u)):  # reachable past a collision: _check said so
                 events.append((t, "diverged"))
-                return "diverged", f"the controller returned a non-finite torque at " \
+                where = " inside the collision set, where the law is undefined" \
+                    if np.any(st.phi <= cell.r) else ""
+                return "diverged", f"the controller returned a non-finite torque{where} at " \
                     f"t = {t:.4f} s", events, i
             if i == n_steps:
                 break
