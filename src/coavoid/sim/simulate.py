@@ -334,14 +334,15 @@ def _check(st: State, out: ControlOutput, cell: Cell, v0: float | None = None
     if not out.feasible:
         return "infeasible", "the controller's problem is infeasible" + (
             f" ({out.info})" if out.info else "")
-    if v0 is not None and np.isfinite(v0) and out.V > DIVERGENCE_FACTOR * (v0 + 1.0):
-        return "diverged", (f"the Lyapunov function grew from {v0:.4g} to {out.V:.4g}: the "
-                            "integration is unstable")
+    # before the V test: at phi <= r a barrier's V is inf, and that is a collision
     hit = np.nonzero(st.phi <= cell.r)[0]
     if hit.size:
         k = int(hit[0])
         return "collision", (f"pair {cell.pair_names()[k]} reached phi = {st.phi[k]:.6g} m "
                              f"<= r = {cell.r[k]:g} m")
+    if v0 is not None and np.isfinite(v0) and out.V > DIVERGENCE_FACTOR * (v0 + 1.0):
+        return "diverged", (f"the Lyapunov function grew from {v0:.4g} to {out.V:.4g}: the "
+                            "integration is unstable")
     if not (np.all(np.isfinite(st.q)) and np.all(np.isfinite(st.qd))
             and np.all(np.isfinite(out.u))):
         return "diverged", "non-finite state or torque"
