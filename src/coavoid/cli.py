@@ -23,6 +23,9 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 
+PLANTS = ("coavoid", "mujoco")
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, exit 2
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
@@ -93,13 +96,24 @@ def cmd_scenarios(_args: argparse.Namespace) -> int:
     return 0
 
 
+def _sets(args: argparse.Namespace) -> list[str]:
+    """The --set overrides, with --plant (and --controller) as the keys they stand for."""
+    sets = list(args.set or [])
+    if getattr(args, "controller", None):
+        sets.append(f'controller.kind="{args.controller}"')
+    if getattr(args, "plant", None):
+        sets.append(f'plant.engine="{args.plant}"')
+    return sets
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
     from .scenarios.build import build
 
-    scenario = _load(args.scenario, args.set)
+    scenario = _load(args.scenario, _sets(args))
     setup = build(scenario)
     print(f"{scenario.name}: valid ({setup.cell.n_arms} arms, {setup.cell.n_dof} joints, "
-          f"{setup.cell.n_pairs} pairs, controller {scenario.controller.kind})")
+          f"{setup.cell.n_pairs} pairs, controller {scenario.controller.kind}, plant "
+          f"{scenario.plant.engine})")
     return 0
 
 
@@ -107,20 +121,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .report import write_run
     from .scenarios.build import build
 
-    sets = list(args.set or [])
-    if args.controller:
-        sets.append(f'controller.kind="{args.controller}"')
-    scenario = _load(args.scenario, sets)
+    scenario = _load(args.scenario, _sets(args))
     setup = build(scenario)
-    res = setup.simulate()
+    res = setup.run()
     out = Path(args.out)
     m = write_run(res, out, scenario=scenario.to_dict(), figures=not args.no_figures,
                   label=scenario.name)
     md = m["min_distance"]
-    print(f"{scenario.name} [{scenario.controller.kind}]: status {m['status']}"
-          f" ({m['message']}); min distance "
+    plant = ""
+    if "plant_contacts" in m:
+        pmd = m["plant_min_distance"]
+        plant = (f"; MuJoCo: {m['plant_contacts']} inter-arm contacts, min distance "
+                 f"{'n/a' if pmd is None else f'{pmd:.4f} m'}")
+    print(f"{scenario.name} [{scenario.controller.kind}, {scenario.plant.engine}]: status "
+          f"{m['status']} ({m['message']}); min distance "
           f"{'n/a' if md is None else f'{md:.4f} m'}, final error {m['final_error']:.3g} rad, "
-          f"converged {m['converged']}; wrote {out}")
+          f"converged {m['converged']}{plant}; wrote {out}")
     return 0
 
 
@@ -172,6 +188,9 @@ def make_parser() -> argparse.ArgumentParser:
         s.add_argument("scenario", help="a built-in scenario name or a TOML file")
         s.add_argument("--set", action="append", metavar="KEY=VALUE",
                        help="override a scenario key, e.g. controller.mu_eps=50 (repeatable)")
+        s.add_argument("--plant", choices=PLANTS,
+                       help="the plant: coavoid (its own integrator, the default) or mujoco "
+                       "(the independent physics check); shorthand for --set plant.engine=")
         if name == "run":
             s.add_argument("--out", required=True, help="output directory")
             s.add_argument("--controller", help="shorthand for --set controller.kind=KIND")

@@ -15,7 +15,9 @@ from .sim.simulate import SimulationResult
 
 def trajectory_columns(res: SimulationResult) -> tuple[list[str], np.ndarray]:
     """Column names and data of the time series: t, q, qd, u per joint; phi, phidot, W per
-    pair; V, Vdot; the perturbation amplitude per arm."""
+    pair; V, Vdot; the perturbation amplitude per arm; for a MuJoCo run also MuJoCo's
+    distance per pair (``plant_phi_*``), its inter-arm contacts at each sample
+    (``plant_contacts``) and the actuators' joint torque (``plant_torque_*``)."""
     cell = res.cell
     names = ["t"]
     cols = [res.t[:, None]]
@@ -33,7 +35,23 @@ def trajectory_columns(res: SimulationResult) -> tuple[list[str], np.ndarray]:
     cols += [res.V[:, None], res.Vdot[:, None]]
     names += [f"eps_amp_{label}" for label in cell.labels]
     cols.append(res.eps_amp)
+    plant_phi = getattr(res, "plant_phi", None)
+    if plant_phi is not None:  # a MuJoCo run: the plant's own measurements beside phi
+        names += [f"plant_phi_{p}" for p in pairs] + ["plant_contacts"]
+        cols += [plant_phi, res.plant_ncontacts[:, None]]  # type: ignore[attr-defined]
+        names += [f"plant_torque_{j}" for j in joint]
+        cols.append(res.plant_torque)  # type: ignore[attr-defined]
     return names, np.hstack(cols)
+
+
+def run_metrics(res: SimulationResult) -> dict[str, Any]:
+    """The metrics of ``metrics.json``: SPEC section 7 and the extra keys, and for a MuJoCo
+    run the plant's (``plant_contacts``, ``plant_min_distance``, ...)."""
+    metrics = compute_metrics(res)
+    plant_metrics = getattr(res, "plant_metrics", None)
+    if plant_metrics is not None:
+        metrics.update(plant_metrics())
+    return metrics
 
 
 def write_trajectory(res: SimulationResult, path: Path) -> Path:
@@ -51,7 +69,7 @@ def write_run(res: SimulationResult, out: Path, *, scenario: dict[str, Any] | No
               figures: bool = True, label: str = "") -> dict[str, Any]:
     """Write the run into directory ``out`` and return its metrics."""
     out.mkdir(parents=True, exist_ok=True)
-    metrics = compute_metrics(res)
+    metrics = run_metrics(res)
     write_json(metrics, out / "metrics.json")
     write_trajectory(res, out / "trajectory.csv")
     if scenario is not None:

@@ -343,6 +343,18 @@ class PlanarArm:
                               self.lengths, self.masses, self.com, self.inertias, self.base,
                               self.gravity)
 
+    def scaled(self, *, mass_factor: float = 1.0, inertia_factor: float = 1.0) -> PlanarArm:
+        """A copy whose link masses are multiplied by ``mass_factor`` and whose rotational
+        inertias about the centres of mass by ``inertia_factor`` (lengths and centres of
+        mass kept): a controller's model with mass and inertia errors."""
+        if not (mass_factor > 0 and inertia_factor > 0 and np.isfinite(mass_factor)
+                and np.isfinite(inertia_factor)):
+            raise InputError("mass_factor and inertia_factor must be finite and > 0")
+        return PlanarArm(lengths=self.lengths.tolist(),
+                         masses=(self.masses * mass_factor).tolist(), com=self.com.tolist(),
+                         inertias=(self.inertias * inertia_factor).tolist(),
+                         base=self.base.tolist(), gravity=self.gravity.tolist(), name=self.name)
+
     def paper_parameters(self) -> tuple[float, float, float]:
         """``(alpha, beta, gamma)`` of the paper's 2-link model (section 5.1)."""
         if self.n_dof != 2:

@@ -36,6 +36,7 @@ upper``, e.g. the ``0 0`` placeholders of the double pendulum) is treated as unl
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -876,6 +877,28 @@ class UrdfArm:
             C = np.array(pin.computeCoriolisMatrix(self.model, self.data, qp, e))
             dM[:, :, k] = C + C.T
         return dM
+
+    def scaled(self, *, mass_factor: float = 1.0, inertia_factor: float = 1.0) -> UrdfArm:
+        """A copy whose body masses are multiplied by ``mass_factor`` and whose rotational
+        inertias about the centres of mass by ``inertia_factor`` (kinematics, centres of
+        mass and collision geometry kept; the bodies of locked joints are already merged
+        into their parents): a controller's model with mass and inertia errors.  The copy
+        has its own Pinocchio model and data; ``urdf_path`` still names the true file."""
+        if not (mass_factor > 0 and inertia_factor > 0 and math.isfinite(mass_factor)
+                and math.isfinite(inertia_factor)):
+            raise InputError("mass_factor and inertia_factor must be finite and > 0")
+        other = copy.copy(self)
+        model = pin.Model(self.model)
+        for k in range(1, model.njoints):
+            inertia = model.inertias[k]
+            model.inertias[k] = pin.Inertia(mass_factor * float(inertia.mass),
+                                            np.array(inertia.lever, dtype=float),
+                                            inertia_factor * np.array(inertia.inertia,
+                                                                      dtype=float))
+        other.model = model
+        other.data = model.createData()
+        other._setup_fast_kinematics()
+        return other
 
     def potential_energy(self, q: FloatArray) -> float:
         """Gravitational potential energy U(q) (J), with ``G = dU/dq``."""

@@ -29,6 +29,12 @@ as under the reference's held torque.  A control period of 0 means ``dt``: MuJoC
 evaluate a controller with internal states inside its own integrator stages, so the
 continuous-time controller of the reference has no MuJoCo counterpart.
 
+Robustness (issue 5; see :func:`simulate_mujoco`): the controller's model may differ
+from the plant's (pass the true plant as ``plant=``), a vanishing :class:`Disturbance`
+torque acts at the plant, the actuators saturate (``torque_limit``), the controller reads
+a noisy state (``noise_q``, ``noise_qd``, seeded) and its torque may arrive whole control
+periods late (``delay_periods``).
+
 Logging: one sample per MuJoCo step ``dt``, as the reference.  The result is a
 :class:`MujocoResult`, a :class:`~coavoid.sim.simulate.SimulationResult` (so
 :func:`coavoid.metrics.compute_metrics` and the plots work unchanged) with the plant's
@@ -39,6 +45,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -52,8 +59,8 @@ from ..errors import InputError
 from ..sim.simulate import SimulationResult, _check, _Log
 from .mujoco_model import JointMap, compose, mujoco_warnings
 
-__all__ = ["GRAVITY_COMPENSATIONS", "MUJOCO_INTEGRATORS", "MujocoResult", "PlantProbe",
-           "simulate_mujoco"]
+__all__ = ["GRAVITY_COMPENSATIONS", "MUJOCO_INTEGRATORS", "Disturbance", "MujocoResult",
+           "PlantProbe", "simulate_mujoco"]
 
 MUJOCO_INTEGRATORS: dict[str, Any] = {
     "rk4": mujoco.mjtIntegrator.mjINT_RK4,
@@ -108,6 +115,13 @@ class MujocoResult(SimulationResult):
     ``plant_t_min_distance``; ``plant_min_gap`` the smallest ``plant_gap``.
     ``plant_contact_log`` holds the first contact events as ``(t, geom 1, geom 2, dist)``,
     ``plant_warnings`` what MuJoCo warned about during the run (collected, not printed).
+
+    Actuators: ``plant_torque`` (T, n) is the joint torque applied over the step that
+    starts at each sample, evaluated at the sample's state (``u + G`` after the delay
+    and the saturation ``plant_torque_limit`` (n,), without the disturbance), and
+    ``plant_saturated`` (T, n) marks the joints at their limit.  The controller's own
+    ``u`` (what it commanded from what it measured) stays in ``u``.
+
     :meth:`plant_metrics` returns the totals as a JSON-ready dict.
     """
 
@@ -127,6 +141,9 @@ class MujocoResult(SimulationResult):
     control_period: float = 0.0
     gravity_compensation: str = "continuous"
     mujoco_integrator: str = "rk4"
+    plant_torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    plant_torque_limit: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    plant_saturated: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))
     model: Any = field(default=None, repr=False)
     joint_map: JointMap | None = field(default=None, repr=False)
 
@@ -144,6 +161,10 @@ class MujocoResult(SimulationResult):
             "plant_integrator": self.mujoco_integrator,
             "plant_control_period": self.control_period,
             "plant_gravity_compensation": self.gravity_compensation,
+            "plant_max_torque": float(np.max(np.abs(self.plant_torque)))
+            if self.plant_torque.size and np.all(np.isfinite(self.plant_torque)) else None,
+            "plant_saturation_fraction": float(np.mean(np.any(self.plant_saturated, axis=1)))
+            if self.plant_saturated.size else 0.0,
             "plant_warnings": list(self.plant_warnings),
         }
 
@@ -239,6 +260,57 @@ def _period_steps(control_period: float, dt: float) -> int:
     return int(round(ratio))
 
 
+@dataclass(frozen=True)
+class Disturbance:
+    """A bounded joint torque that vanishes in time, added at the plant (N m)::
+
+        d_j(t) = A exp(-t/tau) sin(2 pi f t + 2 pi j/n)
+
+    on stacked joint ``j`` of ``n`` (the phases spread the joints apart), so
+    ``|d_j(t)| <= A exp(-t/tau)`` and the norm over the ``m_i`` joints of arm ``i`` is at
+    most ``A sqrt(m_i)``: the robust term's ``rho_i >= A sqrt(m_i)`` dominates it (SPEC
+    section 4).  ``tau = inf`` is a persistent disturbance.  It does not vanish at
+    ``qd = 0`` (SPEC section 1 asks that of ``d``); it vanishes as ``t`` grows.
+    """
+
+    amplitude: float
+    tau: float = math.inf
+    freq: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.amplitude) and self.amplitude >= 0 and self.tau > 0
+                and math.isfinite(self.freq) and self.freq > 0):
+            raise InputError("disturbance: amplitude must be finite and >= 0, tau > 0 "
+                             "(inf: persistent), freq finite and > 0")
+
+    def __call__(self, t: float, n: int) -> np.ndarray:
+        """``d(t)``, stacked over ``n`` joints."""
+        decay = math.exp(-t / self.tau) if math.isfinite(self.tau) else 1.0
+        phase = 2.0 * math.pi * (self.freq * t + np.arange(n) / n)
+        return self.amplitude * decay * np.sin(phase)
+
+
+@dataclass(frozen=True)
+class _Robust:
+    """The plant's departures from the ideal, as :func:`simulate_mujoco` applies them."""
+
+    disturbance: Disturbance | None
+    limit: np.ndarray  # (n,), inf: none
+    noise_q: float
+    noise_qd: float
+    noise_seed: int
+    delay: int
+    grace: float  # continue this long after the controller's first phi <= r
+
+    @property
+    def limited(self) -> bool:
+        return bool(np.any(np.isfinite(self.limit)))
+
+    @property
+    def noisy(self) -> bool:
+        return self.noise_q > 0.0 or self.noise_qd > 0.0
+
+
 def simulate_mujoco(
     cell: Cell,
     controller: Controller,
@@ -251,12 +323,20 @@ def simulate_mujoco(
     integrator: str = "rk4",
     gravity_compensation: str = "continuous",
     stop_on_collision: bool = True,
+    continue_after_collision: float = 0.0,
     wall_time_limit: float = 600.0,
     distance_cutoff: float | Sequence[float] | None = None,
     plant: tuple[mujoco.MjModel, JointMap] | None = None,
     r_spheres: float | Sequence[float] | None = None,
     joint_limits: bool = False,
     self_collision: bool = False,
+    disturbance: Disturbance | None = None,
+    torque_limit: float | Sequence[float] | np.ndarray = math.inf,
+    noise_q: float = 0.0,
+    noise_qd: float = 0.0,
+    noise_seed: int = 0,
+    delay_periods: int = 0,
+    lyapunov_divergence: bool = True,
 ) -> MujocoResult:
     """Run ``controller`` (built for ``cell``) on the MuJoCo plant of ``cell``.
 
@@ -264,15 +344,45 @@ def simulate_mujoco(
     ``dt``, 0: ``dt``) the controller's period, its torque held in between;
     ``integrator`` MuJoCo's (``"rk4"``, ``"implicitfast"``, ``"implicit"``, ``"euler"``);
     ``gravity_compensation`` ``"continuous"`` or ``"held"`` (see the module docstring).
-    ``stop_on_collision=False`` keeps running after the controller's ``phi <= r`` (the
-    status is still ``collision``), so that MuJoCo's contacts show what happens next.
+    ``continue_after_collision`` (s) keeps running that long after the controller's first
+    ``phi <= r`` (the status is still ``collision``), so that MuJoCo's contacts show what
+    happens next; ``stop_on_collision=False`` is the same with ``inf`` (to the end).
 
     ``distance_cutoff`` (on the ``phi`` scale, one value or one per pair; ``None``: each
     pair's ``R``; ``inf``: always exact): plant distances above it are lower bounds.
-    ``plant``: a prebuilt ``(MjModel, JointMap)`` (e.g. of a cell with other masses, for
-    a model mismatch; its ``opt.timestep`` and ``opt.integrator`` are overwritten);
-    otherwise :func:`~coavoid.plant.mujoco_model.compose` builds it from ``cell`` with
+    ``plant``: a prebuilt ``(MjModel, JointMap)`` (e.g. of a cell with the true masses
+    when ``cell`` is the controller's wrong model; its ``opt.timestep`` and
+    ``opt.integrator`` are overwritten); otherwise
+    :func:`~coavoid.plant.mujoco_model.compose` builds it from ``cell`` with
     ``r_spheres``, ``joint_limits`` and ``self_collision``.
+
+    Robustness (all off by default):
+
+    * ``disturbance``: a :class:`Disturbance` torque added at the plant;
+    * ``torque_limit`` (N m, one value or one per stacked joint, ``inf``: none): actuator
+      saturation, the joint torque ``u + G`` is clipped to ``[-limit, limit]`` (at every
+      integrator stage under continuous gravity compensation) before the disturbance is
+      added;
+    * ``noise_q`` (rad), ``noise_qd`` (rad/s): standard deviations of Gaussian noise on
+      the joint state the controller reads at each control instant (its cell's ``State``,
+      its supervisor), drawn from ``numpy.random.default_rng(noise_seed)``; the log,
+      the status checks and MuJoCo's measurements keep the true state;
+    * ``delay_periods``: the torque computed at a control instant is applied
+      ``delay_periods`` control periods later; until the first one arrives the plant gets
+      ``u = 0`` (gravity compensation only).  Continuous gravity compensation stays at
+      the current true state (a local loop of the plant, like the robot's own); with
+      ``"held"`` the whole command ``u + G`` of the measured state is delayed.
+
+    ``lyapunov_divergence=False`` drops the reference's test "V grew tenfold: the
+    integration is unstable".  V never rises on the ideal plant, but under the settings
+    above it may rise for real (the certificate assumes the controller's model, no
+    disturbance beyond ``rho``, unlimited torque, the true state, no delay), so a
+    perturbed run is stopped as diverged only when MuJoCo's own state blows up (non-finite,
+    or its bad qpos/qvel/qacc warnings).
+
+    The log's controller quantities (``u``, ``W``, ``V``, ...) are the controller's own
+    output at its latest instant, computed from what it measured; what the actuators
+    applied (after delay and saturation, before the disturbance) is ``plant_torque``.
     """
     key = integrator.lower()
     if key not in MUJOCO_INTEGRATORS:
@@ -292,6 +402,8 @@ def simulate_mujoco(
         raise InputError(f"q0 and qd0: expected {n} stacked joint values each, got shapes "
                          f"{q0.shape} and {qd0.shape}")
     hold = _period_steps(control_period, dt)
+    robust = _robust_settings(n, stop_on_collision, continue_after_collision, disturbance,
+                              torque_limit, noise_q, noise_qd, noise_seed, delay_periods)
     if plant is None:
         model, jmap = compose(cell, r_spheres=r_spheres, joint_limits=joint_limits,
                               self_collision=self_collision)
@@ -314,30 +426,41 @@ def simulate_mujoco(
     log = _Log(n_steps + 1, n, cell.n_pairs, cell.n_arms)
     gap_log = np.empty((n_steps + 1, cell.n_pairs))
     ncon_log = np.zeros(n_steps + 1, dtype=np.int64)
+    torque_log = np.empty((n_steps + 1, n))
     contact_log: list[tuple[float, str, str, float]] = []
     counters = {"self": 0}
     step_times: list[float] = []
-    torque = np.zeros(n)  # the held u (continuous) or u + G (held)
+    torque = np.zeros(n)  # the applied u (continuous) or u + G (held), before saturation
     failure: list[BaseException] = []
+    continuous = gravity_compensation == "continuous"
+    limit = robust.limit
+    limited = robust.limited
+    dist = robust.disturbance
 
     def control_callback(m: mujoco.MjModel, d: mujoco.MjData) -> None:
         try:
-            d.qfrc_applied[jmap.dof] = torque + gravity(d.qpos[jmap.qpos])
+            f = torque + gravity(d.qpos[jmap.qpos]) if continuous else torque.copy()
+            if limited:
+                np.clip(f, -limit, limit, out=f)
+            if dist is not None:
+                f += dist(float(d.time), n)
+            d.qfrc_applied[jmap.dof] = f
         except Exception as exc:  # noqa: BLE001 - reported after the step
             failure.append(exc)
             d.qfrc_applied[jmap.dof] = np.nan
 
-    continuous = gravity_compensation == "continuous"
+    use_callback = continuous or dist is not None
     previous = mujoco.get_mjcb_control()
-    if continuous:
+    if use_callback:
         mujoco.set_mjcb_control(control_callback)
     start = time.perf_counter()
     try:
         with mujoco_warnings() as warned:
             status, message, events, n_done = _loop(
                 cell, controller, model, data, jmap, probe, log, gap_log, ncon_log,
-                contact_log, counters, step_times, torque, continuous, gravity, hold, dt,
-                n_steps, start, wall_time_limit, stop_on_collision, failure, qd0)
+                torque_log, contact_log, counters, step_times, torque, continuous,
+                use_callback, robust, hold, dt, n_steps, start, wall_time_limit, failure, qd0,
+                lyapunov_divergence)
     finally:
         mujoco.set_mjcb_control(previous)
     if warned and status == "diverged":
@@ -347,6 +470,7 @@ def simulate_mujoco(
     k = log.k
     gap = gap_log[:k]
     ncon = ncon_log[:k]
+    applied = torque_log[:k]
     phi_plant = gap + jmap.pair_offset
     total = int(ncon.sum())
     first = np.nonzero(ncon)[0]
@@ -368,19 +492,53 @@ def simulate_mujoco(
         plant_t_min_distance=t_min, plant_min_gap=min_gap, plant_contact_log=contact_log,
         plant_warnings=list(dict.fromkeys(warned)),
         plant_distance_cutoff=cutoff, control_period=hold * dt,
-        gravity_compensation=gravity_compensation, mujoco_integrator=key, model=model,
-        joint_map=jmap,
+        gravity_compensation=gravity_compensation, mujoco_integrator=key,
+        plant_torque=applied, plant_torque_limit=limit,
+        plant_saturated=(np.abs(applied) >= limit * (1.0 - 1e-12)) if limited
+        else np.zeros(applied.shape, dtype=bool),
+        model=model, joint_map=jmap,
     )
+
+
+def _robust_settings(n: int, stop_on_collision: bool, continue_after_collision: float,
+                     disturbance: Disturbance | None,
+                     torque_limit: float | Sequence[float] | np.ndarray, noise_q: float,
+                     noise_qd: float, noise_seed: int, delay_periods: int) -> _Robust:
+    """Check and gather the robustness arguments of :func:`simulate_mujoco`."""
+    grace = float(continue_after_collision)
+    if not grace >= 0.0:
+        raise InputError(f"continue_after_collision must be >= 0 (s), got {grace!r}")
+    if not stop_on_collision:
+        grace = math.inf
+    if disturbance is not None and not isinstance(disturbance, Disturbance):
+        raise InputError("disturbance: expected a Disturbance")
+    if disturbance is not None and disturbance.amplitude == 0.0:
+        disturbance = None
+    try:
+        limit = np.broadcast_to(np.asarray(torque_limit, dtype=float), (n,)).copy()
+    except ValueError:
+        raise InputError(f"torque_limit: one value or one per joint ({n})") from None
+    if np.any(np.isnan(limit)) or np.any(limit <= 0):
+        raise InputError("torque_limit must be > 0 (inf: none)")
+    for name, value in (("noise_q", noise_q), ("noise_qd", noise_qd)):
+        if not (math.isfinite(value) and value >= 0):
+            raise InputError(f"{name} must be finite and >= 0, got {value!r}")
+    for name, count in (("noise_seed", noise_seed), ("delay_periods", delay_periods)):
+        if isinstance(count, bool) or not isinstance(count, int | np.integer) or count < 0:
+            raise InputError(f"{name} must be an integer >= 0, got {count!r}")
+    return _Robust(disturbance=disturbance, limit=limit, noise_q=float(noise_q),
+                   noise_qd=float(noise_qd), noise_seed=int(noise_seed),
+                   delay=int(delay_periods), grace=grace)
 
 
 def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoco.MjData,
           jmap: JointMap, probe: PlantProbe, log: _Log, gap_log: np.ndarray,
-          ncon_log: np.ndarray, contact_log: list[tuple[float, str, str, float]],
-          counters: dict[str, int], step_times: list[float], torque: np.ndarray,
-          continuous: bool, gravity: Callable[[np.ndarray], np.ndarray], hold: int, dt: float,
-          n_steps: int, start: float, wall_limit: float, stop_on_collision: bool,
-          failure: list[BaseException], qd0: np.ndarray
-          ) -> tuple[str, str, list[tuple[float, str]], int]:
+          ncon_log: np.ndarray, torque_log: np.ndarray,
+          contact_log: list[tuple[float, str, str, float]], counters: dict[str, int],
+          step_times: list[float], torque: np.ndarray, continuous: bool, use_callback: bool,
+          robust: _Robust, hold: int, dt: float, n_steps: int, start: float,
+          wall_limit: float, failure: list[BaseException], qd0: np.ndarray,
+          lyapunov_divergence: bool) -> tuple[str, str, list[tuple[float, str]], int]:
     """The stepping loop of :func:`simulate_mujoco`; returns the status, its message, the
     events and the number of MuJoCo steps taken."""
     events: list[tuple[float, str]] = []
@@ -388,7 +546,13 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
     held: ControlOutput | None = None
     v0: float | None = None
     first_hit: tuple[str, str] | None = None
+    t_hit = math.inf
     names = [model.geom(g).name for g in range(model.ngeom)]
+    n = cell.n_dof
+    rng = np.random.default_rng(robust.noise_seed) if robust.noisy else None
+    queue: deque[np.ndarray] = deque()
+    limit = robust.limit
+    st_ctrl: State | None = None
     with np.errstate(all="ignore"):
         for i in range(n_steps + 1):
             t = i * dt
@@ -396,12 +560,21 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
             st: State = cell.state(q, qd)
             instant = i % hold == 0
             if instant or held is None:
+                if rng is not None:  # what the controller measures
+                    q_m = q + robust.noise_q * rng.standard_normal(n) if robust.noise_q > 0 \
+                        else q
+                    qd_m = qd + robust.noise_qd * rng.standard_normal(n) \
+                        if robust.noise_qd > 0 else qd
+                    st_ctrl = cell.state(q_m, qd_m)
+                else:
+                    st_ctrl = st
                 t0 = time.perf_counter()
-                out = controller(st, z)
+                out = controller(st_ctrl, z)
                 step_times.append(time.perf_counter() - t0)
                 held = out
             else:
                 out = held
+            assert st_ctrl is not None
             mujoco.mj_fwdPosition(model, data)
             gap_log[i] = probe.gaps(data)
             touching, same = probe.contacts(data)
@@ -413,34 +586,48 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
             log.add(t, st, out)
             if v0 is None:
                 v0 = float(out.V)
-            bad = _check(st, out, cell, v0)
+            bad = _check(st, out, cell, v0 if lyapunov_divergence else None)
             if bad is not None:
-                if bad[0] != "collision" or stop_on_collision:
+                if bad[0] != "collision":
+                    torque_log[i] = _applied(torque, st, continuous, limit)
                     events.append((t, bad[0]))
                     return bad[0], f"{bad[1]} at t = {t:.4f} s", events, i
                 if first_hit is None:
                     events.append((t, bad[0]))
-                    first_hit = (bad[0], f"{bad[1]} at t = {t:.4f} s (run continued)")
+                    first_hit = (bad[0], f"{bad[1]} at t = {t:.4f} s")
+                    t_hit = t
+            if first_hit is not None and t - t_hit >= robust.grace - 1e-9:
+                torque_log[i] = _applied(torque, st, continuous, limit)
+                more = f" (run continued for {t - t_hit:.4g} s)" if t > t_hit else ""
+                return first_hit[0], first_hit[1] + more, events, i
             if not np.all(np.isfinite(out.u)):  # reachable past a collision: _check said so
+                torque_log[i] = _applied(torque, st, continuous, limit)
                 events.append((t, "diverged"))
                 where = " inside the collision set, where the law is undefined" \
                     if np.any(st.phi <= cell.r) else ""
                 return "diverged", f"the controller returned a non-finite torque{where} at " \
                     f"t = {t:.4f} s", events, i
             if i == n_steps:
+                torque_log[i] = _applied(torque, st, continuous, limit)
                 break
             if time.perf_counter() - start > wall_limit:
+                torque_log[i] = _applied(torque, st, continuous, limit)
                 return "timeout", f"wall-time limit of {wall_limit:g} s reached at " \
                     f"t = {t:.3f} s", events, i
             if instant:
-                z_new, labels = controller.supervise(t, st, out, z)
+                z_new, labels = controller.supervise(t, st_ctrl, out, z)
                 if labels:
                     z = z_new
                     events.extend((t, lab) for lab in labels)
-                    held = out = controller(st, z)
-                torque[:] = out.u if continuous else out.u + st.G
-            if not continuous:
-                jmap.set_force(data, torque)
+                    held = out = controller(st_ctrl, z)
+                queue.append(out.u.copy() if continuous else out.u + st_ctrl.G)
+                if len(queue) > robust.delay:
+                    torque[:] = queue.popleft()
+                else:  # nothing has arrived yet: gravity compensation only
+                    torque[:] = 0.0 if continuous else st_ctrl.G
+            torque_log[i] = _applied(torque, st, continuous, limit)
+            if not use_callback:
+                jmap.set_force(data, np.clip(torque, -limit, limit))
             mujoco.mj_step(model, data)
             z = z + dt * held.zdot
             t_next = (i + 1) * dt
@@ -452,8 +639,17 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
             if warned or not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))):
                 events.append((t_next, "diverged"))
                 what = ", ".join(w.name for w in warned) or "non-finite state"
-                return "diverged", f"MuJoCo: {what} at t = {t_next:.4f} s (step {dt:g} s too " \
-                    "large for this stiff loop?)", events, i + 1
+                hint = f"step {dt:g} s too large for this stiff loop?" if not robust.delay \
+                    else f"the loop is unstable with a delay of {robust.delay} control periods?"
+                return "diverged", f"MuJoCo: {what} at t = {t_next:.4f} s ({hint})", events, \
+                    i + 1
     if first_hit is not None:
-        return first_hit[0], first_hit[1], events, n_steps
+        return first_hit[0], first_hit[1] + " (run continued)", events, n_steps
     return "ok", "finished", events, n_steps
+
+
+def _applied(torque: np.ndarray, st: State, continuous: bool, limit: np.ndarray) -> np.ndarray:
+    """The actuators' joint torque at the sample's state: ``u + G`` (continuous gravity
+    compensation, G of the controller's model at the true state) or the held command,
+    saturated."""
+    return np.clip(torque + st.G if continuous else torque, -limit, limit)

@@ -19,12 +19,18 @@ from ..control.cooperative import ArmGains, Controller
 from ..control.protocol import ControllerLike
 from ..errors import InputError, ScenarioError, UnsafeStateError
 from ..sim.simulate import SimulationResult, simulate
-from .schema import ArmSpec, SafetySpec, Scenario
+from .schema import PERTURBATIONS, ArmSpec, SafetySpec, Scenario
 
 
 @dataclass(frozen=True, kw_only=True)
 class Setup:
-    """Everything a run needs: the cell, the controller and the initial state."""
+    """Everything a run needs: the cell, the controller and the initial state.
+
+    ``cell`` is the controller's model.  ``plant_cell`` is the true one, which the MuJoCo
+    plant is built from: the same arms, pairs and geometry, with the scenario's own masses
+    and inertias where ``[plant] mass_factor`` / ``inertia_factor`` give the controller's
+    model errors (without model errors it is ``cell`` itself).
+    """
 
     scenario: Scenario
     cell: Cell
@@ -32,6 +38,19 @@ class Setup:
     q0: np.ndarray
     qd0: np.ndarray
     q_goal: np.ndarray
+    plant_cell: Cell | None = None
+
+    @property
+    def true_cell(self) -> Cell:
+        """The cell of the plant's true arms (``cell`` without model errors)."""
+        return self.cell if self.plant_cell is None else self.plant_cell
+
+    def run(self, **overrides: object) -> SimulationResult:
+        """Run the scenario on its plant (``[plant] engine``): :meth:`simulate` or
+        :meth:`simulate_mujoco`, with the same ``overrides``."""
+        if self.scenario.plant.engine == "mujoco":
+            return self.simulate_mujoco(**overrides)
+        return self.simulate(**overrides)
 
     def simulate(self, **overrides: object) -> SimulationResult:
         """Run the scenario; keyword ``overrides`` replace arguments of
@@ -43,6 +62,34 @@ class Setup:
                                          control_period=s.control_period)
         kwargs.update(overrides)
         return simulate(self.cell, self.controller, self.q0, self.qd0, **kwargs)  # type: ignore[arg-type]
+
+    def simulate_mujoco(self, **overrides: object) -> SimulationResult:
+        """Run the scenario on the MuJoCo plant of its true arms with the ``[plant]``
+        settings; keyword ``overrides`` replace arguments of
+        :func:`~coavoid.plant.mujoco_sim.simulate_mujoco`."""
+        from ..plant.mujoco_model import compose
+        from ..plant.mujoco_sim import Disturbance, simulate_mujoco
+
+        s = self.scenario
+        p = s.plant
+        cell = self.cell
+        limits = np.concatenate([np.full(arm.n_dof, lim) for arm, lim in
+                                 zip(cell.arms, p.per_arm("torque_limit", cell.n_arms),
+                                     strict=True)])
+        kwargs: dict[str, Any] = dict(
+            duration=s.duration, dt=s.dt, control_period=s.control_period,
+            integrator=p.integrator, gravity_compensation=p.gravity_compensation,
+            wall_time_limit=s.wall_time_limit,
+            continue_after_collision=p.continue_after_collision,
+            disturbance=Disturbance(amplitude=p.disturbance, tau=p.disturbance_tau,
+                                    freq=p.disturbance_freq) if p.disturbance > 0 else None,
+            torque_limit=limits, noise_q=p.noise_q, noise_qd=p.noise_qd,
+            noise_seed=p.noise_seed, delay_periods=p.delay_periods,
+            lyapunov_divergence=not set(p.changed()) & set(PERTURBATIONS))
+        if self.plant_cell is not None and "plant" not in overrides:
+            kwargs["plant"] = compose(self.plant_cell)
+        kwargs.update(overrides)
+        return simulate_mujoco(cell, self.controller, self.q0, self.qd0, **kwargs)  # type: ignore[arg-type]
 
 
 def _pick(override: float | None, default: float) -> float:
@@ -139,6 +186,14 @@ def build(scenario: Scenario) -> Setup:
     """Build the :class:`Setup` of ``scenario`` (raises ``UnsafeStateError``)."""
     ctl = scenario.controller
     arms = [_make_arm(a, i, scenario) for i, a in enumerate(scenario.arms)]
+    n_arms = len(arms)
+    mass_f = scenario.plant.per_arm("mass_factor", n_arms)
+    inertia_f = scenario.plant.per_arm("inertia_factor", n_arms)
+    mismatch = any(f != 1.0 for f in mass_f + inertia_f)
+    true_arms = list(arms)
+    if mismatch:  # the controller's model is off by the factors; the plant keeps the truth
+        arms = [arm.scaled(mass_factor=fm, inertia_factor=fi) if (fm, fi) != (1.0, 1.0)
+                else arm for arm, fm, fi in zip(arms, mass_f, inertia_f, strict=True)]
     saf = scenario.safety
     overrides = {tuple(sorted(p.arms)): p for p in saf.pairs}
     capsules: list[list[Capsule]] = [[] for _ in arms]
@@ -183,6 +238,7 @@ def build(scenario: Scenario) -> Setup:
                         pairs.append(make_pair(i, i, ci, cj, f"{arms[i].name}:{caps[ci].name}-"
                                                         f"{arms[i].name}:{caps[cj].name}"))
     cell = Cell(arms, pairs, capsules, meshes=meshes)
+    plant_cell = Cell(true_arms, pairs, capsules, meshes=meshes) if mismatch else None
     gains = tuple(
         ArmGains(
             k_p=_pick(a.kp, ctl.kp), mu_o=_pick(a.mu_o, ctl.mu_o), k_v=_pick(a.kv, ctl.kv),
@@ -237,4 +293,4 @@ def build(scenario: Scenario) -> Setup:
                                 detour_timeout=ctl.detour_timeout, detour_tol=ctl.detour_tol,
                                 detour_mode=ctl.detour_mode)
     return Setup(scenario=scenario, cell=cell, controller=controller, q0=q0, qd0=qd0,
-                 q_goal=q_goal)
+                 q_goal=q_goal, plant_cell=plant_cell)

@@ -8,6 +8,9 @@ keys may be added, none renamed or dropped.  Layout::
     [safety]            r, R (required), geometry, [[safety.pairs]] per-pair overrides
     [[arms]]            one table per arm: model, links, masses, com, inertias, base,
                         q0, q_goal, qd0 and optional per-arm gain overrides
+    [plant]             optional: engine ("coavoid" | "mujoco") and, for MuJoCo, the
+                        robustness settings (model errors, disturbance, actuator limits,
+                        noise, delay); see PlantSpec
 
 Units are SI throughout: metres, kilograms, kg m^2, radians, seconds.
 
@@ -21,7 +24,9 @@ that says what is wrong and, for choices, lists the valid values.
 
 NaN and infinite values are refused everywhere except ``mu_o`` (controller or per arm),
 where ``inf`` means "no tracking saturation", and ``torque_limit`` (controller or per arm),
-where it means "no limit".  In a mapping given to :func:`parse_scenario` (for instance one
+where it means "no limit", and the ``[plant]`` keys ``torque_limit`` (no saturation),
+``disturbance_tau`` (a persistent disturbance) and ``continue_after_collision`` (to the
+end).  In a mapping given to :func:`parse_scenario` (for instance one
 produced by :meth:`Scenario.to_dict`) these may also be the string ``"inf"``.
 """
 
@@ -59,7 +64,12 @@ __all__ = [
     "ArmSpec",
     "CapsuleSpec",
     "ControllerSpec",
+    "GRAVITY_COMPENSATIONS",
+    "MUJOCO_INTEGRATORS",
+    "PERTURBATIONS",
+    "PLANT_ENGINES",
     "PairSpec",
+    "PlantSpec",
     "SafetySpec",
     "Scenario",
     "builtin_description",
@@ -96,6 +106,15 @@ PLANNED_GEOMETRIES: tuple[str, ...] = ()
 ARM_MODELS: tuple[str, ...] = ("planar", "urdf:NAME", "urdf:PATH")
 #: Integrators: fixed-step RK4 at ``dt``, or adaptive with events (``rtol``, ``atol``).
 INTEGRATORS: tuple[str, ...] = ("rk4", "adaptive")
+#: Plants: coavoid's own integrator of the controller's model, or MuJoCo (issue 5).
+PLANT_ENGINES: tuple[str, ...] = ("coavoid", "mujoco")
+#: MuJoCo's integrators (``[plant] integrator``); RK4 for agreement with the reference.
+MUJOCO_INTEGRATORS: tuple[str, ...] = ("rk4", "implicitfast", "implicit", "euler")
+#: Gravity compensation on the MuJoCo plant: G(q) at every integrator stage, or held.
+GRAVITY_COMPENSATIONS: tuple[str, ...] = ("continuous", "held")
+#: The ``[plant]`` keys that make the plant differ from the controller's ideal (issue 5).
+PERTURBATIONS: tuple[str, ...] = ("mass_factor", "inertia_factor", "disturbance",
+                                  "torque_limit", "noise_q", "noise_qd", "delay_periods")
 
 _INF_WORDS = frozenset({"inf", "+inf", "infinity", "+infinity"})
 
@@ -738,6 +757,136 @@ class ArmSpec:
         return result
 
 
+def _factor_or_list(value: object, key: str, *, allow_inf: bool = False
+                    ) -> float | tuple[float, ...]:
+    """A number > 0, or a list of numbers > 0 (one per arm, checked by the Scenario)."""
+    if _is_list(value):
+        assert isinstance(value, Sequence)
+        if not value:
+            raise ScenarioError("must be a number or a non-empty list (one per arm)", field=key)
+        out = []
+        for i, v in enumerate(value):
+            x = _real(v, key, allow_inf=allow_inf, element=i)
+            if not x > 0.0:
+                hint = " (inf for none)" if allow_inf else ""
+                raise ScenarioError(f"element {i} must be > 0{hint}, got {x!r}", field=key)
+            out.append(x)
+        return tuple(out)
+    return _positive(value, key, allow_inf=allow_inf)
+
+
+def _count(value: object, key: str, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+        raise ScenarioError(f"must be an integer >= 0 ({what}), got {_describe(value)}",
+                            field=key)
+    return int(value)
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class PlantSpec:
+    """The plant that the controller drives (``[plant]``, issue 5), and how it differs from
+    the controller's model.  All keys are optional; the defaults are the perfect plant.
+
+    ``engine``: "coavoid" (the reference integrator of the controller's own model) or
+    "mujoco" (MuJoCo, ``coavoid.plant``; ``coavoid run --plant`` overrides it).  Every
+    other key acts on the MuJoCo plant only, and a non-default value with
+    ``engine = "coavoid"`` is refused.
+
+    MuJoCo run: ``integrator`` is MuJoCo's ("rk4", "implicitfast", "implicit", "euler"),
+    ``gravity_compensation`` "continuous" (G(q) of the controller's model at every
+    integrator stage) or "held" (G of the control instant, held with u);
+    ``continue_after_collision`` (s, >= 0, inf: to the end) keeps running that long after
+    the controller's first ``phi <= r`` so that MuJoCo's contacts show (the status stays
+    ``collision``).
+
+    Robustness settings (exact definitions in ``docs/mujoco.md``):
+
+    * ``mass_factor``, ``inertia_factor`` (> 0; a number for every arm or a list with one
+      per arm): the controller's model has every link mass, resp. every rotational
+      inertia about the link's centre of mass, multiplied by the factor; MuJoCo keeps the
+      scenario's true values;
+    * ``disturbance`` (N m, >= 0), ``disturbance_tau`` (s, > 0, inf: persistent),
+      ``disturbance_freq`` (Hz, > 0): the joint torque
+      ``d_j(t) = A exp(-t/tau) sin(2 pi f t + 2 pi j/n)`` on stacked joint ``j`` of ``n``
+      is added at the plant, so ``|d_j| <= A`` and ``|d_i| <= A sqrt(m_i)``;
+    * ``torque_limit`` (N m, > 0, inf: none; a number or one per arm): actuator
+      saturation, ``clip(u + G, -limit, limit)`` per joint before the disturbance (not
+      the constraint ``controller.torque_limit`` of cbf-qp and mpc);
+    * ``noise_q`` (rad), ``noise_qd`` (rad/s) (>= 0): standard deviations of Gaussian
+      noise added to the joint state the controller reads at each control instant, drawn
+      from ``numpy.random.default_rng(noise_seed)`` (an integer >= 0);
+    * ``delay_periods`` (an integer >= 0): the torque computed at a control instant is
+      applied ``delay_periods`` control periods later (before the first one arrives the
+      plant gets gravity compensation only, ``u = 0``).
+
+    With any of these settings the reference's divergence test "V grew tenfold" is off:
+    on such a plant V may rise for real, and a run is stopped as diverged only when
+    MuJoCo's state blows up.
+    """
+
+    engine: str = "coavoid"
+    integrator: str = "rk4"
+    gravity_compensation: str = "continuous"
+    continue_after_collision: float = 0.0
+    mass_factor: float | tuple[float, ...] = 1.0
+    inertia_factor: float | tuple[float, ...] = 1.0
+    disturbance: float = 0.0
+    disturbance_tau: float = math.inf
+    disturbance_freq: float = 1.0
+    torque_limit: float | tuple[float, ...] = math.inf
+    noise_q: float = 0.0
+    noise_qd: float = 0.0
+    noise_seed: int = 0
+    delay_periods: int = 0
+
+    def __post_init__(self) -> None:
+        _set(self, "engine", _choice(self.engine, "engine", PLANT_ENGINES, what="plant engine"))
+        _set(self, "integrator", _choice(self.integrator, "integrator", MUJOCO_INTEGRATORS,
+                                         what="MuJoCo integrator"))
+        _set(self, "gravity_compensation", _choice(
+            self.gravity_compensation, "gravity_compensation", GRAVITY_COMPENSATIONS,
+            what="gravity compensation"))
+        x = _real(self.continue_after_collision, "continue_after_collision", allow_inf=True)
+        if x < 0.0:
+            raise ScenarioError(f"must be >= 0 (s; inf: to the end), got {x!r}",
+                                field="continue_after_collision")
+        _set(self, "continue_after_collision", x)
+        _set(self, "mass_factor", _factor_or_list(self.mass_factor, "mass_factor"))
+        _set(self, "inertia_factor", _factor_or_list(self.inertia_factor, "inertia_factor"))
+        _set(self, "disturbance", _nonnegative(self.disturbance, "disturbance"))
+        _set(self, "disturbance_tau", _positive(self.disturbance_tau, "disturbance_tau",
+                                                allow_inf=True))
+        _set(self, "disturbance_freq", _positive(self.disturbance_freq, "disturbance_freq"))
+        _set(self, "torque_limit", _factor_or_list(self.torque_limit, "torque_limit",
+                                                   allow_inf=True))
+        _set(self, "noise_q", _nonnegative(self.noise_q, "noise_q"))
+        _set(self, "noise_qd", _nonnegative(self.noise_qd, "noise_qd"))
+        _set(self, "noise_seed", _count(self.noise_seed, "noise_seed", "the noise's seed"))
+        _set(self, "delay_periods", _count(self.delay_periods, "delay_periods",
+                                           "whole control periods"))
+
+    def changed(self) -> tuple[str, ...]:
+        """The keys other than ``engine`` that differ from their defaults (a per-arm list
+        differs when one of its values does)."""
+        out = []
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            values = value if isinstance(value, tuple) else (value,)
+            if f.name != "engine" and any(v != f.default for v in values):
+                out.append(f.name)
+        return tuple(out)
+
+    def per_arm(self, key: str, n_arms: int) -> tuple[float, ...]:
+        """``mass_factor``, ``inertia_factor`` or ``torque_limit`` as one value per arm."""
+        value = getattr(self, key)
+        return tuple(value) if isinstance(value, tuple) else (float(value),) * n_arms
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data, the keys of the ``[plant]`` table."""
+        result: dict[str, Any] = _plain(self)
+        return result
+
+
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class Scenario:
     """A whole scenario: timing, integrator, gravity, controller, safety and arms.
@@ -765,6 +914,7 @@ class Scenario:
     controller: ControllerSpec = dataclasses.field(default_factory=ControllerSpec)
     safety: SafetySpec
     arms: tuple[ArmSpec, ...]
+    plant: PlantSpec = dataclasses.field(default_factory=PlantSpec)
     source: str = dataclasses.field(default="", metadata={"toml": False})
 
     def __post_init__(self) -> None:
@@ -866,6 +1016,7 @@ class Scenario:
                         f"arm{'s' if n != 1 else ''} (indices 0 to {n - 1})",
                         field=f"safety.pairs[{k}].arms",
                     )
+        self._check_plant(n)
         saf = self.safety
         gap = min([saf.R - saf.r] + [(p.R if p.R is not None else saf.R)
                                      - (p.r if p.r is not None else saf.r) for p in saf.pairs])
@@ -873,17 +1024,40 @@ class Scenario:
             raise ScenarioError(f"must be smaller than every pair's R - r ({gap:g} m), got "
                                 f"{self.controller.cbf_margin!r}", field="controller.cbf_margin")
 
+    def _check_plant(self, n_arms: int) -> None:
+        plant = self.plant
+        if not isinstance(plant, PlantSpec):
+            raise ScenarioError(f"must be a PlantSpec, got {_describe(plant)}", field="plant")
+        if plant.engine == "coavoid":
+            changed = plant.changed()
+            if changed:
+                raise ScenarioError(
+                    "acts on the MuJoCo plant only, and plant.engine is 'coavoid'; set "
+                    "plant.engine = 'mujoco' (or run with --plant mujoco)",
+                    field=f"plant.{changed[0]}")
+            return
+        for key in ("mass_factor", "inertia_factor", "torque_limit"):
+            value = getattr(plant, key)
+            if isinstance(value, tuple) and len(value) != n_arms:
+                raise ScenarioError(f"must be a number or a list with one value per arm "
+                                    f"({n_arms}), got {len(value)} values", field=f"plant.{key}")
+        if self.integrator != "rk4":
+            raise ScenarioError("the MuJoCo plant steps at dt with plant.integrator; set "
+                                "integrator = 'rk4'", field="integrator")
+
     @property
     def n_arms(self) -> int:
         """Number of arms."""
         return len(self.arms)
 
-    def replace(self, *, controller: Mapping[str, Any] | None = None, **top: Any) -> Scenario:
-        """A copy with some top-level keys and some ``[controller]`` keys changed (given as
-        a mapping), validated again like a file, e.g.
+    def replace(self, *, controller: Mapping[str, Any] | None = None,
+                plant: Mapping[str, Any] | None = None, **top: Any) -> Scenario:
+        """A copy with some top-level keys and some ``[controller]`` and ``[plant]`` keys
+        changed (given as mappings), validated again like a file, e.g.
         ``s.replace(duration=2.0, controller={"kind": "none"})``."""
         ctl = dataclasses.replace(self.controller, **dict(controller or {}))
-        return dataclasses.replace(self, controller=ctl, **top)
+        pl = dataclasses.replace(self.plant, **dict(plant or {}))
+        return dataclasses.replace(self, controller=ctl, plant=pl, **top)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data with the TOML keys (``source`` left out, ``None`` overrides
@@ -910,6 +1084,7 @@ _SAFETY_KEYS = _keys_of(SafetySpec)
 _PAIR_KEYS = _keys_of(PairSpec)
 _ARM_KEYS = _keys_of(ArmSpec)
 _CAPSULE_KEYS = _keys_of(CapsuleSpec)
+_PLANT_KEYS = _keys_of(PlantSpec)
 
 
 def _table(value: object, path: str, label: str) -> Mapping[str, Any]:
@@ -955,6 +1130,13 @@ def _parse_controller(value: object) -> ControllerSpec:
     _check_keys(table, _CONTROLLER_KEYS, (), "controller", "[controller]")
     with _within("controller"):
         return ControllerSpec(**table)
+
+
+def _parse_plant(value: object) -> PlantSpec:
+    table = _table(value, "plant", "[plant]")
+    _check_keys(table, _PLANT_KEYS, (), "plant", "[plant]")
+    with _within("plant"):
+        return PlantSpec(**table)
 
 
 def _parse_pair(value: object, path: str) -> PairSpec:
@@ -1022,8 +1204,10 @@ def parse_scenario(data: Mapping[str, Any], *, source: str = "<dict>") -> Scenar
     if not raw_arms:
         raise ScenarioError("at least one arm ([[arms]] table) is required", field="arms")
     arms = tuple(_parse_arm(raw, i) for i, raw in enumerate(raw_arms))
-    rest = {k: v for k, v in top.items() if k not in ("controller", "safety", "arms")}
-    return Scenario(**rest, controller=controller, safety=safety, arms=arms, source=source)
+    plant = _parse_plant(top.get("plant", {}))
+    rest = {k: v for k, v in top.items() if k not in ("controller", "safety", "arms", "plant")}
+    return Scenario(**rest, controller=controller, safety=safety, arms=arms, plant=plant,
+                    source=source)
 
 
 def _one_line(text: str) -> str:
