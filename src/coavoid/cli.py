@@ -1,4 +1,4 @@
-"""Command line: ``coavoid run | scenarios | validate | reproduce | compare``.
+"""Command line: ``coavoid run | scenarios | validate | reproduce | compare | robustness``.
 
 Exit status: 0 for a run that finished (whatever it measured), 2 for input that was
 refused (one line on stderr, no traceback), 1 for an internal error.
@@ -157,6 +157,22 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from .robustness import SCENARIOS, reproduce_robustness
+    from .scenarios import builtin_scenarios
+
+    names = tuple(args.scenarios) if args.scenarios else SCENARIOS
+    known = builtin_scenarios()
+    for name in names:
+        if name not in known:
+            raise InputError(f"--scenarios: no built-in scenario {name!r}; available: "
+                             f"{', '.join(known)}")
+    report = reproduce_robustness(Path(args.out), quick=args.quick, progress=not args.quiet,
+                                  scenarios=names)
+    print(f"wrote {report}")
+    return 0
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from .compare import DEFAULT_CONTROLLERS, compare, parse_controllers, resolve_scenarios
     from .scenarios import CONTROLLER_KINDS
@@ -206,6 +222,16 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-trajectories", action="store_true",
                    help="write only the report, figures and summary.json (no runs/)")
     s.set_defaults(func=cmd_reproduce)
+    s = sub.add_parser("robustness", help="the MuJoCo plant with model errors, disturbances, "
+                       "torque limits, noise and delays: where safety and convergence stop "
+                       "holding (table, CSV, figures)")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--quick", action="store_true",
+                   help="one value per setting and 1 s runs (for tests)")
+    s.add_argument("--scenarios", nargs="+", metavar="NAME",
+                   help="built-in scenarios (default: paper-dual-2dof two-pandas-crossing)")
+    s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.set_defaults(func=cmd_robustness)
     s = sub.add_parser("compare", help="every controller on every scenario: table, CSV, figures")
     s.add_argument("scenarios", nargs="+", help="built-in names, TOML files, random-swap-SEED, "
                    "or the groups 'random-swaps' and 'comparison'")
