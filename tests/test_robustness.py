@@ -212,6 +212,11 @@ def test_noise_is_seeded(paper: Scenario) -> None:
     # a noisier state moves the run farther from the noiseless one
     big = mujoco(paper, 0.3, noise_q=1e-2, noise_qd=1e-1, noise_seed=7)
     assert deviation(big, clean) > deviation(a, clean)
+    # 0.03 rad of noise puts the measured end effectors inside r (the true ones stay
+    # 0.04 m outside): the law is undefined there, and the run says so
+    worst = mujoco(paper, 0.3, noise_q=0.03)
+    assert worst.status == "diverged" and "measured" in worst.message, worst.message
+    assert np.all(worst.phi > worst.cell.r)
 
 
 def test_delay_is_whole_periods(paper: Scenario) -> None:
@@ -300,7 +305,7 @@ def test_robustness_quick(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert main(["robustness", "--out", str(out), "--quick", "--quiet",
                  "--scenarios", PAPER]) == 0
     report = (out / "robustness.md").read_text()
-    assert "| setting | values | safe up to | first unsafe" in report
+    assert "| setting | values | safe up to | first not safe" in report
     assert (out / f"robustness_{PAPER}.png").stat().st_size > 10_000
     summary = json.loads((out / "summary.json").read_text())
     keys = {t["sweep"] for t in summary["thresholds"]}
@@ -309,6 +314,7 @@ def test_robustness_quick(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
             "delay_periods"} <= keys
     delay = next(t for t in summary["thresholds"] if t["sweep"] == "delay_periods")
     assert delay["first_unconverged"] == 3 and delay["first_unconverged_reason"] == "diverged"
+    assert delay["first_unsafe"] == 3 and "diverged at" in delay["first_unsafe_reason"]
     with (out / "robustness.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 1 + sum(len(t["values"]) for t in summary["thresholds"])

@@ -18,9 +18,10 @@ from its ideal value at a time, along an ordered list of values (a *sweep*):
   (seed 0);
 * ``delay_periods``: whole control periods between measurement and torque.
 
-A run is *unsafe* when MuJoCo reports a contact between arms or the controller's own
+A run is *not safe* when MuJoCo reports a contact between arms or the controller's own
 distance reaches its collision set (``phi <= r``, which ends the run: the law is
-undefined inside the set); it has *converged* by the SPEC section 7 rule (final error
+undefined inside the set), and *not shown safe* when it stopped early for another reason
+(diverged) before either; it has *converged* by the SPEC section 7 rule (final error
 <= 1e-3 rad reached and kept, status ok).  For each sweep the report gives the first
 value at which each stops holding, and every value at which it fails (the sweeps are
 not always monotone).
@@ -131,12 +132,16 @@ def sweeps(scenario: str, quick: bool = False) -> tuple[Sweep, ...]:
 
 
 def _verdicts(m: dict[str, Any]) -> tuple[str | None, str | None]:
-    """Why the run is unsafe (None: safe) and why it has not converged (None: it has)."""
+    """Why the run is not shown safe (None: it is) and why it has not converged (None: it
+    has).  A run that stopped early without touching (diverged, timeout) is not shown
+    safe: nothing is known of the rest of it."""
     unsafe = None
     if m["plant_contacts"]:
-        unsafe = f"{m['plant_contacts']} MuJoCo contacts"
+        unsafe = f"{m['plant_contacts']} MuJoCo contact{'s' if m['plant_contacts'] > 1 else ''}"
     elif m["collided"]:
         unsafe = "phi <= r"
+    elif m["status"] != "ok":
+        unsafe = f"{m['status']} at {_fmt(m['t_end'], 3)} s, no contact before"
     unconverged = None
     if not m["converged"]:
         if m["status"] not in ("ok", "collision"):
@@ -232,7 +237,7 @@ def _panels(nominal: dict[str, Any], by_sweep: dict[str, list[dict[str, Any]]],
         else:
             series.extend(rows)
         summ = summaries[name]
-        for what, kind in (("first_unsafe", "unsafe"), ("first_unconverged", "not converged")):
+        for what, kind in (("first_unsafe", "not safe"), ("first_unconverged", "not converged")):
             if summ[what] is not None:
                 panel["marks"].append((label, summ[what], kind))
     return list(panels.values())
@@ -242,7 +247,7 @@ def _figure(scenario: str, nominal: dict[str, Any], by_sweep: dict[str, list[dic
             summaries: dict[str, dict[str, Any]], r: float, path: Path) -> Path:
     panels = _panels(nominal, by_sweep, summaries)
     fig, axes = plt.subplots(len(panels), 2, figsize=(10, 2.4 * len(panels)), squeeze=False)
-    styles = {"unsafe": dict(color="C3", ls="--"), "not converged": dict(color="C1", ls="-.")}
+    styles = {"not safe": dict(color="C3", ls="--"), "not converged": dict(color="C1", ls="-.")}
     for (ax_d, ax_e), panel in zip(axes, panels, strict=True):
         labels: list[str] = []
         for s_i, (label, rows) in enumerate(panel["series"].items()):
@@ -371,9 +376,11 @@ def _markdown(rows: list[dict[str, Any]], summaries: list[dict[str, Any]],
              + ".", "",
              "Each scenario runs on the MuJoCo plant under its own cooperative controller: "
              "first the ideal plant, then one `[plant]` setting at a time along the listed "
-             "values (definitions in `docs/mujoco.md`). *Unsafe*: MuJoCo reported a contact "
-             "between arms, or the controller's distance reached its collision set "
-             "(phi <= r, which ends the run). *Converged*: final error <= 1e-3 rad reached "
+             "values (definitions in `docs/mujoco.md`). *Not safe*: MuJoCo reported a "
+             "contact between arms, or the controller's distance reached its collision set "
+             "(phi <= r, which ends the run), or the run stopped early (diverged) without "
+             "either, so that its safety is not shown. *Converged*: final error <= 1e-3 rad "
+             "reached "
              "and kept to the end, status ok. *Safe up to* / *converges up to* is the last "
              "value before the first failure (`nominal`: the failure is at the first value "
              "swept). Every failing value is listed, since a sweep need not be monotone. "
@@ -390,8 +397,8 @@ def _markdown(rows: list[dict[str, Any]], summaries: list[dict[str, Any]],
                   f"{nominal['plant_contacts']} contacts, final error "
                   f"{_fmt(nominal['final_error'], 3)} rad, converged "
                   f"{_fmt(nominal['converged'])}.", "",
-                  "| setting | values | safe up to | first unsafe | unsafe at | converges up to "
-                  "| first not converged | not converged at |",
+                  "| setting | values | safe up to | first not safe | not safe at | converges "
+                  "up to | first not converged | not converged at |",
                   "|---|---|---|---|---|---|---|---|"]
         for s in sel:
             unit = f" [{s['unit']}]" if s["unit"] else ""

@@ -587,6 +587,9 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
             if v0 is None:
                 v0 = float(out.V)
             bad = _check(st, out, cell, v0 if lyapunov_divergence else None)
+            if bad is not None and bad[0] == "diverged" and not np.all(np.isfinite(out.u)) \
+                    and np.all(np.isfinite(q)) and np.all(np.isfinite(qd)):
+                bad = ("diverged", _nonfinite_torque(st, st_ctrl, cell))
             if bad is not None:
                 if bad[0] != "collision":
                     torque_log[i] = _applied(torque, st, continuous, limit)
@@ -603,10 +606,8 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
             if not np.all(np.isfinite(out.u)):  # reachable past a collision: _check said so
                 torque_log[i] = _applied(torque, st, continuous, limit)
                 events.append((t, "diverged"))
-                where = " inside the collision set, where the law is undefined" \
-                    if np.any(st.phi <= cell.r) else ""
-                return "diverged", f"the controller returned a non-finite torque{where} at " \
-                    f"t = {t:.4f} s", events, i
+                return "diverged", f"{_nonfinite_torque(st, st_ctrl, cell)} at t = {t:.4f} s", \
+                    events, i
             if i == n_steps:
                 torque_log[i] = _applied(torque, st, continuous, limit)
                 break
@@ -646,6 +647,17 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
     if first_hit is not None:
         return first_hit[0], first_hit[1] + " (run continued)", events, n_steps
     return "ok", "finished", events, n_steps
+
+
+def _nonfinite_torque(st: State, measured: State, cell: Cell) -> str:
+    """Why the controller's torque is not finite, as far as the states tell."""
+    text = "the controller returned a non-finite torque"
+    if np.any(st.phi <= cell.r):
+        return f"{text} inside the collision set, where the law is undefined"
+    if measured is not st and np.any(measured.phi <= cell.r):
+        return (f"{text}: the state it measured (with noise) lies inside the collision set, "
+                "where the law is undefined")
+    return text
 
 
 def _applied(torque: np.ndarray, st: State, continuous: bool, limit: np.ndarray) -> np.ndarray:
