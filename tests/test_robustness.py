@@ -263,9 +263,10 @@ def test_run_plant_mujoco_writes_plant_metrics(tmp_path: Path,
 
 
 SAFE = {  # built-in scenario: simulated seconds (the long ones cut short, past their
-    #       closest approach and, for the Pandas, into their detour)
+    #       closest approach: mirror 0.09 s, Pandas 3.14 s, three arms 0.44 s, four arms
+    #       6.63 s on MuJoCo)
     "paper-dual-2dof": 8.0, "remark1-goals-inside": 8.0, "mirror-deadlock": 3.0,
-    "two-pandas-crossing": 4.0, "three-arms-mixed": 2.0, "four-planar-3link": 2.0,
+    "two-pandas-crossing": 4.0, "three-arms-mixed": 2.0, "four-planar-3link": 8.0,
 }
 
 

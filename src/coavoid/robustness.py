@@ -286,7 +286,9 @@ def _figure(scenario: str, nominal: dict[str, Any], by_sweep: dict[str, list[dic
             ax.set_title(f"{panel['title']}{unit}", fontsize=9)
             ax.set_ylabel(ylabel, fontsize=8)
             ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=6, loc="best")
+            handles, names = ax.get_legend_handles_labels()
+            unique = dict(zip(names, handles, strict=True))  # one entry per label
+            ax.legend(unique.values(), unique.keys(), fontsize=6, loc="best")
     fig.suptitle(f"{scenario}: MuJoCo plant, cooperative law", fontsize=11)
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.985))
     fig.savefig(path, dpi=100)

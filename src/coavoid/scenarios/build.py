@@ -53,8 +53,10 @@ class Setup:
         return self.simulate(**overrides)
 
     def simulate(self, **overrides: object) -> SimulationResult:
-        """Run the scenario; keyword ``overrides`` replace arguments of
-        :func:`~coavoid.sim.simulate.simulate` (e.g. ``dt``, ``integrator``)."""
+        """Run the scenario on coavoid's own plant, which is the controller's model
+        ``cell`` (the ``[plant]`` settings act only in :meth:`simulate_mujoco`); keyword
+        ``overrides`` replace arguments of :func:`~coavoid.sim.simulate.simulate` (e.g.
+        ``dt``, ``integrator``)."""
         s = self.scenario
         kwargs: dict[str, object] = dict(duration=s.duration, dt=s.dt, integrator=s.integrator,
                                          rtol=s.rtol, atol=s.atol,
