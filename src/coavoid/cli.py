@@ -1,4 +1,4 @@
-"""Command line: ``coavoid run | scenarios | validate | reproduce | compare``.
+"""Command line: ``coavoid run | scenarios | validate | reproduce | compare | robustness``.
 
 Exit status: 0 for a run that finished (whatever it measured), 2 for input that was
 refused (one line on stderr, no traceback), 1 for an internal error.
@@ -21,6 +21,9 @@ if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
+
+
+PLANTS = ("coavoid", "mujoco")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -93,13 +96,24 @@ def cmd_scenarios(_args: argparse.Namespace) -> int:
     return 0
 
 
+def _sets(args: argparse.Namespace) -> list[str]:
+    """The --set overrides, with --plant (and --controller) as the keys they stand for."""
+    sets = list(args.set or [])
+    if getattr(args, "controller", None):
+        sets.append(f'controller.kind="{args.controller}"')
+    if getattr(args, "plant", None):
+        sets.append(f'plant.engine="{args.plant}"')
+    return sets
+
+
 def cmd_validate(args: argparse.Namespace) -> int:
     from .scenarios.build import build
 
-    scenario = _load(args.scenario, args.set)
+    scenario = _load(args.scenario, _sets(args))
     setup = build(scenario)
     print(f"{scenario.name}: valid ({setup.cell.n_arms} arms, {setup.cell.n_dof} joints, "
-          f"{setup.cell.n_pairs} pairs, controller {scenario.controller.kind})")
+          f"{setup.cell.n_pairs} pairs, controller {scenario.controller.kind}, plant "
+          f"{scenario.plant.engine})")
     return 0
 
 
@@ -107,20 +121,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .report import write_run
     from .scenarios.build import build
 
-    sets = list(args.set or [])
-    if args.controller:
-        sets.append(f'controller.kind="{args.controller}"')
-    scenario = _load(args.scenario, sets)
+    scenario = _load(args.scenario, _sets(args))
     setup = build(scenario)
-    res = setup.simulate()
+    res = setup.run()
     out = Path(args.out)
     m = write_run(res, out, scenario=scenario.to_dict(), figures=not args.no_figures,
                   label=scenario.name)
     md = m["min_distance"]
-    print(f"{scenario.name} [{scenario.controller.kind}]: status {m['status']}"
-          f" ({m['message']}); min distance "
+    plant = ""
+    if "plant_contacts" in m:
+        pmd = m["plant_min_distance"]
+        plant = (f"; MuJoCo: {m['plant_contacts']} inter-arm contacts, min distance "
+                 f"{'n/a' if pmd is None else f'{pmd:.4f} m'}")
+    print(f"{scenario.name} [{scenario.controller.kind}, {scenario.plant.engine}]: status "
+          f"{m['status']} ({m['message']}); min distance "
           f"{'n/a' if md is None else f'{md:.4f} m'}, final error {m['final_error']:.3g} rad, "
-          f"converged {m['converged']}; wrote {out}")
+          f"converged {m['converged']}{plant}; wrote {out}")
     return 0
 
 
@@ -137,6 +153,22 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
                                      progress=not args.quiet)
     else:
         raise InputError(f"unknown reproduction {args.what!r}; valid: paper, deadlocks")
+    print(f"wrote {report}")
+    return 0
+
+
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from .robustness import SCENARIOS, reproduce_robustness
+    from .scenarios import builtin_scenarios
+
+    names = tuple(args.scenarios) if args.scenarios else SCENARIOS
+    known = builtin_scenarios()
+    for name in names:
+        if name not in known:
+            raise InputError(f"--scenarios: no built-in scenario {name!r}; available: "
+                             f"{', '.join(known)}")
+    report = reproduce_robustness(Path(args.out), quick=args.quick, progress=not args.quiet,
+                                  scenarios=names)
     print(f"wrote {report}")
     return 0
 
@@ -172,6 +204,9 @@ def make_parser() -> argparse.ArgumentParser:
         s.add_argument("scenario", help="a built-in scenario name or a TOML file")
         s.add_argument("--set", action="append", metavar="KEY=VALUE",
                        help="override a scenario key, e.g. controller.mu_eps=50 (repeatable)")
+        s.add_argument("--plant", choices=PLANTS,
+                       help="the plant: coavoid (its own integrator, the default) or mujoco "
+                       "(the independent physics check); shorthand for --set plant.engine=")
         if name == "run":
             s.add_argument("--out", required=True, help="output directory")
             s.add_argument("--controller", help="shorthand for --set controller.kind=KIND")
@@ -187,6 +222,16 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-trajectories", action="store_true",
                    help="write only the report, figures and summary.json (no runs/)")
     s.set_defaults(func=cmd_reproduce)
+    s = sub.add_parser("robustness", help="the MuJoCo plant with model errors, disturbances, "
+                       "torque limits, noise and delays: where safety and convergence stop "
+                       "holding (table, CSV, figures)")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--quick", action="store_true",
+                   help="one value per setting and 1 s runs (for tests)")
+    s.add_argument("--scenarios", nargs="+", metavar="NAME",
+                   help="built-in scenarios (default: paper-dual-2dof two-pandas-crossing)")
+    s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.set_defaults(func=cmd_robustness)
     s = sub.add_parser("compare", help="every controller on every scenario: table, CSV, figures")
     s.add_argument("scenarios", nargs="+", help="built-in names, TOML files, random-swap-SEED, "
                    "or the groups 'random-swaps' and 'comparison'")
