@@ -28,7 +28,12 @@ def tracking_potential(e: np.ndarray, k_p: float, mu_o: float, reading: int) -> 
     Section 5 reading: ``P = V_o``, stiffness ``k_p``, saturation ``mu_o``.
     This ``P`` is the tracking part of the Lyapunov function (SPEC section 4).
     """
-    ne = np.sqrt(np.sum(e * e))
+    return tracking_potential_of_norm(np.sqrt(np.sum(e * e)), k_p, mu_o, reading)
+
+
+@njit(cache=True)
+def tracking_potential_of_norm(ne: float, k_p: float, mu_o: float, reading: int) -> float:
+    """:func:`tracking_potential` as a function of ``|e| = ne`` (allocation-free)."""
     if ne <= mu_o / k_p:
         v = 0.5 * k_p * ne * ne
     else:
@@ -41,10 +46,17 @@ def tracking_torque(e: np.ndarray, k_p: float, mu_o: float, reading: int) -> np.
     """``u_o = -dP/dq``: ``-k_p^2 e`` (eq. 11 reading, quadratic zone), ``-k_p mu_o e/|e|`` when
     saturated; the section-5 reading drops one factor ``k_p``. Continuous at ``|e| = mu_o/k_p``."""
     ne = np.sqrt(np.sum(e * e))
-    if ne <= mu_o / k_p:
-        g = k_p * e
-    else:
-        g = mu_o * e / ne
+    out = np.empty_like(e)
+    for j in range(e.shape[0]):
+        out[j] = tracking_torque_component(e[j], ne, k_p, mu_o, reading)
+    return out
+
+
+@njit(cache=True)
+def tracking_torque_component(e_j: float, ne: float, k_p: float, mu_o: float, reading: int
+                              ) -> float:
+    """Component ``j`` of :func:`tracking_torque` from ``e_j`` and ``ne = |e|``."""
+    g = k_p * e_j if ne <= mu_o / k_p else mu_o * e_j / ne
     return -(k_p * g) if reading == READING_EQ11 else -g
 
 
@@ -128,9 +140,18 @@ def robust_term(qd: np.ndarray, rho: float, eps: float) -> np.ndarray:
     so the guarantee becomes ultimate boundedness of ``|qd|`` instead of ``Vdot <= 0``.
     """
     n = np.sqrt(np.sum(qd * qd))
+    out = np.empty_like(qd)
+    for j in range(qd.shape[0]):
+        out[j] = robust_term_component(qd[j], n, rho, eps)
+    return out
+
+
+@njit(cache=True)
+def robust_term_component(qd_j: float, n: float, rho: float, eps: float) -> float:
+    """Component ``j`` of :func:`robust_term` from ``qd_j`` and ``n = |qd|``."""
     if rho == 0.0 or n == 0.0:
-        return np.zeros_like(qd)
-    return -rho * qd / max(n, eps)
+        return 0.0
+    return -rho * qd_j / max(n, eps)
 
 
 @njit(cache=True)
@@ -174,6 +195,72 @@ def orthogonal_direction(raw: np.ndarray, u_a: np.ndarray, qd: np.ndarray) -> np
     if nq > tiny:
         out -= np.dot(out, basis_q) * basis_q
     return out
+
+
+@njit(cache=True)
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    acc = 0.0
+    for j in range(a.shape[0]):
+        acc += a[j] * b[j]
+    return acc
+
+
+@njit(cache=True)
+def orthogonal_direction_into(raw: np.ndarray, u_a: np.ndarray, qd: np.ndarray,
+                              out: np.ndarray, basis_q: np.ndarray, only_q: np.ndarray,
+                              b2: np.ndarray) -> None:
+    """:func:`orthogonal_direction` into ``out`` without allocation (``basis_q``, ``only_q``,
+    ``b2`` are scratch of the same length).  The same projection step by step; its dot
+    products are plain loops instead of BLAS calls, so results may differ from
+    :func:`orthogonal_direction` in the last bits."""
+    tiny = 1e-12
+    m = raw.shape[0]
+    nraw = np.sqrt(_dot(raw, raw))
+    if nraw < tiny:
+        for j in range(m):
+            out[j] = 0.0
+        return
+    for j in range(m):
+        out[j] = raw[j]
+        basis_q[j] = qd[j]
+        only_q[j] = raw[j]
+    nq = np.sqrt(_dot(basis_q, basis_q))
+    if nq > tiny:
+        for j in range(m):
+            basis_q[j] /= nq
+        c = _dot(only_q, basis_q)
+        for j in range(m):
+            only_q[j] -= c * basis_q[j]
+    na = np.sqrt(_dot(u_a, u_a))
+    if na > tiny:
+        c = 0.0
+        for j in range(m):
+            c += out[j] * (u_a[j] / na)
+        for j in range(m):
+            out[j] -= c * (u_a[j] / na)
+        if nq > tiny:
+            c = 0.0
+            for j in range(m):
+                c += basis_q[j] * (u_a[j] / na)
+            for j in range(m):
+                b2[j] = basis_q[j] - c * (u_a[j] / na)
+            nb2 = np.sqrt(_dot(b2, b2))
+            if nb2 > 1e-9:
+                for j in range(m):
+                    b2[j] /= nb2
+                c = _dot(out, b2)
+                for j in range(m):
+                    out[j] -= c * b2[j]
+    else:
+        for j in range(m):
+            out[j] = only_q[j]
+    if np.sqrt(_dot(out, out)) < 1e-6 * nraw:
+        for j in range(m):
+            out[j] = only_q[j]
+    if nq > tiny:
+        c = _dot(out, basis_q)
+        for j in range(m):
+            out[j] -= c * basis_q[j]
 
 
 @njit(cache=True)
