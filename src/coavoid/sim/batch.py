@@ -1,0 +1,958 @@
+"""The compiled simulation core for campaigns: a whole fixed-step RK4 run of a planar
+end-effector cell under the closed-form law in one compiled call, with the run's metrics
+computed on the fly (no log).
+
+Scope.  Cells with ``cell.fast`` (planar arms, end-effector pairs between different arms)
+under :class:`~coavoid.control.cooperative.Controller` of any kind (cooperative, none,
+distance-only, apf) and either deadlock detector with its controller states; fixed-step
+RK4 with the law evaluated at every stage (``control_period = 0``).  Detours (a Python
+supervisor between steps), the adaptive integrator, held torques and every other cell or
+controller are refused with an :class:`~coavoid.errors.InputError`: run those with
+:func:`~coavoid.sim.simulate.simulate`.
+
+Algorithm.  The reference simulator's RK4 path (``_run_rk4``): a sample at every
+``t_i = i dt`` where the closed loop is evaluated (the first RK4 stage), the reference's
+checks in its order (``V > 10 (V(0) + 1)``: diverged; some ``phi <= r``: collision;
+non-finite q, qd or u: diverged), then stages 2 to 4 and the update
+``x + dt/6 (k1 + 2 k2 + 2 k3 + k4)`` (non-finite: diverged).  There is no wall-time limit
+(a run is a fixed number of steps), so the status ``timeout`` never occurs.
+
+Kernels.  ``kernels="fast"`` (the default) evaluates the closed loop in
+:func:`_closed_loop`: one compiled function without allocation that computes the planar
+State (``cell._planar_cell_state``: the dynamics of :mod:`coavoid.arms.planar`, the
+end-effector kinematics and the point pairs of :mod:`coavoid.geometry.points`), the law
+(:func:`~coavoid.control.cooperative.control_law`, natural branch of ``W``, no
+disturbance; its scalar terms are the functions of :mod:`coavoid.control.terms`) and the
+block solve, step by step as those do.  It is written out in one function because numba
+pays for every array that crosses a call boundary (reference counting), which made a
+composition of the per-term kernels several times slower.  Small products are plain loops
+instead of BLAS calls and the block solve a plain LU instead of LAPACK, so the
+trajectories differ from the reference in the last bits, and the metrics by what the
+closed loop makes of that (``docs/batch.md`` gives the measured agreement).
+``kernels="reference"`` runs the reference simulator's own compiled kernels
+(``_planar_cell_state``, ``control_law``, ``block_solve``, ``_rk4_advance``) in the
+compiled loop: the trajectory is then the reference's, bit for bit, several times slower
+than ``fast``.
+
+Metrics.  :func:`run_compiled` returns the keys of :func:`coavoid.metrics.compute_metrics`
+with the same definitions, accumulated sample by sample (sums with Neumaier's compensated
+summation where the reference uses numpy's pairwise sums, so they agree to rounding).
+``step_time_us`` (the reference's median wall time of one controller evaluation) is not
+measured here and is ``None``; ``time_per_step_us`` is the compiled core's wall time per
+RK4 step (four closed-loop evaluations, the checks and the metrics), a different quantity.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from ..arms.planar import point_kinematics
+from ..cell import Cell, _planar_cell_state
+from ..control.cooperative import BRANCH_NATURAL, Controller, control_law
+from ..control.terms import (
+    apf_potential,
+    apf_potential_derivative,
+    avoidance_potential,
+    avoidance_potential_derivative,
+    orthogonal_direction_into,
+    robust_term_component,
+    tracking_potential_of_norm,
+    tracking_torque_component,
+    velocity_weight,
+)
+from ..errors import InputError
+from ..metrics import CONVERGENCE_TOL
+from .simulate import DIVERGENCE_FACTOR, _rk4_advance, block_solve
+
+KERNELS = ("fast", "reference")
+
+STATUS_OK = 0
+STATUS_COLLISION = 1
+STATUS_DIVERGED_V = 2
+STATUS_DIVERGED_SAMPLE = 3
+STATUS_DIVERGED_STEP = 4
+_STATUS_NAMES = ("ok", "collision", "diverged", "diverged", "diverged")
+
+# Packed parameters (built once per run by _pack): rows of per-joint, per-arm and per-pair
+# tables, so that the closed loop takes few arrays.
+JP_L, JP_MASS, JP_COM, JP_INERTIA, JP_KV, JP_GOAL = range(6)
+(AP_KP, AP_MUO, AP_RHO, AP_RHOEPS, AP_MUEPS, AP_KEPS, AP_SSPEED, AP_SERR, AP_SDWELL,
+ AP_SFILTER, AP_BX, AP_BY, AP_YAW, AP_GX, AP_GY) = range(15)
+PP_RMIN, PP_RMAX, PP_KA, PP_DELTA, PP_ETA, PP_WEPS = range(6)
+
+# Workspace rows: per joint (wj), per pair (wp), per arm (wa), per-arm scratch (wm),
+# square scratch (sq).
+WJ_TH, WJ_C, WJ_S, WJ_H, WJ_G, WJ_U, WJ_UO, WJ_UA, WJ_UD, WJ_UEPS, WJ_B = range(11)
+WP_PHI, WP_PHIDOT, WP_W, WP_VA, WP_DVA, WP_COEF = range(6)
+WA_AMP, WA_EEX, WA_EEY = range(3)
+WM_ERR, WM_RAW, WM_RAWN, WM_DIR, WM_W1, WM_W2, WM_W3, WM_Y = range(8)
+SQ_CD, SQ_SD, SQ_C, SQ_LU = range(4)
+
+# slots of the compiled core's scalar results
+A_STATUS = 0
+A_SAMPLES = 1  # logged samples (the reference's log length)
+A_STEPS = 2  # RK4 steps taken
+A_MIN_DIST = 3
+A_T_MIN_DIST = 4
+A_COLLIDED = 5
+A_FINAL_ERROR = 6
+A_LAST_BAD = 7  # index of the last sample with error > CONVERGENCE_TOL (-1: none)
+A_ENERGY = 8
+A_AVOID_ENERGY = 9
+A_MAX_TORQUE = 10
+A_ACTIVE = 11  # samples with some u_a != 0
+A_DV_MAX = 12
+A_SMOOTH = 13
+A_V0 = 14
+A_V_END = 15
+A_VDOT_MAX = 16
+A_PERT = 17  # samples with some perturbation amplitude > 0
+A_PERT_POWER = 18
+A_INFO_PAIR = 19  # the colliding pair
+A_INFO_PHI = 20  # its phi
+A_INFO_V = 21  # V at a divergence
+A_INFO_T = 22  # time of the event that ended the run
+N_ACC = 23
+
+
+def _pack(cell: Cell, ctrl: Controller) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The per-joint, per-arm and per-pair parameter tables of the fast kernel."""
+    p = ctrl._p
+    jp = np.ascontiguousarray(np.vstack([cell._lengths, cell._masses, cell._com,
+                                         cell._inertias, p["k_v"], ctrl.q_goal]))
+    grav = np.broadcast_to(cell._gravity[:, None], (2, cell.n_arms))
+    ap = np.ascontiguousarray(np.vstack([
+        p["k_p"], p["mu_o"], p["rho"], p["rho_eps"], p["mu_eps"], p["k_eps"],
+        p["stall_speed"], p["stall_error"], p["stall_dwell"], p["stall_filter"],
+        cell._bases.T, grav]))
+    eta = np.asarray(ctrl.eta, dtype=float)  # arrays once the Controller is built
+    w_eps = np.asarray(ctrl.w_eps, dtype=float)
+    pp = np.ascontiguousarray(np.vstack([cell.r, cell.R, cell.k_a, cell.delta, eta, w_eps]
+                                        ).reshape(6, cell.n_pairs))
+    return jp, ap, pp
+
+
+@njit(cache=True)
+def _workspace(n, n_arms, n_pairs, m_max):  # pragma: no cover - compiled
+    return (np.zeros((11, n)), np.zeros((6, n_pairs)), np.zeros((2, n_pairs, n)),
+            np.zeros((n, n)), np.zeros((n + n_arms, 2)), np.zeros((3, n_arms)),
+            np.zeros((n_arms, 2, m_max)), np.zeros((8, m_max)),
+            np.zeros((4, m_max, m_max)), np.zeros((m_max, m_max, m_max)))
+
+
+@njit(cache=True)
+def _closed_loop(x, xd, kind, reading, detector, offsets, pair_arms, jp, ap, pp, wj, wp, wg,
+                 M, pts, wa, eeJ, wm, sq, dM):  # pragma: no cover - compiled
+    """``xdot`` of the closed loop at ``x = [q, qd, z]`` into ``xd``; returns ``(V, Vdot)``.
+
+    The State, the law's outputs and the perturbation amplitudes stay in the workspace
+    (``wj``, ``wp``, ``wg``, ``wa``: rows ``WJ_*``, ``WP_*``, grad/tangent, ``WA_*``).  Each
+    block below follows the reference function named in its comment, operation for
+    operation."""
+    n = offsets[-1]
+    n_arms = offsets.shape[0] - 1
+    n_pairs = pair_arms.shape[0]
+    gx = ap[AP_GX, 0]
+    gy = ap[AP_GY, 0]
+    cd = sq[SQ_CD]
+    sd = sq[SQ_SD]
+    C = sq[SQ_C]
+    lu = sq[SQ_LU]
+    # === State (cell._planar_cell_state) ==================================================
+    for a in range(n_arms):
+        s = offsets[a]
+        m = offsets[a + 1] - s
+        p0 = s + a  # this arm's joint points are rows p0 .. p0 + m of pts
+        # --- planar.mass_matrix, mass_matrix_derivative (yaw-free angle differences)
+        acc = 0.0
+        for k in range(m):
+            acc += x[s + k]
+            wj[WJ_TH, s + k] = acc
+        for i in range(m):  # cos is even and sin odd: half of the table is a mirror image
+            z0 = wj[WJ_TH, s + i] - wj[WJ_TH, s + i]  # 0, or NaN: cos(0) = 1, sin(0) = 0
+            cd[i, i] = 1.0 + z0
+            sd[i, i] = z0
+            for j in range(i + 1, m):
+                dth = wj[WJ_TH, s + i] - wj[WJ_TH, s + j]
+                cd[i, j] = np.cos(dth)
+                sd[i, j] = np.sin(dth)
+                cd[j, i] = cd[i, j]
+                sd[j, i] = -sd[i, j]
+        for i in range(m):
+            for j in range(m):
+                M[s + i, s + j] = 0.0
+                for k in range(m):
+                    dM[i, j, k] = 0.0
+        for link in range(m):
+            mass = jp[JP_MASS, s + link]
+            cl = jp[JP_COM, s + link]
+            for i in range(link + 1):
+                for j in range(i, link + 1):
+                    acc = 0.0
+                    for ss in range(i, link + 1):
+                        a_s = jp[JP_L, s + ss] if ss < link else cl
+                        for t in range(j, link + 1):
+                            a_t = jp[JP_L, s + t] if t < link else cl
+                            acc += a_s * a_t * cd[ss, t]
+                    M[s + i, s + j] += mass * acc + jp[JP_INERTIA, s + link]
+            for i in range(link + 1):
+                for j in range(link + 1):
+                    for ss in range(i, link + 1):
+                        a_s = jp[JP_L, s + ss] if ss < link else cl
+                        for t in range(j, link + 1):
+                            a_t = jp[JP_L, s + t] if t < link else cl
+                            w = -mass * a_s * a_t * sd[ss, t]
+                            if w == 0.0:
+                                continue
+                            # d(theta_s - theta_t)/dq_k = [k <= s] - [k <= t]
+                            lo = min(ss, t)
+                            hi = max(ss, t)
+                            sign = 1.0 if ss > t else -1.0
+                            for k in range(lo + 1, hi + 1):
+                                dM[i, j, k] += w * sign
+        for i in range(m):
+            for j in range(i):
+                M[s + i, s + j] = M[s + j, s + i]
+        # --- planar.coriolis_matrix and h = C qd
+        for i in range(m):
+            for j in range(m):
+                acc = 0.0
+                for k in range(m):
+                    acc += 0.5 * (dM[i, j, k] + dM[i, k, j] - dM[j, k, i]) * x[n + s + k]
+                C[i, j] = acc
+        for i in range(m):
+            acc = 0.0
+            for j in range(m):
+                acc += C[i, j] * x[n + s + j]
+            wj[WJ_H, s + i] = acc
+        # --- planar._joint_points, gravity_vector, point_kinematics (absolute angles)
+        acc = ap[AP_YAW, a]
+        for k in range(m):
+            acc += x[s + k]
+            wj[WJ_TH, s + k] = acc
+            wj[WJ_C, s + k] = np.cos(acc)
+            wj[WJ_S, s + k] = np.sin(acc)
+        pts[p0, 0] = ap[AP_BX, a]
+        pts[p0, 1] = ap[AP_BY, a]
+        for k in range(m):
+            pts[p0 + k + 1, 0] = pts[p0 + k, 0] + jp[JP_L, s + k] * wj[WJ_C, s + k]
+            pts[p0 + k + 1, 1] = pts[p0 + k, 1] + jp[JP_L, s + k] * wj[WJ_S, s + k]
+        for i in range(m):
+            wj[WJ_G, s + i] = 0.0
+        for link in range(m):
+            cx = pts[p0 + link, 0] + jp[JP_COM, s + link] * wj[WJ_C, s + link]
+            cy = pts[p0 + link, 1] + jp[JP_COM, s + link] * wj[WJ_S, s + link]
+            for i in range(link + 1):
+                dx = -(cy - pts[p0 + i, 1])
+                dy = cx - pts[p0 + i, 0]
+                wj[WJ_G, s + i] -= jp[JP_MASS, s + link] * (gx * dx + gy * dy)
+        last = m - 1
+        px = pts[p0 + last, 0] + jp[JP_L, s + last] * wj[WJ_C, s + last]
+        py = pts[p0 + last, 1] + jp[JP_L, s + last] * wj[WJ_S, s + last]
+        wa[WA_EEX, a] = px
+        wa[WA_EEY, a] = py
+        for k in range(m):
+            eeJ[a, 0, k] = -(py - pts[p0 + k, 1])
+            eeJ[a, 1, k] = px - pts[p0 + k, 0]
+    # --- points.point_pair (planar: z = 0, right(n) = (n_y, -n_x))
+    for k in range(n_pairs):
+        i, j = pair_arms[k, 0], pair_arms[k, 1]
+        d0 = wa[WA_EEX, j] - wa[WA_EEX, i]
+        d1 = wa[WA_EEY, j] - wa[WA_EEY, i]
+        f = np.sqrt(d0 * d0 + d1 * d1)
+        if f > 1e-12:
+            n0, n1 = d0 / f, d1 / f
+        else:
+            n0, n1 = 1.0, 0.0
+        wp[WP_PHI, k] = f
+        for col in range(n):
+            wg[0, k, col] = 0.0
+            wg[1, k, col] = 0.0
+        si, sj = offsets[i], offsets[j]
+        acc = 0.0
+        for col in range(offsets[i + 1] - si):  # g_i = -n^T J_i, t_i = right(n)^T J_i
+            jx, jy = eeJ[i, 0, col], eeJ[i, 1, col]
+            g = -(n0 * jx + n1 * jy)
+            wg[0, k, si + col] = g
+            wg[1, k, si + col] = n1 * jx - n0 * jy
+            acc += g * x[n + si + col]
+        for col in range(offsets[j + 1] - sj):  # g_j = n^T J_j, t_j = -right(n)^T J_j
+            jx, jy = eeJ[j, 0, col], eeJ[j, 1, col]
+            g = n0 * jx + n1 * jy
+            wg[0, k, sj + col] = g
+            wg[1, k, sj + col] = -(n1 * jx - n0 * jy)
+            acc += g * x[n + sj + col]
+        wp[WP_PHIDOT, k] = acc
+    # === the law (cooperative.control_law) ================================================
+    V = 0.0
+    Vdot = 0.0
+    for k in range(n_pairs):  # --- avoidance
+        phi = wp[WP_PHI, k]
+        phidot = wp[WP_PHIDOT, k]
+        r, R = pp[PP_RMIN, k], pp[PP_RMAX, k]
+        k_a, delta = pp[PP_KA, k], pp[PP_DELTA, k]
+        Va = avoidance_potential(phi, r, R)
+        dVa = avoidance_potential_derivative(phi, r, R)
+        W = 0.0
+        coef = 0.0
+        if kind == 0:  # cooperative
+            W = velocity_weight(phidot, delta, pp[PP_WEPS, k])
+            coef = k_a * W * dVa if dVa != 0.0 else 0.0
+            V += delta * k_a * Va if Va != 0.0 else 0.0
+            if dVa != 0.0:
+                Vdot += k_a * (delta - W) * dVa * phidot
+        elif kind == 2:  # distance-only
+            W = delta
+            coef = k_a * delta * dVa if dVa != 0.0 else 0.0
+            V += delta * k_a * Va if Va != 0.0 else 0.0
+        elif kind == 3:  # apf
+            U = apf_potential(phi, r, R, pp[PP_ETA, k])
+            dU = apf_potential_derivative(phi, r, R, pp[PP_ETA, k])
+            coef = dU if dU != 0.0 else 0.0
+            V += U if U != 0.0 else 0.0
+        wp[WP_VA, k] = Va
+        wp[WP_DVA, k] = dVa
+        wp[WP_W, k] = W
+        wp[WP_COEF, k] = coef
+    for j in range(n):
+        wj[WJ_UA, j] = 0.0
+        wj[WJ_UEPS, j] = 0.0
+    for k in range(n_pairs):
+        ck = wp[WP_COEF, k]
+        if ck != 0.0:
+            for j in range(n):
+                wj[WJ_UA, j] -= ck * wg[0, k, j]
+    for j in range(2 * n, x.shape[0]):
+        xd[j] = 0.0  # zdot
+    for a in range(n_arms):  # --- per arm: tracking, damping, robust term, perturbation
+        s = offsets[a]
+        e = offsets[a + 1]
+        m = e - s
+        zb = 2 * n + 2 * s + 4 * a  # this arm's controller states in x (Controller.n_internal)
+        k_p, mu_o = ap[AP_KP, a], ap[AP_MUO, a]
+        ne2 = 0.0
+        for j in range(m):  # goal + detour offset
+            ej = x[s + j] - jp[JP_GOAL, s + j] - x[zb + m + 1 + j]
+            wm[WM_ERR, j] = ej
+            ne2 += ej * ej
+        ne = np.sqrt(ne2)
+        for j in range(m):
+            wj[WJ_UO, s + j] = tracking_torque_component(wm[WM_ERR, j], ne, k_p, mu_o, reading)
+        V += tracking_potential_of_norm(ne, k_p, mu_o, reading)
+        for i in range(s, e):
+            for j in range(s, e):
+                V += 0.5 * x[n + i] * M[i, j] * x[n + j]
+        sp2 = 0.0
+        for j in range(s, e):
+            sp2 += x[n + j] * x[n + j]
+        speed = np.sqrt(sp2)
+        damp = 0.0
+        work = 0.0
+        for j in range(s, e):
+            ud = robust_term_component(x[n + j], speed, ap[AP_RHO, a], ap[AP_RHOEPS, a])
+            wj[WJ_UD, j] = ud
+            damp += jp[JP_KV, j] * x[n + j] * x[n + j]
+            work += x[n + j] * ud
+        Vdot += -damp + work
+        wa[WA_AMP, a] = 0.0
+        mu_eps = ap[AP_MUEPS, a]
+        if mu_eps <= 0.0:
+            continue
+        # geometric tie-break direction from every engaged pair of this arm
+        for j in range(m):
+            wm[WM_RAW, j] = 0.0
+            wm[WM_DIR, j] = 0.0
+        engaged = False
+        for k in range(n_pairs):
+            if (pair_arms[k, 0] == a or pair_arms[k, 1] == a) and wp[WP_PHI, k] < pp[PP_RMAX, k]:
+                engaged = True
+                dk = wp[WP_DVA, k]
+                for j in range(m):
+                    wm[WM_RAW, j] -= dk * wg[1, k, s + j]
+        amp = 0.0
+        active = False
+        if detector == 0:  # stall detector: filtered speed and dwell timer
+            dwell = ap[AP_SDWELL, a]
+            sig2 = 0.0
+            for j in range(m):
+                xd[zb + j] = (x[n + s + j] - x[zb + j]) / ap[AP_SFILTER, a]
+                sig2 += x[zb + j] * x[zb + j]
+            cz = x[zb + m]
+            stalled = engaged and np.sqrt(sig2) < ap[AP_SSPEED, a] and ne > ap[AP_SERR, a]
+            if stalled:
+                xd[zb + m] = 1.0 if cz < 2.0 * dwell else 0.0
+            else:
+                xd[zb + m] = -cz / dwell
+            amp = min(max((cz - dwell) / dwell, 0.0), 1.0)
+            nr2 = 0.0
+            for j in range(m):
+                nr2 += wm[WM_RAW, j] * wm[WM_RAW, j]
+            nraw = np.sqrt(nr2)
+            if amp > 0.0 and nraw > 0.0:
+                for j in range(m):
+                    wm[WM_RAWN, j] = wm[WM_RAW, j] / nraw
+                active = True
+        else:  # the paper's test
+            na2 = 0.0
+            for j in range(m):
+                na2 += wj[WJ_UA, s + j] * wj[WJ_UA, s + j]
+            na = np.sqrt(na2)
+            if na > 0.0:
+                tot2 = 0.0
+                ua_qd = 0.0
+                for j in range(m):
+                    tj = wj[WJ_UO, s + j] + wj[WJ_UA, s + j]
+                    tot2 += tj * tj
+                    ua_qd += wj[WJ_UA, s + j] * x[n + s + j]
+                # u_a anti-parallel to qd (cosine within 1e-3), or qd = 0 (< 1e-6 rad/s)
+                aligned = speed < 1e-6 or ua_qd <= -(1.0 - 1e-3) * na * speed
+                if np.sqrt(tot2) <= ap[AP_KEPS, a] and aligned:
+                    amp = 1.0
+                    active = True
+                    if m == 2:  # planar_rotation_direction: Phi(pi/2) u_a/|u_a|
+                        wm[WM_RAWN, 0] = -wj[WJ_UA, s + 1] / na
+                        wm[WM_RAWN, 1] = wj[WJ_UA, s] / na
+                    else:
+                        nr2 = 0.0
+                        for j in range(m):
+                            nr2 += wm[WM_RAW, j] * wm[WM_RAW, j]
+                        nraw = np.sqrt(nr2)
+                        for j in range(m):
+                            wm[WM_RAWN, j] = wm[WM_RAW, j] / nraw if nraw > 0.0 \
+                                else wm[WM_RAW, j]
+        if active:  # (array views only here: the perturbation is rarely on)
+            orthogonal_direction_into(wm[WM_RAWN, :m], wj[WJ_UA, s:e], x[n + s:n + e],
+                                      wm[WM_DIR, :m], wm[WM_W1, :m], wm[WM_W2, :m],
+                                      wm[WM_W3, :m])
+        wa[WA_AMP, a] = amp
+        pw = 0.0
+        for j in range(m):
+            ue = mu_eps * amp * wm[WM_DIR, j]
+            wj[WJ_UEPS, s + j] = ue
+            pw += x[n + s + j] * ue
+        Vdot += pw
+    for j in range(n):
+        u = wj[WJ_UO, j] + wj[WJ_UA, j] + (-jp[JP_KV, j] * x[n + j]) + wj[WJ_UD, j] \
+            + wj[WJ_UEPS, j]
+        wj[WJ_U, j] = u
+        # plant: u* = u + G (exact compensation), M qdd = u* - h - G, as the reference
+        wj[WJ_B, j] = u + wj[WJ_G, j] - wj[WJ_H, j] - wj[WJ_G, j]
+        xd[j] = x[n + j]
+    # === simulate.block_solve (LU with partial pivoting per arm block) =====================
+    finite = True
+    for i in range(n):
+        if not np.isfinite(wj[WJ_B, i]):
+            finite = False
+        for j in range(n):
+            if not np.isfinite(M[i, j]):
+                finite = False
+    if not finite:
+        for i in range(n):
+            xd[n + i] = np.nan
+        return V, Vdot
+    for a in range(n_arms):
+        s = offsets[a]
+        m = offsets[a + 1] - s
+        for i in range(m):
+            wm[WM_Y, i] = wj[WJ_B, s + i]
+            for j in range(m):
+                lu[i, j] = M[s + i, s + j]
+        for col in range(m):
+            piv = col
+            big = abs(lu[col, col])
+            for i in range(col + 1, m):
+                if abs(lu[i, col]) > big:
+                    big = abs(lu[i, col])
+                    piv = i
+            if piv != col:
+                for j in range(m):
+                    tmp = lu[col, j]
+                    lu[col, j] = lu[piv, j]
+                    lu[piv, j] = tmp
+                tmp = wm[WM_Y, col]
+                wm[WM_Y, col] = wm[WM_Y, piv]
+                wm[WM_Y, piv] = tmp
+            for i in range(col + 1, m):
+                f = lu[i, col] / lu[col, col]
+                for j in range(col + 1, m):
+                    lu[i, j] -= f * lu[col, j]
+                wm[WM_Y, i] -= f * wm[WM_Y, col]
+        for i in range(m - 1, -1, -1):
+            acc = wm[WM_Y, i]
+            for j in range(i + 1, m):
+                acc -= lu[i, j] * xd[n + s + j]
+            xd[n + s + i] = acc / lu[i, i]
+    return V, Vdot
+
+
+@njit(cache=True)
+def _closed_loop_once(x, kind, reading, detector, offsets, pair_arms, jp, ap, pp
+                      ):  # pragma: no cover - compiled
+    """One fast closed-loop evaluation with fresh workspace, for tests: ``(xdot, V, Vdot,
+    per-joint rows, per-pair rows, per-arm rows)``."""
+    n = offsets[-1]
+    n_arms = offsets.shape[0] - 1
+    m_max = 0
+    for a in range(n_arms):
+        m_max = max(m_max, offsets[a + 1] - offsets[a])
+    wj, wp, wg, M, pts, wa, eeJ, wm, sq, dM = _workspace(n, n_arms, pair_arms.shape[0], m_max)
+    xd = np.zeros(x.shape[0])
+    V, Vdot = _closed_loop(x, xd, kind, reading, detector, offsets, pair_arms, jp, ap, pp, wj,
+                           wp, wg, M, pts, wa, eeJ, wm, sq, dM)
+    return xd, V, Vdot, wj, wp, wa
+
+
+# --- the run ---------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _add(s, c, v):  # pragma: no cover - compiled
+    """Neumaier's compensated sum: ``(s, c) + v``; the total is ``s + c``."""
+    t = s + v
+    if abs(s) >= abs(v):
+        c += (s - t) + v
+    else:
+        c += (v - t) + s
+    return t, c
+
+
+@njit(cache=True)
+def _nanmax(m, v):  # pragma: no cover - compiled
+    """Running maximum that keeps a NaN once seen (``np.max`` of the whole series)."""
+    if np.isnan(m) or np.isnan(v):
+        return np.nan
+    return v if v > m else m
+
+
+@njit(cache=True, nogil=True)
+def _simulate_core(x0, n_steps, dt, kind, reading, detector, offsets, pair_arms, jp, ap, pp,
+                   exact, q_goal, cell_args, law_args, acc, pair_min, path
+                   ):  # pragma: no cover - compiled
+    """Run ``n_steps`` RK4 steps from ``x0``; scalar results into ``acc`` (slots
+    ``A_*``), the per-pair minimum distance into ``pair_min`` and the end-effector path
+    length per arm into ``path``.  ``exact``: the reference's own kernels (then
+    ``q_goal``, ``cell_args``, ``law_args`` are used; else only the packed tables)."""
+    n = offsets[-1]
+    n_arms = offsets.shape[0] - 1
+    n_pairs = pair_arms.shape[0]
+    nx = x0.shape[0]
+    m_max = 0
+    for a in range(n_arms):
+        m_max = max(m_max, offsets[a + 1] - offsets[a])
+    wj, wp, wg, M, pts, wa, eeJ, wm, sq, dM = _workspace(n, n_arms, n_pairs, m_max)
+    natural = np.full(n_pairs, BRANCH_NATURAL, dtype=np.int64)
+    no_d = np.zeros(n)
+    no_w = np.zeros(n_pairs)
+    x = x0.copy()
+    k1 = np.zeros(nx)
+    k2 = np.zeros(nx)
+    k3 = np.zeros(nx)
+    k4 = np.zeros(nx)
+    xs = np.zeros(nx)
+    u_prev = np.zeros(n)
+    ee_prev = np.zeros((n_arms, 2))
+    path_c = np.zeros(n_arms)
+    for a in range(n_arms):
+        path[a] = 0.0
+    status = STATUS_OK
+    best = np.inf
+    t_best = np.nan
+    collided = False
+    err = np.nan
+    last_bad = -1
+    e_s, e_c, ea_s, ea_c, sm_s, sm_c = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    max_u = -np.inf
+    active = 0
+    dv_max = -np.inf
+    v0 = np.nan
+    v_prev = np.nan
+    vdot_max = -np.inf
+    pert = 0
+    pert_pow = -np.inf
+    usq_prev = 0.0
+    uasq_prev = 0.0
+    t_prev = 0.0
+    samples = 0
+    steps = 0
+    for i in range(n_steps + 1):
+        t = i * dt
+        # --- the sample: first RK4 stage, with the diagnostics
+        if exact:
+            q = x[:n].copy()
+            qd = x[n:2 * n].copy()
+            st = _planar_cell_state(q, qd, cell_args[0], cell_args[1], cell_args[2],
+                                    cell_args[3], cell_args[4], cell_args[5], cell_args[6],
+                                    cell_args[7])
+            out = control_law(kind, reading, detector, q, qd, q_goal, st[0], st[3], st[4],
+                              st[5], st[6], no_d, law_args[0], law_args[1], law_args[2],
+                              law_args[3], law_args[4], law_args[5], law_args[6],
+                              law_args[7], law_args[8], law_args[9], law_args[10],
+                              law_args[11], law_args[12], law_args[13], law_args[14],
+                              law_args[15], law_args[16], law_args[17], law_args[18],
+                              natural, no_w, x[2 * n:].copy())
+            qdd = block_solve(st[0], out[0] + st[2] - st[1] - st[2], offsets)
+            k1[:n] = qd
+            k1[n:2 * n] = qdd
+            k1[2 * n:] = out[10]
+            wp[WP_PHI] = st[3]
+            wj[WJ_U] = out[0]
+            wj[WJ_UA] = out[2]
+            wj[WJ_UEPS] = out[4]
+            wa[WA_AMP] = out[11]
+            V, Vdot = out[8], out[9]
+            for a in range(n_arms):
+                s, e = offsets[a], offsets[a + 1]
+                p, _ = point_kinematics(q[s:e], cell_args[1][s:e], cell_args[5][a], e - s - 1,
+                                        cell_args[1][e - 1])
+                wa[WA_EEX, a] = p[0]
+                wa[WA_EEY, a] = p[1]
+        else:
+            V, Vdot = _closed_loop(x, k1, kind, reading, detector, offsets, pair_arms, jp, ap,
+                                   pp, wj, wp, wg, M, pts, wa, eeJ, wm, sq, dM)
+        samples = i + 1
+        # --- metrics of the sample (the definitions of coavoid.metrics)
+        if n_pairs:
+            row = wp[WP_PHI, 0]
+            for k in range(1, n_pairs):
+                if np.isnan(wp[WP_PHI, k]) or wp[WP_PHI, k] < row:
+                    row = wp[WP_PHI, k]
+                    if np.isnan(row):
+                        break
+            if not np.isnan(row) and (np.isnan(t_best) or row < best):
+                best = row
+                t_best = t
+            for k in range(n_pairs):
+                v = wp[WP_PHI, k]
+                if i == 0 or np.isnan(v) or (not np.isnan(pair_min[k]) and v < pair_min[k]):
+                    pair_min[k] = v
+                if v <= pp[PP_RMIN, k]:
+                    collided = True
+        e2 = 0.0
+        usq = 0.0
+        uasq = 0.0
+        any_a = False
+        pw = 0.0
+        for j in range(n):
+            dq = x[j] - jp[JP_GOAL, j]
+            e2 += dq * dq
+            uj = wj[WJ_U, j]
+            uaj = wj[WJ_UA, j]
+            usq += uj * uj
+            uasq += uaj * uaj
+            if uaj != 0.0:
+                any_a = True
+            max_u = _nanmax(max_u, abs(uj))
+            pw += x[n + j] * wj[WJ_UEPS, j]
+        err = np.sqrt(e2)
+        if not err <= CONVERGENCE_TOL:
+            last_bad = i
+        if any_a:
+            active += 1
+        any_eps = False
+        for a in range(n_arms):
+            if wa[WA_AMP, a] > 0.0:
+                any_eps = True
+        if any_eps:
+            pert += 1
+        pert_pow = _nanmax(pert_pow, abs(pw))
+        vdot_max = _nanmax(vdot_max, Vdot)
+        if i == 0:
+            v0 = V
+        else:
+            dtk = t - t_prev
+            e_s, e_c = _add(e_s, e_c, 0.5 * (usq + usq_prev) * dtk)
+            ea_s, ea_c = _add(ea_s, ea_c, 0.5 * (uasq + uasq_prev) * dtk)
+            du2 = 0.0
+            for j in range(n):
+                du = (wj[WJ_U, j] - u_prev[j]) / dtk
+                du2 += du * du
+            sm_s, sm_c = _add(sm_s, sm_c, du2 * dtk)
+            dv_max = _nanmax(dv_max, V - v_prev)
+            for a in range(n_arms):
+                dx = wa[WA_EEX, a] - ee_prev[a, 0]
+                dy = wa[WA_EEY, a] - ee_prev[a, 1]
+                path[a], path_c[a] = _add(path[a], path_c[a], np.sqrt(dx * dx + dy * dy))
+        usq_prev = usq
+        uasq_prev = uasq
+        t_prev = t
+        v_prev = V
+        for j in range(n):
+            u_prev[j] = wj[WJ_U, j]
+        for a in range(n_arms):
+            ee_prev[a, 0] = wa[WA_EEX, a]
+            ee_prev[a, 1] = wa[WA_EEY, a]
+        # --- the reference's checks, in its order
+        if np.isfinite(v0) and V > DIVERGENCE_FACTOR * (v0 + 1.0):
+            status = STATUS_DIVERGED_V
+            acc[A_INFO_V] = V
+            acc[A_INFO_T] = t
+            break
+        hit = -1
+        for k in range(n_pairs):
+            if wp[WP_PHI, k] <= pp[PP_RMIN, k]:
+                hit = k
+                break
+        if hit >= 0:
+            status = STATUS_COLLISION
+            acc[A_INFO_PAIR] = hit
+            acc[A_INFO_PHI] = wp[WP_PHI, hit]
+            acc[A_INFO_T] = t
+            break
+        finite = True
+        for j in range(n):
+            if not (np.isfinite(x[j]) and np.isfinite(x[n + j]) and np.isfinite(wj[WJ_U, j])):
+                finite = False
+        if not finite:
+            status = STATUS_DIVERGED_SAMPLE
+            acc[A_INFO_T] = t
+            break
+        if i == n_steps:
+            break
+        # --- stages 2 to 4 and the update (simulate._rk4_advance)
+        if exact:
+            x = _rk4_advance(x, k1, dt, q_goal, kind, reading, detector, cell_args, law_args,
+                             natural, no_d)
+        else:
+            h2 = 0.5 * dt
+            for j in range(nx):
+                xs[j] = x[j] + h2 * k1[j]
+            _closed_loop(xs, k2, kind, reading, detector, offsets, pair_arms, jp, ap, pp, wj,
+                         wp, wg, M, pts, wa, eeJ, wm, sq, dM)
+            for j in range(nx):
+                xs[j] = x[j] + h2 * k2[j]
+            _closed_loop(xs, k3, kind, reading, detector, offsets, pair_arms, jp, ap, pp, wj,
+                         wp, wg, M, pts, wa, eeJ, wm, sq, dM)
+            for j in range(nx):
+                xs[j] = x[j] + dt * k3[j]
+            _closed_loop(xs, k4, kind, reading, detector, offsets, pair_arms, jp, ap, pp, wj,
+                         wp, wg, M, pts, wa, eeJ, wm, sq, dM)
+            h6 = dt / 6.0
+            for j in range(nx):
+                x[j] = x[j] + h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        steps += 1
+        finite = True
+        for j in range(nx):
+            if not np.isfinite(x[j]):
+                finite = False
+        if not finite:
+            status = STATUS_DIVERGED_STEP
+            acc[A_INFO_T] = (i + 1) * dt
+            break
+    for a in range(n_arms):
+        path[a] += path_c[a]
+    acc[A_STATUS] = status
+    acc[A_SAMPLES] = samples
+    acc[A_STEPS] = steps
+    acc[A_MIN_DIST] = best if n_pairs else np.nan
+    acc[A_T_MIN_DIST] = t_best
+    acc[A_COLLIDED] = 1.0 if collided else 0.0
+    acc[A_FINAL_ERROR] = err
+    acc[A_LAST_BAD] = last_bad
+    acc[A_ENERGY] = e_s + e_c
+    acc[A_AVOID_ENERGY] = ea_s + ea_c
+    acc[A_MAX_TORQUE] = max_u
+    acc[A_ACTIVE] = active
+    acc[A_DV_MAX] = dv_max
+    acc[A_SMOOTH] = sm_s + sm_c
+    acc[A_V0] = v0
+    acc[A_V_END] = v_prev
+    acc[A_VDOT_MAX] = vdot_max
+    acc[A_PERT] = pert
+    acc[A_PERT_POWER] = pert_pow
+
+
+# --- Python entry points ---------------------------------------------------------------
+
+
+def _f(x: float) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _unpack(setup: Any, duration: float | None, dt: float | None,
+            integrator: str | None, control_period: float | None
+            ) -> tuple[Cell, Controller, np.ndarray, np.ndarray, float, float]:
+    """``(cell, controller, q0, qd0, duration, dt)`` of a Setup or a 4-tuple, validated."""
+    if isinstance(setup, tuple | list):
+        if len(setup) != 4:
+            raise InputError("run_compiled: give a Setup or a tuple (cell, controller, q0, qd0)")
+        cell, controller, q0, qd0 = setup
+        if duration is None or dt is None:
+            raise InputError("run_compiled: duration and dt are required with a "
+                             "(cell, controller, q0, qd0) tuple")
+        integrator = "rk4" if integrator is None else integrator
+        control_period = 0.0 if control_period is None else control_period
+    else:
+        try:
+            cell, controller, q0, qd0 = setup.cell, setup.controller, setup.q0, setup.qd0
+            sc = setup.scenario
+        except AttributeError:
+            raise InputError("run_compiled: give a Setup or a tuple (cell, controller, q0, "
+                             f"qd0), not {type(setup).__name__}") from None
+        duration = sc.duration if duration is None else duration
+        dt = sc.dt if dt is None else dt
+        integrator = sc.integrator if integrator is None else integrator
+        control_period = sc.control_period if control_period is None else control_period
+    if integrator != "rk4":
+        raise InputError(f"the compiled core integrates with fixed-step RK4 only, not "
+                         f"{integrator!r}; use coavoid.sim.simulate for the adaptive integrator")
+    if control_period:
+        raise InputError("the compiled core evaluates the law at every RK4 stage "
+                         f"(control_period = 0), not every {control_period!r} s; use "
+                         "coavoid.sim.simulate for held torques")
+    if not isinstance(cell, Cell) or not cell.fast:
+        raise InputError("the compiled core needs a planar end-effector cell (cell.fast: "
+                         "planar arms, end-effector pairs between different arms); use "
+                         "coavoid.sim.simulate for capsules, meshes and URDF arms")
+    if not isinstance(controller, Controller) or any(
+            getattr(type(controller), name) is not getattr(Controller, name)
+            for name in ("__call__", "supervise", "kernel_args", "initial_internal")):
+        raise InputError("the compiled core runs the closed-form law (coavoid.Controller: "
+                         "cooperative, none, distance-only, apf) only, not "
+                         f"{type(controller).__name__}")
+    if controller.detour_step > 0.0:
+        raise InputError("the compiled core does not run detours (controller.detour_step = "
+                         f"{controller.detour_step:g} > 0: a supervisor between steps); use "
+                         "coavoid.sim.simulate")
+    if controller.cell is not cell:
+        raise InputError("the controller was built for another cell")
+    duration, dt = float(duration), float(dt)
+    if not (dt > 0 and duration > 0 and math.isfinite(dt) and math.isfinite(duration)):
+        raise InputError("dt and duration must be finite and > 0")
+    n = cell.n_dof
+    q0 = np.asarray(q0, dtype=float)
+    qd0 = np.zeros(n) if qd0 is None else np.asarray(qd0, dtype=float)
+    if q0.shape != (n,) or qd0.shape != (n,):
+        raise InputError(f"q0 and qd0: expected {n} stacked joint values each, got shapes "
+                         f"{q0.shape} and {qd0.shape}")
+    return cell, controller, q0, qd0, duration, dt
+
+
+def run_compiled(setup: Any, duration: float | None = None, dt: float | None = None, *,
+                 integrator: str | None = None, control_period: float | None = None,
+                 kernels: str = "fast") -> dict[str, Any]:
+    """Run one simulation in the compiled core and return its metrics.
+
+    ``setup``: a :class:`~coavoid.scenarios.build.Setup` (``duration``, ``dt``,
+    ``integrator`` and ``control_period`` default to its scenario's) or a tuple
+    ``(cell, controller, q0, qd0)`` (``duration`` and ``dt`` required; ``qd0`` may be
+    ``None``).  Refused (:class:`~coavoid.errors.InputError`): cells that are not planar
+    end-effector cells, controllers other than the closed-form law, detours, an
+    integrator other than ``rk4``, ``control_period != 0``.
+
+    Returns the keys of :func:`coavoid.metrics.compute_metrics` (``step_time_us`` and
+    ``step_time_p95_us`` are ``None``: see the module docstring) plus ``simulator``
+    (``"compiled"``), ``kernels`` and ``time_per_step_us``.
+    """
+    if kernels not in KERNELS:
+        raise InputError(f"unknown kernels {kernels!r}; valid: {', '.join(KERNELS)}")
+    cell, ctrl, q0, qd0, duration, dt = _unpack(setup, duration, dt, integrator,
+                                                control_period)
+    p = ctrl._p
+    x0 = np.concatenate((q0, qd0, ctrl.initial_internal(qd0)))
+    n_steps = int(round(duration / dt))
+    acc = np.full(N_ACC, np.nan)
+    pair_min = np.full(cell.n_pairs, np.nan)
+    path = np.zeros(cell.n_arms)
+    jp, ap, pp = _pack(cell, ctrl)
+    t0 = time.perf_counter()
+    _simulate_core(x0, n_steps, dt, p["kind"], p["reading"], p["detector"], cell.offsets,
+                   cell.pair_arms, jp, ap, pp, kernels == "reference", ctrl.q_goal,
+                   cell.kernel_args(), ctrl.kernel_args(), acc, pair_min, path)
+    wall = time.perf_counter() - t0
+    return _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels)
+
+
+def _message(cell: Cell, code: int, acc: np.ndarray, dt: float) -> str:
+    t = float(acc[A_INFO_T])
+    if code == STATUS_COLLISION:
+        k = int(acc[A_INFO_PAIR])
+        return (f"pair {cell.pair_names()[k]} reached phi = {acc[A_INFO_PHI]:.6g} m "
+                f"<= r = {cell.r[k]:g} m at t = {t:.4f} s")
+    if code == STATUS_DIVERGED_V:
+        return (f"the Lyapunov function grew from {acc[A_V0]:.4g} to {acc[A_INFO_V]:.4g}: the "
+                f"integration is unstable at t = {t:.4f} s")
+    if code == STATUS_DIVERGED_SAMPLE:
+        return f"non-finite state or torque at t = {t:.4f} s"
+    if code == STATUS_DIVERGED_STEP:
+        return f"non-finite state at t = {t:.4f} s (step {dt:g} s too large for this stiff loop?)"
+    return "finished"
+
+
+def _metrics(cell: Cell, ctrl: Controller, acc: np.ndarray, pair_min: np.ndarray,
+             path: np.ndarray, duration: float, dt: float, wall: float, kernels: str
+             ) -> dict[str, Any]:
+    code = int(acc[A_STATUS])
+    status = _STATUS_NAMES[code]
+    samples = int(acc[A_SAMPLES])
+    steps = int(acc[A_STEPS])
+    t_end = (samples - 1) * dt
+    m: dict[str, Any] = {}
+    if cell.n_pairs:
+        m["min_distance"] = _f(acc[A_MIN_DIST])
+        m["t_min_distance"] = _f(acc[A_T_MIN_DIST])
+    else:
+        m["min_distance"] = None
+        m["t_min_distance"] = None
+    m["collided"] = bool(acc[A_COLLIDED]) or status == "collision"
+    m["final_error"] = _f(acc[A_FINAL_ERROR])
+    last_bad = int(acc[A_LAST_BAD])
+    ok_last = last_bad != samples - 1
+    converged = bool(ok_last and status == "ok" and t_end >= duration - 1e-9)
+    m["converged"] = converged
+    m["convergence_time"] = ((last_bad + 1) * dt if last_bad >= 0 else 0.0) if converged \
+        else None
+    m["control_energy"] = _f(acc[A_ENERGY])
+    m["avoidance_energy"] = _f(acc[A_AVOID_ENERGY])
+    m["max_torque"] = _f(acc[A_MAX_TORQUE])
+    m["avoidance_active_fraction"] = float(acc[A_ACTIVE]) / samples
+    m["lyapunov_max_increase"] = _f(acc[A_DV_MAX]) if samples > 1 else 0.0
+    m["step_time_us"] = None  # not measured: see time_per_step_us
+    m["status"] = status
+    # --- extra keys, as coavoid.metrics -------------------------------------------------
+    m["message"] = _message(cell, code, acc, dt)
+    m["t_end"] = t_end
+    m["step_time_p95_us"] = None
+    m["smoothness"] = _f(acc[A_SMOOTH]) if samples > 2 else 0.0
+    m["path_length"] = {arm.name: float(path[a]) for a, arm in enumerate(cell.arms)}
+    m["min_distance_per_pair"] = {name: _f(pair_min[k])
+                                  for k, name in enumerate(cell.pair_names())}
+    m["lyapunov_initial"] = _f(acc[A_V0])
+    m["lyapunov_final"] = _f(acc[A_V_END])
+    m["goal_switches"] = 0
+    m["lyapunov_max_increase_between_switches"] = m["lyapunov_max_increase"]
+    m["vdot_max"] = _f(acc[A_VDOT_MAX])
+    m["perturbation_active_fraction"] = float(acc[A_PERT]) / samples
+    m["perturbation_max_power"] = _f(acc[A_PERT_POWER])
+    m["integrator"] = "rk4"
+    m["dt"] = dt
+    m["duration"] = duration
+    m["n_rhs_evaluations"] = samples + 3 * steps
+    m["switch_events"] = 0
+    m["wall_time_s"] = wall
+    m["controller"] = ctrl.kind
+    m["simulator"] = "compiled"
+    m["kernels"] = kernels
+    m["time_per_step_us"] = wall / max(steps, 1) * 1e6
+    return m
+
+
+def run_batch(setups: Sequence[Any], duration: float | None = None, dt: float | None = None,
+              *, workers: int = 1, kernels: str = "fast") -> list[dict[str, Any]]:
+    """:func:`run_compiled` on every setup (Setups or ``(cell, controller, q0, qd0)``
+    tuples), in order.  ``workers > 1`` runs them on that many threads: the compiled core
+    releases the GIL, so the runs proceed in parallel within one process.  Every setup is
+    validated before any run starts."""
+    for s in setups:
+        _unpack(s, duration, dt, None, None)
+    if workers <= 1 or len(setups) <= 1:
+        return [run_compiled(s, duration, dt, kernels=kernels) for s in setups]
+    with ThreadPoolExecutor(max_workers=int(workers)) as pool:
+        return list(pool.map(lambda s: run_compiled(s, duration, dt, kernels=kernels), setups))
