@@ -110,6 +110,9 @@ def _cases() -> dict[str, object]:
         "three-arms-3link": dataclasses.replace(_three_arms("cooperative", three_link=True),
                                                 duration=1.0),
         "paper-dt-too-large": dataclasses.replace(paper, dt=0.004, duration=0.5),
+        "paper-moving-start": dataclasses.replace(paper, duration=2.0, arms=(
+            dataclasses.replace(paper.arms[0], qd0=(0.5, -0.3)),
+            dataclasses.replace(paper.arms[1], qd0=(-0.2, 0.4)))),
     }
     for seed in (0, 1, 5):
         cases[f"random-{seed}-cooperative"] = dataclasses.replace(random_planar_swap(seed),
