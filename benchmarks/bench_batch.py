@@ -81,15 +81,21 @@ def _summary(rates: list[float]) -> dict[str, Any]:
 
 
 def _single(setup: Any, n: int, repeats: int, kernels: str = "fast") -> dict[str, Any]:
+    """Runs per minute of wall time, and per minute of this process's CPU time (what one
+    free core would give: other jobs on the machine take wall time, not CPU time)."""
     run_compiled(setup, kernels=kernels)  # warm-up (compiles or loads the cache)
     rates = []
+    cpu_rates = []
     for _ in range(repeats):
         t0 = time.perf_counter()
+        c0 = time.process_time()
         for _ in range(n):
             m = run_compiled(setup, kernels=kernels)
             assert m["status"] == "ok"
+        cpu_rates.append(_rate(n, time.process_time() - c0))
         rates.append(_rate(n, time.perf_counter() - t0))
-    return {**_summary(rates), "runs_per_repeat": n}
+    return {**_summary(rates), "runs_per_cpu_min_median": float(np.median(cpu_rates)),
+            "runs_per_repeat": n}
 
 
 def _agreement(n_random: int) -> dict[str, Any]:
@@ -204,13 +210,17 @@ def main() -> None:
 
     setup.simulate(duration=0.01)
     rates = []
+    cpu_rates = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
+        c0 = time.process_time()
         for _ in range(args.reference_runs):
             m = compute_metrics(setup.simulate())
             assert m["status"] == "ok"
+        cpu_rates.append(_rate(args.reference_runs, time.process_time() - c0))
         rates.append(_rate(args.reference_runs, time.perf_counter() - t0))
-    reference = {**_summary(rates), "runs_per_repeat": args.reference_runs}
+    reference = {**_summary(rates), "runs_per_cpu_min_median": float(np.median(cpu_rates)),
+                 "runs_per_repeat": args.reference_runs}
     results["reference_simulator_one_process"] = reference
     ref_rate = reference["runs_per_min_median"]
     results["ratios_to_reference_one_process"] = {
@@ -218,7 +228,11 @@ def main() -> None:
         for key in ("compiled_one_process", "compiled_two_processes", "compiled_two_threads",
                     "compiled_reference_kernels_one_process",
                     "compiled_random_swaps_one_process")}
+    results["cpu_time_ratio_to_reference"] = \
+        single["runs_per_cpu_min_median"] / reference["runs_per_cpu_min_median"]
     results["time_per_step_us_one_process"] = 60e6 / single["runs_per_min_median"] / 8000
+    results["cpu_time_per_step_us_one_process"] = \
+        60e6 / single["runs_per_cpu_min_median"] / 8000
     results["target_runs_per_min"] = 1000
     results["target_met_two_processes"] = \
         results["compiled_two_processes"]["runs_per_min_median"] >= 1000

@@ -1,9 +1,11 @@
 """The compiled simulation core (coavoid.sim.batch) against the reference simulator.
 
 Tolerances (docs/batch.md): with ``kernels="fast"`` statuses, messages, event times and
-counts are identical and every metric agrees to 1e-9 relative (measured: 1.3e-10 at
-worst, the path length; 2e-13 for the minimum distance and the energy), the largest rise
-of V to 1e-9 relative or 1e-12 V(0).  With ``kernels="reference"`` the trajectory is the
+counts are identical and every metric agrees to 1e-9 relative, with a floor of 1e-12 for
+values at rounding level (measured on these cases: 2.2e-11 at worst, the smoothness;
+1.8e-13 for the minimum distance, 3.5e-13 for the energies), the largest rise of V to
+1e-9 relative or 1e-12 V(0) (measured: 4.8e-12 V(0) on a diverging run, 1.6e-15 of
+itself).  With ``kernels="reference"`` the trajectory is the
 reference's bit for bit: only the sums differ, by rounding (1e-13 relative).
 """
 
