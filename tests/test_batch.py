@@ -26,7 +26,7 @@ from coavoid.scenarios.build import build
 from coavoid.scenarios.random import random_planar_swap
 from coavoid.sim import batch
 from coavoid.sim.batch import run_batch, run_compiled
-from coavoid.sim.simulate import block_solve
+from coavoid.sim.simulate import block_solve, simulate
 
 THREE_ARMS = """
 name = "three-planar"
@@ -331,3 +331,19 @@ def test_run_batch_threads_give_the_sequential_results(reference) -> None:  # no
     bad = build(_kind(load_scenario("mirror-deadlock"), "cooperative", detour_step=0.3))
     with pytest.raises(InputError, match="detour"):  # validated before any run starts
         run_batch([*setups, bad], duration=0.5)
+
+
+def test_options_only_the_python_api_sets(reference) -> None:  # noqa: ANN001
+    """Per-joint damping and the receding-side boundary layer of W (``w_eps``)."""
+    setup = reference["paper-cooperative"][0]
+    c = setup.controller
+    gains = tuple(dataclasses.replace(g, k_v_joints=(800.0, 1200.0)) for g in c.gains)
+    ctrl = Controller(cell=c.cell, kind="cooperative", q_goal=c.q_goal, gains=gains, w_eps=0.05)
+    run = (c.cell, ctrl, setup.q0, setup.qd0)
+    ref = compute_metrics(simulate(*run, duration=1.0, dt=1e-3))
+    got = run_compiled(run, 1.0, 1e-3)
+    for key in EXACT:
+        assert got[key] == ref[key], key
+    for key in CLOSE:
+        assert _close(ref[key], got[key], 1e-9, 1e-12), key
+    assert ref["min_distance"] != reference["paper-cooperative"][1]["min_distance"]
