@@ -32,7 +32,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from _timing import report
+from _timing import cpu_name, report
 from coavoid import __version__
 from coavoid.metrics import compute_metrics
 from coavoid.scenarios import load_scenario
@@ -41,16 +41,6 @@ from coavoid.scenarios.random import random_planar_swap
 from coavoid.sim.batch import run_batch, run_compiled
 
 _SETUP: Any = None
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def _load() -> list[float]:
@@ -163,7 +153,7 @@ def main() -> None:
 
     results: dict[str, Any] = {
         "coavoid": __version__, "python": platform.python_version(), "numpy": np.__version__,
-        "numba": numba.__version__, "cpu": _cpu(), "machine": platform.machine(),
+        "numba": numba.__version__, "cpu": cpu_name(), "machine": platform.machine(),
         "cpu_count": os.cpu_count(), "load_average_before": _load(),
         "run": {"scenario": "paper-dual-2dof", "controller": "cooperative", "duration_s": 8.0,
                 "dt_s": 1e-3, "steps": 8000},

@@ -23,8 +23,7 @@ from pathlib import Path
 import casadi
 import numpy as np
 
-from _timing import report, stats, time_calls
-from bench_step import _cpu
+from _timing import cpu_name, report, stats, time_calls
 from coavoid import __version__
 from coavoid.control.mpc import MpcController
 from coavoid.scenarios import load_scenario
@@ -48,7 +47,7 @@ def main() -> None:
     z = coop.controller.initial_internal()
     results: dict[str, object] = {
         "coavoid": __version__, "python": platform.python_version(),
-        "casadi": casadi.__version__, "cpu": _cpu(), "machine": platform.machine(),
+        "casadi": casadi.__version__, "cpu": cpu_name(), "machine": platform.machine(),
         "state": {"t": float(res.t[k - 5]), "phi": float(st.phi[0]),
                   "phidot": float(st.phidot[0])},
         "control_period": args.period, "horizon": args.horizon,

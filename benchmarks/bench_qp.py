@@ -39,22 +39,12 @@ import numpy as np
 import osqp
 import proxsuite
 
-from _timing import report, stats
+from _timing import cpu_name, report, stats
 from coavoid import __version__
 from coavoid.control.cbf_qp import QP_SOLVERS, CbfQpController, QpProblem
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import Setup, build
 from coavoid.sim.simulate import simulate
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def _filter(setup: Setup, solver: str, margin: float) -> CbfQpController:
@@ -186,7 +176,7 @@ def main() -> None:
     results: dict[str, Any] = {
         "coavoid": __version__, "python": platform.python_version(), "numpy": np.__version__,
         "numba": numba.__version__, "daqp": getattr(daqp, "__version__", "0.11"),
-        "proxsuite": proxsuite.__version__, "osqp": osqp.__version__, "cpu": _cpu(),
+        "proxsuite": proxsuite.__version__, "osqp": osqp.__version__, "cpu": cpu_name(),
         "machine": platform.machine(),
     }
     paper = build(load_scenario("paper-dual-2dof"))

@@ -22,21 +22,11 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from _timing import report, time_calls
+from _timing import cpu_name, report, time_calls
 from coavoid import __version__
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
 from coavoid.sim.simulate import _Plant
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def _time_calls(fn, n: int) -> dict[str, float]:  # noqa: ANN001
@@ -59,7 +49,7 @@ def main() -> None:
     st = cell.state(q, qd)
     results: dict[str, object] = {
         "coavoid": __version__, "python": platform.python_version(), "numpy": np.__version__,
-        "numba": numba.__version__, "cpu": _cpu(), "machine": platform.machine(),
+        "numba": numba.__version__, "cpu": cpu_name(), "machine": platform.machine(),
         "state": {"t": float(res.t[k - 5]), "phi": float(st.phi[0]),
                   "phidot": float(st.phidot[0])},
     }
