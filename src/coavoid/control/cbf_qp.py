@@ -121,7 +121,7 @@ from numba import njit
 
 from ..cell import Cell, State
 from ..errors import InputError
-from .cooperative import READINGS, ArmGains, ControlOutput
+from .cooperative import READINGS, ArmGains, ControlOutput, joint_damping
 from .terms import tracking_potential, tracking_torque
 
 KIND = "cbf-qp"
@@ -586,15 +586,7 @@ class CbfQpController:
             raise InputError("curvature 'analytic' needs planar arms with end-effector pairs "
                              "only; use 'central'")
         self._analytic = analytic_ok if self.curvature == "auto" else self.curvature == "analytic"
-        k_v = []
-        for g, arm in zip(self.gains, c.arms, strict=True):
-            if g.k_v_joints is None:
-                k_v += [g.k_v] * arm.n_dof
-            else:
-                if len(g.k_v_joints) != arm.n_dof or min(g.k_v_joints) <= 0:
-                    raise InputError(f"k_v_joints of arm {arm.name}: need {arm.n_dof} values > 0")
-                k_v += [float(v) for v in g.k_v_joints]
-        self._k_v = np.array(k_v, dtype=float)
+        self._k_v = joint_damping(self.gains, c.arms)
         self._k_p = np.array([g.k_p for g in self.gains], dtype=float)
         self._mu_o = np.array([g.mu_o for g in self.gains], dtype=float)
         self._reading = READINGS[self.kp_reading]

@@ -50,6 +50,7 @@ Detector ``paper``: the paper's test ``u_a != 0``, ``|u_o + u_a| <= k_eps``,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -246,6 +247,20 @@ class ArmGains:
     stall_filter: float = 0.05
 
 
+def joint_damping(gains: tuple[ArmGains, ...], arms: tuple[Any, ...]) -> np.ndarray:
+    """The diagonal of K_v over the stacked joints: ``k_v`` per arm, or its
+    ``k_v_joints`` (one value > 0 per joint)."""
+    k_v: list[float] = []
+    for g, arm in zip(gains, arms, strict=True):
+        if g.k_v_joints is None:
+            k_v += [g.k_v] * arm.n_dof
+        else:
+            if len(g.k_v_joints) != arm.n_dof or min(g.k_v_joints) <= 0:
+                raise InputError(f"k_v_joints of arm {arm.name}: need {arm.n_dof} values > 0")
+            k_v += [float(v) for v in g.k_v_joints]
+    return np.array(k_v, dtype=float)
+
+
 @dataclass(frozen=True, slots=True)
 class ControlOutput:
     """Torques and diagnostics of one evaluation (stacked over arms / pairs).
@@ -327,14 +342,6 @@ class Controller:
         def arr(name: str) -> np.ndarray:
             return np.array([getattr(g, name) for g in self.gains], dtype=float)
 
-        k_v_dof = []
-        for g, arm in zip(self.gains, c.arms, strict=True):
-            if g.k_v_joints is None:
-                k_v_dof += [g.k_v] * arm.n_dof
-            else:
-                if len(g.k_v_joints) != arm.n_dof or min(g.k_v_joints) <= 0:
-                    raise InputError(f"k_v_joints of arm {arm.name}: need {arm.n_dof} values > 0")
-                k_v_dof += [float(v) for v in g.k_v_joints]
         self._p = {
             "kind": _KIND_CODE[self.kind],
             "reading": READINGS[self.kp_reading],
@@ -343,7 +350,7 @@ class Controller:
                 "k_p", "mu_o", "k_v", "rho", "rho_eps", "mu_eps", "k_eps",
                 "stall_speed", "stall_error", "stall_dwell", "stall_filter")},
         }
-        self._p["k_v"] = np.array(k_v_dof, dtype=float)  # per joint (the kernel's layout)
+        self._p["k_v"] = joint_damping(self.gains, c.arms)  # per joint (the kernel's layout)
         p = self._p
         self._law_args = (c.offsets, p["k_p"], p["mu_o"], p["k_v"], p["rho"], p["rho_eps"],
                           p["mu_eps"], p["k_eps"], p["stall_speed"], p["stall_error"],

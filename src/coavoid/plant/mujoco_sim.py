@@ -56,7 +56,7 @@ import numpy as np
 from ..cell import Cell, State
 from ..control.cooperative import Controller, ControlOutput
 from ..errors import InputError
-from ..sim.simulate import SimulationResult, _check, _Log
+from ..sim.simulate import SimulationResult, _check, _Log, check_run, period_steps
 from .mujoco_model import JointMap, compose, mujoco_warnings
 
 __all__ = ["GRAVITY_COMPENSATIONS", "MUJOCO_INTEGRATORS", "Disturbance", "MujocoResult",
@@ -251,13 +251,7 @@ def _gravity_function(cell: Cell) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def _period_steps(control_period: float, dt: float) -> int:
-    if not control_period:
-        return 1
-    ratio = control_period / dt
-    if not (np.isfinite(ratio) and ratio >= 1.0 - 1e-9 and abs(ratio - round(ratio)) < 1e-6):
-        raise InputError(f"control_period must be a positive multiple of dt ({dt:g} s), "
-                         f"got {control_period!r}")
-    return int(round(ratio))
+    return period_steps(control_period, dt) if control_period else 1
 
 
 @dataclass(frozen=True)
@@ -391,16 +385,8 @@ def simulate_mujoco(
     if gravity_compensation not in GRAVITY_COMPENSATIONS:
         raise InputError(f"unknown gravity_compensation {gravity_compensation!r}; valid: "
                          f"{', '.join(GRAVITY_COMPENSATIONS)}")
-    if not (dt > 0 and duration > 0 and np.isfinite(dt) and np.isfinite(duration)):
-        raise InputError("dt and duration must be finite and > 0")
-    if controller.cell is not cell:
-        raise InputError("the controller was built for another cell")
+    q0, qd0 = check_run(cell, controller, q0, qd0, duration, dt)
     n = cell.n_dof
-    q0 = np.asarray(q0, dtype=float)
-    qd0 = np.zeros(n) if qd0 is None else np.asarray(qd0, dtype=float)
-    if q0.shape != (n,) or qd0.shape != (n,):
-        raise InputError(f"q0 and qd0: expected {n} stacked joint values each, got shapes "
-                         f"{q0.shape} and {qd0.shape}")
     hold = _period_steps(control_period, dt)
     robust = _robust_settings(n, stop_on_collision, continue_after_collision, disturbance,
                               torque_limit, noise_q, noise_qd, noise_seed, delay_periods)

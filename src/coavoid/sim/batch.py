@@ -69,7 +69,7 @@ from ..control.terms import (
 )
 from ..errors import InputError
 from ..metrics import CONVERGENCE_TOL
-from .simulate import DIVERGENCE_FACTOR, _rk4_advance, block_solve
+from .simulate import DIVERGENCE_FACTOR, _rk4_advance, block_solve, check_run
 
 KERNELS = ("fast", "reference")
 
@@ -821,17 +821,8 @@ def _unpack(setup: Any, duration: float | None, dt: float | None,
         raise InputError("the compiled core does not run detours (controller.detour_step = "
                          f"{controller.detour_step:g} > 0: a supervisor between steps); use "
                          "coavoid.sim.simulate")
-    if controller.cell is not cell:
-        raise InputError("the controller was built for another cell")
     duration, dt = float(duration), float(dt)
-    if not (dt > 0 and duration > 0 and math.isfinite(dt) and math.isfinite(duration)):
-        raise InputError("dt and duration must be finite and > 0")
-    n = cell.n_dof
-    q0 = np.asarray(q0, dtype=float)
-    qd0 = np.zeros(n) if qd0 is None else np.asarray(qd0, dtype=float)
-    if q0.shape != (n,) or qd0.shape != (n,):
-        raise InputError(f"q0 and qd0: expected {n} stacked joint values each, got shapes "
-                         f"{q0.shape} and {qd0.shape}")
+    q0, qd0 = check_run(cell, controller, q0, qd0, duration, dt)
     return cell, controller, q0, qd0, duration, dt
 
 

@@ -248,6 +248,32 @@ class _Plant:
         return np.concatenate((st.qd, qdd, out.zdot)), st, out
 
 
+def check_run(cell: Cell, controller: ControllerLike, q0: np.ndarray, qd0: np.ndarray | None,
+              duration: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Refuse a run's bad inputs (InputError); return ``(q0, qd0)`` as float arrays, ``qd0``
+    zero when ``None``.  Shared by every simulator."""
+    if not (dt > 0 and duration > 0 and np.isfinite(dt) and np.isfinite(duration)):
+        raise InputError("dt and duration must be finite and > 0")
+    n = cell.n_dof
+    q0 = np.asarray(q0, dtype=float)
+    qd0 = np.zeros(n) if qd0 is None else np.asarray(qd0, dtype=float)
+    if q0.shape != (n,) or qd0.shape != (n,):
+        raise InputError(f"q0 and qd0: expected {n} stacked joint values each, got shapes "
+                         f"{q0.shape} and {qd0.shape}")
+    if controller.cell is not cell:
+        raise InputError("the controller was built for another cell")
+    return q0, qd0
+
+
+def period_steps(control_period: float, dt: float) -> int:
+    """Steps of ``dt`` in one ``control_period`` (InputError unless a positive multiple)."""
+    ratio = control_period / dt
+    if not (np.isfinite(ratio) and ratio >= 1.0 - 1e-9 and abs(ratio - round(ratio)) < 1e-6):
+        raise InputError(f"control_period must be a positive multiple of dt ({dt:g} s), "
+                         f"got {control_period!r}")
+    return int(round(ratio))
+
+
 def simulate(
     cell: Cell,
     controller: ControllerLike,
@@ -280,26 +306,13 @@ def simulate(
     """
     if integrator not in INTEGRATORS:
         raise InputError(f"unknown integrator {integrator!r}; valid: {', '.join(INTEGRATORS)}")
-    if not (dt > 0 and duration > 0 and np.isfinite(dt) and np.isfinite(duration)):
-        raise InputError("dt and duration must be finite and > 0")
+    q0, qd0 = check_run(cell, controller, q0, qd0, duration, dt)
     n = cell.n_dof
-    q0 = np.asarray(q0, dtype=float)
-    qd0 = np.zeros(n) if qd0 is None else np.asarray(qd0, dtype=float)
-    if q0.shape != (n,) or qd0.shape != (n,):
-        raise InputError(f"q0 and qd0: expected {n} stacked joint values each, got shapes "
-                         f"{q0.shape} and {qd0.shape}")
-    if controller.cell is not cell:
-        raise InputError("the controller was built for another cell")
     hold = 0
     if control_period:
-        ratio = control_period / dt
-        if not (np.isfinite(ratio) and ratio >= 1.0 - 1e-9
-                and abs(ratio - round(ratio)) < 1e-6):
-            raise InputError(f"control_period must be a positive multiple of dt ({dt:g} s), "
-                             f"got {control_period!r}")
+        hold = period_steps(control_period, dt)
         if integrator != "rk4":
             raise InputError("control_period needs integrator = 'rk4'")
-        hold = int(round(ratio))
     x0 = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
     plant = _Plant(cell, controller)
     n_steps = int(round(duration / dt))
