@@ -1,0 +1,533 @@
+"""The campaign file format: TOML parsed into frozen dataclasses, validated like scenarios.
+
+A campaign is a seeded family of randomized scenarios, each run under every listed
+controller (and, with a ``[sweep]``, under every gain point).  Layout::
+
+    [campaign]    name, description, seed, n_scenarios, controllers, duration, dt,
+                  integrator, wall_time_limit
+    [generator]   ranges and choices of the random scenarios (see GeneratorSpec)
+    [safety]      r, R (m), link_radius, capsule_margin, as in a scenario's [safety]
+    [controller]  base gains, as in a scenario's [controller] (no ``kind``: the kinds
+                  are [campaign].controllers)
+    [sweep]       optional: a grid or a random search over ka, delta, kv, mu_eps
+
+Every refusal is a :class:`~coavoid.errors.ScenarioError` whose ``field`` is the dotted
+path of the offending key (``generator.link_length``, ``sweep.ka``) and whose text is one
+line; the command line turns it into exit status 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import numbers
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ScenarioError
+from ..scenarios.schema import (
+    CONTROLLER_KINDS,
+    INTEGRATORS,
+    ControllerSpec,
+    SafetySpec,
+    _check_keys,
+    _choice,
+    _describe,
+    _is_list,
+    _keys_of,
+    _nonnegative,
+    _positive,
+    _read_toml,
+    _real,
+    _string,
+    _table,
+    _toml,
+    _within,
+)
+
+__all__ = [
+    "CAMPAIGN_CONTROLLERS",
+    "MAX_ARMS",
+    "MAX_LINKS",
+    "SWAP_KINDS",
+    "SWEEP_PARAMS",
+    "CampaignSpec",
+    "GeneratorSpec",
+    "SweepSpec",
+    "builtin_campaigns",
+    "load_campaign",
+    "loads_campaign",
+    "parse_campaign",
+]
+
+#: The controller names a campaign may list: every scenario kind, plus
+#: ``cooperative-noperturb``, the cooperative law with the deadlock perturbation and the
+#: detours off (``mu_eps = 0``, ``detour_step = 0``), so that deadlock rates can be
+#: compared with and without the perturbation on the same scenarios.
+CAMPAIGN_CONTROLLERS: tuple[str, ...] = (*CONTROLLER_KINDS, "cooperative-noperturb")
+#: Swap kinds of the generator (see :mod:`coavoid.campaign.generate`).
+SWAP_KINDS: tuple[str, ...] = ("head-on", "crossing", "mirror")
+#: Weights of the swap kinds when ``swap_weights`` is not given.
+DEFAULT_SWAP_WEIGHTS: dict[str, float] = {"head-on": 0.45, "crossing": 0.45, "mirror": 0.1}
+#: Collision geometries the generator can give its planar arms.
+GENERATOR_GEOMETRIES: tuple[str, ...] = ("end-effector", "capsules")
+#: Gains a sweep may vary, with whether 0 is allowed.
+SWEEP_PARAMS: dict[str, bool] = {"ka": False, "delta": False, "kv": False, "mu_eps": True}
+SWEEP_MODES: tuple[str, ...] = ("grid", "random")
+#: Upper limits of the generator (the Parquet rows have one column per arm and link).
+MAX_ARMS = 3
+MAX_LINKS = 3
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _int(value: object, key: str, *, low: int | None = None, high: int | None = None,
+         element: int | None = None) -> int:
+    where = "" if element is None else f"element {element} "
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ScenarioError(f"{where}must be an integer, got {_describe(value)}", field=key)
+    v = int(value)
+    if low is not None and v < low:
+        raise ScenarioError(f"{where}must be >= {low}, got {v}", field=key)
+    if high is not None and v > high:
+        raise ScenarioError(f"{where}must be <= {high}, got {v}", field=key)
+    return v
+
+
+def _range(value: object, key: str, *, positive: bool = False, low: float | None = None,
+           high: float | None = None, unit: str = "") -> tuple[float, float]:
+    """A ``[low, high]`` pair of finite numbers with ``low <= high`` (equal: fixed)."""
+    if not _is_list(value) or len(value) != 2:  # type: ignore[arg-type]
+        raise ScenarioError(f"must be a range [low, high]{unit}, got {_describe(value)}",
+                            field=key)
+    assert isinstance(value, Sequence)
+    lo, hi = (_real(v, key, element=i) for i, v in enumerate(value))
+    if lo > hi:
+        raise ScenarioError(f"low ({lo!r}) must not exceed high ({hi!r})", field=key)
+    if positive and not lo > 0.0:
+        raise ScenarioError(f"must be > 0, got low = {lo!r}", field=key)
+    if low is not None and lo < low:
+        raise ScenarioError(f"must lie within [{low:g}, {high:g}], got low = {lo!r}", field=key)
+    if high is not None and hi > high:
+        raise ScenarioError(f"must lie within [{low:g}, {high:g}], got high = {hi!r}",
+                            field=key)
+    return lo, hi
+
+
+def _weights(value: object, key: str, n: int, what: str) -> tuple[float, ...]:
+    if not _is_list(value):
+        raise ScenarioError(f"must be a list of {n} weights (one per {what}), got "
+                            f"{_describe(value)}", field=key)
+    assert isinstance(value, Sequence)
+    if len(value) != n:
+        raise ScenarioError(f"must have {n} weights (one per {what}), got {len(value)}",
+                            field=key)
+    ws = tuple(_nonnegative(v, key) for v in value)
+    if not sum(ws) > 0.0:
+        raise ScenarioError("at least one weight must be > 0", field=key)
+    return ws
+
+
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)
+                if getattr(value, f.name) is not None}
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, float) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    return value
+
+
+# --------------------------------------------------------------------------- specs
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class GeneratorSpec:
+    """Ranges and choices of the randomized scenarios (:mod:`coavoid.campaign.generate`).
+
+    Choices, each a list drawn with the optional ``*_weights`` (default: equal):
+    ``n_arms`` (arms per scenario, 2 to 3), ``links`` (links per arm, 2 to 3),
+    ``swap_kinds`` ("head-on", "crossing", "mirror": two mirror-image arms, whatever
+    ``n_arms`` says; default weights 0.45, 0.45, 0.1), ``geometry`` ("end-effector",
+    "capsules").
+
+    Ranges ``[low, high]``, drawn uniformly: ``link_length`` (m, per link), ``mass`` (kg),
+    ``inertia`` (kg m^2 about the centre of mass), ``base_gap`` (m, between neighbouring
+    bases on the x axis), ``travel`` (m, distance of a hand's start and goal from the
+    meeting point), ``goal_gap_inside`` (m, spacing of the hands when the goals lie inside
+    R), ``crossing_angle`` (degrees by which a crossing hand's path is turned away from
+    head-on: 90 crosses at a right angle), ``head_on_angle`` (degrees of the first arm's
+    path from the x axis), ``meet_height`` and ``meet_offset`` (the meeting point's height
+    above the bases and its x offset from their centre, as fractions of the shortest arm's
+    reach).
+
+    Scalars: ``goal_inside_fraction``, the probability that the goals lie inside each
+    other's detection radius (Remark 1; otherwise every pair of goals is farther apart than
+    R); ``min_gap`` (m, > r), the smallest distance between two hands at the start and at
+    the goal; ``min_mass_eigenvalue`` (kg m^2), the smallest eigenvalue an arm's inertia
+    matrix may reach in any configuration (RK4 at ``dt`` is stable while
+    ``dt kv / lambda_min(M) < 2.78``: 0.36 kg m^2 for the paper's kv = 1000 and dt = 1 ms);
+    ``reach_margin``, the share of an arm's reach kept free at the boundary of its
+    workspace; ``max_tries``, the number of draws before a scenario is given up.
+    """
+
+    n_arms: tuple[int, ...] = (2, 3)
+    n_arms_weights: tuple[float, ...] = ()
+    links: tuple[int, ...] = (2, 3)
+    links_weights: tuple[float, ...] = ()
+    link_length: tuple[float, float] = (0.7, 1.2)
+    mass: tuple[float, float] = (0.5, 1.5)
+    inertia: tuple[float, float] = (1.0, 2.0)
+    base_gap: tuple[float, float] = (0.2, 0.6)
+    swap_kinds: tuple[str, ...] = SWAP_KINDS
+    swap_weights: tuple[float, ...] = ()
+    goal_inside_fraction: float = 0.25
+    goal_gap_inside: tuple[float, float] = (0.25, 0.55)
+    travel: tuple[float, float] = (0.35, 0.8)
+    crossing_angle: tuple[float, float] = (30.0, 90.0)
+    head_on_angle: tuple[float, float] = (-30.0, 30.0)
+    meet_height: tuple[float, float] = (0.45, 0.75)
+    meet_offset: tuple[float, float] = (-0.15, 0.15)
+    geometry: tuple[str, ...] = ("end-effector",)
+    geometry_weights: tuple[float, ...] = ()
+    min_gap: float = 0.2
+    min_mass_eigenvalue: float = 0.4
+    reach_margin: float = 0.05
+    max_tries: int = 1000
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        for key, high in (("n_arms", MAX_ARMS), ("links", MAX_LINKS)):
+            value = getattr(self, key)
+            if not _is_list(value) or not value:
+                raise ScenarioError(f"must be a non-empty list of integers (choices), got "
+                                    f"{_describe(value)}", field=key)
+            vs = tuple(_int(v, key, low=2, high=high, element=i) for i, v in enumerate(value))
+            if len(set(vs)) != len(vs):
+                raise ScenarioError("must not repeat a value (use the weights)", field=key)
+            set_(self, key, vs)
+        for key in ("swap_kinds", "geometry"):
+            value = getattr(self, key)
+            valid = SWAP_KINDS if key == "swap_kinds" else GENERATOR_GEOMETRIES
+            if not _is_list(value) or not value:
+                raise ScenarioError(f"must be a non-empty list, choices among {valid}", field=key)
+            names = tuple(_choice(v, key, valid, what=key.rstrip("s").replace("_", " "))
+                          for v in value)
+            if len(set(names)) != len(names):
+                raise ScenarioError("must not repeat a value (use the weights)", field=key)
+            set_(self, key, names)
+        for key, of, what in (("n_arms_weights", "n_arms", "arm count"),
+                              ("links_weights", "links", "link count"),
+                              ("swap_weights", "swap_kinds", "swap kind"),
+                              ("geometry_weights", "geometry", "geometry")):
+            n = len(getattr(self, of))
+            value = getattr(self, key)
+            if isinstance(value, tuple) and not value:
+                set_(self, key, tuple(DEFAULT_SWAP_WEIGHTS[k] for k in self.swap_kinds)
+                     if key == "swap_weights" else (1.0,) * n)
+            else:
+                set_(self, key, _weights(value, key, n, what))
+        for key in ("link_length", "mass", "inertia", "travel", "goal_gap_inside"):
+            set_(self, key, _range(getattr(self, key), key, positive=True))
+        set_(self, "base_gap", _range(self.base_gap, "base_gap", low=0.0, high=math.inf,
+                                      unit=" (m)"))
+        set_(self, "crossing_angle", _range(self.crossing_angle, "crossing_angle", low=1.0,
+                                            high=179.0, unit=" (degrees)"))
+        set_(self, "head_on_angle", _range(self.head_on_angle, "head_on_angle", low=-90.0,
+                                           high=90.0, unit=" (degrees)"))
+        set_(self, "meet_height", _range(self.meet_height, "meet_height", low=0.0, high=1.0))
+        set_(self, "meet_offset", _range(self.meet_offset, "meet_offset", low=-1.0, high=1.0))
+        f = _real(self.goal_inside_fraction, "goal_inside_fraction")
+        if not 0.0 <= f <= 1.0:
+            raise ScenarioError(f"must lie within [0, 1], got {f!r}", field="goal_inside_fraction")
+        set_(self, "goal_inside_fraction", f)
+        set_(self, "min_gap", _positive(self.min_gap, "min_gap"))
+        set_(self, "min_mass_eigenvalue", _nonnegative(self.min_mass_eigenvalue,
+                                                       "min_mass_eigenvalue"))
+        m = _real(self.reach_margin, "reach_margin")
+        if not 0.0 <= m < 0.5:
+            raise ScenarioError(f"must lie within [0, 0.5), got {m!r}", field="reach_margin")
+        set_(self, "reach_margin", m)
+        set_(self, "max_tries", _int(self.max_tries, "max_tries", low=1))
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class SweepSpec:
+    """A gain sweep: ``mode = "grid"`` runs the Cartesian product of the listed values;
+    ``mode = "random"`` draws ``n_points`` points uniformly in the ranges ``[low, high]``
+    (log-uniformly for the names in ``log``), from the campaign seed.  ``params`` maps
+    ``ka``, ``delta``, ``kv``, ``mu_eps`` to their values or ranges; gains not listed keep
+    the campaign's ``[controller]`` values."""
+
+    mode: str = "grid"
+    params: Mapping[str, tuple[float, ...]] = dataclasses.field(default_factory=dict)
+    n_points: int = 0
+    log: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "mode", _choice(self.mode, "mode", SWEEP_MODES, what="sweep mode"))
+        if not self.params:
+            raise ScenarioError(f"a sweep needs at least one of {', '.join(SWEEP_PARAMS)}",
+                                field=None)
+        params: dict[str, tuple[float, ...]] = {}
+        for name, value in self.params.items():
+            zero_ok = SWEEP_PARAMS[name]
+            if self.mode == "grid":
+                if not _is_list(value) or not value:
+                    raise ScenarioError(f"must be a non-empty list of values, got "
+                                        f"{_describe(value)}", field=name)
+                vals = tuple(_nonnegative(v, name) if zero_ok else _positive(v, name)
+                             for v in value)
+            else:
+                lo, hi = _range(value, name, positive=not zero_ok, low=0.0, high=math.inf)
+                if name in self.log and not lo > 0.0:
+                    raise ScenarioError("a log-uniform range needs low > 0", field=name)
+                vals = (lo, hi)
+            params[name] = vals
+        set_(self, "params", params)
+        if not _is_list(self.log):
+            raise ScenarioError(f"must be a list of gain names, got {_describe(self.log)}",
+                                field="log")
+        for name in self.log:
+            if name not in params:
+                raise ScenarioError(f"{name!r} is not a swept gain; swept: "
+                                    f"{', '.join(params)}", field="log")
+        set_(self, "log", tuple(self.log))
+        if self.mode == "random":
+            set_(self, "n_points", _int(self.n_points, "n_points", low=1))
+        elif self.n_points not in (0, None):
+            raise ScenarioError("is for mode = 'random' only (a grid has one point per "
+                                "combination)", field="n_points")
+        elif self.log:
+            raise ScenarioError("is for mode = 'random' only", field="log")
+
+    def points(self, seed: int) -> list[dict[str, float]]:
+        """The sweep points, in order (point ``p`` of a random sweep comes from the
+        stream ``(seed, 1, p)`` alone)."""
+        names = list(self.params)
+        if self.mode == "grid":
+            return [dict(zip(names, combo, strict=True))
+                    for combo in itertools.product(*(self.params[n] for n in names))]
+        out = []
+        for p in range(self.n_points):
+            rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1, p)))
+            point = {}
+            for name in names:
+                lo, hi = self.params[name]
+                if name in self.log:
+                    point[name] = float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+                else:
+                    point[name] = float(rng.uniform(lo, hi))
+            out.append(point)
+        return out
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class CampaignSpec:
+    """A whole campaign (see the module docstring).  ``seed`` (an integer >= 0) and the
+    scenario index alone determine each scenario.  Every controller runs on the first
+    ``n_scenarios`` scenarios, or on the first ``max_scenarios[controller]`` of them (a
+    table, e.g. ``{mpc = 1000}`` for a slow kind).  ``n_scenarios``, ``controllers`` and
+    ``max_scenarios`` may change between runs into the same directory, the rest may not
+    (:meth:`identity`)."""
+
+    name: str
+    description: str = ""
+    seed: int
+    n_scenarios: int
+    controllers: tuple[str, ...]
+    max_scenarios: Mapping[str, int] = dataclasses.field(default_factory=dict)
+    duration: float = 5.0
+    dt: float = 0.001
+    integrator: str = "rk4"
+    wall_time_limit: float = 300.0
+    generator: GeneratorSpec = dataclasses.field(default_factory=GeneratorSpec)
+    safety: SafetySpec = dataclasses.field(
+        default_factory=lambda: SafetySpec(r=0.1, R=0.6))
+    controller: ControllerSpec = dataclasses.field(default_factory=ControllerSpec)
+    sweep: SweepSpec | None = None
+    source: str = dataclasses.field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "name", _string(self.name, "campaign.name", nonempty=True))
+        set_(self, "description", _string(self.description, "campaign.description"))
+        set_(self, "seed", _int(self.seed, "campaign.seed", low=0))
+        set_(self, "n_scenarios", _int(self.n_scenarios, "campaign.n_scenarios", low=1))
+        kinds = self.controllers
+        if not _is_list(kinds) or not kinds:
+            raise ScenarioError(f"must be a non-empty list of controller names, among "
+                                f"{', '.join(CAMPAIGN_CONTROLLERS)}",
+                                field="campaign.controllers")
+        ks = tuple(_choice(k, "campaign.controllers", CAMPAIGN_CONTROLLERS,
+                           what="controller") for k in kinds)
+        if len(set(ks)) != len(ks):
+            raise ScenarioError("must not list a controller twice", field="campaign.controllers")
+        set_(self, "controllers", ks)
+        if not isinstance(self.max_scenarios, Mapping):
+            raise ScenarioError(f"must be a table {{controller = count}}, got "
+                                f"{_describe(self.max_scenarios)}", field="campaign.max_scenarios")
+        limits = {}
+        for name, count in self.max_scenarios.items():
+            key = f"campaign.max_scenarios.{name}"
+            if name not in ks:
+                raise ScenarioError(f"{name!r} is not one of the campaign's controllers "
+                                    f"({', '.join(ks)})", field=key)
+            limits[name] = _int(count, key, low=1)
+        set_(self, "max_scenarios", limits)
+        set_(self, "duration", _positive(self.duration, "campaign.duration"))
+        set_(self, "dt", _positive(self.dt, "campaign.dt"))
+        if self.dt > self.duration:
+            raise ScenarioError(f"must not exceed duration ({self.duration!r}), got "
+                                f"{self.dt!r}", field="campaign.dt")
+        set_(self, "integrator", _choice(self.integrator, "campaign.integrator", INTEGRATORS,
+                                         what="integrator"))
+        set_(self, "wall_time_limit", _positive(self.wall_time_limit,
+                                                "campaign.wall_time_limit"))
+        g, saf = self.generator, self.safety
+        if not g.min_gap > saf.r:
+            raise ScenarioError(f"must be larger than safety.r ({saf.r!r}), got {g.min_gap!r}",
+                                field="generator.min_gap")
+        lo, hi = g.goal_gap_inside
+        if g.goal_inside_fraction > 0 and not (lo >= g.min_gap and hi < saf.R):
+            raise ScenarioError(f"must lie within [min_gap, R) = [{g.min_gap:g}, {saf.R:g}) "
+                                f"m, got [{lo:g}, {hi:g}]", field="generator.goal_gap_inside")
+        for p, point in enumerate(self.sweep_points()):
+            try:
+                dataclasses.replace(self.controller, **point)  # type: ignore[arg-type]
+            except ScenarioError as exc:
+                raise ScenarioError(f"point {p} ({_point_text(point)}): {exc.reason}",
+                                    field=f"sweep.{exc.field}" if exc.field else "sweep"
+                                    ) from None
+
+    def scenarios_for(self, controller: str) -> int:
+        """How many scenarios (the first ones) run under ``controller``."""
+        return min(self.n_scenarios, self.max_scenarios.get(controller, self.n_scenarios))
+
+    def sweep_points(self) -> list[dict[str, float]]:
+        """The gain points of the sweep; a campaign without a sweep has one empty point."""
+        return [{}] if self.sweep is None else self.sweep.points(self.seed)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data with the TOML layout."""
+        d = _plain(self)
+        d.pop("source", None)
+        top = {k: d.pop(k) for k in list(d) if k not in ("generator", "safety", "controller",
+                                                         "sweep")}
+        out: dict[str, Any] = {"campaign": top, **d}
+        ctl = out["controller"]
+        ctl.pop("kind", None)
+        out["safety"] = {k: v for k, v in out["safety"].items() if k not in ("geometry",
+                                                                              "pairs",
+                                                                              "self_collision")}
+        if self.sweep is not None:
+            sw = dict(out["sweep"])
+            params = sw.pop("params")
+            if self.sweep.mode == "grid":
+                sw.pop("n_points", None)
+                sw.pop("log", None)
+            out["sweep"] = {**sw, **params}
+        return out
+
+    def identity(self) -> str:
+        """A hash of everything that determines a run's result: all but ``n_scenarios``,
+        ``controllers``, ``max_scenarios`` and ``description``."""
+        d = self.to_dict()
+        for key in GROWABLE:
+            d["campaign"].pop(key, None)
+        text = json.dumps(d, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+#: The [campaign] keys that may change between runs into one directory.
+GROWABLE = ("n_scenarios", "controllers", "max_scenarios", "description")
+
+
+def _point_text(point: Mapping[str, float]) -> str:
+    return ", ".join(f"{k} = {v:g}" for k, v in point.items())
+
+
+# --------------------------------------------------------------------------- parsing
+
+_TOP_TABLES = ("campaign", "generator", "safety", "controller", "sweep")
+_CAMPAIGN_KEYS = ("name", "description", "seed", "n_scenarios", "controllers",
+                  "max_scenarios", "duration", "dt", "integrator", "wall_time_limit")
+_GENERATOR_KEYS = _keys_of(GeneratorSpec)
+_SAFETY_KEYS = ("r", "R", "link_radius", "capsule_margin")
+_CONTROLLER_KEYS = _keys_of(ControllerSpec, exclude=("kind",))
+_SWEEP_KEYS = ("mode", "n_points", "log", *SWEEP_PARAMS)
+
+
+def parse_campaign(data: Mapping[str, Any], *, source: str = "<dict>") -> CampaignSpec:
+    """Validate a mapping with the structure of a campaign TOML file."""
+    top = _table(data, "", "a campaign")
+    _check_keys(top, _TOP_TABLES, ("campaign",), "", "the top level")
+    camp = _table(top["campaign"], "campaign", "[campaign]")
+    _check_keys(camp, _CAMPAIGN_KEYS, ("name", "seed", "n_scenarios", "controllers"),
+                "campaign", "[campaign]")
+    gen = _table(top.get("generator", {}), "generator", "[generator]")
+    _check_keys(gen, _GENERATOR_KEYS, (), "generator", "[generator]")
+    with _within("generator"):
+        gen_kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
+                                      for k, v in gen.items()}
+        generator = GeneratorSpec(**gen_kwargs)
+    saf = _table(top.get("safety", {"r": 0.1, "R": 0.6}), "safety", "[safety]")
+    _check_keys(saf, _SAFETY_KEYS, ("r", "R"), "safety", "[safety]")
+    with _within("safety"):
+        safety = SafetySpec(**saf)
+    ctl = _table(top.get("controller", {}), "controller", "[controller]")
+    if "kind" in ctl:
+        raise ScenarioError("a campaign lists its kinds in [campaign].controllers; drop "
+                            "[controller].kind", field="controller.kind")
+    _check_keys(ctl, _CONTROLLER_KEYS, (), "controller", "[controller]")
+    with _within("controller"):
+        controller = ControllerSpec(**ctl)
+    sweep = None
+    if "sweep" in top:
+        sw = _table(top["sweep"], "sweep", "[sweep]")
+        _check_keys(sw, _SWEEP_KEYS, (), "sweep", "[sweep]")
+        params = {k: sw[k] for k in SWEEP_PARAMS if k in sw}
+        with _within("sweep"):
+            sweep = SweepSpec(mode=sw.get("mode", "grid"), params=params,
+                              n_points=sw.get("n_points", 0), log=tuple(sw.get("log", ())))
+    kwargs = dict(camp)
+    if isinstance(kwargs.get("controllers"), list):
+        kwargs["controllers"] = tuple(kwargs["controllers"])
+    return CampaignSpec(**kwargs, generator=generator, safety=safety, controller=controller,
+                        sweep=sweep, source=source)
+
+
+def loads_campaign(text: str, *, source: str = "<string>") -> CampaignSpec:
+    """Parse and validate campaign TOML text."""
+    return parse_campaign(_toml(text, source), source=source)
+
+
+def builtin_campaigns() -> dict[str, Path]:
+    """The built-in campaign files, ``{name: path}`` sorted by name."""
+    folder = Path(__file__).resolve().parent / "builtin"
+    return {p.stem: p for p in sorted(folder.glob("*.toml"))} if folder.is_dir() else {}
+
+
+def load_campaign(name_or_path: str | os.PathLike[str]) -> CampaignSpec:
+    """Load a campaign from a TOML file, or a built-in campaign by name (no extension)."""
+    text = os.fspath(name_or_path)
+    path = Path(text)
+    if not path.is_file():
+        builtins = builtin_campaigns()
+        if text not in builtins:
+            raise ScenarioError(f"no campaign file {text} and no built-in campaign of that "
+                                f"name (built-in: {', '.join(builtins) or 'none'})")
+        path = builtins[text]
+    return parse_campaign(_read_toml(path), source=str(path))
