@@ -1,4 +1,5 @@
-"""Command line: ``coavoid run | scenarios | validate | reproduce | compare``.
+"""Command line: ``coavoid run | scenarios | validate | reproduce | compare | campaign |
+summarize``.
 
 Exit status: 0 for a run that finished (whatever it measured), 2 for input that was
 refused (one line on stderr, no traceback), 1 for an internal error.
@@ -158,6 +159,72 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from .campaign.runner import run_campaign
+    from .campaign.spec import builtin_campaigns, load_campaign
+
+    spec = load_campaign(args.spec)
+    path = Path(args.spec) if Path(args.spec).is_file() else builtin_campaigns()[args.spec]
+    out = Path(args.out)
+    if args.dry_run:
+        from .campaign.runner import plan
+        from .campaign.store import done_keys
+
+        tasks = plan(spec)
+        done = done_keys(out) if out.is_dir() else set()
+        per = ", ".join(f"{c} {spec.scenarios_for(c)}" for c in spec.controllers)
+        print(f"{spec.name}: {len(tasks)} runs = scenarios per controller ({per}) x "
+              f"{len(spec.sweep_points())} gain point(s); "
+              f"{sum(t.key in done for t in tasks)} already in {out}")
+        return 0
+    try:
+        run = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers,
+                           serial=args.serial, max_runs=args.max_runs,
+                           batch_size=args.batch_size, part_size=args.part_size,
+                           progress=not args.quiet, retry_errors=args.retry_errors,
+                           spec_text=path.read_text())
+    except OSError as exc:
+        if args.scheduler is not None:  # e.g. no scheduler at that address
+            raise InputError(f"--scheduler {args.scheduler}: {exc}") from None
+        raise
+    rate = f"{run.throughput:.3g} runs/s" if run.new else "nothing to do"
+    print(f"{spec.name}: {run.new} new runs in {run.seconds:.1f} s ({rate}, {run.backend}); "
+          f"{run.done_before + run.new} of {run.total} done; wrote {out}")
+    if args.summarize and run.done_before + run.new:
+        from .campaign.summary import summarize
+
+        print(f"wrote {summarize(out)}")
+    return 0
+
+
+def cmd_summarize(args: argparse.Namespace) -> int:
+    from .campaign.summary import summarize
+
+    report = summarize(Path(args.dir), Path(args.out) if args.out else None)
+    print(f"wrote {report}")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="coavoid", description=(
         "Closed-form cooperative collision avoidance for several robot arms "
@@ -196,6 +263,32 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, help="cap every run at this many seconds")
     s.add_argument("--quiet", action="store_true", help="no progress lines")
     s.set_defaults(func=cmd_compare)
+    s = sub.add_parser("campaign", help="run a campaign of randomized scenarios under several "
+                       "controllers (resumable; Parquet rows in DIR/runs)")
+    s.add_argument("spec", help="a campaign TOML file or a built-in campaign name")
+    s.add_argument("--out", required=True, help="campaign directory (created; rerun to resume)")
+    s.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on the Dask cluster of this scheduler (e.g. tcp://host:8786)")
+    s.add_argument("--workers", type=_positive_int,
+                   help="local worker processes (default: the number of CPUs)")
+    s.add_argument("--serial", action="store_true", help="run in this process (debugging)")
+    s.add_argument("--max-runs", type=_count, help="stop after this many new runs")
+    s.add_argument("--batch-size", type=_positive_int, default=4,
+                   help="runs per task sent to a worker (default 4)")
+    s.add_argument("--part-size", type=_positive_int, default=500,
+                   help="rows per Parquet part (default 500)")
+    s.add_argument("--retry-errors", action="store_true",
+                   help="run again the runs whose row says status 'error'")
+    s.add_argument("--dry-run", action="store_true",
+                   help="count the runs (and those already done) without running")
+    s.add_argument("--summarize", action="store_true", help="run `summarize` at the end")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_campaign)
+    s = sub.add_parser("summarize", help="rates with confidence intervals, distributions and "
+                       "the gain sweep's Pareto front of a campaign directory")
+    s.add_argument("dir", help="a campaign directory written by `coavoid campaign`")
+    s.add_argument("--out", help="where to write the report (default: DIR)")
+    s.set_defaults(func=cmd_summarize)
     return p
 
 
@@ -208,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except ScenarioError as exc:
-        src = getattr(args, "scenario", None)
+        src = getattr(args, "scenario", None) or getattr(args, "spec", None)
         prefix = f"{src}: " if src else ""
         print(f"coavoid: error: {prefix}{exc}".replace("\n", " "), file=sys.stderr)
         return 2

@@ -1,0 +1,458 @@
+"""Running a campaign: tasks, the one function that runs one of them, and one execution
+path for a local process pool and a Dask cluster.
+
+A task is (scenario index, controller, sweep point), keyed ``"000123/cooperative/000"``.
+Tasks are sent to the workers in small batches (consecutive tasks, so a batch usually
+shares its scenario, generated once); every batch returns its rows; the parent writes
+the rows as Parquet parts (:mod:`coavoid.campaign.store`) and skips, when run again, every
+key already written.  The executor is anything with ``submit(fn, *args)`` returning a
+future with ``add_done_callback`` and ``result`` -- a
+:class:`concurrent.futures.ProcessPoolExecutor`, a ``distributed.Client`` or, for tests,
+an in-process serial executor -- and :func:`execute` is the same code for all of them.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import math
+import multiprocessing
+import os
+import platform
+import queue
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from .. import __version__
+from ..compare import controller_variant
+from ..errors import InputError, ScenarioError
+from ..metrics import compute_metrics
+from ..scenarios.build import build
+from ..scenarios.schema import Scenario
+from . import store
+from .generate import Generated, generate
+from .spec import GROWABLE, CampaignSpec
+
+__all__ = ["DEADLOCK_DRIFT", "DEADLOCK_ERROR", "CampaignRun", "Task", "campaign_variant",
+           "classify", "execute", "plan", "run_batch", "run_campaign", "run_one"]
+
+RunOne = Callable[[Scenario, str], dict[str, Any]]
+
+#: A run that did not converge is a deadlock when its arms are this far from the goal
+#: (rad, ``final_error``; the stall detector's default ``stall_error``) ...
+DEADLOCK_ERROR = 0.05
+#: ... and moved less than this over the last second of the run (rad, ``final_drift``).
+DEADLOCK_DRIFT = 0.01
+#: The window of ``final_drift`` (s), at most half the run.
+DRIFT_WINDOW = 1.0
+
+
+@dataclasses.dataclass(frozen=True, order=True)
+class Task:
+    """One run of a campaign: scenario ``scenario`` under ``controller`` at sweep point
+    ``point`` (0 without a sweep)."""
+
+    scenario: int
+    point: int
+    controller: str
+
+    @property
+    def key(self) -> str:
+        return f"{self.scenario:06d}/{self.controller}/{self.point:03d}"
+
+
+def plan(spec: CampaignSpec) -> list[Task]:
+    """Every task of the campaign, scenario by scenario, then point by point, then in the
+    order of ``controllers`` (each on its first ``scenarios_for(controller)`` scenarios)."""
+    n_points = len(spec.sweep_points())
+    limit = {c: spec.scenarios_for(c) for c in spec.controllers}
+    return [Task(i, p, c) for i in range(spec.n_scenarios) for p in range(n_points)
+            for c in spec.controllers if i < limit[c]]
+
+
+# --------------------------------------------------------------------------- one run
+
+
+def campaign_variant(scenario: Scenario, controller: str) -> Scenario | str:
+    """``scenario`` under the campaign controller ``controller`` (as ``coavoid compare``
+    configures each kind, :func:`coavoid.compare.controller_variant`), or the reason it
+    does not apply.  ``cooperative-noperturb`` is the cooperative law with the deadlock
+    perturbation and the detours off."""
+    if controller == "cooperative-noperturb":
+        variant = controller_variant(scenario, "cooperative")
+        assert not isinstance(variant, str)
+        return variant.replace(controller=dict(mu_eps=0.0, detour_step=0.0))
+    return controller_variant(scenario, controller)
+
+
+def final_drift(q: np.ndarray, t: np.ndarray, duration: float) -> float:
+    """``|q(T) - q(T - w)|`` over all joints, ``w = min(DRIFT_WINDOW, duration / 2)``: how
+    far the arms still moved at the end of the run (rad)."""
+    if t.size < 2:
+        return 0.0
+    w = min(DRIFT_WINDOW, 0.5 * duration)
+    k = int(np.searchsorted(t, t[-1] - w - 1e-12))
+    return float(np.linalg.norm(q[-1] - q[min(k, t.size - 1)]))
+
+
+def run_one(scenario: Scenario, controller: str) -> dict[str, Any]:
+    """Run ``scenario`` under the campaign controller ``controller`` and return its
+    metrics: every key of SPEC section 7 (:func:`coavoid.metrics.compute_metrics`) plus
+    ``final_drift`` (for :func:`classify`) and ``engine``; or only ``status`` and
+    ``message`` when the controller does not apply (``not applicable``) or the build
+    refuses the scenario (``refused``).
+
+    This is the one place that turns a campaign run into numbers: the reference path,
+    ``build(...).simulate()`` and ``compute_metrics``.  A faster engine for some cells
+    (e.g. a compiled planar core) belongs here, behind the same return value.
+    """
+    variant = campaign_variant(scenario, controller)
+    if isinstance(variant, str):
+        return {"status": "not applicable", "message": variant}
+    try:
+        setup = build(variant)
+    except ScenarioError as exc:
+        return {"status": "refused", "message": str(exc)}
+    res = setup.simulate()
+    m = compute_metrics(res)
+    m["final_drift"] = final_drift(res.q, res.t, variant.duration)
+    m["engine"] = "reference"
+    return m
+
+
+def classify(m: dict[str, Any]) -> str:
+    """The outcome of a run: ``converged``; ``collision``; ``deadlock`` (finished without
+    collision or convergence, still ``DEADLOCK_ERROR`` rad or more from the goal, and moved
+    less than ``DEADLOCK_DRIFT`` rad in the last second); ``unsettled`` (any other run that
+    finished without converging); else its status (``diverged``, ``timeout``,
+    ``infeasible``, ``not applicable``, ``refused``, ``error``)."""
+    status = m.get("status")
+    if m.get("collided"):
+        return "collision"
+    if status != "ok":
+        return str(status)
+    if m.get("converged"):
+        return "converged"
+    err, drift = m.get("final_error"), m.get("final_drift")
+    if err is not None and drift is not None and err >= DEADLOCK_ERROR \
+            and drift < DEADLOCK_DRIFT:
+        return "deadlock"
+    return "unsettled"
+
+
+def _one_line(text: str, limit: int = 400) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _row(spec: CampaignSpec, task: Task, gen: Generated | None, scenario: Scenario | None,
+         m: dict[str, Any], wall: float) -> dict[str, Any]:
+    row: dict[str, Any] = {"run_key": task.key, "campaign": spec.name, "seed": spec.seed,
+                           "scenario": task.scenario, "controller": task.controller,
+                           "sweep_point": task.point}
+    if gen is not None:
+        row.update(gen.params)
+    if scenario is not None:
+        variant = campaign_variant(scenario, task.controller)
+        ctl = (scenario if isinstance(variant, str) else variant).controller
+        row.update(kp=ctl.kp, kv=ctl.kv, ka=ctl.ka, delta=ctl.delta, mu_eps=ctl.mu_eps)
+    for key, value in m.items():
+        if key in _COLUMN_NAMES and key not in row:
+            row[key] = value
+    row["message"] = _one_line(m.get("message", "") or "")
+    row["outcome"] = classify(m)
+    row["wall_time_s"] = wall
+    return row
+
+
+_COLUMN_NAMES = frozenset(name for name, _ in store.COLUMNS)
+
+
+def run_batch(spec: CampaignSpec, tasks: Sequence[Task], run_one_fn: RunOne | None = None
+              ) -> list[dict[str, Any]]:
+    """Run ``tasks`` one after the other and return their rows (the worker function).  A
+    run that raises gives a row with status ``error`` and the exception as its message."""
+    fn = run_one if run_one_fn is None else run_one_fn
+    points = spec.sweep_points()
+    cache: dict[int, Generated | ScenarioError] = {}
+    rows = []
+    for task in tasks:
+        t0 = time.perf_counter()
+        gen = cache.get(task.scenario)
+        if gen is None:
+            try:
+                gen = generate(spec, task.scenario)
+            except ScenarioError as exc:
+                gen = exc
+            cache = {task.scenario: gen}
+        if isinstance(gen, ScenarioError):
+            rows.append(_row(spec, task, None, None, {"status": "refused",
+                                                      "message": str(gen)}, 0.0))
+            continue
+        scenario = gen.scenario
+        if points[task.point]:
+            scenario = scenario.replace(controller=points[task.point])
+        try:
+            m = fn(scenario, task.controller)
+        except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
+            m = {"status": "error", "message": f"{type(exc).__name__}: {exc}"}
+        rows.append(_row(spec, task, gen, scenario, m, time.perf_counter() - t0))
+    return rows
+
+
+# --------------------------------------------------------------------------- executors
+
+
+class _Future(Protocol):
+    def add_done_callback(self, fn: Callable[[Any], object], /) -> None: ...
+
+    def result(self) -> Any: ...
+
+
+class _Executor(Protocol):
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Any: ...
+
+
+class SerialExecutor:
+    """Runs every submission at once in this process (tests, debugging)."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any
+               ) -> concurrent.futures.Future[Any]:
+        fut: concurrent.futures.Future[Any] = concurrent.futures.Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except Exception as exc:  # noqa: BLE001
+            fut.set_exception(exc)
+        return fut
+
+
+def batches(tasks: Sequence[Task], size: int) -> Iterator[list[Task]]:
+    """Consecutive runs of at most ``size`` tasks; a batch does not straddle two
+    scenarios unless a scenario has fewer tasks than ``size``."""
+    batch: list[Task] = []
+    for task in tasks:
+        if batch and (len(batch) >= size or (task.scenario != batch[-1].scenario
+                                             and len(batch) >= max(1, size // 2))):
+            yield batch
+            batch = []
+        batch.append(task)
+    if batch:
+        yield batch
+
+
+def execute(spec: CampaignSpec, work: Iterable[list[Task]], executor: _Executor, *,
+            on_rows: Callable[[list[dict[str, Any]]], None], max_pending: int,
+            run_one_fn: RunOne | None = None, dask: bool = False) -> None:
+    """Submit every batch of ``work`` to ``executor`` (at most ``max_pending`` at a time)
+    and hand the rows of each finished batch to ``on_rows``, in completion order.  The
+    same loop serves a process pool, a Dask client and the serial executor."""
+    done: queue.Queue[Any] = queue.Queue()
+    todo = iter(work)
+    pending: set[Any] = set()
+    extra = {"pure": False} if dask else {}
+
+    def submit_next() -> bool:
+        batch = next(todo, None)
+        if batch is None:
+            return False
+        fut = executor.submit(run_batch, spec, batch, run_one_fn, **extra)
+        pending.add(fut)
+        fut.add_done_callback(done.put)
+        return True
+
+    try:
+        for _ in range(max_pending):
+            if not submit_next():
+                break
+        while pending:
+            try:
+                fut = done.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            pending.discard(fut)
+            on_rows(fut.result())
+            submit_next()
+    except KeyboardInterrupt:  # hand over the batches that have finished, then stop
+        while True:
+            try:
+                fut = done.get_nowait()
+            except queue.Empty:
+                break
+            pending.discard(fut)
+            try:
+                rows = fut.result()
+            except BaseException:  # noqa: BLE001 - interrupted or failed: not written
+                continue
+            on_rows(rows)
+        raise
+    finally:
+        for fut in pending:
+            cancel = getattr(fut, "cancel", None)
+            if cancel is not None:
+                cancel()
+
+
+# --------------------------------------------------------------------------- a campaign
+
+
+@dataclasses.dataclass
+class CampaignRun:
+    """What one call of :func:`run_campaign` did."""
+
+    out: Path
+    total: int
+    done_before: int
+    new: int
+    seconds: float
+    workers: int
+    backend: str
+    parts: list[Path]
+    interrupted: bool = False
+
+    @property
+    def throughput(self) -> float:
+        """New runs per second of wall time (all workers together)."""
+        return self.new / self.seconds if self.seconds > 0 else math.nan
+
+
+def _check_meta(spec: CampaignSpec, out: Path) -> dict[str, Any]:
+    meta = store.read_meta(out)
+    if meta is None:
+        if store.part_paths(out):
+            raise InputError(f"{out}: has run parts but no {store.META}; not a campaign "
+                             "directory this version wrote")
+        return {"name": spec.name, "identity": spec.identity(), "coavoid": __version__,
+                "created": store.now(), "source": spec.source, "spec": spec.to_dict(),
+                "sessions": []}
+    if meta.get("identity") != spec.identity():
+        old = meta.get("spec", {})
+        new = spec.to_dict()
+        diff = _first_difference(old, new)
+        raise InputError(f"{out} holds campaign {meta.get('name')!r} with a different spec "
+                         f"({diff}); only n_scenarios, controllers, max_scenarios and "
+                         "description may change between runs into one directory; use a new "
+                         "--out")
+    meta["spec"] = spec.to_dict()  # n_scenarios or controllers may have grown
+    meta["source"] = spec.source
+    return meta
+
+
+def _first_difference(old: Any, new: Any, path: str = "") -> str:
+    if isinstance(old, dict) and isinstance(new, dict):
+        for key in sorted(set(old) | set(new)):
+            if key in GROWABLE:
+                continue
+            if old.get(key) != new.get(key):
+                return _first_difference(old.get(key), new.get(key), f"{path}.{key}"
+                                         if path else key)
+        return "no visible difference"
+    return f"{path}: {old!r} before, {new!r} now"
+
+
+def run_campaign(spec: CampaignSpec, out: Path, *, scheduler: str | Any | None = None,
+                 workers: int | None = None, serial: bool = False,
+                 max_runs: int | None = None, batch_size: int = 4, part_size: int = 500,
+                 flush_seconds: float = 60.0, progress: bool = True,
+                 retry_errors: bool = False, run_one_fn: RunOne | None = None,
+                 spec_text: str | None = None) -> CampaignRun:
+    """Run every task of ``spec`` not yet in ``out`` and write the rows there.
+
+    ``scheduler``: a Dask scheduler address (or a ``distributed.Client``); otherwise a
+    local process pool of ``workers`` processes (default ``os.cpu_count()``), or this
+    process when ``serial``.  ``max_runs`` caps the runs of this call (the first ones not
+    yet done).  Rows are written in parts of ``part_size`` rows, and at least every
+    ``flush_seconds``.  ``retry_errors`` runs again the tasks whose row says ``error``.
+    An interruption (KeyboardInterrupt) writes every finished row before it propagates.
+    """
+    if batch_size < 1 or part_size < 1:
+        raise InputError("--batch-size and --part-size must be >= 1")
+    if max_runs is not None and max_runs < 0:
+        raise InputError(f"--max-runs must be >= 0, got {max_runs}")
+    out = Path(out)
+    with store.campaign_lock(out):
+        meta = _check_meta(spec, out)
+        store.write_meta(out, meta)
+        if spec_text is not None:
+            (out / "campaign.toml").write_text(spec_text)
+        tasks = plan(spec)
+        done = store.done_keys(out, retry_errors=retry_errors)
+        todo = [t for t in tasks if t.key not in done]
+        if max_runs is not None:
+            todo = todo[:max_runs]
+        writer = store.PartWriter(out, part_size=part_size)
+        client = None
+        pool: concurrent.futures.ProcessPoolExecutor | None = None
+        executor: Any
+        if scheduler is not None:
+            from distributed import Client
+
+            client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+            executor = client
+            n_workers = max(1, sum(client.nthreads().values()))
+            backend = f"dask {client.scheduler.address}" if client.scheduler else "dask"
+        elif serial:
+            executor, n_workers, backend = SerialExecutor(), 1, "serial"
+        else:
+            n_workers = workers or os.cpu_count() or 1
+            pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=n_workers, mp_context=multiprocessing.get_context("spawn"))
+            executor, backend = pool, f"process pool ({n_workers} workers)"
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(todo), unit="run", desc=spec.name, file=sys.stderr,
+                       dynamic_ncols=True, smoothing=0.05)
+        counts = {"new": 0, "errors": 0}
+        last_flush = [time.monotonic()]
+
+        def on_rows(rows: list[dict[str, Any]]) -> None:
+            writer.add(rows)
+            counts["new"] += len(rows)
+            counts["errors"] += sum(r["status"] == "error" for r in rows)
+            if time.monotonic() - last_flush[0] > flush_seconds:
+                writer.flush()
+                last_flush[0] = time.monotonic()
+            if bar is not None:
+                bar.update(len(rows))
+                if counts["errors"]:
+                    bar.set_postfix(errors=counts["errors"], refresh=False)
+
+        t0 = time.perf_counter()
+        started = store.now()
+        interrupted = False
+        try:
+            execute(spec, batches(todo, batch_size), executor, on_rows=on_rows,
+                    max_pending=2 * n_workers, run_one_fn=run_one_fn,
+                    dask=client is not None)
+        except KeyboardInterrupt:
+            interrupted = True
+            raise
+        finally:
+            writer.flush()
+            seconds = time.perf_counter() - t0
+            if bar is not None:
+                bar.close()
+            if pool is not None:
+                pool.shutdown(wait=not interrupted, cancel_futures=True)
+            if client is not None and client is not scheduler:
+                client.close()
+            run = CampaignRun(out=out, total=len(tasks), done_before=len(tasks) -
+                              len([t for t in tasks if t.key not in done]),
+                              new=counts["new"], seconds=seconds, workers=n_workers,
+                              backend=backend, parts=writer.written,
+                              interrupted=interrupted)
+            meta["sessions"].append({
+                "started": started, "seconds": round(seconds, 3), "new_runs": run.new,
+                "runs_per_second": round(run.throughput, 4) if run.new else None,
+                "workers": n_workers, "backend": backend, "interrupted": interrupted,
+                "errors": counts["errors"], "host": platform.node(),
+                "cpu": platform.processor() or platform.machine(),
+                "coavoid": __version__})
+            store.write_meta(out, meta)
+    return run

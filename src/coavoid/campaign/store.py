@@ -1,0 +1,209 @@
+"""A campaign directory on disk: the results as Parquet parts, written atomically, and the
+campaign's description.  Layout::
+
+    DIR/campaign.json            the normalized spec, its identity hash, the sessions
+    DIR/campaign.toml            a copy of the spec file as given (when it came from one)
+    DIR/runs/part-00000.parquet  one row per run (COLUMNS), in parts of a few hundred rows
+    DIR/.lock                    held (flock) while a campaign process writes here
+
+A part is written to a hidden temporary file, synced and renamed into place, so a part is
+either complete or absent: an interrupted campaign loses only the runs not yet written.
+Reading takes every part in order and keeps the last row of each ``run_key``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import json
+import os
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ..errors import InputError
+from ..metrics import SPEC_KEYS
+from .generate import param_columns
+
+__all__ = ["COLUMNS", "SCHEMA", "PartWriter", "campaign_lock", "done_keys", "read_meta",
+           "read_runs", "write_meta"]
+
+_TYPES = {"int": pa.int64(), "float": pa.float64(), "bool": pa.bool_(), "str": pa.string()}
+
+_SPEC_TYPES = {"collided": "bool", "converged": "bool", "status": "str"}
+
+#: Every column of a run row, with its type, in order: the run's identity, the scenario's
+#: parameters, the effective gains, the metrics of SPEC section 7, then extras.
+COLUMNS: list[tuple[str, str]] = [
+    ("run_key", "str"), ("campaign", "str"), ("seed", "int"), ("scenario", "int"),
+    ("controller", "str"), ("sweep_point", "int"),
+    *param_columns(),
+    ("kp", "float"), ("kv", "float"), ("ka", "float"), ("delta", "float"),
+    ("mu_eps", "float"),
+    *((k, _SPEC_TYPES.get(k, "float")) for k in SPEC_KEYS),
+    ("outcome", "str"), ("final_drift", "float"), ("message", "str"), ("engine", "str"),
+    ("wall_time_s", "float"), ("t_end", "float"), ("smoothness", "float"),
+    ("avoidance_energy", "float"), ("step_time_p95_us", "float"), ("goal_switches", "int"),
+    ("lyapunov_max_increase_between_switches", "float"), ("vdot_max", "float"),
+    ("perturbation_active_fraction", "float"),
+]
+SCHEMA = pa.schema([pa.field(name, _TYPES[kind]) for name, kind in COLUMNS])
+#: Columns that measure this machine rather than the run (left out of determinism checks).
+TIMING_COLUMNS = ("wall_time_s", "step_time_us", "step_time_p95_us")
+
+RUNS = "runs"
+META = "campaign.json"
+
+
+def _clean(value: Any, kind: str) -> Any:
+    if value is None:
+        return None
+    if kind == "int":
+        return int(value)
+    if kind == "float":
+        return float(value)
+    if kind == "bool":
+        return bool(value)
+    return str(value)
+
+
+def _table(rows: Sequence[dict[str, Any]]) -> pa.Table:
+    data = {name: [_clean(r.get(name), kind) for r in rows] for name, kind in COLUMNS}
+    return pa.Table.from_pydict(data, schema=SCHEMA)
+
+
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _atomic_write(path: Path, write: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def part_paths(out: Path) -> list[Path]:
+    """The complete parts of a campaign directory, in the order they were written."""
+    folder = out / RUNS
+    return sorted(folder.glob("part-*.parquet")) if folder.is_dir() else []
+
+
+class PartWriter:
+    """Buffers rows and writes them as numbered parts (``flush``); a part holds at most
+    ``part_size`` rows."""
+
+    def __init__(self, out: Path, *, part_size: int = 500) -> None:
+        self.folder = out / RUNS
+        self.folder.mkdir(parents=True, exist_ok=True)
+        for stale in self.folder.glob(".part-*.tmp"):  # a write cut short earlier
+            stale.unlink()
+        numbers = [int(p.stem.split("-")[1]) for p in part_paths(out)]
+        self.next = max(numbers, default=-1) + 1
+        self.part_size = part_size
+        self.buffer: list[dict[str, Any]] = []
+        self.written: list[Path] = []
+        self.rows_written = 0
+
+    def add(self, rows: Sequence[dict[str, Any]]) -> None:
+        self.buffer.extend(rows)
+        while len(self.buffer) >= self.part_size:
+            self._write(self.buffer[: self.part_size])
+            self.buffer = self.buffer[self.part_size:]
+
+    def flush(self) -> None:
+        if self.buffer:
+            self._write(self.buffer)
+            self.buffer = []
+
+    def _write(self, rows: Sequence[dict[str, Any]]) -> None:
+        table = _table(rows)
+        path = self.folder / f"part-{self.next:05d}.parquet"
+        _atomic_write(path, lambda f: pq.write_table(table, f, compression="zstd"))
+        self.next += 1
+        self.written.append(path)
+        self.rows_written += len(rows)
+
+
+def read_runs(out: Path, *, columns: Sequence[str] | None = None) -> pa.Table:
+    """Every run of a campaign directory, one row per ``run_key`` (the last one written
+    wins), in the columns of :data:`SCHEMA` (columns missing from older parts are null)."""
+    tables = []
+    for path in part_paths(out):
+        t = pq.read_table(path)
+        missing = [f for f in SCHEMA if f.name not in t.column_names]
+        for f in missing:
+            t = t.append_column(f, pa.nulls(t.num_rows, type=f.type))
+        tables.append(t.select(SCHEMA.names).cast(SCHEMA))
+    if not tables:
+        table = SCHEMA.empty_table()
+    else:
+        table = pa.concat_tables(tables)
+        keys = table.column("run_key").to_pylist()
+        last = {k: i for i, k in enumerate(keys)}
+        if len(last) != len(keys):
+            table = table.take(sorted(last.values()))
+    return table.select(list(columns)) if columns is not None else table
+
+
+def done_keys(out: Path, *, retry_errors: bool = False) -> set[str]:
+    """The run keys already written (without the ``error`` rows when ``retry_errors``)."""
+    table = read_runs(out, columns=["run_key", "status"])
+    keys = table.column("run_key").to_pylist()
+    if not retry_errors:
+        return set(keys)
+    status = table.column("status").to_pylist()
+    return {k for k, s in zip(keys, status, strict=True) if s != "error"}
+
+
+def read_meta(out: Path) -> dict[str, Any] | None:
+    path = out / META
+    if not path.is_file():
+        return None
+    try:
+        data: dict[str, Any] = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot read the campaign description: {exc}") from None
+    return data
+
+
+def write_meta(out: Path, meta: dict[str, Any]) -> None:
+    text = json.dumps(meta, indent=2, allow_nan=False) + "\n"
+    _atomic_write(out / META, lambda f: f.write(text.encode()))
+
+
+def now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+@contextlib.contextmanager
+def campaign_lock(out: Path) -> Iterator[None]:
+    """Hold ``DIR/.lock`` while writing; a second campaign process on the same directory is
+    refused (the lock goes with the process, so a killed run leaves none behind)."""
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX: no locking
+        yield
+        return
+    with open(out / ".lock", "w") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise InputError(f"{out}: another campaign process is writing to this "
+                             "directory") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
