@@ -42,6 +42,8 @@ __all__ = ["summarize"]
 
 SIMULATED = ("ok", "collision", "diverged", "timeout", "infeasible")
 CONFIDENCE = 0.95
+#: Two paired values within this relative difference are a tie (the same trajectory).
+TIE = 1e-9
 _NEEDED = ("run_key", "scenario", "controller", "sweep_point", "n_arms", "swap_kind",
            "goal_inside", "kv", "ka", "delta", "mu_eps", "status", "outcome", "collided",
            "converged", "min_distance", "control_energy", "convergence_time",
@@ -157,9 +159,11 @@ def _paired(runs: _Runs, a: str, b: str) -> dict[str, Any]:
         va = np.array([runs[key][i] for i, _ in common])
         vb = np.array([runs[key][j] for _, j in common])
         fin = np.isfinite(va) & np.isfinite(vb)
-        wins = int(np.sum(va[fin] < vb[fin]))
-        out[label] = _rate(wins, int(fin.sum()))
-        ratio = va[fin] / vb[fin] if fin.any() else np.zeros(0)
+        va, vb = va[fin], vb[fin]
+        tie = np.abs(va - vb) <= TIE * np.maximum(np.abs(va), np.abs(vb))
+        out[label] = _rate(int(np.sum((va < vb) & ~tie)), int(fin.sum()))
+        out[label]["ties"] = int(tie.sum())
+        ratio = va / vb if va.size else np.zeros(0)
         ratio = ratio[np.isfinite(ratio)]
         out[f"{key}_ratio_median"] = float(np.median(ratio)) if ratio.size else None
     return out
@@ -264,32 +268,42 @@ def _rates_figure(stats: dict[str, Any], controllers: Sequence[str], path: Path)
     return path
 
 
-def _histogram(runs: _Runs, controllers: Sequence[str], key: str, mask: np.ndarray,
-               xlabel: str, path: Path, *, log: bool = False, line: float | None = None
-               ) -> Path:
-    fig, ax = plt.subplots(figsize=(7, 4))
-    data = {c: runs[key][mask & (runs["controller"] == c)] for c in controllers}
-    data = {c: v[np.isfinite(v) & ((v > 0) if log else True)] for c, v in data.items()}
-    allv = np.concatenate([v for v in data.values() if v.size] or [np.zeros(0)])
+def _ecdf(runs: _Runs, controllers: Sequence[str], key: str, mask: np.ndarray,
+          xlabel: str, path: Path, *, log: bool = False, line: float | None = None
+          ) -> Path:
+    """Empirical distribution functions, one step line per controller (normalized, so
+    controllers with different run counts compare directly)."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
     colors = _colors(controllers)
-    if allv.size:
-        lo, hi = float(allv.min()), float(allv.max())
-        if hi <= lo:
-            hi = lo + (abs(lo) or 1.0) * 1e-3
-        bins = list(np.geomspace(lo, hi, 40) if log else np.linspace(lo, hi, 40))
-        for c, v in data.items():
-            if v.size:
-                ax.hist(v, bins=bins, histtype="step", lw=1.5, color=colors[c],
-                        label=f"{c} (n = {v.size})")
+    styles = ("-", "--", "-.", ":")
+    shown = []
+    for n, c in enumerate(controllers):
+        v = runs[key][mask & (runs["controller"] == c)]
+        v = np.sort(v[np.isfinite(v) & ((v > 0) if log else True)])
+        if not v.size:
+            continue
+        shown.append(v)
+        y = np.arange(1, v.size + 1) / v.size
+        ax.step(np.concatenate([[v[0]], v]), np.concatenate([[0.0], y]), where="post",
+                color=colors[c], ls=styles[n % len(styles)], lw=1.6,
+                label=f"{c} (n = {v.size})")
+    if shown:
+        allv = np.concatenate(shown)
+        hi = float(np.percentile(allv, 99))
+        lo = float(allv.min())
+        if hi > lo:
+            ax.set_xlim(lo / 1.1 if log else lo - 0.02 * (hi - lo), hi * 1.1 if log
+                        else hi + 0.02 * (hi - lo))
     if log:
         ax.set_xscale("log")
     if line is not None:
         ax.axvline(line, color="k", ls="--", lw=1, label="r")
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("runs")
+    ax.set_ylabel("share of runs at or below")
+    ax.set_ylim(0, 1.02)
     ax.grid(True, alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -426,12 +440,12 @@ def summarize(out: Path, report_dir: Path | None = None) -> Path:
     r = spec.get("safety", {}).get("r")
 
     figs = {"rates": _rates_figure(per, controllers, rep / "rates.png"),
-            "min_distance": _histogram(runs, controllers, "min_distance",
+            "min_distance": _ecdf(runs, controllers, "min_distance",
                                        runs["status"] == "ok", "minimum distance [m]",
                                        rep / "min_distance.png", line=r),
-            "energy": _histogram(runs, controllers, "control_energy", runs["status"] == "ok",
+            "energy": _ecdf(runs, controllers, "control_energy", runs["status"] == "ok",
                                  "control energy [N² m² s]", rep / "energy.png", log=True),
-            "convergence_time": _histogram(runs, controllers, "convergence_time",
+            "convergence_time": _ecdf(runs, controllers, "convergence_time",
                                            runs["converged"], "convergence time [s]",
                                            rep / "convergence_time.png"),
             "boxes": _boxes(runs, controllers, rep / "distributions.png")}
@@ -535,6 +549,7 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
                      f"{q(p['convergence_time'])} | {_num(p['step_time_us'].get('median'))} "
                      f"| {_num(p['wall_time_s'].get('mean'))} |")
     lines += ["", "![distributions](distributions.png)", "",
+              "Empirical distribution functions:", "",
               "![minimum distance](min_distance.png)", "", "![energy](energy.png)", "",
               "![convergence time](convergence_time.png)", "",
               "## By scenario kind", "", "Convergence rate [%] (simulated runs) per stratum.",
@@ -551,16 +566,20 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
     lines.append("")
     if s["paired"]:
         lines += ["## Paired comparisons (claims 3 and 4)", "",
-                  "Same scenario and sweep point, both runs `ok`: the share where "
-                  "`cooperative` passes closer (smaller minimum distance: less conservative, "
-                  "claim 3) and uses less control energy (claim 4), with 95 % intervals, and "
-                  "the median ratio cooperative / other.", "",
-                  "| against | pairs | closer | distance ratio | less energy | energy ratio |",
-                  "|---|---|---|---|---|---|"]
+                  "Same scenario and sweep point, both runs `ok`: the share of pairs where "
+                  "`cooperative` passes strictly closer (smaller minimum distance: less "
+                  "conservative, claim 3) and uses strictly less control energy (claim 4), "
+                  "with 95 % intervals; *ties* are pairs with equal values (relative "
+                  "difference ≤ 1e-9: the avoidance never acted differently); the median "
+                  "ratio cooperative / other.", "",
+                  "| against | pairs | closer | ties | distance ratio | less energy | ties "
+                  "| energy ratio |", "|---|---|---|---|---|---|---|---|"]
         for p in s["paired"]:
             lines.append(f"| {p['b']} | {p['n']} | {_pct(p['closer'])} | "
+                         f"{p['closer'].get('ties', 0)} | "
                          f"{_num(p['min_distance_ratio_median'])} | {_pct(p['less_energy'])}"
-                         f" | {_num(p['control_energy_ratio_median'])} |")
+                         f" | {p['less_energy'].get('ties', 0)} | "
+                         f"{_num(p['control_energy_ratio_median'])} |")
         lines.append("")
     if s["sweep"] is not None:
         sw = s["sweep"]
