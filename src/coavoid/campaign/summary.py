@@ -225,8 +225,10 @@ def _sweep(runs: _Runs, meta: dict[str, Any]) -> dict[str, Any] | None:
         safe = np.array([q["collisions"] == 0 for q in points])
         obj[~safe] = math.nan
         front = pareto_mask(obj) if len(points) else np.zeros(0, bool)
-        for q, f in zip(points, front, strict=True):
+        front2 = pareto_mask(obj[:, :2]) if len(points) else np.zeros(0, bool)
+        for q, f, f2 in zip(points, front, front2, strict=True):
             q["pareto"] = bool(f)
+            q["pareto_distance_energy"] = bool(f2)
         out["controllers"][c] = points
     return out
 
@@ -586,7 +588,9 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
         lines += ["## Gain sweep", "",
                   f"{sw['mode']} over {', '.join(sw['params'])}. Pareto-optimal points "
                   "(★) minimize (−median minimum distance, median energy, median "
-                  "convergence time) among the points without a collision.", "",
+                  "convergence time) among the points without a collision; ☆ marks the "
+                  "front of the first two alone (more clearance for less energy), the red "
+                  "line of the plot.", "",
                   "![pareto](sweep_pareto.png)", ""]
         for c, pts in sw["controllers"].items():
             lines += [f"### {c}", "",
@@ -594,14 +598,16 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
                       "convergence | min distance median (p5) [m] | energy median | "
                       "convergence time median [s] | Pareto |",
                       "|---|" + "---|" * (len(sw["params"]) + 7)]
-            for p in sorted(pts, key=lambda p: (not p["pareto"],
+            for p in sorted(pts, key=lambda p: (not p["pareto_distance_energy"],
+                                                not p["pareto"],
                                                 p["energy_median"] or math.inf)):
                 lines.append(
                     f"| {p['point']} | " + " | ".join(_num(p["gains"][k]) for k in sw["params"])
                     + f" | {p['n']} | {p['collisions']} | {_pct(p['convergence'])} | "
                     f"{_num(p['min_distance_median'])} ({_num(p['min_distance_p5'])}) | "
                     f"{_num(p['energy_median'])} | {_num(p['convergence_time_median'])} | "
-                    f"{'★' if p['pareto'] else ''} |")
+                    f"{'★' if p['pareto'] else ''}"
+                    f"{' ☆' if p['pareto_distance_energy'] else ''} |")
             lines.append("")
     lines += ["## Definitions", "",
               "- *simulated*: the run finished with status ok, collision, diverged, timeout or "
