@@ -304,6 +304,8 @@ def test_gain_sweep_writes_the_pareto_plot(tmp_path: Path) -> None:
      ["generator.swap_kinds", "sideways"]),
     (("[controller]", "[generator]\nmin_gap = 0.05\n[controller]"),
      ["generator.min_gap", "safety.r"]),
+    (("[controller]", "[generator]\ngeometry = [\"capsules\"]\n[controller]"),
+     ["generator.geometry", "cross each other's links"]),
     (("mu_eps = 50.0", "mu_eps = 50.0\nkind = \"apf\""), ["controller.kind"]),
     (("mu_eps = 50.0", "mu_eps = 50.0\n[sweep]\nka = [0.5, -1.0]"), ["sweep.ka", "> 0"]),
     (("mu_eps = 50.0", "mu_eps = 50.0\n[sweep]\nmode = \"random\"\nka = [0.1, 1.0]"),
@@ -329,6 +331,9 @@ def test_cli_refuses_a_missing_campaign_and_directory(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "no-such-campaign" in proc.stderr and "demo" in proc.stderr
     proc = run_cli("summarize", str(tmp_path))
     assert proc.returncode == 2 and "not a campaign directory" in proc.stderr
+    proc = run_cli("campaign", "demo", "--out", str(tmp_path / "y"), "--scheduler", "nowhere")
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1
+    assert "--scheduler nowhere" in proc.stderr and not (tmp_path / "y").exists()
 
 
 def test_builtin_campaigns_parse() -> None:

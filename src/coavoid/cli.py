@@ -197,16 +197,10 @@ def cmd_campaign(args: argparse.Namespace) -> int:
               f"{len(spec.sweep_points())} gain point(s); "
               f"{sum(t.key in done for t in tasks)} already in {out}")
         return 0
-    try:
-        run = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers,
-                           serial=args.serial, max_runs=args.max_runs,
-                           batch_size=args.batch_size, part_size=args.part_size,
-                           progress=not args.quiet, retry_errors=args.retry_errors,
-                           spec_text=path.read_text())
-    except OSError as exc:
-        if args.scheduler is not None:  # e.g. no scheduler at that address
-            raise InputError(f"--scheduler {args.scheduler}: {exc}") from None
-        raise
+    run = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers,
+                       serial=args.serial, max_runs=args.max_runs, batch_size=args.batch_size,
+                       part_size=args.part_size, progress=not args.quiet,
+                       retry_errors=args.retry_errors, spec_text=path.read_text())
     rate = f"{run.throughput:.3g} runs/s" if run.new else "nothing to do"
     print(f"{spec.name}: {run.new} new runs in {run.seconds:.1f} s ({rate}, {run.backend}); "
           f"{run.done_before + run.new} of {run.total} done; wrote {out}")

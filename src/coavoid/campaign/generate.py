@@ -5,7 +5,8 @@ can be regenerated without the others.
 One scenario, drawn from :class:`~coavoid.campaign.spec.GeneratorSpec`:
 
 1. The discrete choices, drawn once: the number of arms, the links of each arm, the swap
-   kind, whether the goals lie inside the detection radius, the geometry.
+   kind, whether the goals lie inside the detection radius, the geometry (one choice in
+   this version, "end-effector").
 2. A draw of everything continuous, repeated until it is acceptable (at most
    ``max_tries`` times; every draw consumes the same stream, so redraws are
    deterministic):
@@ -38,8 +39,8 @@ One scenario, drawn from :class:`~coavoid.campaign.spec.GeneratorSpec`:
    reachable (``reach_margin`` inside the
    workspace), the hands are at least ``min_gap`` apart at the start and at the goal, the
    closest pair of goals is closer than R (goals inside: within ``goal_gap_inside``) or
-   every pair farther than R (goals outside), and, for capsules, the build accepts the
-   start and the goal as safe.
+   every pair farther than R (goals outside); the hands are then farther apart than r, so
+   the start and the goal are safe.
 """
 
 from __future__ import annotations
@@ -51,8 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError, UnsafeStateError
-from ..scenarios.build import build
+from ..errors import ScenarioError
 from ..scenarios.schema import ArmSpec, SafetySpec, Scenario
 from .spec import MAX_ARMS, MAX_LINKS, CampaignSpec
 
@@ -209,11 +209,6 @@ def generate(spec: CampaignSpec, index: int) -> Generated:
             duration=spec.duration, dt=spec.dt, integrator=spec.integrator,
             wall_time_limit=spec.wall_time_limit, controller=spec.controller,
             safety=safety, arms=tuple(arms), source="<generated>")
-        if geometry != "end-effector":
-            try:
-                build(scenario)
-            except UnsafeStateError:
-                continue
         params.update(n_arms=n, dof=sum(n_links), swap_kind=kind, goal_inside=inside,
                       geometry=geometry, generator_tries=tries)
         return Generated(index=index, scenario=scenario, params=params)

@@ -374,85 +374,109 @@ def run_campaign(spec: CampaignSpec, out: Path, *, scheduler: str | Any | None =
     if max_runs is not None and max_runs < 0:
         raise InputError(f"--max-runs must be >= 0, got {max_runs}")
     out = Path(out)
-    with store.campaign_lock(out):
-        meta = _check_meta(spec, out)
-        store.write_meta(out, meta)
-        if spec_text is not None:
-            (out / "campaign.toml").write_text(spec_text)
-        tasks = plan(spec)
-        done = store.done_keys(out, retry_errors=retry_errors)
-        todo = [t for t in tasks if t.key not in done]
-        if max_runs is not None:
-            todo = todo[:max_runs]
-        writer = store.PartWriter(out, part_size=part_size)
-        client = None
-        pool: concurrent.futures.ProcessPoolExecutor | None = None
-        executor: Any
-        if scheduler is not None:
-            from distributed import Client
+    client = _connect(scheduler) if scheduler is not None else None
+    try:
+        with store.campaign_lock(out):
+            return _run_locked(spec, out, client=client, workers=workers, serial=serial,
+                               max_runs=max_runs, batch_size=batch_size, part_size=part_size,
+                               flush_seconds=flush_seconds, progress=progress,
+                               retry_errors=retry_errors, run_one_fn=run_one_fn,
+                               spec_text=spec_text)
+    finally:
+        if client is not None and client is not scheduler:
+            client.close()
 
-            client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
-            executor = client
-            n_workers = max(1, sum(client.nthreads().values()))
-            backend = f"dask {client.scheduler.address}" if client.scheduler else "dask"
-        elif serial:
-            executor, n_workers, backend = SerialExecutor(), 1, "serial"
-        else:
-            n_workers = workers or os.cpu_count() or 1
-            pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=n_workers, mp_context=multiprocessing.get_context("spawn"))
-            executor, backend = pool, f"process pool ({n_workers} workers)"
-        bar = None
-        if progress:
-            from tqdm import tqdm
 
-            bar = tqdm(total=len(todo), unit="run", desc=spec.name, file=sys.stderr,
-                       dynamic_ncols=True, smoothing=0.05)
-        counts = {"new": 0, "errors": 0}
-        last_flush = [time.monotonic()]
+def _connect(scheduler: Any) -> Any:
+    """A ``distributed.Client`` for a scheduler address (or the client given)."""
+    from distributed import Client
 
-        def on_rows(rows: list[dict[str, Any]]) -> None:
-            writer.add(rows)
-            counts["new"] += len(rows)
-            counts["errors"] += sum(r["status"] == "error" for r in rows)
-            if time.monotonic() - last_flush[0] > flush_seconds:
-                writer.flush()
-                last_flush[0] = time.monotonic()
-            if bar is not None:
-                bar.update(len(rows))
-                if counts["errors"]:
-                    bar.set_postfix(errors=counts["errors"], refresh=False)
+    if isinstance(scheduler, Client):
+        return scheduler
+    try:
+        return Client(scheduler)
+    except (OSError, ValueError, TypeError) as exc:  # no scheduler there, a bad address
+        text = " ".join(str(exc).split())
+        raise InputError(f"--scheduler {scheduler}: {text}") from None
 
-        t0 = time.perf_counter()
-        started = store.now()
-        interrupted = False
-        try:
-            execute(spec, batches(todo, batch_size), executor, on_rows=on_rows,
-                    max_pending=2 * n_workers, run_one_fn=run_one_fn,
-                    dask=client is not None)
-        except KeyboardInterrupt:
-            interrupted = True
-            raise
-        finally:
+
+def _run_locked(spec: CampaignSpec, out: Path, *, client: Any, workers: int | None,
+                serial: bool, max_runs: int | None, batch_size: int, part_size: int,
+                flush_seconds: float, progress: bool, retry_errors: bool,
+                run_one_fn: RunOne | None, spec_text: str | None) -> CampaignRun:
+    """The body of :func:`run_campaign`, with the directory locked."""
+    meta = _check_meta(spec, out)
+    store.write_meta(out, meta)
+    if spec_text is not None:
+        (out / "campaign.toml").write_text(spec_text)
+    tasks = plan(spec)
+    done = store.done_keys(out, retry_errors=retry_errors)
+    todo = [t for t in tasks if t.key not in done]
+    if max_runs is not None:
+        todo = todo[:max_runs]
+    writer = store.PartWriter(out, part_size=part_size)
+    pool: concurrent.futures.ProcessPoolExecutor | None = None
+    executor: Any
+    if client is not None:
+        executor = client
+        n_workers = max(1, sum(client.nthreads().values()))
+        backend = f"dask {client.scheduler.address}" if client.scheduler else "dask"
+    elif serial:
+        executor, n_workers, backend = SerialExecutor(), 1, "serial"
+    else:
+        n_workers = workers or os.cpu_count() or 1
+        pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=n_workers, mp_context=multiprocessing.get_context("spawn"))
+        executor, backend = pool, f"process pool ({n_workers} workers)"
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), unit="run", desc=spec.name, file=sys.stderr,
+                   dynamic_ncols=True, smoothing=0.05)
+    counts = {"new": 0, "errors": 0}
+    last_flush = [time.monotonic()]
+
+    def on_rows(rows: list[dict[str, Any]]) -> None:
+        writer.add(rows)
+        counts["new"] += len(rows)
+        counts["errors"] += sum(r["status"] == "error" for r in rows)
+        if time.monotonic() - last_flush[0] > flush_seconds:
             writer.flush()
-            seconds = time.perf_counter() - t0
-            if bar is not None:
-                bar.close()
-            if pool is not None:
-                pool.shutdown(wait=not interrupted, cancel_futures=True)
-            if client is not None and client is not scheduler:
-                client.close()
-            run = CampaignRun(out=out, total=len(tasks), done_before=len(tasks) -
-                              len([t for t in tasks if t.key not in done]),
-                              new=counts["new"], seconds=seconds, workers=n_workers,
-                              backend=backend, parts=writer.written,
-                              interrupted=interrupted)
-            meta["sessions"].append({
-                "started": started, "seconds": round(seconds, 3), "new_runs": run.new,
-                "runs_per_second": round(run.throughput, 4) if run.new else None,
-                "workers": n_workers, "backend": backend, "interrupted": interrupted,
-                "errors": counts["errors"], "host": platform.node(),
-                "cpu": platform.processor() or platform.machine(),
-                "coavoid": __version__})
-            store.write_meta(out, meta)
+            last_flush[0] = time.monotonic()
+        if bar is not None:
+            bar.update(len(rows))
+            if counts["errors"]:
+                bar.set_postfix(errors=counts["errors"], refresh=False)
+
+    t0 = time.perf_counter()
+    started = store.now()
+    interrupted = False
+    try:
+        execute(spec, batches(todo, batch_size), executor, on_rows=on_rows,
+                max_pending=2 * n_workers, run_one_fn=run_one_fn,
+                dask=client is not None)
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
+    finally:
+        writer.flush()
+        seconds = time.perf_counter() - t0
+        if bar is not None:
+            bar.close()
+        if pool is not None:
+            pool.shutdown(wait=not interrupted, cancel_futures=True)
+        run = CampaignRun(out=out, total=len(tasks), done_before=len(tasks) -
+                          len([t for t in tasks if t.key not in done]),
+                          new=counts["new"], seconds=seconds, workers=n_workers,
+                          backend=backend, parts=writer.written,
+                          interrupted=interrupted)
+        meta["sessions"].append({
+            "started": started, "seconds": round(seconds, 3), "new_runs": run.new,
+            "runs_per_second": round(run.throughput, 4) if run.new else None,
+            "workers": n_workers, "backend": backend, "interrupted": interrupted,
+            "errors": counts["errors"], "host": platform.node(),
+            "cpu": platform.processor() or platform.machine(),
+            "coavoid": __version__})
+        store.write_meta(out, meta)
     return run

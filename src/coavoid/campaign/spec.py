@@ -76,8 +76,10 @@ CAMPAIGN_CONTROLLERS: tuple[str, ...] = (*CONTROLLER_KINDS, "cooperative-nopertu
 SWAP_KINDS: tuple[str, ...] = ("head-on", "crossing", "mirror")
 #: Weights of the swap kinds when ``swap_weights`` is not given.
 DEFAULT_SWAP_WEIGHTS: dict[str, float] = {"head-on": 0.45, "crossing": 0.45, "mirror": 0.1}
-#: Collision geometries the generator can give its planar arms.
-GENERATOR_GEOMETRIES: tuple[str, ...] = ("end-effector", "capsules")
+#: Collision geometries the generator can give its planar arms.  Not "capsules": two planar
+#: chains whose hands exchange sides cross each other in their common plane, so a swap has
+#: no capsule-safe start and goal (the first attempt found none in 1000 draws).
+GENERATOR_GEOMETRIES: tuple[str, ...] = ("end-effector",)
 #: Gains a sweep may vary, with whether 0 is allowed.
 SWEEP_PARAMS: dict[str, bool] = {"ka": False, "delta": False, "kv": False, "mu_eps": True}
 SWEEP_MODES: tuple[str, ...] = ("grid", "random")
@@ -159,8 +161,8 @@ class GeneratorSpec:
     Choices, each a list drawn with the optional ``*_weights`` (default: equal):
     ``n_arms`` (arms per scenario, 2 to 3), ``links`` (links per arm, 2 to 3),
     ``swap_kinds`` ("head-on", "crossing", "mirror": two mirror-image arms, whatever
-    ``n_arms`` says; default weights 0.45, 0.45, 0.1), ``geometry`` ("end-effector",
-    "capsules").
+    ``n_arms`` says; default weights 0.45, 0.45, 0.1), ``geometry`` ("end-effector" only:
+    planar chains whose hands exchange sides must cross, so capsules are refused).
 
     Ranges ``[low, high]``, drawn uniformly: ``link_length`` (m, per link), ``mass`` (kg),
     ``inertia`` (kg m^2 about the centre of mass), ``base_gap`` (m, between neighbouring
@@ -222,6 +224,10 @@ class GeneratorSpec:
             valid = SWAP_KINDS if key == "swap_kinds" else GENERATOR_GEOMETRIES
             if not _is_list(value) or not value:
                 raise ScenarioError(f"must be a non-empty list, choices among {valid}", field=key)
+            if key == "geometry" and "capsules" in value:
+                raise ScenarioError("'capsules' is not available for swaps: planar arms whose "
+                                    "hands exchange sides cross each other's links in their "
+                                    "plane; valid: 'end-effector'", field=key)
             names = tuple(_choice(v, key, valid, what=key.rstrip("s").replace("_", " "))
                           for v in value)
             if len(set(names)) != len(names):
