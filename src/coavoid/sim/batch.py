@@ -533,12 +533,14 @@ def _nanmax(m, v):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def _simulate_core(x0, n_steps, dt, kind, reading, detector, offsets, pair_arms, jp, ap, pp,
-                   exact, q_goal, cell_args, law_args, acc, pair_min, path
+                   exact, q_goal, cell_args, law_args, acc, pair_min, path, ring
                    ):  # pragma: no cover - compiled
     """Run ``n_steps`` RK4 steps from ``x0``; scalar results into ``acc`` (slots
-    ``A_*``), the per-pair minimum distance into ``pair_min`` and the end-effector path
-    length per arm into ``path``.  ``exact``: the reference's own kernels (then
-    ``q_goal``, ``cell_args``, ``law_args`` are used; else only the packed tables)."""
+    ``A_*``), the per-pair minimum distance into ``pair_min``, the end-effector path
+    length per arm into ``path`` and the joint angles of sample ``i`` into row
+    ``i % len(ring)`` of ``ring`` (the last samples, for the final drift).  ``exact``:
+    the reference's own kernels (then ``q_goal``, ``cell_args``, ``law_args`` are used;
+    else only the packed tables)."""
     n = offsets[-1]
     n_arms = offsets.shape[0] - 1
     n_pairs = pair_arms.shape[0]
@@ -617,6 +619,9 @@ def _simulate_core(x0, n_steps, dt, kind, reading, detector, offsets, pair_arms,
             V, Vdot = _closed_loop(x, k1, kind, reading, detector, offsets, pair_arms, jp, ap,
                                    pp, wj, wp, wg, M, pts, wa, eeJ, wm, sq, dM)
         samples = i + 1
+        r_row = i % ring.shape[0]
+        for j in range(n):
+            ring[r_row, j] = x[j]
         # --- metrics of the sample (the definitions of coavoid.metrics)
         if n_pairs:
             row = wp[WP_PHI, 0]
@@ -828,7 +833,7 @@ def _unpack(setup: Any, duration: float | None, dt: float | None,
 
 def run_compiled(setup: Any, duration: float | None = None, dt: float | None = None, *,
                  integrator: str | None = None, control_period: float | None = None,
-                 kernels: str = "fast") -> dict[str, Any]:
+                 kernels: str = "fast", drift_window: float = 1.0) -> dict[str, Any]:
     """Run one simulation in the compiled core and return its metrics.
 
     ``setup``: a :class:`~coavoid.scenarios.build.Setup` (``duration``, ``dt``,
@@ -840,8 +845,14 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
 
     Returns the keys of :func:`coavoid.metrics.compute_metrics` (``step_time_us`` and
     ``step_time_p95_us`` are ``None``: see the module docstring) plus ``simulator``
-    (``"compiled"``), ``kernels`` and ``time_per_step_us``.
+    (``"compiled"``), ``kernels``, ``time_per_step_us`` and ``final_drift``:
+    ``|q(T) - q(T - w)|`` with ``w = min(drift_window, duration / 2)`` and ``T`` the last
+    sample, how far the arms still moved at the end (the deadlock test of campaigns).
     """
+    if not (isinstance(drift_window, int | float) and math.isfinite(drift_window)
+            and drift_window > 0):
+        raise InputError(f"drift_window must be a positive number of seconds, not "
+                         f"{drift_window!r}")
     if kernels not in KERNELS:
         raise InputError(f"unknown kernels {kernels!r}; valid: {', '.join(KERNELS)}")
     cell, ctrl, q0, qd0, duration, dt = _unpack(setup, duration, dt, integrator,
@@ -852,13 +863,32 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
     acc = np.full(N_ACC, np.nan)
     pair_min = np.full(cell.n_pairs, np.nan)
     path = np.zeros(cell.n_arms)
+    window = min(float(drift_window), 0.5 * duration)
+    ring = np.zeros((int(math.ceil(window / dt)) + 2, q0.shape[0]))
     jp, ap, pp = _pack(cell, ctrl)
     t0 = time.perf_counter()
     _simulate_core(x0, n_steps, dt, p["kind"], p["reading"], p["detector"], cell.offsets,
                    cell.pair_arms, jp, ap, pp, kernels == "reference", ctrl.q_goal,
-                   cell.kernel_args(), ctrl.kernel_args(), acc, pair_min, path)
+                   cell.kernel_args(), ctrl.kernel_args(), acc, pair_min, path, ring)
     wall = time.perf_counter() - t0
-    return _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels)
+    m = _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels)
+    m["final_drift"] = _final_drift(ring, int(acc[A_SAMPLES]), dt, window)
+    return m
+
+
+def _final_drift(ring: np.ndarray, samples: int, dt: float, window: float) -> float:
+    """``|q(T) - q(T - window)|`` from the last samples in ``ring``, the sample of
+    ``T - window`` chosen as ``coavoid.campaign.runner.final_drift`` chooses it on the
+    reference simulator's log (times ``i dt``)."""
+    if samples < 2:
+        return 0.0
+    last = samples - 1
+    t = np.arange(samples) * dt
+    k = int(np.searchsorted(t, t[last] - window - 1e-12))
+    k = min(k, last)
+    rows = ring.shape[0]
+    assert last - k < rows
+    return float(np.linalg.norm(ring[last % rows] - ring[k % rows]))
 
 
 def _message(cell: Cell, code: int, acc: np.ndarray, dt: float) -> str:
