@@ -94,9 +94,9 @@ def _atomic_write(path: Path, write: Any) -> None:
     _fsync_dir(path.parent)
 
 
-def part_paths(out: Path) -> list[Path]:
+def part_paths(out: Path | str) -> list[Path]:
     """The complete parts of a campaign directory, in the order they were written."""
-    folder = out / RUNS
+    folder = Path(out) / RUNS
     return sorted(folder.glob("part-*.parquet")) if folder.is_dir() else []
 
 
@@ -136,7 +136,7 @@ class PartWriter:
         self.rows_written += len(rows)
 
 
-def read_runs(out: Path, *, columns: Sequence[str] | None = None) -> pa.Table:
+def read_runs(out: Path | str, *, columns: Sequence[str] | None = None) -> pa.Table:
     """Every run of a campaign directory, one row per ``run_key`` (the last one written
     wins), in the columns of :data:`SCHEMA` (columns missing from older parts are null)."""
     tables = []
