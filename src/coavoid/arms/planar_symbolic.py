@@ -13,7 +13,12 @@ with ``theta_l = yaw + q_0 + ... + q_l`` and ``J_c,l = dp_c,l/dq``.  The Christo
 of ``C qd`` is the one whose ``Mdot - 2C`` is skew-symmetric, as in the numba model.
 
 Every function takes CasADi symbols (``SX`` or ``MX`` column vectors of length n) and
-returns CasADi expressions; nothing here evaluates numbers.
+returns CasADi expressions; nothing here evaluates numbers.  The arm is a
+:class:`~coavoid.arms.planar.PlanarArm` (its parameters become constants of the
+expressions) or any object with the same attributes (``n_dof``, ``lengths``, ``com``,
+``masses``, ``inertias``, ``base``, ``gravity``) whose entries are CasADi symbols: then the
+parameters are inputs, and one expression serves every arm with that number of links
+(:func:`symbolic_arm`).
 """
 
 from __future__ import annotations
@@ -25,67 +30,101 @@ import casadi as ca
 from .planar import PlanarArm
 
 
-def _angles(arm: PlanarArm, q: Any) -> list[Any]:
+class SymbolicArm:
+    """The parameters of an ``n``-link planar arm as CasADi symbols: ``lengths``, ``com``,
+    ``masses``, ``inertias`` (n each), ``base`` (x, y, yaw) and ``gravity`` (2), stacked in
+    this order as :attr:`params` (``4 n + 5`` entries, :func:`arm_params` gives the values
+    of a :class:`PlanarArm` in the same order)."""
+
+    def __init__(self, n: int, kind: Any = ca.SX) -> None:
+        self.n_dof = n
+        self.params = kind.sym("arm", 4 * n + 5)
+        v = self.params
+        self.lengths = [v[k] for k in range(n)]
+        self.com = [v[n + k] for k in range(n)]
+        self.masses = [v[2 * n + k] for k in range(n)]
+        self.inertias = [v[3 * n + k] for k in range(n)]
+        self.base = [v[4 * n + k] for k in range(3)]
+        self.gravity = [v[4 * n + 3 + k] for k in range(2)]
+
+
+ArmLike = PlanarArm | SymbolicArm
+"""An arm whose parameters are numbers (constants of the expressions) or symbols."""
+
+
+def arm_params(arm: PlanarArm) -> list[float]:
+    """The values of :attr:`SymbolicArm.params` for ``arm``."""
+    return [float(v) for v in (*arm.lengths, *arm.com, *arm.masses, *arm.inertias,
+                               *arm.base[:3], *arm.gravity[:2])]
+
+
+def _c(v: Any) -> Any:
+    """A parameter as a CasADi operand: numbers as Python floats (a numpy scalar would
+    turn the expression into an object array), symbols as they are."""
+    return v if isinstance(v, ca.SX | ca.MX) else float(v)
+
+
+def _angles(arm: ArmLike, q: Any) -> list[Any]:
     """Absolute link angles ``theta_l = yaw + q_0 + ... + q_l``."""
-    out, acc = [], float(arm.base[2])
+    out, acc = [], _c(arm.base[2])
     for k in range(arm.n_dof):
         acc = acc + q[k]
         out.append(acc)
     return out
 
 
-def joint_points(arm: PlanarArm, q: Any) -> list[Any]:
+def joint_points(arm: ArmLike, q: Any) -> list[Any]:
     """Joint positions ``p_0 .. p_n`` (each a 2-vector expression); ``p_n`` is the tip."""
     th = _angles(arm, q)
-    p = ca.vertcat(float(arm.base[0]), float(arm.base[1]))
+    p = ca.vertcat(_c(arm.base[0]), _c(arm.base[1]))
     pts = [p]
     for k in range(arm.n_dof):
-        p = p + float(arm.lengths[k]) * ca.vertcat(ca.cos(th[k]), ca.sin(th[k]))
+        p = p + _c(arm.lengths[k]) * ca.vertcat(ca.cos(th[k]), ca.sin(th[k]))
         pts.append(p)
     return pts
 
 
-def end_effector(arm: PlanarArm, q: Any) -> Any:
+def end_effector(arm: ArmLike, q: Any) -> Any:
     """End-effector position (2-vector expression) in the world plane."""
     return joint_points(arm, q)[-1]
 
 
-def centres_of_mass(arm: PlanarArm, q: Any) -> list[Any]:
+def centres_of_mass(arm: ArmLike, q: Any) -> list[Any]:
     """Centre of mass of every link (2-vector expressions)."""
     th = _angles(arm, q)
     pts = joint_points(arm, q)
-    return [pts[k] + float(arm.com[k]) * ca.vertcat(ca.cos(th[k]), ca.sin(th[k]))
+    return [pts[k] + _c(arm.com[k]) * ca.vertcat(ca.cos(th[k]), ca.sin(th[k]))
             for k in range(arm.n_dof)]
 
 
-def mass_matrix(arm: PlanarArm, q: Any) -> Any:
+def mass_matrix(arm: ArmLike, q: Any) -> Any:
     """``M(q) = sum_l m_l J_c,l^T J_c,l + I_l e_l e_l^T`` (n x n expression)."""
     n = arm.n_dof
     M = ca.DM.zeros(n, n)
     for link, pc in enumerate(centres_of_mass(arm, q)):
         J = ca.jacobian(pc, q)
         e = ca.DM([1.0 if k <= link else 0.0 for k in range(n)])
-        M = M + float(arm.masses[link]) * (J.T @ J) + float(arm.inertias[link]) * (e @ e.T)
+        M = M + _c(arm.masses[link]) * (J.T @ J) + _c(arm.inertias[link]) * (e @ e.T)
     return M
 
 
-def coriolis_vector(arm: PlanarArm, q: Any, qd: Any, M: Any | None = None) -> Any:
+def coriolis_vector(arm: ArmLike, q: Any, qd: Any, M: Any | None = None) -> Any:
     """``h = C(q, qd) qd`` with the Christoffel ``C``: ``(dM/dq . qd) qd - 1/2 grad(qd^T M qd)``."""
     M = mass_matrix(arm, q) if M is None else M
     Mqd = M @ qd
     return ca.jacobian(Mqd, q) @ qd - 0.5 * ca.gradient(ca.dot(qd, Mqd), q)
 
 
-def gravity_vector(arm: PlanarArm, q: Any) -> Any:
+def gravity_vector(arm: ArmLike, q: Any) -> Any:
     """``G(q) = dU/dq`` with ``U = -sum_l m_l g . p_c,l`` (in-plane gravity ``arm.gravity``)."""
-    g = ca.DM([float(arm.gravity[0]), float(arm.gravity[1])])
+    g = ca.vertcat(_c(arm.gravity[0]), _c(arm.gravity[1]))
     U = 0
     for link, pc in enumerate(centres_of_mass(arm, q)):
-        U = U - float(arm.masses[link]) * ca.dot(g, pc)
+        U = U - _c(arm.masses[link]) * ca.dot(g, pc)
     return ca.gradient(U, q)
 
 
-def compensated_acceleration(arm: PlanarArm, q: Any, qd: Any, u: Any) -> Any:
+def compensated_acceleration(arm: ArmLike, q: Any, qd: Any, u: Any) -> Any:
     """``qdd`` of the gravity-compensated plant ``M qdd + C qd = u`` (the plant receives
     ``u + G``, as in :mod:`coavoid.sim.simulate`)."""
     M = mass_matrix(arm, q)
