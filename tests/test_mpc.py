@@ -16,7 +16,7 @@ from coavoid.cell import Cell
 from coavoid.cli import main
 from coavoid.control.cooperative import READINGS
 from coavoid.control.mpc import MpcController
-from coavoid.errors import ScenarioError
+from coavoid.errors import InputError, ScenarioError
 from coavoid.metrics import SPEC_KEYS, compute_metrics
 from coavoid.scenarios import Scenario, load_scenario, parse_scenario
 from coavoid.scenarios.build import Setup, build
@@ -348,3 +348,137 @@ def test_potential_of_the_cost_is_the_laws(reading: str, mu_o: float) -> None:
         Pv, gv = (np.asarray(v).ravel() for v in f(ev))
         assert Pv[0] == pytest.approx(tracking_potential(ev, 100.0, mu_o, code), rel=1e-12)
         np.testing.assert_allclose(-gv, tracking_torque(ev, 100.0, mu_o, code), rtol=1e-10)
+
+
+# --- the per-arm blocks against the inlined formulation -------------------------------------
+
+
+def _three_arm_cell() -> tuple[Cell, np.ndarray, np.ndarray, np.ndarray]:
+    """Three 3-link arms around a triangle, reaching across its centre (pairs 0.1 m)."""
+    from coavoid import Pair
+
+    arms, q0, goal = [], [], []
+    for i in range(3):
+        yaw = 2 * np.pi * i / 3
+        base = [1.2 * np.cos(yaw), 1.2 * np.sin(yaw), yaw + np.pi]
+        arms.append(PlanarArm(lengths=[0.5, 0.4, 0.3], masses=[2.0, 1.5, 1.0],
+                              com=[0.25, 0.2, 0.15], inertias=[0.1, 0.05, 0.02], base=base,
+                              gravity=(0.0, -9.81), name=f"a{i}"))
+        q0 += [0.3, -0.4, 0.2]
+        goal += [-0.2, 0.3, -0.1]
+    pairs = [Pair(arm_i=i, arm_j=j, r=0.1, R=0.5, k_a=0.5, delta=0.1)
+             for i, j in ((0, 1), (0, 2), (1, 2))]
+    return Cell(arms, pairs), np.array(q0), np.zeros(9), np.array(goal)
+
+
+def _same_plans(a: MpcController, b: MpcController, states: list[tuple[np.ndarray, np.ndarray]]
+                ) -> None:
+    for q, qd in states:
+        sa, sb = a.solve(a.cell.state(q, qd)), b.solve(b.cell.state(q, qd))
+        assert sa.status == sb.status and sa.warm == sb.warm
+        assert abs(sa.iterations - sb.iterations) <= 1
+        scale = np.max(np.abs(sa.U[0]))
+        np.testing.assert_allclose(sb.U[0], sa.U[0], rtol=0, atol=1e-6 * scale)
+        np.testing.assert_allclose(sb.X, sa.X, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(sb.phi, sa.phi, rtol=0, atol=1e-8)
+        assert sb.cost == pytest.approx(sa.cost, rel=1e-9)
+
+
+def test_blocks_give_the_inlined_programs_solution(paper_mpc: Setup, engaged) -> None:
+    """The program built from per-arm blocks (compiled or not) is the inlined one: same
+    first input to 1e-6 relative, same status, on the paper example (cold, engaged, then
+    warm-started along the plan) and on a 3-arm cell of 3-link arms with saturated
+    tracking."""
+    c = paper_mpc.cell
+    base = paper_mpc.controller
+    assert isinstance(base, MpcController)
+
+    def paper(codegen: str) -> MpcController:
+        return MpcController(cell=c, q_goal=base.q_goal, gains=base.gains,
+                             control_period=T_MPC, codegen=codegen)
+
+    old, new = paper("inlined"), paper("auto")
+    assert old.backend == "inlined" and new.backend in ("compiled", "virtual")
+    q, qd = engaged
+    first = old.solve(c.state(q, qd))
+    x1 = first.X[1]
+    old.reset()
+    _same_plans(old, new, [(paper_mpc.q0, paper_mpc.qd0), (q, qd),
+                           (x1[:c.n_dof], x1[c.n_dof:])])
+
+    from coavoid.control.cooperative import ArmGains
+
+    cell, q0, qd0, goal = _three_arm_cell()
+    gains = tuple(ArmGains(k_p=10.0, mu_o=30.0, k_v=20.0) for _ in range(3))
+
+    def cell3(codegen: str) -> MpcController:
+        return MpcController(cell=cell, q_goal=goal, gains=gains, control_period=T_MPC,
+                             horizon=10, codegen=codegen)
+
+    old3, new3 = cell3("inlined"), cell3("auto")
+    s0 = old3.solve(cell.state(q0, qd0))
+    assert s0.feasible
+    x1 = s0.X[1]
+    old3.reset()
+    _same_plans(old3, new3, [(q0, qd0), (x1[:9], x1[9:])])
+
+
+def test_the_virtual_machine_backend_without_a_compiler(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path, paper_mpc: Setup, engaged) -> None:
+    """Without a C compiler, or with COAVOID_MPC_COMPILE=0, or codegen = "never", the
+    same blocks run in CasADi's virtual machine and give the compiled path's plan; a
+    compiler that fails falls back with a warning."""
+    from coavoid.control import mpc_blocks
+
+    c = paper_mpc.cell
+    base = paper_mpc.controller
+    assert isinstance(base, MpcController)
+
+    def make(**kw: object) -> MpcController:
+        return MpcController(cell=c, q_goal=base.q_goal, gains=base.gains,
+                             control_period=T_MPC, **kw)  # type: ignore[arg-type]
+
+    assert make(codegen="never").backend == "virtual"
+    with monkeypatch.context() as m:
+        m.setenv("COAVOID_MPC_COMPILE", "0")
+        assert make().backend == "virtual"
+    with monkeypatch.context() as m:
+        m.setattr(mpc_blocks, "compiler", lambda: None)
+        m.setattr(mpc_blocks, "_CACHE", {})
+        virtual = make()
+        assert virtual.backend == "virtual" and virtual.compile_s == 0.0
+    with monkeypatch.context() as m, pytest.warns(RuntimeWarning, match="virtual machine"):
+        m.setattr(mpc_blocks, "compiler", lambda: "false")  # a "compiler" that fails
+        m.setattr(mpc_blocks, "_CACHE", {})
+        m.setenv("COAVOID_CACHE_DIR", str(tmp_path))
+        assert make().backend == "virtual"
+    with pytest.raises(InputError, match="codegen"):
+        make(codegen="sometimes")
+    q, qd = engaged
+    _same_plans(base, virtual, [(q, qd)])
+
+
+@pytest.mark.skipif(__import__("coavoid.control.mpc_blocks", fromlist=["x"]).compiler()
+                    is None, reason="no C compiler")
+def test_compiled_library_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The library is named by the code's hash, built once (a second build finds it) and
+    renamed into place complete (no temporary left behind)."""
+    from coavoid.control import mpc_blocks
+
+    monkeypatch.setenv("COAVOID_CACHE_DIR", str(tmp_path / "cache"))
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("coavoid_test_f", [x], [ca.sin(x) * x[0]])
+    cc = mpc_blocks.compiler()
+    assert cc is not None
+    lib, spent = mpc_blocks._build_library((f,), "coavoid_test", cc)
+    assert spent > 0 and lib.parent == tmp_path / "cache" and lib.is_file()
+    assert ca.CasadiMeta.version().replace(".", "_") in lib.name
+    again, spent2 = mpc_blocks._build_library((f,), "coavoid_test", cc)
+    assert again == lib and spent2 == 0.0
+    assert [p.name for p in lib.parent.iterdir()] == [lib.name]
+    ext = ca.external("coavoid_test_f", str(lib))
+    np.testing.assert_allclose(np.asarray(ext([0.3, 2.0])).ravel(),
+                               np.asarray(f([0.3, 2.0])).ravel(), rtol=1e-15)
+    g = ca.Function("coavoid_test_f", [x], [ca.cos(x)])
+    other, _ = mpc_blocks._build_library((g,), "coavoid_test", cc)
+    assert other != lib  # other code, other file

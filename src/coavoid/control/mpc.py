@@ -31,18 +31,25 @@ and applies the first input ``u_0`` until the next control instant (zero-order h
 Solver: IPOPT through CasADi's ``nlpsol`` with exact Hessians.  IPOPT ships inside the
 casadi wheel, takes the non-convex distance constraints directly and reports why it
 stopped; acados (SQP-RTI) or an OSQP-based SQP would be much faster, and this baseline
-is not tuned for speed: it measures the behaviour and the per-step cost of solving the
-full nonlinear problem to convergence.  Each solve is warm-started from the previous plan
-shifted by one period (primal values and multipliers), when the measured state is where
-that plan predicted it; otherwise (first call, after :meth:`MpcController.reset`, or a
-state from elsewhere) it starts from the state held constant and zero torque.  IPOPT's
-iteration cap ``max_iter`` bounds a solve; no wall-clock cap is set (one would make the
-result depend on the machine's speed).  A plan is used when its largest constraint
-violation (dynamics defects, squared distances, torque box) is at most
-``accept_violation``, whatever IPOPT's status: at the iteration cap a feasible iterate is
-a safe if not optimal plan, while IPOPT's "acceptable" level alone tolerates violations
-up to 1e-2.  Otherwise the output is ``feasible = False`` with the status in ``info``,
-and the run ends as ``infeasible``.
+is not tuned for algorithmic speed: it measures the behaviour and the per-step cost of
+solving the full nonlinear problem to convergence.  Its evaluations are made cheap
+instead: the dynamics are block-diagonal per arm, so one interval of an ``n``-link arm,
+its Jacobian and the Hessian of its multiplier-weighted sum are built once per arm
+structure with the arm's numbers as inputs (:mod:`coavoid.control.mpc_blocks`), compiled
+to C once per machine when a compiler is there, and evaluated over all intervals; the
+constraint Jacobian and the Lagrangian's Hessian that IPOPT receives are assembled from
+those blocks (:attr:`MpcController.backend` says which path runs).
+
+Each solve is warm-started from the previous plan shifted by one period (primal values
+and multipliers), when the measured state is where that plan predicted it; otherwise
+(first call, after :meth:`MpcController.reset`, or a state from elsewhere) it starts
+from the state held constant and zero torque. IPOPT's iteration cap ``max_iter`` bounds
+a solve; no wall-clock cap is set (one would make the result depend on the machine's
+speed). A plan is used when its largest constraint violation (dynamics defects, squared
+distances, torque box) is at most ``accept_violation``, whatever IPOPT's status: at the
+iteration cap a feasible iterate is a safe if not optimal plan, while IPOPT's
+"acceptable" level alone tolerates violations up to 1e-2. Otherwise the output is
+``feasible = False`` with the status in ``info``, and the run ends as ``infeasible``.
 
 The certificate of the closed-form law does not hold for this controller; its output
 carries the same ``V = sum_i P_i + 1/2 qd^T M qd`` (comparable) and its exact rate under
@@ -63,6 +70,7 @@ from ..arms import planar_symbolic as sym
 from ..cell import Cell, State
 from ..errors import InputError
 from .cooperative import READINGS, ArmGains, ControlOutput
+from .mpc_blocks import arm_blocks, compile_allowed, nonzeros
 from .terms import READING_EQ11, tracking_potential, tracking_torque
 
 
@@ -84,6 +92,47 @@ class MpcSolution:
     feasible: bool
     warm: bool
     cost: float
+
+
+class _Assembly:
+    """A sparse matrix assembled from blocks of nonzeros: :meth:`add` a column of values
+    (MX or DM) with the row and column of each (arrays of its length, or broadcast to
+    it; negative rows or columns drop the entry); :meth:`matrix` gives the MX matrix,
+    entries at the same place summed."""
+
+    def __init__(self, nrow: int, ncol: int) -> None:
+        self.shape = (nrow, ncol)
+        self.values: list[Any] = []
+        self.rows: list[np.ndarray] = []
+        self.cols: list[np.ndarray] = []
+
+    def add(self, values: Any, rows: np.ndarray, cols: np.ndarray) -> None:
+        self.values.append(values)
+        self.rows.append(np.asarray(rows, dtype=np.int64).ravel())
+        self.cols.append(np.asarray(cols, dtype=np.int64).ravel())
+
+    def matrix(self, unique: bool = False) -> Any:
+        vals = ca.vertcat(*self.values)
+        r, c = np.concatenate(self.rows), np.concatenate(self.cols)
+        if r.size != vals.shape[0]:
+            raise AssertionError("assembly: one row and column per value")
+        keep = np.flatnonzero((r >= 0) & (c >= 0))
+        r, c = r[keep], c[keep]
+        nrow, ncol = self.shape
+        key = c * nrow + r  # column-major, as CasADi stores nonzeros
+        uniq, inverse = np.unique(key, return_inverse=True)
+        ur, uc = uniq % nrow, uniq // nrow
+        colind = np.r_[0, np.cumsum(np.bincount(uc, minlength=ncol))]
+        sp = ca.Sparsity(nrow, ncol, colind.tolist(), ur.tolist())
+        if uniq.size == keep.size:
+            order = np.empty_like(keep)
+            order[inverse] = keep
+            return ca.MX(sp, vals[order.tolist()])
+        if unique:
+            raise AssertionError("assembly: two values at one place")
+        S = ca.DM(ca.Sparsity.triplet(uniq.size, vals.shape[0], inverse.tolist(),
+                                      keep.tolist()), 1.0)
+        return ca.MX(sp, ca.mtimes(S, vals))
 
 
 def _tracking_potential_expr(e: Any, k_p: float, mu_o: float, reading: int) -> Any:
@@ -108,6 +157,10 @@ class MpcController:
     [N m] the box on every joint torque (``inf``: none), ``substeps`` the RK4 steps of the
     model per period, ``max_iter`` IPOPT's iteration cap.  ``gains`` and ``kp_reading``
     give ``P`` (``k_p``, ``mu_o``) and the reference damping ``k_v`` of ``u_o``.
+    ``codegen``: ``"auto"`` compiles the per-arm blocks when a C compiler is available
+    (and ``COAVOID_MPC_COMPILE`` is not ``0``), ``"never"`` runs them in CasADi's virtual
+    machine, ``"inlined"`` builds the earlier single-expression program (slow; kept to
+    check the blocks against).  All three solve the same program.
 
     It follows the simulator's controller protocol of
     :class:`~coavoid.control.cooperative.Controller` (no controller states, no detours).
@@ -126,12 +179,21 @@ class MpcController:
     max_iter: int = 200
     accept_violation: float = 1e-6
     warm_tolerance: float = 1e-2
+    codegen: str = "auto"
     kind: str = field(default="mpc", init=False)
     detour_step: float = field(default=0.0, init=False)
     last: MpcSolution | None = field(default=None, init=False, repr=False)
     history: list[tuple[str, int, float, bool]] = field(default_factory=list, init=False,
                                                         repr=False)
     """Per solve since the last reset: IPOPT status, iterations, wall time (ms), warm."""
+    backend: str = field(default="", init=False)
+    """How the program is evaluated: ``"compiled"`` (the per-arm blocks in C),
+    ``"virtual"`` (the same blocks in CasADi's virtual machine: no C compiler, or
+    ``codegen = "never"``, or ``COAVOID_MPC_COMPILE=0``) or ``"inlined"`` (the earlier
+    single-expression formulation, ``codegen = "inlined"``)."""
+    compile_s: float = field(default=0.0, init=False)
+    """Seconds spent compiling the libraries of its blocks, in this process (0 when they
+    were found in the cache directory)."""
 
     def __post_init__(self) -> None:
         c = self.cell
@@ -164,11 +226,164 @@ class MpcController:
         for g, arm in zip(self.gains, c.arms, strict=True):
             kv += list(g.k_v_joints) if g.k_v_joints is not None else [g.k_v] * arm.n_dof
         self._k_v = np.array(kv, dtype=float)
-        self._build()
+        if self.codegen not in ("auto", "never", "inlined"):
+            raise InputError(f"unknown mpc codegen {self.codegen!r}; valid: auto, never, "
+                             "inlined")
+        if self.codegen == "inlined":
+            self._build_inlined()
+        else:
+            self._build()
+        self._dist2_plan = self._dist2.map(self.horizon + 1)
         self.reset()
 
     # --- the nonlinear program ----------------------------------------------------------
+    def _node_functions(self) -> tuple[Any, Any, Any]:
+        """SX functions of one node ``x = [q, qd]`` of the whole cell: the stage value
+        ``P(q) + 1/2 qd^T M qd`` and the squared end-effector distances of the pairs."""
+        c = self.cell
+        n = c.n_dof
+        x = ca.SX.sym("x", 2 * n)
+        q, qd = x[:n], x[n:]
+        tips: list[Any] = []
+        pot: Any = 0
+        kin: Any = 0
+        for a, (arm, sl) in enumerate(zip(c.arms, c.slices, strict=True)):
+            qa, qda = q[sl.start:sl.stop], qd[sl.start:sl.stop]
+            g = self.gains[a]
+            pot = pot + _tracking_potential_expr(qa - self.q_goal[sl], g.k_p, g.mu_o,
+                                                 self._reading)
+            kin = kin + 0.5 * ca.dot(qda, sym.mass_matrix(arm, qa) @ qda)
+            tips.append(sym.end_effector(arm, qa))
+        sq = [ca.sumsqr(tips[i] - tips[j]) for i, j in c.pair_arms]
+        d2 = ca.vertcat(*sq) if sq else ca.SX(0, 1)
+        return x, pot + kin, d2
+
     def _build(self) -> None:
+        """The program of the module docstring, built from per-arm blocks
+        (:mod:`coavoid.control.mpc_blocks`): the dynamics defects, their Jacobian and the
+        Hessian of their multiplier-weighted sum are evaluated by one small function per
+        arm structure over all intervals (``map``), and the constraint Jacobian and the
+        Hessian of the Lagrangian handed to IPOPT are assembled from those blocks and
+        from the (cheap) per-node cost and distance terms.  The same program as
+        :meth:`_build_inlined`, and the same exact derivatives, to round-off."""
+        c = self.cell
+        n, H, T, P = c.n_dof, self.horizon, float(self.control_period), c.n_pairs
+        nb, gb = 3 * n, 2 * n + P  # per interval: w = [u_k, x_{k+1}], g = [defect, dist]
+        nw, ng = nb * H, gb * H
+        allow = compile_allowed(self.codegen)
+        blocks = [arm_blocks(arm.n_dof, int(self.substeps), allow) for arm in c.arms]
+        self.backend = "compiled" if all(b.backend == "compiled" for b in blocks) \
+            else "virtual"
+        self.compile_s = float(sum(b.compile_s for b in blocks))
+
+        # per-node pieces of the whole cell (the goal, gains and pairs are constants)
+        x, value_expr, d2 = self._node_functions()
+        value = ca.Function("value", [x], [value_expr])
+        self._dist2 = ca.Function("dist2", [x], [d2])
+        uu, mu = ca.SX.sym("u", n), ca.SX.sym("mu", P)
+        cv, cu = ca.SX.sym("cv"), ca.SX.sym("cu")
+        nh = ca.triu(ca.hessian(cv * value_expr + cu * ca.sumsqr(uu) + ca.dot(mu, d2),
+                                ca.vertcat(uu, x))[0])
+        node_hess = ca.Function("node_hess", [uu, x, mu, cv, cu], [nonzeros(nh)])
+        dj = ca.jacobian(d2, x)
+        dist_jac = ca.Function("dist_jac", [x], [nonzeros(dj)])
+
+        W = ca.MX.sym("w", nw)
+        X0 = ca.MX.sym("x0", 2 * n)
+        LF = ca.MX.sym("lam_f")
+        LG = ca.MX.sym("lam_g", ng)
+        Wm = ca.reshape(W, nb, H)
+        U, XN = Wm[:n, :], Wm[n:, :]
+        XP = ca.horzcat(X0, XN[:, :H - 1]) if H > 1 else X0
+        LGm = ca.reshape(LG, gb, H)
+        k_col = np.arange(H)
+
+        jac = _Assembly(ng, nw)
+        hess = _Assembly(nw, nw)
+        q_next, qd_next = [], []
+        for arm, sl, b in zip(c.arms, c.slices, blocks, strict=True):
+            na, j0 = arm.n_dof, sl.start
+            rows = np.r_[j0:j0 + na, n + j0:n + j0 + na]  # [q_a, qd_a] within x or defect
+            Xa, Ua = XP[rows.tolist(), :], U[j0:j0 + na, :]
+            pa = ca.DM(sym.arm_params(arm))
+            Fa = b.F.map(H)(Xa, Ua, pa, T)
+            q_next.append(Fa[:na, :])
+            qd_next.append(Fa[na:, :])
+            # z = [u_a, q_a, qd_a] of interval k -> w (x_k of k = 0 is the parameter)
+            zcol = np.r_[j0:j0 + na, n + rows - nb]  # w index of z entries, + k nb
+            jac.add(ca.vec(b.J.map(H)(Xa, Ua, pa, T)),
+                    k_col[:, None] * gb + rows[b.jac_rows][None, :],
+                    k_col[:, None] * nb + zcol[b.jac_cols][None, :])
+            lam_a = LGm[rows.tolist(), :]
+            hi = k_col[:, None] * nb + zcol[b.hess_rows][None, :]
+            hj = k_col[:, None] * nb + zcol[b.hess_cols][None, :]
+            hess.add(ca.vec(b.H.map(H)(Xa, Ua, pa, T, lam_a)), np.minimum(hi, hj),
+                     np.maximum(hi, hj))
+        D = ca.vertcat(*q_next, *qd_next) - XN
+        Gm = ca.vertcat(D, self._dist2.map(H)(XN)) if P else D
+        G = ca.vec(Gm)
+        # the -x_{k+1} of the defects
+        r = np.arange(2 * n)
+        jac.add(ca.DM(-np.ones(2 * n * H)), k_col[:, None] * gb + r[None, :],
+                k_col[:, None] * nb + n + r[None, :])
+        if P:
+            dr, dc = (np.asarray(v) for v in dj.sparsity().get_triplet())
+            jac.add(ca.vec(dist_jac.map(H)(XN)), k_col[:, None] * gb + 2 * n + dr[None, :],
+                    k_col[:, None] * nb + n + dc[None, :])
+        Vn = value.map(H)(XN)
+        f = T * ca.sum2(Vn) + T * self.torque_weight * ca.sumsqr(U) + Vn[H - 1]
+        # stage weights T (nodes 1 .. H-1) and T + 1 (node H: stage and terminal)
+        wv = ca.DM([T] * (H - 1) + [T + 1.0]).T
+        nr, nc = (np.asarray(v) for v in nh.sparsity().get_triplet())
+        hess.add(ca.vec(node_hess.map(H)(U, XN, LGm[2 * n:, :], LF * wv,
+                                         LF * T * self.torque_weight)),
+                 k_col[:, None] * nb + nr[None, :], k_col[:, None] * nb + nc[None, :])
+
+        jac_g = ca.Function("nlp_jac_g", [W, X0], [G, jac.matrix(unique=True)],
+                            ["x", "p"], ["g", "jac_g_x"])
+        hess_l = ca.Function("nlp_hess_l", [W, X0, LF, LG], [hess.matrix()],
+                             ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        nlp: dict[str, Any] = {"x": W, "p": X0, "f": f, "g": G}
+        self._make_solvers(nlp, {"jac_g": jac_g, "hess_lag": hess_l})
+        umax = float(self.torque_limit)
+        self._lbw = np.tile(np.r_[np.full(n, -umax), np.full(2 * n, -np.inf)], H)
+        self._ubw = np.tile(np.r_[np.full(n, umax), np.full(2 * n, np.inf)], H)
+        bound2 = (c.r + self.margin) ** 2
+        self._lbg = np.tile(np.r_[np.zeros(2 * n), bound2], H)
+        self._ubg = np.tile(np.r_[np.zeros(2 * n), np.full(P, np.inf)], H)
+
+    def _make_solvers(self, nlp: dict[str, Any], functions: dict[str, Any]) -> None:
+        """The cold and the warm-started IPOPT solvers of ``nlp`` (``functions``: its
+        derivatives, when given rather than derived by CasADi)."""
+        opts: dict[str, Any] = {
+            "print_time": False,
+            "calc_lam_p": False,  # unused, and they would differentiate the blocks again
+            "no_nlp_grad": True,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": int(self.max_iter),
+            "ipopt.tol": 1e-8,
+            **functions,
+        }
+        self._solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
+        self._warm_opts: dict[str, Any] = dict(opts, **{
+            "ipopt.warm_start_init_point": "yes",
+            "ipopt.warm_start_bound_push": 1e-9,
+            "ipopt.warm_start_mult_bound_push": 1e-9,
+            "ipopt.mu_init": 1e-6,
+        })
+        self._warm_solver = ca.nlpsol("mpc_warm", "ipopt", nlp, self._warm_opts)
+        n, H = self.cell.n_dof, self.horizon
+        self._nw, self._ng = 3 * n * H, (2 * n + self.cell.n_pairs) * H
+        self._block_w = 3 * n  # per interval: u_k (n), x_{k+1} (2n)
+        self._block_g = 2 * n + self.cell.n_pairs
+
+    # --- the earlier formulation: one inlined expression --------------------------------
+    def _build_inlined(self) -> None:
+        """The whole program as one SX expression (the formulation before the per-arm
+        blocks): the same program, kept to check the blocks against (``codegen =
+        "inlined"``).  Its exact Hessian is several million virtual-machine instructions
+        for a 3-arm cell."""
         c = self.cell
         n, H, T = c.n_dof, self.horizon, float(self.control_period)
         q = ca.SX.sym("q", n)
@@ -221,27 +436,10 @@ class MpcController:
             xk = xn
         J = J + value(xk)
         nlp: dict[str, Any] = {"x": ca.vertcat(*w), "p": x0, "f": J, "g": ca.vertcat(*g_all)}
-        opts: dict[str, Any] = {
-            "print_time": False,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
-            "ipopt.max_iter": int(self.max_iter),
-            "ipopt.tol": 1e-8,
-        }
-        self._solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
-        self._warm_opts: dict[str, Any] = dict(opts, **{
-            "ipopt.warm_start_init_point": "yes",
-            "ipopt.warm_start_bound_push": 1e-9,
-            "ipopt.warm_start_mult_bound_push": 1e-9,
-            "ipopt.mu_init": 1e-6,
-        })
-        self._warm_solver = ca.nlpsol("mpc_warm", "ipopt", nlp, self._warm_opts)
+        self._make_solvers(nlp, {})
         self._lbw, self._ubw = np.array(lbw), np.array(ubw)
         self._lbg, self._ubg = np.array(lbg), np.array(ubg)
-        self._step = step
-        self._nw, self._ng = int(nlp["x"].shape[0]), int(nlp["g"].shape[0])
-        self._block_w = 3 * n  # per interval: u_k (n), x_{k+1} (2n)
-        self._block_g = 2 * n + c.n_pairs
+        self.backend = "inlined"
 
     # --- protocol of the simulator --------------------------------------------------------
     @property
@@ -307,8 +505,8 @@ class MpcController:
         blocks = wv.reshape(H, 3 * n)
         U = blocks[:, :n]
         X = np.vstack([x0, blocks[:, n:]])
-        phi = np.sqrt(np.maximum(np.array([np.asarray(self._dist2(xk)).ravel()
-                                           for xk in X]), 0.0)).reshape(H + 1, c.n_pairs)
+        d2 = np.asarray(self._dist2_plan(X.T)).reshape(c.n_pairs, H + 1).T
+        phi = np.sqrt(np.maximum(d2, 0.0))
         if feasible:
             # shift by one period for the next solve: drop u_0, x_1; repeat the last block
             lam_x = np.asarray(sol["lam_x"]).ravel()
