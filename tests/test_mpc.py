@@ -57,6 +57,27 @@ def test_symbolic_model_equals_the_compiled_one(n: int) -> None:
             np.testing.assert_allclose(qdds, np.linalg.solve(Mn, uv - hn), rtol=0, atol=1e-9)
 
 
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_recursive_coriolis_and_symbolic_parameters(n: int) -> None:
+    """The recursive Newton-Euler ``C qd`` equals the compiled model's, and the model with
+    the arm's numbers as symbolic inputs (SymbolicArm, as the MPC's blocks use it) gives
+    the acceleration of the model with them as constants, to 1e-10."""
+    rng = np.random.default_rng(20 + n)
+    q, qd, u = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("u", n)
+    generic = sym.SymbolicArm(n)
+    acc = ca.Function("acc", [q, qd, u, generic.params],
+                      [sym.compensated_acceleration(generic, q, qd, u, recursive=True)])
+    for _ in range(4):
+        arm = _random_arm(rng, n)
+        f = ca.Function("f", [q, qd], [sym.coriolis_vector_recursive(arm, q, qd)])
+        for _ in range(5):
+            qv, qdv, uv = rng.uniform(-np.pi, np.pi, n), rng.normal(0, 3, n), rng.normal(0, 5, n)
+            Mn, hn, _ = arm.dynamics(qv, qdv)
+            np.testing.assert_allclose(np.asarray(f(qv, qdv)).ravel(), hn, rtol=0, atol=1e-10)
+            qdd = np.asarray(acc(qv, qdv, uv, sym.arm_params(arm))).ravel()
+            np.testing.assert_allclose(qdd, np.linalg.solve(Mn, uv - hn), rtol=0, atol=1e-9)
+
+
 # --- the controller -----------------------------------------------------------------------
 
 T_MPC = 0.01

@@ -115,6 +115,42 @@ def coriolis_vector(arm: ArmLike, q: Any, qd: Any, M: Any | None = None) -> Any:
     return ca.jacobian(Mqd, q) @ qd - 0.5 * ca.gradient(ca.dot(qd, Mqd), q)
 
 
+def coriolis_vector_recursive(arm: ArmLike, q: Any, qd: Any) -> Any:
+    """The same ``h = C(q, qd) qd`` by the recursive Newton-Euler equations at ``qdd = 0``
+    without gravity: link angular velocities ``w_l = qd_0 + ... + qd_l``, accelerations
+    ``a_c,l = a_l - c_l w_l^2 e_l`` of the centres of mass (``a_{l+1} = a_l - L_l w_l^2
+    e_l``, ``e_l = (cos theta_l, sin theta_l)``), then from the tip inwards the force
+    ``f_l = f_{l+1} + m_l a_c,l`` and the joint moment ``h_l = h_{l+1} + c_l e_l x m_l
+    a_c,l + L_l e_l x f_{l+1}``.  About a third of the operations of the Christoffel form
+    for three links (no Jacobian of ``M qd``); equal to it to round-off."""
+    n = arm.n_dof
+    e = [ca.vertcat(ca.cos(t), ca.sin(t)) for t in _angles(arm, q)]
+    w: list[Any] = []
+    acc: Any = 0
+    for k in range(n):
+        acc = acc + qd[k]
+        w.append(acc)
+    a: Any = ca.vertcat(0.0, 0.0)
+    mass_acc = []
+    for link in range(n):
+        w2 = w[link] * w[link]
+        mass_acc.append(_c(arm.masses[link]) * (a - _c(arm.com[link]) * w2 * e[link]))
+        a = a - _c(arm.lengths[link]) * w2 * e[link]
+
+    def cross(u: Any, v: Any) -> Any:
+        return u[0] * v[1] - u[1] * v[0]
+
+    f: Any = ca.vertcat(0.0, 0.0)
+    moment: Any = 0
+    h: list[Any] = [0] * n
+    for link in reversed(range(n)):
+        moment = (moment + _c(arm.com[link]) * cross(e[link], mass_acc[link])
+                  + _c(arm.lengths[link]) * cross(e[link], f))
+        f = f + mass_acc[link]
+        h[link] = moment
+    return ca.vertcat(*h)
+
+
 def gravity_vector(arm: ArmLike, q: Any) -> Any:
     """``G(q) = dU/dq`` with ``U = -sum_l m_l g . p_c,l`` (in-plane gravity ``arm.gravity``)."""
     g = ca.vertcat(_c(arm.gravity[0]), _c(arm.gravity[1]))
@@ -124,8 +160,12 @@ def gravity_vector(arm: ArmLike, q: Any) -> Any:
     return ca.gradient(U, q)
 
 
-def compensated_acceleration(arm: ArmLike, q: Any, qd: Any, u: Any) -> Any:
+def compensated_acceleration(arm: ArmLike, q: Any, qd: Any, u: Any,
+                             recursive: bool = False) -> Any:
     """``qdd`` of the gravity-compensated plant ``M qdd + C qd = u`` (the plant receives
-    ``u + G``, as in :mod:`coavoid.sim.simulate`)."""
+    ``u + G``, as in :mod:`coavoid.sim.simulate`); ``C qd`` in Christoffel form, or with
+    ``recursive`` by :func:`coriolis_vector_recursive` (the same vector, fewer
+    operations)."""
     M = mass_matrix(arm, q)
-    return ca.solve(M, u - coriolis_vector(arm, q, qd, M))
+    h = coriolis_vector_recursive(arm, q, qd) if recursive else coriolis_vector(arm, q, qd, M)
+    return ca.solve(M, u - h)

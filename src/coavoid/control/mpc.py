@@ -43,12 +43,12 @@ those blocks (:attr:`MpcController.backend` says which path runs).
 Each solve is warm-started from the previous plan shifted by one period (primal values
 and multipliers), when the measured state is where that plan predicted it; otherwise
 (first call, after :meth:`MpcController.reset`, or a state from elsewhere) it starts
-from the state held constant and zero torque. IPOPT's iteration cap ``max_iter`` bounds
+from the state held constant and zero torque.  IPOPT's iteration cap ``max_iter`` bounds
 a solve; no wall-clock cap is set (one would make the result depend on the machine's
-speed). A plan is used when its largest constraint violation (dynamics defects, squared
+speed).  A plan is used when its largest constraint violation (dynamics defects, squared
 distances, torque box) is at most ``accept_violation``, whatever IPOPT's status: at the
 iteration cap a feasible iterate is a safe if not optimal plan, while IPOPT's
-"acceptable" level alone tolerates violations up to 1e-2. Otherwise the output is
+"acceptable" level alone tolerates violations up to 1e-2.  Otherwise the output is
 ``feasible = False`` with the status in ``info``, and the run ends as ``infeasible``.
 
 The certificate of the closed-form law does not hold for this controller; its output

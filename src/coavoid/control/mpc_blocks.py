@@ -8,6 +8,10 @@ Jacobian and the Hessian of its multiplier-weighted sum — are built once per a
 masses, inertias, base pose, gravity: :class:`~coavoid.arms.planar_symbolic.SymbolicArm`)
 and the interval length as inputs.  The program then evaluates them over all intervals
 and arms (``Function.map``) instead of one inlined expression of the whole horizon.
+``C qd`` is taken in its recursive Newton-Euler form
+(:func:`~coavoid.arms.planar_symbolic.coriolis_vector_recursive`, the same vector as the
+Christoffel form to round-off): for three links it cuts the Hessian block from 114,000
+to 37,000 operations.
 
 With a C compiler, the three functions are generated with CasADi's code generator and
 compiled once per machine into a shared library kept in the cache directory
@@ -38,7 +42,7 @@ import numpy as np
 from ..arms import planar_symbolic as sym
 
 #: Flags of the build.  -O1 runs the generated code about 16 times faster than CasADi's
-#: virtual machine; -O0 only 2.4 times; -O2 compiles much longer for little more.
+#: virtual machine; -O0 only 2.4 times; -O2 compiles twice as long for no measurable gain.
 CFLAGS = ("-O1", "-fPIC", "-shared")
 COMPILE_TIMEOUT_S = 1800.0
 
@@ -108,7 +112,8 @@ def _symbolic(n: int, substeps: int) -> tuple[ca.Function, ca.Function, ca.Funct
     h = ca.SX.sym("h")
     x = ca.vertcat(q, qd)
     ode = ca.Function("ode", [x, u, p],
-                      [ca.vertcat(qd, sym.compensated_acceleration(arm, q, qd, u))])
+                      [ca.vertcat(qd, sym.compensated_acceleration(arm, q, qd, u,
+                                                                   recursive=True))])
     hs = h / substeps
     xs = x
     for _ in range(substeps):  # classical RK4 with u held
