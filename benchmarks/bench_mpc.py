@@ -7,6 +7,11 @@
 * the ratio of the MPC's moving-phase median to the cooperative median, measured in the
   same run.
 
+``--codegen`` picks how the MPC's program is evaluated (``auto``: the compiled per-arm
+blocks when a C compiler is there; ``never``: the same blocks in CasADi's virtual
+machine; ``inlined``: the earlier single-expression program); the backend used and the
+time to build the controller are recorded.
+
 Median and p95 after warm-up; JSON output with the machine recorded.  The machine is
 shared and noisy: compare ratios measured in one run, not absolute numbers across runs.
 
@@ -16,6 +21,7 @@ shared and noisy: compare ratios measured in one run, not absolute numbers acros
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import time
 from pathlib import Path
@@ -36,6 +42,8 @@ def main() -> None:
     ap.add_argument("--cold", type=int, default=20, help="cold MPC solves")
     ap.add_argument("--period", type=float, default=0.01, help="control_period (s)")
     ap.add_argument("--horizon", type=int, default=15, help="mpc_horizon")
+    ap.add_argument("--codegen", choices=("auto", "never", "inlined"), default="auto",
+                    help="how the MPC's program is evaluated (MpcController.codegen)")
     args = ap.parse_args()
 
     paper = load_scenario("paper-dual-2dof")
@@ -60,6 +68,11 @@ def main() -> None:
     setup = build(scen)
     ctrl = setup.controller
     assert isinstance(ctrl, MpcController)
+    t0 = time.perf_counter()
+    ctrl = dataclasses.replace(ctrl, codegen=args.codegen)
+    results["mpc_build_s"] = time.perf_counter() - t0
+    results["mpc_backend"] = ctrl.backend
+    setup = dataclasses.replace(setup, controller=ctrl)
     cold = []
     for _ in range(args.cold + 2):
         ctrl.reset()
