@@ -460,6 +460,7 @@ def test_the_virtual_machine_backend_without_a_compiler(
                              control_period=T_MPC, **kw)  # type: ignore[arg-type]
 
     assert make(codegen="never").backend == "virtual"
+    monkeypatch.delenv("COAVOID_MPC_COMPILE", raising=False)
     with monkeypatch.context() as m:
         m.setenv("COAVOID_MPC_COMPILE", "0")
         assert make().backend == "virtual"
