@@ -1,5 +1,5 @@
 """Command line: ``coavoid run | scenarios | validate | reproduce | compare | robustness |
-campaign | summarize``.
+campaign | summarize | animate``.
 
 Exit status: 0 for a run that finished (whatever it measured), 2 for input that was
 refused (one line on stderr, no traceback), 1 for an internal error.
@@ -252,6 +252,31 @@ def cmd_summarize(args: argparse.Namespace) -> int:
     return 0
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    from .animate import animate_run
+
+    if args.dpi < 10:
+        raise InputError(f"--dpi must be >= 10, got {args.dpi}")
+    info = animate_run(args.run_dir, args.out, fps=args.fps, speed=args.speed,
+                       max_frames=args.max_frames, dpi=args.dpi, at=args.at)
+    if info.path.suffix.lower() == ".png":
+        print(f"wrote {info.path}: 1 frame")
+    else:
+        print(f"wrote {info.path}: {info.frames} frames at {info.fps:g} fps, "
+              f"{info.seconds:.2f} s")
+    return 0
+
+
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="coavoid", description=(
         "Closed-form cooperative collision avoidance for several robot arms "
@@ -328,6 +353,22 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--summarize", action="store_true", help="run `summarize` at the end")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_campaign)
+    s = sub.add_parser("animate", help="animate a run directory: the arms moving beside "
+                       "the pair distances (GIF, MP4, or one PNG frame)")
+    s.add_argument("run_dir", help="a directory written by `coavoid run SCENARIO --out DIR`")
+    s.add_argument("--out", help="FILE.gif, FILE.mp4, or FILE.png for one frame "
+                   "(default: RUN_DIR/animation.gif)")
+    s.add_argument("--fps", type=_positive_int, default=25,
+                   help="frames per second of the animation (default 25)")
+    s.add_argument("--speed", type=_positive_float, default=1.0,
+                   help="simulated seconds per second of animation (default 1: real time)")
+    s.add_argument("--max-frames", type=_positive_int, default=600,
+                   help="at most this many frames; a longer run plays faster (default 600)")
+    s.add_argument("--dpi", type=_positive_int, default=80,
+                   help="resolution of the 11 x 4.8 inch frames (default 80)")
+    s.add_argument("--at", type=float, metavar="T",
+                   help="for a .png: the time of the frame in s (default: closest approach)")
+    s.set_defaults(func=cmd_animate)
     s = sub.add_parser("summarize", help="rates with confidence intervals, distributions and "
                        "the gain sweep's Pareto front of a campaign directory")
     s.add_argument("dir", help="a campaign directory written by `coavoid campaign`")
