@@ -328,7 +328,7 @@ class _Scene:
                       if self.has_capsules else None)
         self.fig = plt.figure(figsize=(11.0, 4.8))
         grid = self.fig.add_gridspec(1, 2, width_ratios=(1.15, 1.0), left=0.04, right=0.98,
-                                     bottom=0.12, top=0.86, wspace=0.18)
+                                     bottom=0.12, top=0.83, wspace=0.18)
         if self.spatial:
             self.ax = self.fig.add_subplot(grid[0], projection="3d")
             self._setup_3d()
@@ -337,7 +337,7 @@ class _Scene:
             self._setup_2d()
         self.axd = self.fig.add_subplot(grid[1])
         self._setup_distances()
-        self.title = self.fig.suptitle("", fontsize=11)
+        self.title = self.fig.suptitle("", fontsize=10)
 
     # bounds of everything that moves, so the axes never rescale between frames
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -530,8 +530,10 @@ class _Scene:
             mark.set_data([t], [float(tr.phi[i, ks].min())])
         closest = "" if phi_min is None else f", min phi = {phi_min:.3f} m"
         run = f"run status: {tr.status}" + (f" ({tr.message})" if tr.message else "")
+        if len(run) > 110:  # a long message (a collision's) must not leave the figure
+            run = run[:108].rstrip() + "...)"
         self.title.set_text(f"{tr.title}   t = {t:6.2f} s of {float(tr.t[-1]):.2f} s\n"
-                            f"{phase}{closest}   |   {run}")
+                            f"{phase}{closest}\n{run}")
 
 
 # --- writing --------------------------------------------------------------------------
