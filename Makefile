@@ -1,12 +1,13 @@
 # coavoid: two commands do all the set-up on a fresh machine.
 #   make demo   create .venv, install coavoid, reproduce the paper's example into results/paper
 #   make test   create .venv if needed and run the whole test suite
+#   make docs   build the documentation site into site/ (strict: any warning fails)
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench clean venv
+.PHONY: demo test test-slow lint bench docs clean venv
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,11 +27,14 @@ test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/ruff check src tests benchmarks examples tools
 	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_step.py --out benchmarks/results/step.json
 
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
 clean:
-	rm -rf $(VENV) results build .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) results build site .pytest_cache .mypy_cache .ruff_cache
