@@ -8,7 +8,8 @@ root, hooks in ``tools/docs_hooks.py``); the tests then read the built HTML:
 * no page links to a file or an anchor that the site does not have;
 * the scenario-format page documents every key of every table of the schema, with the
   defaults of the dataclasses, and nothing else;
-* the benchmark page summarises every committed ``benchmarks/results/*.json``.
+* the benchmark page summarises every committed ``benchmarks/results/*.json``;
+* nothing is loaded from the network (no web fonts, no CDN).
 """
 
 from __future__ import annotations
@@ -126,6 +127,15 @@ def test_large_generated_data_stay_out_of_the_site(build: Build) -> None:
     assert list(DOCS.rglob("*.parquet")), "the test expects committed parquet parts in docs/"
     assert not list(build.site.rglob("*.parquet"))
     assert not list(build.site.rglob("*.csv"))
+
+
+def test_site_loads_nothing_from_the_network(build: Build) -> None:
+    """No web fonts, no CDN scripts or styles: the site works offline."""
+    remote = re.compile(r"<(?:script|link|img)\b[^>]*\b(?:src|href)=\"(?:https?:)?//", re.I)
+    for html in build.site.rglob("*.html"):
+        text = html.read_text(encoding="utf-8")
+        assert not remote.search(text), html.relative_to(build.site)
+        assert "fonts.googleapis" not in text, html.relative_to(build.site)
 
 
 def test_math_page_shows_the_corrections(build: Build) -> None:
