@@ -61,6 +61,7 @@ nav:
   - The math: math.md
   - Scenario format: scenarios.md
   - Commands: commands.md
+  - Animations: animate.md
   - API reference:
       - reference/index.md
       - Package: reference/package.md
@@ -81,6 +82,7 @@ nav:
       - Robustness: robustness/robustness.md
       - Campaigns: campaigns.md
       - Demo campaign: campaigns/demo/summary.md
+      - Campaign swaps-10k: campaigns/swaps-10k/summary.md
       - Gain sweep: campaigns/gain-sweep/summary.md
   - Baselines:
       - CBF-QP: baselines.md
