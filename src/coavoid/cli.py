@@ -1,5 +1,5 @@
 """Command line: ``coavoid run | scenarios | validate | reproduce | compare | robustness |
-campaign | summarize``.
+campaign | summarize | report``.
 
 Exit status: 0 for a run that finished (whatever it measured), 2 for input that was
 refused (one line on stderr, no traceback), 1 for an internal error.
@@ -138,6 +138,21 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"{m['status']} ({m['message']}); min distance "
           f"{'n/a' if md is None else f'{md:.4f} m'}, final error {m['final_error']:.3g} rad, "
           f"converged {m['converged']}{plant}; wrote {out}")
+    _html_report(out)
+    return 0
+
+
+def _html_report(directory: Path, out: Path | None = None) -> Path:
+    """Write the HTML report of ``directory`` and print its address as the last line."""
+    from .html_report import write_report
+
+    path = write_report(directory, out)
+    print(f"report: {path.as_uri()}")
+    return path
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    _html_report(Path(args.dir), Path(args.out) if args.out else None)
     return 0
 
 
@@ -188,6 +203,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     report = compare(scenarios, kinds, Path(args.out), duration=args.duration,
                      progress=not args.quiet)
     print(f"wrote {report} ({len(scenarios)} scenarios x {len(kinds)} controllers)")
+    _html_report(Path(args.out))
     return 0
 
 
@@ -240,7 +256,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.summarize and run.done_before + run.new:
         from .campaign.summary import summarize
 
-        print(f"wrote {summarize(out)}")
+        summary = summarize(out)
+        print(f"wrote {summary}")
+        _html_report(summary.parent)
     return 0
 
 
@@ -249,6 +267,7 @@ def cmd_summarize(args: argparse.Namespace) -> int:
 
     report = summarize(Path(args.dir), Path(args.out) if args.out else None)
     print(f"wrote {report}")
+    _html_report(report.parent)
     return 0
 
 
@@ -333,6 +352,13 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("dir", help="a campaign directory written by `coavoid campaign`")
     s.add_argument("--out", help="where to write the report (default: DIR)")
     s.set_defaults(func=cmd_summarize)
+    s = sub.add_parser("report", help="one self-contained HTML page (figures embedded) for "
+                       "a run, comparison, campaign or reproduction directory")
+    s.add_argument("dir", help="a directory written by coavoid run, compare, summarize or "
+                   "reproduce paper")
+    s.add_argument("--out", metavar="FILE.html", help="where to write it "
+                   "(default: DIR/report.html)")
+    s.set_defaults(func=cmd_report)
     return p
 
 

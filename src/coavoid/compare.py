@@ -300,7 +300,9 @@ def compare(scenarios: Sequence[Scenario], controllers: Sequence[str], out: Path
     figs.append(_step_time_figure(runs, controllers, out / "step_times.png"))
     verdicts = claims(runs, names)
     write_json({"coavoid": __version__, "controllers": list(controllers),
-                "scenarios": names, "claims": verdicts,
+                "scenarios": names, "duration": duration,
+                "scenario_definitions": {s.name: s.to_dict() for s in scenarios},
+                "claims": verdicts,
                 "rows": json.loads(json.dumps(rows, default=str))},
                out / "summary.json")
     table_cols = [("controller", "controller"), ("status", "status"),
