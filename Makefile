@@ -1,12 +1,12 @@
 # coavoid: two commands do all the set-up on a fresh machine.
 #   make demo   create .venv, install coavoid, reproduce the paper's example into results/paper
-#   make test   create .venv if needed and run the whole test suite
+#   make test   create .venv if needed, install Chromium if missing, run the whole test suite
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench clean venv
+.PHONY: demo test test-slow lint bench clean venv browser
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,7 +19,11 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/coavoid reproduce paper --out results/paper
 
-test: $(STAMP)
+# headless Chromium for tests/test_report.py (Debian's package; CI runs as root on Debian)
+browser:
+	command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium)
+
+test: $(STAMP) browser
 	$(BIN)/python -m pytest -q
 
 test-slow: $(STAMP)
