@@ -73,6 +73,7 @@ nav:
       - Campaigns: reference/campaign.md
       - MuJoCo plant: reference/plant.md
   - Results:
+      - Run reports: report.md
       - Paper reproduction: reproduction/report.md
       - Comparison: comparison.md
       - Comparison tables: comparison/comparison.md
