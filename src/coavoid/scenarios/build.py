@@ -134,16 +134,24 @@ def _body_vertices(arm: Any) -> dict[int, np.ndarray]:
 
 
 def _capsules(arm: Any, spec: ArmSpec, saf: SafetySpec) -> list[Capsule]:
-    """The arm's capsules: given in the scenario, along planar links, or fitted to each
-    body's URDF collision geometry (one capsule enclosing every vertex of the body)."""
-    margin = saf.capsule_margin
-    if spec.capsules:
-        return [Capsule(body=c.body, a=c.a, b=c.b, radius=c.radius + margin,
-                        name=f"cap{k}") for k, c in enumerate(spec.capsules)]
+    """The arm's capsules for its scenario entry (see :func:`arm_capsules`)."""
+    given = [Capsule(body=c.body, a=c.a, b=c.b, radius=c.radius, name=f"cap{k}")
+             for k, c in enumerate(spec.capsules)] if spec.capsules else None
+    radius = spec.link_radius if spec.link_radius is not None else saf.link_radius
+    return arm_capsules(arm, given=given, link_radius=radius, margin=saf.capsule_margin)
+
+
+def arm_capsules(arm: Any, *, given: Sequence[Capsule] | None = None,
+                 link_radius: float = 0.05, margin: float = 0.0) -> list[Capsule]:
+    """The arm's capsules, each inflated by ``margin`` [m]: ``given`` explicitly, else along
+    planar links (radius ``link_radius`` [m]), else fitted to each body's URDF collision
+    geometry (one capsule enclosing every vertex of the body)."""
+    if given:
+        return [Capsule(body=c.body, a=tuple(c.a), b=tuple(c.b), radius=c.radius + margin,
+                        name=c.name or f"cap{k}") for k, c in enumerate(given)]
     if isinstance(arm, PlanarArm):
-        radius = spec.link_radius if spec.link_radius is not None else saf.link_radius
         return [Capsule(body=b, a=tuple(a), b=tuple(e), radius=rad + margin,
-                        name=f"link{b}") for b, a, e, rad in arm.link_capsules(radius)]
+                        name=f"link{b}") for b, a, e, rad in arm.link_capsules(link_radius)]
     from ..geometry.capsules import fit_capsule
 
     caps = []
@@ -184,6 +192,58 @@ def _reach(arm: Any, caps: Sequence[Capsule], q: np.ndarray) -> tuple[np.ndarray
     return o[0], bound
 
 
+PairValues = tuple[float | None, float | None, float | None, float | None]
+"""Per-pair overrides ``(r, R, k_a, delta)``; ``None`` keeps the cell's default."""
+
+
+def cell_pairs(arms: Sequence[Any], capsules: Sequence[Sequence[Capsule]], *, geometry: str,
+               r: float, R: float, k_a: float, delta: float, self_collision: bool = False,
+               overrides: dict[tuple[int, int], PairValues] | None = None,
+               q_ref: Sequence[np.ndarray] | None = None) -> list[Pair]:
+    """The collision pairs of a cell: one end-effector pair per two arms
+    (``geometry = "end-effector"``), or every two capsules of different arms that can
+    meet (not two fixed bodies, not out of reach of each other in every configuration),
+    plus, with ``self_collision``, the capsules of one arm two or more bodies apart.
+
+    ``overrides`` maps a sorted arm pair ``(i, j)`` to its ``(r, R, k_a, delta)``;
+    ``q_ref`` is one configuration per arm for the reach bound (any configuration gives
+    the same bound; default zeros).
+    """
+    over = overrides or {}
+
+    def make_pair(i: int, j: int, pi: int, pj: int, name: str) -> Pair:
+        o = over.get((i, j), (None, None, None, None))
+        return Pair(arm_i=i, arm_j=j, prim_i=pi, prim_j=pj, name=name,
+                    r=_pick(o[0], r), R=_pick(o[1], R), k_a=_pick(o[2], k_a),
+                    delta=_pick(o[3], delta))
+
+    pairs = []
+    if geometry == "end-effector":
+        for i, j in itertools.combinations(range(len(arms)), 2):
+            pairs.append(make_pair(i, j, -1, -1, f"{arms[i].name}-{arms[j].name}"))
+        return pairs
+    qs = list(q_ref) if q_ref is not None else [np.zeros(arm.n_dof) for arm in arms]
+    reach = [_reach(arm, caps, q) for arm, caps, q in zip(arms, capsules, qs, strict=True)]
+    for i, j in itertools.combinations(range(len(arms)), 2):
+        R_ij = _pick(over.get((i, j), (None, None))[1], R)
+        gap = float(np.linalg.norm(reach[i][0] - reach[j][0]))
+        for ci, cap_i in enumerate(capsules[i]):
+            for cj, cap_j in enumerate(capsules[j]):
+                if cap_i.body == 0 and cap_j.body == 0:
+                    continue  # two fixed bodies never move: they never meet
+                if gap > reach[i][1][ci] + reach[j][1][cj] + R_ij:
+                    continue  # out of each other's reach in every configuration
+                pairs.append(make_pair(i, j, ci, cj, f"{arms[i].name}:{cap_i.name}-"
+                                                f"{arms[j].name}:{cap_j.name}"))
+    if self_collision:
+        for i, caps in enumerate(capsules):
+            for ci, cj in itertools.combinations(range(len(caps)), 2):
+                if abs(caps[ci].body - caps[cj].body) >= 2:
+                    pairs.append(make_pair(i, i, ci, cj, f"{arms[i].name}:{caps[ci].name}-"
+                                                    f"{arms[i].name}:{caps[cj].name}"))
+    return pairs
+
+
 def build(scenario: Scenario) -> Setup:
     """Build the :class:`Setup` of ``scenario`` (raises ``UnsafeStateError``)."""
     ctl = scenario.controller
@@ -207,38 +267,10 @@ def build(scenario: Scenario) -> Setup:
         meshes = [_meshes(arm, caps, i) for i, (arm, caps) in enumerate(zip(arms, capsules,
                                                                              strict=True))]
 
-    def make_pair(i: int, j: int, pi: int, pj: int, name: str) -> Pair:
-        o = overrides.get((i, j))
-        return Pair(arm_i=i, arm_j=j, prim_i=pi, prim_j=pj, name=name,
-                    r=_pick(o.r if o else None, saf.r), R=_pick(o.R if o else None, saf.R),
-                    k_a=_pick(o.ka if o else None, ctl.ka),
-                    delta=_pick(o.delta if o else None, ctl.delta))
-
-    pairs = []
-    if saf.geometry == "end-effector":
-        for i, j in itertools.combinations(range(len(arms)), 2):
-            pairs.append(make_pair(i, j, -1, -1, f"{arms[i].name}-{arms[j].name}"))
-    else:
-        reach = [_reach(arm, caps, np.asarray(spec.q0, dtype=float))
-                 for arm, caps, spec in zip(arms, capsules, scenario.arms, strict=True)]
-        for i, j in itertools.combinations(range(len(arms)), 2):
-            o = overrides.get((i, j))
-            R_ij = _pick(o.R if o else None, saf.R)
-            gap = float(np.linalg.norm(reach[i][0] - reach[j][0]))
-            for ci, cap_i in enumerate(capsules[i]):
-                for cj, cap_j in enumerate(capsules[j]):
-                    if cap_i.body == 0 and cap_j.body == 0:
-                        continue  # two fixed bodies never move: they never meet
-                    if gap > reach[i][1][ci] + reach[j][1][cj] + R_ij:
-                        continue  # out of each other's reach in every configuration
-                    pairs.append(make_pair(i, j, ci, cj, f"{arms[i].name}:{cap_i.name}-"
-                                                    f"{arms[j].name}:{cap_j.name}"))
-        if saf.self_collision:
-            for i, caps in enumerate(capsules):
-                for ci, cj in itertools.combinations(range(len(caps)), 2):
-                    if abs(caps[ci].body - caps[cj].body) >= 2:
-                        pairs.append(make_pair(i, i, ci, cj, f"{arms[i].name}:{caps[ci].name}-"
-                                                        f"{arms[i].name}:{caps[cj].name}"))
+    pairs = cell_pairs(arms, capsules, geometry=saf.geometry, r=saf.r, R=saf.R, k_a=ctl.ka,
+                       delta=ctl.delta, self_collision=saf.self_collision,
+                       overrides={k: (o.r, o.R, o.ka, o.delta) for k, o in overrides.items()},
+                       q_ref=[np.asarray(spec.q0, dtype=float) for spec in scenario.arms])
     cell = Cell(arms, pairs, capsules, meshes=meshes)
     plant_cell = Cell(true_arms, pairs, capsules, meshes=meshes) if mismatch else None
     gains = tuple(
