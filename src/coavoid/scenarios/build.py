@@ -257,7 +257,7 @@ def build(scenario: Scenario) -> Setup:
         arms = [arm.scaled(mass_factor=fm, inertia_factor=fi) if (fm, fi) != (1.0, 1.0)
                 else arm for arm, fm, fi in zip(arms, mass_f, inertia_f, strict=True)]
     saf = scenario.safety
-    overrides = {tuple(sorted(p.arms)): p for p in saf.pairs}
+    overrides = {(min(p.arms), max(p.arms)): p for p in saf.pairs}
     capsules: list[list[Capsule]] = [[] for _ in arms]
     meshes: list[list[Any]] | None = None
     if saf.geometry in ("capsules", "meshes"):
