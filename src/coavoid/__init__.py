@@ -7,15 +7,25 @@ Netw. 2026, 15, 47, with the corrections of its SPEC (true distance rate, any m)
 
 __version__ = "0.1.0"
 
+from .api import (
+    CONTROLLER_KINDS,
+    from_scenario,
+    make_cell,
+    make_controller,
+    paper_example,
+    urdf_arm,
+)
 from .arms.planar import PlanarArm
-from .cell import Cell, Pair, State
+from .cell import Capsule, Cell, Pair, State
 from .control.cbf_qp import CbfQpController
 from .control.cooperative import KINDS, ArmGains, Controller, ControlOutput
+from .control.loop import StepResult
 from .errors import CoavoidError, InputError, ScenarioError
 from .sim.simulate import SimulationResult, simulate
 
 __all__ = [
-    "KINDS", "ArmGains", "CbfQpController", "Cell", "CoavoidError", "ControlOutput", "Controller",
-    "InputError", "Pair", "PlanarArm", "ScenarioError", "SimulationResult", "State",
-    "__version__", "simulate",
+    "CONTROLLER_KINDS", "KINDS", "ArmGains", "Capsule", "CbfQpController", "Cell", "CoavoidError",
+    "ControlOutput", "Controller", "InputError", "Pair", "PlanarArm", "ScenarioError",
+    "SimulationResult", "State", "StepResult", "__version__", "from_scenario", "make_cell",
+    "make_controller", "paper_example", "simulate", "urdf_arm",
 ]

@@ -122,6 +122,7 @@ from numba import njit
 from ..cell import Cell, State
 from ..errors import InputError
 from .cooperative import READINGS, ArmGains, ControlOutput, joint_damping
+from .loop import StepLoop
 from .terms import tracking_potential, tracking_torque
 
 KIND = "cbf-qp"
@@ -510,7 +511,7 @@ _BACKENDS: dict[str, Any] = {"daqp": _Daqp, "proxqp": _ProxQp, "osqp": _Osqp}
 
 
 @dataclass(eq=False)
-class CbfQpController:
+class CbfQpController(StepLoop):
     """The CBF-QP safety filter (see the module docstring) for ``cell``.
 
     ``gains`` (one :class:`ArmGains` per arm) give the nominal controller (``k_p``,

@@ -57,6 +57,7 @@ from numba import njit
 
 from ..cell import Cell, State
 from ..errors import InputError
+from .loop import StepLoop
 from .terms import (
     READING_EQ11,
     READING_SECTION5,
@@ -289,7 +290,7 @@ class ControlOutput:
 
 
 @dataclass(eq=False)
-class Controller:
+class Controller(StepLoop):
     """A controller of kind ``kind`` (one of :data:`KINDS`) for ``cell``.
 
     Gains are keyword-only; ``gains`` gives one :class:`ArmGains` per arm.  ``eta``
@@ -297,7 +298,8 @@ class Controller:
     With ``eta = 2 k_a delta (R - r)^2`` the APF barrier equals the distance-only barrier
     ``k_a delta V_a`` exactly, for every ``phi`` (the paper's ``V_a`` is FIRAS on the
     clearance ``phi - r``).  Call it with a :class:`~coavoid.cell.State` and the controller
-    states ``z`` (see :meth:`initial_internal`).
+    states ``z`` (see :meth:`initial_internal`), or, inside a control loop, use
+    :meth:`~coavoid.control.loop.StepLoop.step`, which carries ``z`` itself.
     """
 
     cell: Cell

@@ -70,6 +70,7 @@ from ..arms import planar_symbolic as sym
 from ..cell import Cell, State
 from ..errors import InputError
 from .cooperative import READINGS, ArmGains, ControlOutput
+from .loop import StepLoop
 from .mpc_blocks import arm_blocks, compile_allowed, nonzeros
 from .terms import READING_EQ11, tracking_potential, tracking_torque
 
@@ -149,7 +150,7 @@ def _tracking_potential_expr(e: Any, k_p: float, mu_o: float, reading: int) -> A
 
 
 @dataclass(eq=False, kw_only=True)
-class MpcController:
+class MpcController(StepLoop):
     """Receding-horizon controller (see the module docstring) for a planar end-effector
     cell (``cell.fast``).  ``control_period`` [s] is ``T``, ``horizon`` the number of
     intervals ``H``, ``torque_weight`` ``w_u`` [1/(N m)^2 per s, relative to the
@@ -448,14 +449,19 @@ class MpcController:
         return 0
 
     def reset(self) -> None:
-        """Forget the previous plan: the next solve starts cold."""
+        """Forget the previous plan (the next solve starts cold) and restart
+        :meth:`step`'s loop."""
+        StepLoop.reset(self)
+        self._forget_plan()
+
+    def _forget_plan(self) -> None:
         self._guess: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.last = None
         self.history = []
 
     def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
         """Called once at the start of every run: resets the warm start, no states."""
-        self.reset()
+        self._forget_plan()
         return np.zeros(0)
 
     def goal_offsets(self, z: np.ndarray) -> np.ndarray:

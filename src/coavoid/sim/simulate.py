@@ -129,6 +129,13 @@ class SimulationResult:
     events: list[tuple[float, str]] = field(default_factory=list)
     n_rhs: int = 0
 
+    def metrics(self) -> dict[str, Any]:
+        """The run's metrics (SPEC section 7 keys first):
+        :func:`coavoid.metrics.compute_metrics` of this result."""
+        from ..metrics import compute_metrics
+
+        return compute_metrics(self)
+
 
 class _Log:
     def __init__(self, cap: int, n: int, p: int, a: int) -> None:

@@ -1,0 +1,205 @@
+"""Thin conveniences for scripts: a cell in a few lines, a controller by its kind with
+the paper's gains as defaults, the paper's example and the built-in scenarios.
+
+Everything here builds the same objects as a scenario file does (the pairs of
+:func:`make_cell` are those of :func:`~coavoid.scenarios.build.build`); nothing here has
+logic of its own beyond choosing defaults and checking arguments::
+
+    import coavoid
+    cell = coavoid.make_cell([coavoid.PlanarArm(lengths=[1, 1]),
+                              coavoid.PlanarArm(lengths=[1, 1], base=[0.3, 0])])
+    ctrl = coavoid.make_controller(cell, "cooperative", q_goal=[...])
+    res = coavoid.simulate(cell, ctrl, q0, duration=8.0, dt=1e-3)
+    res.metrics()["min_distance"]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from os import PathLike
+from typing import Any
+
+import numpy as np
+
+from .arms.planar import PlanarArm
+from .cell import Capsule, Cell
+from .control.cooperative import KINDS, ArmGains, Controller
+from .errors import InputError
+
+CONTROLLER_KINDS = (*KINDS, "cbf-qp", "mpc")
+"""Every controller :func:`make_controller` builds."""
+
+GEOMETRIES = ("end-effector", "capsules", "meshes")
+
+
+def urdf_arm(source: str, *, base: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+             name: str | None = None, locked: Mapping[str, float] | None = None,
+             gravity: Sequence[float] = (0.0, 0.0, -9.81)) -> Any:
+    """A URDF arm: ``source`` an example-robot-data name (``"panda"``, ``"ur5"``, ...; see
+    :func:`coavoid.arms.urdf.robot_names`) or a URDF file path; ``base`` is
+    ``[x, y, z, roll, pitch, yaw]`` (m, rad), ``locked`` joint values to lock (fingers,
+    extra joints), ``name`` defaults to the robot name or the file's stem.  Returns a
+    :class:`~coavoid.arms.urdf.UrdfArm`."""
+    from pathlib import Path
+
+    from .arms.urdf import UrdfArm
+
+    if not isinstance(source, str | PathLike):
+        raise InputError(f"source: expected a robot name or a URDF path, got {source!r}")
+    source = str(source)
+    if name is None:
+        plain = source[5:] if source.startswith("urdf:") else source
+        name = Path(plain).stem if plain.endswith(".urdf") else plain
+    return UrdfArm(source=source, base=base, name=name, gravity=gravity, locked=locked)
+
+
+def make_cell(arms: Sequence[Any], *, r: float = 0.1, R: float = 0.6, k_a: float = 0.5,
+              delta: float = 0.1, geometry: str = "end-effector",
+              self_collision: bool = False, link_radius: float = 0.05,
+              capsule_margin: float = 0.0,
+              capsules: Sequence[Sequence[Capsule] | None] | None = None,
+              pairs: Mapping[tuple[int, int], Mapping[str, float]] | None = None) -> Cell:
+    """A :class:`~coavoid.cell.Cell` of ``arms`` with the pairs a scenario would give.
+
+    ``r`` < ``R`` [m] are the collision and detection radii, ``k_a`` and ``delta`` the
+    avoidance gain and weight constant of every pair (defaults: the paper's 0.1 m,
+    0.6 m, 0.5 and 0.1).  ``geometry``: ``"end-effector"`` (the paper: one pair of
+    end-effector points per two arms), ``"capsules"`` (link capsules: along planar links
+    of radius ``link_radius``, fitted to URDF collision meshes, or ``capsules`` given per
+    arm; every two capsules of different arms that can meet) or ``"meshes"`` (URDF arms
+    only: the convex hulls of the collision meshes, the capsules as broad phase).
+    ``capsule_margin`` inflates every capsule; ``self_collision`` adds the pairs of one
+    arm's capsules two or more bodies apart; ``pairs`` overrides ``r``, ``R``, ``k_a``,
+    ``delta`` for the pairs between two arms, e.g. ``{(0, 1): {"r": 0.05}}``.
+    """
+    from .scenarios.build import PairValues, _meshes, arm_capsules, cell_pairs
+
+    arms = list(arms)
+    if not arms:
+        raise InputError("make_cell: need at least one arm")
+    if geometry not in GEOMETRIES:
+        raise InputError(f"unknown geometry {geometry!r}; valid: {', '.join(GEOMETRIES)}")
+    for name, v in (("r", r), ("R", R), ("link_radius", link_radius),
+                    ("capsule_margin", capsule_margin)):
+        if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+            raise InputError(f"{name} must be a finite number >= 0, got {v!r}")
+    if not 0 < r < R:
+        raise InputError(f"need 0 < r < R, got r = {r!r}, R = {R!r}")
+    given = list(capsules) if capsules is not None else [None] * len(arms)
+    if len(given) != len(arms):
+        raise InputError("capsules: need one entry per arm (a sequence of Capsule or None)")
+    caps: list[list[Capsule]] = [[] for _ in arms]
+    meshes = None
+    if geometry == "end-effector":
+        if any(g for g in given):
+            raise InputError("capsules are used by geometry 'capsules'; this cell has "
+                             "geometry 'end-effector'")
+    else:
+        caps = [arm_capsules(arm, given=g, link_radius=link_radius, margin=capsule_margin)
+                for arm, g in zip(arms, given, strict=True)]
+    if geometry == "meshes":
+        for i, (arm, g) in enumerate(zip(arms, given, strict=True)):
+            if isinstance(arm, PlanarArm) or g:
+                raise InputError(f"geometry 'meshes' needs URDF arms with their own collision "
+                                 f"meshes; arm {i} ({arm.name}) is planar or has capsules "
+                                 "given; use 'capsules'")
+        meshes = [_meshes(arm, c, i) for i, (arm, c) in enumerate(zip(arms, caps, strict=True))]
+    overrides: dict[tuple[int, int], PairValues] = {}
+    for key, vals in (pairs or {}).items():
+        try:
+            i, j = sorted(int(k) for k in key)
+        except (TypeError, ValueError):
+            raise InputError(f"pairs: keys are (arm, arm) index pairs, got {key!r}") from None
+        bad = set(vals) - {"r", "R", "k_a", "delta"}
+        if bad or not (0 <= i < j < len(arms)):
+            raise InputError(f"pairs[{key!r}]: arms must be two indices below {len(arms)} and "
+                             f"keys among r, R, k_a, delta (got {sorted(vals)})")
+        overrides[(i, j)] = (vals.get("r"), vals.get("R"), vals.get("k_a"), vals.get("delta"))
+    pair_list = cell_pairs(arms, caps, geometry=geometry, r=r, R=R, k_a=k_a, delta=delta,
+                           self_collision=self_collision, overrides=overrides)
+    return Cell(arms, pair_list, caps, meshes=meshes)
+
+
+_GAIN_NAMES = tuple(f.name for f in dataclasses.fields(ArmGains))
+
+
+def make_controller(cell: Cell, kind: str = "cooperative", *, q_goal: Sequence[float],
+                    k_p: float = 100.0, k_v: float = 1000.0, mu_o: float = math.inf,
+                    rho: float = 0.0, mu_eps: float = 0.0, k_eps: float = 0.0,
+                    gains: Sequence[ArmGains] | None = None, kp_reading: str = "eq11",
+                    **options: Any) -> Any:
+    """A controller of ``kind`` (one of :data:`CONTROLLER_KINDS`) for ``cell``.
+
+    The gains carry the paper's names and its section 5.1 values as defaults: ``k_p``
+    (tracking; stiffness ``k_p^2`` under ``kp_reading = "eq11"``), ``k_v`` [N m s/rad]
+    damping, ``mu_o`` tracking saturation, ``rho`` robust term, ``mu_eps`` and ``k_eps``
+    the deadlock perturbation (0: off).  ``k_a`` and ``delta`` belong to the pairs (see
+    :func:`make_cell`).  They apply to every arm; ``gains`` (one
+    :class:`~coavoid.control.cooperative.ArmGains` per arm) replaces them per arm.
+
+    ``options`` go to the controller's class: for the closed-form kinds
+    (:class:`~coavoid.control.cooperative.Controller`) e.g. ``detour_step``,
+    ``detour_mode``, ``detector``, ``eta``, and the ArmGains fields ``k_v_joints``,
+    ``rho_eps``, ``stall_speed``, ...; for ``cbf-qp``
+    (:class:`~coavoid.control.cbf_qp.CbfQpController`) ``alpha1``, ``alpha2``,
+    ``qp_solver``, ``torque_limit``, ``margin``; for ``mpc``
+    (:class:`~coavoid.control.mpc.MpcController`) ``control_period`` (required),
+    ``horizon``, ``torque_weight``, ``torque_limit``.
+    """
+    if kind not in CONTROLLER_KINDS:
+        raise InputError(f"unknown controller kind {kind!r}; valid: "
+                         f"{', '.join(CONTROLLER_KINDS)}")
+    arm_opts = {k: options.pop(k) for k in list(options) if k in _GAIN_NAMES}
+    if gains is None:
+        if "k_v_joints" in arm_opts and cell.n_arms > 1:
+            raise InputError("k_v_joints differs per arm: give gains=(ArmGains(...), ...)")
+        gains = tuple(ArmGains(k_p=k_p, k_v=k_v, mu_o=mu_o, rho=rho, mu_eps=mu_eps,
+                               k_eps=k_eps, **arm_opts) for _ in cell.arms)
+    else:
+        gains = tuple(gains)
+        if arm_opts:
+            raise InputError(f"give {', '.join(sorted(arm_opts))} inside gains=(ArmGains...)")
+        if not all(isinstance(g, ArmGains) for g in gains):
+            raise InputError("gains: expected one ArmGains per arm")
+    goal = np.asarray(q_goal, dtype=float)
+    if goal.shape != (cell.n_dof,) or not np.all(np.isfinite(goal)):
+        raise InputError(f"q_goal: expected {cell.n_dof} finite stacked joint values, got "
+                         f"shape {goal.shape}")
+    cls: Any
+    base: dict[str, Any] = {"cell": cell, "q_goal": goal, "gains": gains,
+                            "kp_reading": kp_reading}
+    if kind == "cbf-qp":
+        from .control.cbf_qp import CbfQpController as cls
+    elif kind == "mpc":
+        from .control.mpc import MpcController as cls
+
+        if "control_period" not in options:
+            raise InputError("mpc needs control_period= (the period of its plan, s)")
+    else:
+        cls = Controller
+        base["kind"] = kind
+    valid = {f.name for f in dataclasses.fields(cls) if f.init} - set(base)
+    bad = sorted(set(options) - valid)
+    if bad:
+        raise InputError(f"unknown option(s) {', '.join(bad)} for controller {kind!r}; valid: "
+                         f"{', '.join(sorted(valid | set(_GAIN_NAMES)))}")
+    return cls(**base, **options)
+
+
+def from_scenario(name_or_path: str | PathLike[str]) -> Any:
+    """The :class:`~coavoid.scenarios.build.Setup` of a built-in scenario (see
+    ``coavoid scenarios``) or a scenario file: ``.cell``, ``.controller``, ``.q0``,
+    ``.q_goal``, ``.simulate()``."""
+    from .scenarios import load_scenario
+    from .scenarios.build import build
+
+    return build(load_scenario(name_or_path))
+
+
+def paper_example() -> Any:
+    """The paper's example (section 5.1, SPEC section 1) ready to run: two planar 2-link
+    arms 0.3 m apart swapping places under the cooperative law with the paper's gains.
+    ``paper_example().simulate().metrics()``."""
+    return from_scenario("paper-dual-2dof")

@@ -1,0 +1,176 @@
+"""One control step for a user's own loop: ``controller.step(q, qd, dt=...)``.
+
+The simulator owns the closed loop (it integrates ``x = [q, qd, z]``); a real robot's
+loop does not.  :class:`StepLoop` gives every controller a ``step`` that does, per call,
+what :func:`~coavoid.sim.simulate.simulate` does at one control instant with
+``control_period = dt`` (a zero-order hold):
+
+1. advance the controller's own states ``z`` (the deadlock detector's filtered joint
+   speed and dwell timer; see ``n_internal``) over the elapsed ``dt`` with the rate
+   ``zdot`` of the previous call, held: ``z += dt zdot`` (the simulator's held RK4 step
+   does exactly this), and the controller's clock ``t += dt``;
+2. compute the :class:`~coavoid.cell.State` at ``(q, qd)`` and evaluate the law;
+3. run the detour supervisor (``supervise``, a no-op unless ``detour_step > 0``); if it
+   switches a goal, evaluate the law again at the switched states, as the simulator does;
+4. return the torque to send, ``tau = u + G(q)``: the law's ``u`` assumes exact gravity
+   compensation (SPEC section 1, ``u* = u + G``), and the certificate with it.
+
+The first call after construction or :meth:`StepLoop.reset` starts the clock at 0 and
+``z`` at ``initial_internal(qd)``; its ``dt`` is checked but not integrated.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..errors import InputError
+
+if TYPE_CHECKING:
+    from ..cell import State
+    from .cooperative import ControlOutput
+
+VDOT_TOL = 1e-9
+"""``vdot_ok`` holds when ``Vdot <= VDOT_TOL (1 + |V|)``: the exact V-dot is a sum of
+non-positive terms, but the perturbation's ``qd^T u_eps`` is zero only to round-off."""
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """What one :meth:`StepLoop.step` returns (stacked over arms / pairs).
+
+    ``tau`` [N m] is the joint torque to send (``u + G``); ``u`` the law's torque without
+    gravity compensation, ``G`` the model's gravity torque at ``q``.  ``V`` and ``Vdot``
+    are the Lyapunov certificate of SPEC section 4 (``Vdot`` exact for the true plant
+    under continuous control; a held torque adds an O(dt) error), ``vdot_ok`` whether
+    ``Vdot <= 0`` held (see :data:`VDOT_TOL`).  ``phi_min`` [m] is the smallest pair
+    distance, of pair ``pair`` (index ``pair_index``) whose collision radius is ``r``
+    (``inf``, ``nan``, ``""``, ``-1`` without pairs) and ``safe`` whether every
+    pair is outside its collision set (``phi > r``); ``phi`` all pair distances, ``W`` the
+    avoidance weights (cooperative: ``delta - phidot`` approaching, 0 receding), ``u_a``
+    the avoidance torque, ``u_eps`` the deadlock perturbation and ``eps_amp`` its
+    amplitude per arm.  ``t`` [s] is the controller's clock since the last reset,
+    ``events`` the supervisor's labels at this step (goal switches), ``feasible`` and
+    ``info`` the solver report of optimisation-based controllers.  ``state`` and
+    ``output`` are the full State and ControlOutput of the evaluation.
+    """
+
+    t: float
+    tau: np.ndarray
+    u: np.ndarray
+    G: np.ndarray
+    V: float
+    Vdot: float
+    vdot_ok: bool
+    phi_min: float
+    r: float
+    safe: bool
+    pair: str
+    pair_index: int
+    phi: np.ndarray
+    W: np.ndarray
+    u_a: np.ndarray
+    u_eps: np.ndarray
+    eps_amp: np.ndarray
+    events: tuple[str, ...]
+    feasible: bool
+    info: str
+    state: State
+    output: ControlOutput
+
+
+def _vector(name: str, x: Any, n: int) -> np.ndarray:
+    try:
+        arr = np.ascontiguousarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected {n} numbers") from None
+    if arr.shape != (n,):
+        raise InputError(f"{name}: expected {n} stacked joint values, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: values must be finite (got NaN or inf)")
+    return arr
+
+
+class StepLoop:
+    """Mixin of the controllers: :meth:`step` and :meth:`reset` for a user's control loop.
+
+    It needs the controller protocol (``cell``, ``n_internal``, ``initial_internal``,
+    ``supervise``, ``__call__``) and keeps its loop state (``z``, the clock, the last
+    ``zdot``) on the controller, apart from anything the simulator uses: simulating with
+    the same controller neither reads nor changes it.
+    """
+
+    _loop: dict[str, Any] | None = None
+
+    def reset(self) -> None:
+        """Restart the loop: the next :meth:`step` starts the clock at 0 and the
+        controller's states from ``initial_internal(qd)``."""
+        self._loop = None
+
+    @property
+    def internal(self) -> np.ndarray | None:
+        """The controller states ``z`` the loop holds (``None`` before the first step)."""
+        return None if self._loop is None else self._loop["z"].copy()
+
+    def step(self, q: Any, q_dot: Any, *, dt: float) -> StepResult:
+        """One control step at joint angles ``q`` [rad] and rates ``q_dot`` [rad/s]
+        (stacked over the arms of the controller's cell), ``dt`` [s] after the previous
+        step (see the module docstring).  Returns the torque to send and the certificate.
+
+        Raises :class:`~coavoid.errors.InputError` for wrong shapes, non-finite values
+        or ``dt <= 0``.
+        """
+        ctrl: Any = self
+        cell = ctrl.cell
+        n = cell.n_dof
+        q = _vector("q", q, n)
+        qd = _vector("q_dot", q_dot, n)
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise InputError(f"dt: expected a number of seconds, got {dt!r}") from None
+        if not (math.isfinite(dt) and dt > 0):
+            raise InputError(f"dt must be finite and > 0, got {dt!r}")
+        loop = self._loop
+        if loop is None:
+            loop = {"z": np.asarray(ctrl.initial_internal(qd), dtype=float), "t": 0.0,
+                    "tc": 0.0, "zdot": None}
+            self._loop = loop
+        elif loop["zdot"] is not None:
+            loop["z"] = loop["z"] + dt * loop["zdot"]
+            # compensated sum: after k equal steps the clock is k dt to round-off, as the
+            # simulator's i * dt (its supervisor compares times against timeouts)
+            y = dt - loop["tc"]
+            t_new = loop["t"] + y
+            loop["tc"] = (t_new - loop["t"]) - y
+            loop["t"] = t_new
+        z = loop["z"]
+        t = loop["t"]
+        st = cell.state(q, qd)
+        out = ctrl(st, z)
+        events: tuple[str, ...] = ()
+        if ctrl.detour_step > 0.0:
+            z_new, labels = ctrl.supervise(t, st, out, z)
+            if labels:
+                z = np.asarray(z_new, dtype=float)
+                loop["z"] = z
+                out = ctrl(st, z)
+                events = tuple(labels)
+        loop["zdot"] = np.asarray(out.zdot, dtype=float)
+        if cell.n_pairs:
+            k = int(np.argmin(st.phi))
+            phi_min, r, pair = float(st.phi[k]), float(cell.r[k]), cell.pair_names()[k]
+        else:
+            k, phi_min, r, pair = -1, math.inf, math.nan, ""
+        V, Vdot = float(out.V), float(out.Vdot)
+        return StepResult(
+            t=t, tau=out.u + st.G, u=out.u, G=st.G, V=V, Vdot=Vdot,
+            vdot_ok=bool(Vdot <= VDOT_TOL * (1.0 + abs(V))),
+            phi_min=phi_min, r=r, safe=bool(np.all(st.phi > cell.r)), pair=pair,
+            pair_index=k, phi=st.phi, W=out.W,
+            u_a=out.u_a, u_eps=out.u_eps, eps_amp=out.eps_amp, events=events,
+            feasible=bool(out.feasible), info=out.info, state=st, output=out,
+        )
