@@ -137,7 +137,7 @@ class StepLoop:
         loop = self._loop
         if loop is None:
             loop = {"z": np.asarray(ctrl.initial_internal(qd), dtype=float), "t": 0.0,
-                    "tc": 0.0, "zdot": None}
+                    "tc": 0.0, "zdot": None, "names": cell.pair_names()}
             self._loop = loop
         elif loop["zdot"] is not None:
             loop["z"] = loop["z"] + dt * loop["zdot"]
@@ -162,7 +162,7 @@ class StepLoop:
         loop["zdot"] = np.asarray(out.zdot, dtype=float)
         if cell.n_pairs:
             k = int(np.argmin(st.phi))
-            phi_min, r, pair = float(st.phi[k]), float(cell.r[k]), cell.pair_names()[k]
+            phi_min, r, pair = float(st.phi[k]), float(cell.r[k]), loop["names"][k]
         else:
             k, phi_min, r, pair = -1, math.inf, math.nan, ""
         V, Vdot = float(out.V), float(out.Vdot)
