@@ -5,15 +5,12 @@
 
 from __future__ import annotations
 
-from coavoid.metrics import compute_metrics
-from coavoid.scenarios import load_scenario
-from coavoid.scenarios.build import build
+import coavoid
 
 
 def main() -> dict[str, object]:
-    setup = build(load_scenario("paper-dual-2dof"))
-    result = setup.simulate()
-    m = compute_metrics(result)
+    setup = coavoid.paper_example()   # the built-in scenario paper-dual-2dof
+    m = setup.simulate().metrics()
     print(f"status {m['status']}: closest approach {m['min_distance']:.4f} m at "
           f"t = {m['t_min_distance']:.3f} s (r = {setup.cell.r[0]} m)")
     print(f"converged at t = {m['convergence_time']} s; V from {m['lyapunov_initial']:.1f} "

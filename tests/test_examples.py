@@ -1,24 +1,56 @@
-"""Every script in examples/ runs and produces what it claims."""
+"""Every script in examples/ runs as a user runs it (``python examples/X.py OUTDIR``, in a
+subprocess) and prints what it claims.  The glob picks up examples added later."""
 
 from __future__ import annotations
 
-import runpy
+import os
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.py"))
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = sorted((ROOT / "examples").glob("*.py"))
+
+# key output of the examples that promise something (regular expressions, each must match)
+EXPECTED: dict[str, list[str]] = {
+    "paper_example": [r"status ok: closest approach 0\.14\d\d m"],
+    "three_arms": [r"status ok, .* converged True"],
+    "quickstart": [r"status ok: closest approach 0\.1471 m \(r = 0\.1 m\)",
+                   r"converged True at t = 0\.7\d+ s", r"wrote .*metrics\.json"],
+    "own_urdf_arms": [r"panda: 7 joints, ur5: 6 joints; \d+ capsule pairs",
+                      r"status ok: closest approach 0\.0[4-9]\d* m \(r = 0\.04 m\)"],
+    "control_loop_1khz": [r"t = 0\.000 s +V = +1\.713e\+04",
+                          r"closest approach 0\.1[0-9]+ m, V-dot <= 0 at every step: True",
+                          r"step compute time: median \d+ us"],
+    "compare_controllers": [r"cooperative +ok +0\.1471", r"none +collision"],
+    "campaign_small": [r"campaign small: 16 new runs",
+                       r"cooperative +8 runs: collision rate 0\.00",
+                       r"none +8 runs: collision rate", r"summary: .*summary\.md"],
+}
+OUTPUTS = {"quickstart": "metrics.json", "own_urdf_arms": "metrics.json",
+           "control_loop_1khz": "certificate.csv", "compare_controllers": "compare.csv",
+           "campaign_small": "summary.json"}
 
 
 def test_there_are_examples() -> None:
-    assert len(EXAMPLES) >= 2
+    assert {p.stem for p in EXAMPLES} >= set(EXPECTED)
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.stem for p in EXAMPLES])
-def test_example_runs(path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    module = runpy.run_path(str(path))
-    metrics = module["main"]()
-    out = capsys.readouterr().out
-    assert "status ok" in out
-    assert metrics["status"] == "ok" and not metrics["collided"]
-    assert metrics["converged"]
+def test_example_runs(path: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    # this checkout's package first, whatever the working directory or installed copy
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(ROOT / "src")] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    proc = subprocess.run([sys.executable, str(path), str(out)], capture_output=True,
+                          text=True, timeout=300, cwd=tmp_path, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    for pattern in EXPECTED.get(path.stem, []):
+        assert re.search(pattern, proc.stdout), f"{pattern!r} not in:\n{proc.stdout}"
+    if path.stem in OUTPUTS:
+        assert (out / OUTPUTS[path.stem]).stat().st_size > 0

@@ -100,7 +100,8 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
     else:
         m["smoothness"] = 0.0
     paths = end_effector_paths(res)
-    seg = np.linalg.norm(np.diff(paths, axis=0), axis=2) if t.size > 1 else np.zeros((0, 1))
+    seg = np.linalg.norm(np.diff(paths, axis=0), axis=2) if t.size > 1 \
+        else np.zeros((0, cell.n_arms))
     m["path_length"] = {arm.name: float(seg[:, a].sum()) for a, arm in enumerate(cell.arms)}
     m["min_distance_per_pair"] = {name: _f(res.phi[:, k].min()) if res.phi.size else None
                                   for k, name in enumerate(cell.pair_names())}
