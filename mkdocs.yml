@@ -60,10 +60,12 @@ nav:
   - Quick start: quickstart.md
   - The math: math.md
   - Scenario format: scenarios.md
+  - URDF arms: urdf.md
   - Commands: commands.md
   - Animations: animate.md
   - API reference:
       - reference/index.md
+      - Library guide: api.md
       - Package: reference/package.md
       - Cell and State: reference/cell.md
       - Controllers: reference/control.md
