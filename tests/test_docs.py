@@ -1,4 +1,4 @@
-"""The ```python blocks of the scripting guides run as written (in order, one process per
+"""The ```python blocks of the scripting guides and the README run as written (in order, one process per
 page, so a block may use the names of the blocks above it)."""
 
 from __future__ import annotations
@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGES = ["docs/api.md", "docs/urdf.md"]
+#: page -> the least number of python blocks it has (so that a lost fence fails)
+PAGES = {"docs/api.md": 3, "docs/urdf.md": 3, "README.md": 2}
 
 
 def python_blocks(text: str) -> list[str]:
@@ -32,7 +33,7 @@ def test_blocks_are_found() -> None:
 @pytest.mark.parametrize("page", PAGES)
 def test_page_code_runs(page: str, tmp_path: Path) -> None:
     blocks = python_blocks((ROOT / page).read_text())
-    assert len(blocks) >= 3
+    assert len(blocks) >= PAGES[page]
     script = tmp_path / "page.py"
     script.write_text("\n".join(blocks))
     env = dict(os.environ)
