@@ -22,7 +22,8 @@ demo: $(STAMP)
 
 # headless Chromium for tests/test_report.py (Debian's package; CI runs as root on Debian)
 browser:
-	command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium)
+	command -v chromium >/dev/null || { S=$$([ "$$(id -u)" = 0 ] || echo sudo); \
+	  $$S apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$S apt-get install -y -qq chromium; }
 
 test: $(STAMP) browser
 	$(BIN)/python -m pytest -q
