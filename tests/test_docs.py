@@ -1,5 +1,5 @@
-"""The ```python blocks of the scripting guides and the README run as written (in order, one process per
-page, so a block may use the names of the blocks above it)."""
+"""The ```python blocks of the scripting guides and the README run as written (in order,
+one process per page, so a block may use the names of the blocks above it)."""
 
 from __future__ import annotations
 

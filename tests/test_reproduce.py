@@ -31,6 +31,8 @@ def test_files(reproduction: Path) -> None:
     for kind in ("none", "distance-only", "apf", "cooperative"):
         m = json.loads((reproduction / "runs" / f"paper-{kind}" / "metrics.json").read_text())
         assert m["status"] == ("collision" if kind == "none" else "ok")
+    html = (reproduction / "report.html").read_text()  # written by the command
+    assert "Claims" in html and "fig5_distance" in html
 
 
 def test_claims_are_measured(reproduction: Path) -> None:

@@ -170,6 +170,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     else:
         raise InputError(f"unknown reproduction {args.what!r}; valid: paper, deadlocks")
     print(f"wrote {report}")
+    if args.what == "paper":
+        _html_report(Path(args.out))
     return 0
 
 
