@@ -181,8 +181,14 @@ def test_commands_page_lists_every_subcommand_and_option(build: Build) -> None:
 # --------------------------------------------------------------------------- API reference
 
 
+def _sphinx_text(doc: str) -> str:
+    """``:role:`~a.b.C``` as Sphinx shows it: ``C`` (``a.b.C`` without the tilde)."""
+    return re.sub(r":(?:py:)?[a-z]+:`(~?)([^`]*)`",
+                  lambda m: m.group(2).rsplit(".", 1)[-1] if m.group(1) else m.group(2), doc)
+
+
 def _first_sentence(obj: object) -> str:
-    doc = inspect.getdoc(obj) or ""
+    doc = _sphinx_text(inspect.getdoc(obj) or "")
     first = doc.split("\n\n")[0]
     return _words(first.split(". ")[0])
 
@@ -216,6 +222,18 @@ def test_api_reference_renders_docstrings(build: Build) -> None:
 
 
 # --------------------------------------------------------------------------- links
+
+
+def test_api_reference_shows_no_sphinx_roles(build: Build) -> None:
+    """The docstrings' ``:class:`~a.b.C``` roles render as the code span ``C``."""
+    pages = sorted((build.site / "reference").rglob("index.html"))
+    assert len(pages) >= 8
+    role = re.compile(r":(?:py:)?(?:class|func|meth|mod|attr|data|exc|obj|const):\s*\S")
+    for path in pages:
+        text = " ".join(_page(path).text)
+        assert not role.search(text), (path, role.search(text))
+    cell = " ".join(_page(_html(build, "reference/cell")).text)
+    assert "~coavoid." not in cell
 
 
 def test_no_page_links_to_a_missing_file_or_anchor(build: Build) -> None:

@@ -8,6 +8,11 @@ Two pages are partly generated at build time, so that they cannot drift from the
 * ``benchmarks.md``: every committed ``benchmarks/results/*.json``, with the machine it was
   measured on, its timings (median, p95) and its ratios and targets.
 
+The docstrings are written with Sphinx cross-reference roles (``:class:`~coavoid.cell.State```),
+which mkdocstrings renders as Markdown, leaving the role's name before the code span;
+:func:`on_page_content` drops the role and, for the ``~`` form, shows the last component,
+as Sphinx would.
+
 Each page holds a marker line (``MARKERS`` below) that the hook replaces; a page without its
 marker fails the build, so the generated part cannot be lost silently.
 
@@ -21,6 +26,7 @@ import argparse
 import ast
 import json
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -68,6 +74,23 @@ def on_page_markdown(markdown: str, page: Any, config: Any, files: Any) -> str:
         assert _ROOT is not None
         generated = benchmarks_markdown(_ROOT)
     return markdown.replace(marker, generated)
+
+
+#: A Sphinx role left in front of a rendered code span: ``:class:<code>~a.b.C</code>``.
+SPHINX_ROLE = re.compile(r":(?:py:)?(?:class|func|meth|mod|attr|data|exc|obj|const):"
+                         r"<code>(~?)([^<]*)</code>")
+
+
+def _role(m: re.Match[str]) -> str:
+    target = m.group(2)
+    if m.group(1):
+        target = target.rsplit(".", 1)[-1]
+    return f"<code>{target}</code>"
+
+
+def on_page_content(html: str, page: Any, config: Any, files: Any) -> str:
+    """Sphinx roles in the rendered docstrings become plain code spans."""
+    return SPHINX_ROLE.sub(_role, html)
 
 
 # --------------------------------------------------------------------------- commands
