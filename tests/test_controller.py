@@ -292,7 +292,11 @@ def test_cooperative_vdot_nonpositive(paper, near_state, data):
     assume(s.phi[0] > cell.r[0])
     out = controller(paper, "cooperative")(s)
     assert out.Vdot <= 0.0
-    assert out.Vdot <= -paper.controller.gains[0].k_v * float(qd @ qd) * (1 - 1e-12)
+    # relative rounding, and an absolute slack of 1e3 times the smallest normal number:
+    # Hypothesis draws speeds like 7e-162 rad/s, whose squares are subnormal and carry
+    # only a few significant bits (a clean-clone run found qd.qd = 5.4e-323)
+    tiny = 1e3 * np.finfo(float).tiny
+    assert out.Vdot <= -paper.controller.gains[0].k_v * float(qd @ qd) * (1 - 1e-12) + tiny
 
 
 # --- logged Vdot against the derivative of the logged V ----------------------------------
