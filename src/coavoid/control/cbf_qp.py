@@ -123,6 +123,7 @@ from ..cell import Cell, State
 from ..errors import InputError
 from .cooperative import READINGS, ArmGains, ControlOutput, joint_damping
 from .loop import StepLoop
+from .protocol import NoInternalStates
 from .terms import tracking_potential, tracking_torque
 
 KIND = "cbf-qp"
@@ -511,7 +512,7 @@ _BACKENDS: dict[str, Any] = {"daqp": _Daqp, "proxqp": _ProxQp, "osqp": _Osqp}
 
 
 @dataclass(eq=False)
-class CbfQpController(StepLoop):
+class CbfQpController(NoInternalStates, StepLoop):
     """The CBF-QP safety filter (see the module docstring) for ``cell``.
 
     ``gains`` (one :class:`ArmGains` per arm) give the nominal controller (``k_p``,
@@ -606,22 +607,6 @@ class CbfQpController(StepLoop):
             n=c.n_dof, n_pairs=c.n_pairs, box=self._box, cell=c, weight=self.weight)
         self.stats = {"calls": 0, "solves": 0, "skipped": 0, "failed": 0, "iterations": 0,
                       "psi1_negative": 0}
-
-    # --- the protocol the simulator uses -------------------------------------------------
-    @property
-    def n_internal(self) -> int:
-        """No controller states."""
-        return 0
-
-    def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
-        return np.zeros(0)
-
-    def goal_offsets(self, z: np.ndarray) -> np.ndarray:
-        return np.zeros(self.cell.n_dof)
-
-    def supervise(self, t: float, state: State, out: ControlOutput, z: np.ndarray
-                  ) -> tuple[np.ndarray, list[str]]:
-        return z, []
 
     # --- the filter --------------------------------------------------------------------
     def curvature_terms(self, state: State, rows: np.ndarray) -> np.ndarray:

@@ -72,6 +72,7 @@ from ..errors import InputError
 from .cooperative import READINGS, ArmGains, ControlOutput
 from .loop import StepLoop
 from .mpc_blocks import arm_blocks, compile_allowed, nonzeros
+from .protocol import NoInternalStates
 from .terms import READING_EQ11, tracking_potential, tracking_torque
 
 
@@ -150,7 +151,7 @@ def _tracking_potential_expr(e: Any, k_p: float, mu_o: float, reading: int) -> A
 
 
 @dataclass(eq=False, kw_only=True)
-class MpcController(StepLoop):
+class MpcController(NoInternalStates, StepLoop):
     """Receding-horizon controller (see the module docstring) for a planar end-effector
     cell (``cell.fast``).  ``control_period`` [s] is ``T``, ``horizon`` the number of
     intervals ``H``, ``torque_weight`` ``w_u`` [1/(N m)^2 per s, relative to the
@@ -442,12 +443,8 @@ class MpcController(StepLoop):
         self._lbg, self._ubg = np.array(lbg), np.array(ubg)
         self.backend = "inlined"
 
-    # --- protocol of the simulator --------------------------------------------------------
-    @property
-    def n_internal(self) -> int:
-        """No controller states (the plan is a warm start, not part of the closed loop)."""
-        return 0
-
+    # --- protocol of the simulator (no states: the plan is a warm start, not part of the
+    # closed loop; NoInternalStates) ---------------------------------------------------------
     def reset(self) -> None:
         """Forget the previous plan (the next solve starts cold) and restart
         :meth:`step`'s loop."""
@@ -463,13 +460,6 @@ class MpcController(StepLoop):
         """Called once at the start of every run: resets the warm start, no states."""
         self._forget_plan()
         return np.zeros(0)
-
-    def goal_offsets(self, z: np.ndarray) -> np.ndarray:
-        return np.zeros(self.cell.n_dof)
-
-    def supervise(self, t: float, state: State, out: ControlOutput, z: np.ndarray
-                  ) -> tuple[np.ndarray, list[str]]:
-        return z, []
 
     # --- solving ----------------------------------------------------------------------------
     def _cold_guess(self, x0: np.ndarray) -> np.ndarray:

@@ -9,7 +9,7 @@ compensation, which the plant adds.
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -49,3 +49,27 @@ class ControllerLike(Protocol):
                  w_given: np.ndarray | None = None) -> ControlOutput:
         """Evaluate at ``state``."""
         ...
+
+
+class NoInternalStates:
+    """The protocol's state methods for a controller without states of its own (no ``z``,
+    no goal switches, nothing to supervise): the CBF-QP filter and the MPC."""
+
+    @property
+    def n_internal(self) -> int:
+        """No controller states."""
+        return 0
+
+    def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
+        """No states: an empty vector."""
+        return np.zeros(0)
+
+    def goal_offsets(self, z: np.ndarray) -> np.ndarray:
+        """The goals never move: zero offsets."""
+        ctrl: Any = self
+        return np.zeros(ctrl.cell.n_dof)
+
+    def supervise(self, t: float, state: State, out: ControlOutput, z: np.ndarray
+                  ) -> tuple[np.ndarray, list[str]]:
+        """Nothing to supervise: ``z`` unchanged, no events."""
+        return z, []
