@@ -23,6 +23,17 @@ SPEC_KEYS = (
 )
 
 
+def final_drift(q: np.ndarray, t: np.ndarray, window: float) -> float:
+    """``|q(T) - q(T - window)|`` over all joints, ``T = t[-1]``, the earlier sample the
+    first at or after ``T - window``: how far the arms still moved at the end of a run
+    (rad; campaigns tell a deadlock from a slow arrival by it).  0 for fewer than two
+    samples."""
+    if t.size < 2:
+        return 0.0
+    k = int(np.searchsorted(t, t[-1] - window - 1e-12))
+    return float(np.linalg.norm(q[-1] - q[min(k, t.size - 1)]))
+
+
 def _f(x: float) -> float | None:
     x = float(x)
     return x if math.isfinite(x) else None

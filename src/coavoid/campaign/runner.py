@@ -32,10 +32,10 @@ from .. import __version__
 from ..compare import controller_variant
 from ..errors import InputError, ScenarioError
 from ..metrics import compute_metrics
+from ..metrics import final_drift as _drift
 from ..scenarios.build import build
 from ..scenarios.schema import Scenario
-from ..sim.batch import _unpack as _check_compiled
-from ..sim.batch import run_compiled
+from ..sim.batch import refusal, run_compiled
 from . import store
 from .generate import Generated, generate
 from .spec import GROWABLE, CampaignSpec
@@ -94,13 +94,9 @@ def campaign_variant(scenario: Scenario, controller: str) -> Scenario | str:
 
 
 def final_drift(q: np.ndarray, t: np.ndarray, duration: float) -> float:
-    """``|q(T) - q(T - w)|`` over all joints, ``w = min(DRIFT_WINDOW, duration / 2)``: how
-    far the arms still moved at the end of the run (rad)."""
-    if t.size < 2:
-        return 0.0
-    w = min(DRIFT_WINDOW, 0.5 * duration)
-    k = int(np.searchsorted(t, t[-1] - w - 1e-12))
-    return float(np.linalg.norm(q[-1] - q[min(k, t.size - 1)]))
+    """:func:`coavoid.metrics.final_drift` over ``w = min(DRIFT_WINDOW, duration / 2)``:
+    how far the arms still moved at the end of the run (rad)."""
+    return _drift(q, t, min(DRIFT_WINDOW, 0.5 * duration))
 
 
 ENGINES = ("auto", "reference")
@@ -148,11 +144,7 @@ def run_one_reference(scenario: Scenario, controller: str) -> dict[str, Any]:
 
 def compiled_applies(setup: Any) -> bool:
     """Whether :func:`coavoid.sim.batch.run_compiled` runs ``setup`` (else it refuses)."""
-    try:
-        _check_compiled(setup, None, None, None, None)
-    except InputError:
-        return False
-    return True
+    return refusal(setup) is None
 
 
 def classify(m: dict[str, Any]) -> str:

@@ -68,7 +68,7 @@ from ..control.terms import (
     velocity_weight,
 )
 from ..errors import InputError
-from ..metrics import CONVERGENCE_TOL
+from ..metrics import CONVERGENCE_TOL, final_drift
 from .simulate import DIVERGENCE_FACTOR, _rk4_advance, block_solve, check_run
 
 KERNELS = ("fast", "reference")
@@ -781,10 +781,32 @@ def _f(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def refusal(setup: Any) -> str | None:
+    """Why :func:`run_compiled` refuses the Setup ``setup`` (its cell, controller,
+    integrator or hold are out of the compiled core's scope), or ``None`` when it runs it.
+    The run's own inputs (start state, duration, step) are not checked here."""
+    try:
+        _scope(setup, None, None, None, None)
+    except InputError as exc:
+        return str(exc)
+    return None
+
+
 def _unpack(setup: Any, duration: float | None, dt: float | None,
             integrator: str | None, control_period: float | None
             ) -> tuple[Cell, Controller, np.ndarray, np.ndarray, float, float]:
     """``(cell, controller, q0, qd0, duration, dt)`` of a Setup or a 4-tuple, validated."""
+    cell, controller, q0, qd0, duration, dt = _scope(setup, duration, dt, integrator,
+                                                     control_period)
+    q0, qd0 = check_run(cell, controller, q0, qd0, duration, dt)
+    return cell, controller, q0, qd0, duration, dt
+
+
+def _scope(setup: Any, duration: float | None, dt: float | None,
+           integrator: str | None, control_period: float | None
+           ) -> tuple[Cell, Controller, Any, Any, float, float]:
+    """``(cell, controller, q0, qd0, duration, dt)`` of a Setup or a 4-tuple, refused
+    (:class:`~coavoid.errors.InputError`) when out of the compiled core's scope."""
     if isinstance(setup, tuple | list):
         if len(setup) != 4:
             raise InputError("run_compiled: give a Setup or a tuple (cell, controller, q0, qd0)")
@@ -826,9 +848,7 @@ def _unpack(setup: Any, duration: float | None, dt: float | None,
         raise InputError("the compiled core does not run detours (controller.detour_step = "
                          f"{controller.detour_step:g} > 0: a supervisor between steps); use "
                          "coavoid.sim.simulate")
-    duration, dt = float(duration), float(dt)
-    q0, qd0 = check_run(cell, controller, q0, qd0, duration, dt)
-    return cell, controller, q0, qd0, duration, dt
+    return cell, controller, q0, qd0, float(duration), float(dt)
 
 
 def run_compiled(setup: Any, duration: float | None = None, dt: float | None = None, *,
@@ -877,18 +897,12 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
 
 
 def _final_drift(ring: np.ndarray, samples: int, dt: float, window: float) -> float:
-    """``|q(T) - q(T - window)|`` from the last samples in ``ring``, the sample of
-    ``T - window`` chosen as ``coavoid.campaign.runner.final_drift`` chooses it on the
-    reference simulator's log (times ``i dt``)."""
-    if samples < 2:
-        return 0.0
-    last = samples - 1
-    t = np.arange(samples) * dt
-    k = int(np.searchsorted(t, t[last] - window - 1e-12))
-    k = min(k, last)
-    rows = ring.shape[0]
-    assert last - k < rows
-    return float(np.linalg.norm(ring[last % rows] - ring[k % rows]))
+    """:func:`coavoid.metrics.final_drift` of the last samples in ``ring`` (sample ``i`` in
+    row ``i % len(ring)``, at time ``i dt``)."""
+    first = max(0, samples - ring.shape[0])
+    assert first == 0 or first * dt <= (samples - 1) * dt - window  # the ring spans it
+    i = np.arange(first, samples)
+    return final_drift(ring[i % ring.shape[0]], i * dt, window)
 
 
 def _message(cell: Cell, code: int, acc: np.ndarray, dt: float) -> str:
