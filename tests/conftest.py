@@ -25,6 +25,20 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[
                           text=True, cwd=cwd, timeout=600)
 
 
+def run_refused(args: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    """``coavoid run ARGS`` in-process must refuse: exit 2, one ``coavoid: error:`` line on
+    stderr, no traceback, no metrics written.  Returns the message."""
+    from coavoid.cli import main
+
+    code = main(["run", *args, "--out", str(tmp_path / "out"), "--no-figures"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.count("\n") == 1 and err.startswith("coavoid: error:"), err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out" / "metrics.json").exists()
+    return err
+
+
 def central_fd(f, x: np.ndarray, h: float = 1e-6) -> np.ndarray:  # noqa: ANN001
     """Central finite differences of ``f`` at ``x``; the last axis of the result is the
     coordinate index (a scalar ``f`` gives the gradient vector)."""

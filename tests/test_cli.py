@@ -11,7 +11,7 @@ import pytest
 
 from coavoid.cli import main
 from coavoid.metrics import SPEC_KEYS
-from conftest import run_cli
+from conftest import run_cli, run_refused
 
 
 def _edit(text: str, old: str, new: str, count: int = 1) -> str:
@@ -22,13 +22,7 @@ def _edit(text: str, old: str, new: str, count: int = 1) -> str:
 def _refusal(tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str]) -> str:
     path = tmp_path / "s.toml"
     path.write_text(text)
-    code = main(["run", str(path), "--out", str(tmp_path / "out"), "--no-figures"])
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert err.count("\n") == 1 and err.startswith("coavoid: error:"), err
-    assert "Traceback" not in err
-    assert not (tmp_path / "out" / "metrics.json").exists()
-    return err
+    return run_refused([str(path)], tmp_path, capsys)
 
 
 CASES = [

@@ -21,6 +21,7 @@ from coavoid.metrics import SPEC_KEYS, compute_metrics
 from coavoid.scenarios import Scenario, load_scenario, parse_scenario
 from coavoid.scenarios.build import Setup, build
 from coavoid.sim.simulate import simulate
+from conftest import run_refused
 
 # --- the symbolic planar model ----------------------------------------------------------
 
@@ -278,16 +279,6 @@ def test_paper_example_under_mpc_is_safe_and_converges() -> None:
 # --- the scenario schema and the command line ----------------------------------------------
 
 
-def _cli_refusal(args: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> str:
-    code = main(["run", *args, "--out", str(tmp_path / "out"), "--no-figures"])
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert err.count("\n") == 1 and err.startswith("coavoid: error:"), err
-    assert "Traceback" not in err
-    assert not (tmp_path / "out" / "metrics.json").exists()
-    return err
-
-
 REFUSALS = [
     ("no control_period", ["paper-dual-2dof", "--controller", "mpc"],
      ["control_period", "'mpc'"]),
@@ -320,7 +311,7 @@ REFUSALS = [
 @pytest.mark.parametrize("what,args,words", REFUSALS, ids=[r[0] for r in REFUSALS])
 def test_cli_refusals(tmp_path: Path, capsys: pytest.CaptureFixture[str], what: str,
                       args: list[str], words: list[str]) -> None:
-    err = _cli_refusal(args, tmp_path, capsys)
+    err = run_refused(args, tmp_path, capsys)
     for w in words:
         assert w in err, (what, err)
 
