@@ -15,14 +15,19 @@ an in-process serial executor -- and :func:`execute` is the same code for all of
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
+import contextlib
+import ctypes
 import dataclasses
 import math
 import multiprocessing
 import os
 import platform
 import queue
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
@@ -345,6 +350,85 @@ class SerialExecutor:
         return fut
 
 
+#: ``prctl`` option: the signal this process gets when its parent dies (Linux).
+_PR_SET_PDEATHSIG = 1
+#: How often a worker's watchdog checks that its parent is alive [s].
+PARENT_POLL_SECONDS = 1.0
+
+
+def die_with_parent(parent: int) -> None:
+    """Make this worker process end when the campaign process ``parent`` dies.
+
+    The initializer of every pool worker: a worker whose parent was killed (SIGKILL, an
+    out-of-memory kill) would otherwise run on, holding its memory and the pipe that keeps
+    the multiprocessing resource tracker alive.  On Linux the kernel sends SIGKILL when
+    the parent dies (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon thread polls
+    ``os.getppid()`` every :data:`PARENT_POLL_SECONDS` and exits the process when the
+    parent changed.  A worker whose parent is already gone exits at once.
+
+    Args:
+        parent: The process id of the campaign process.
+    """
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent:
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True,
+                     name="coavoid-parent-watch").start()
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_SECONDS)
+    os._exit(1)
+
+
+class WorkerPool:
+    """A local process pool (spawned workers that die with this process), rebuilt on demand.
+
+    Attributes:
+        workers: Number of worker processes.
+        executor: The current :class:`concurrent.futures.ProcessPoolExecutor`.
+        builds: How many pools were started (1 + the rebuilds after a worker died).
+    """
+
+    def __init__(self, workers: int) -> None:
+        """Start a pool of ``workers`` processes.
+
+        Args:
+            workers: Number of worker processes, >= 1.
+        """
+        self.workers = workers
+        self.builds = 0
+        self.executor = self._start()
+
+    def _start(self) -> concurrent.futures.ProcessPoolExecutor:
+        self.builds += 1
+        return concurrent.futures.ProcessPoolExecutor(
+            max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+            initializer=die_with_parent, initargs=(os.getpid(),))
+
+    def rebuild(self) -> concurrent.futures.ProcessPoolExecutor:
+        """Shut the (broken) pool down and start a fresh one.
+
+        Returns:
+            The new executor.
+        """
+        self.executor.shutdown(wait=False, cancel_futures=True)
+        self.executor = self._start()
+        return self.executor
+
+    def shutdown(self, *, wait: bool) -> None:
+        """Shut the pool down, cancelling what has not started.
+
+        Args:
+            wait: Wait for the workers to finish their current batch and exit.
+        """
+        self.executor.shutdown(wait=wait, cancel_futures=True)
+
+
 def batches(tasks: Sequence[Task], size: int) -> Iterator[list[Task]]:
     """Yield consecutive runs of at most ``size`` tasks.
 
@@ -370,15 +454,65 @@ def batches(tasks: Sequence[Task], size: int) -> Iterator[list[Task]]:
         yield batch
 
 
+#: A run whose worker process died while it was in flight is run again this many times at
+#: most (its last retry alone in the pool, so that it is known to be the one that kills its
+#: worker); then it is written as a failed run (status ``error``, :data:`WORKER_DIED`).
+MAX_RETRIES = 2
+#: The message of a run given up because its worker process died every time it ran.
+WORKER_DIED = "worker process died while running this run"
+#: A pool that breaks this many times in a row without finishing a batch is given up.
+MAX_BREAKS = 20
+
+
+def _worker_lost(exc: BaseException) -> bool:
+    """Whether ``exc`` says the worker process running a batch died (not that the batch raised).
+
+    A :class:`concurrent.futures.BrokenExecutor` (a process pool that lost a worker) or
+    Dask's ``KilledWorker`` (the scheduler gave up after its own retries).
+    """
+    return isinstance(exc, concurrent.futures.BrokenExecutor) or \
+        type(exc).__name__ == "KilledWorker"
+
+
+def failed_rows(spec: CampaignSpec, tasks: Sequence[Task], message: str) -> list[dict[str, Any]]:
+    """Return the rows of runs given up without running them (status ``error``).
+
+    The scenario is not generated again (its parameters are null): the parent process
+    must not run what killed a worker.
+
+    Args:
+        spec: The campaign.
+        tasks: The runs given up.
+        message: Why.
+
+    Returns:
+        One row per task.
+    """
+    m = {"status": "error", "message": message}
+    return [_row(spec, task, None, None, m, 0.0) for task in tasks]
+
+
 def execute(spec: CampaignSpec, work: Iterable[list[Task]], executor: _Executor, *,
             on_rows: Callable[[list[dict[str, Any]]], None], max_pending: int,
-            run_one_fn: RunOne | None = None, dask: bool = False) -> None:
+            run_one_fn: RunOne | None = None, dask: bool = False,
+            rebuild: Callable[[], _Executor] | None = None,
+            max_retries: int = MAX_RETRIES) -> None:
     """Submit every batch of ``work`` to ``executor`` and hand the rows to ``on_rows``.
 
     At most ``max_pending`` batches are pending at a time; the rows of each finished
     batch go to ``on_rows`` in completion order.  The same loop serves a process pool,
     a Dask client and the serial executor.  On KeyboardInterrupt the batches that have
     finished are handed over, the pending ones cancelled, and the interrupt re-raised.
+
+    A worker process that dies (killed, out of memory, a crash in compiled code) breaks a
+    process pool: every batch then in flight fails.  With ``rebuild`` the loop hands over
+    the batches that had finished, gets a fresh executor from ``rebuild()`` and runs the
+    runs of the failed batches again, one run per batch; a run in flight at
+    ``max_retries`` breaks runs once more alone in the pool, and a run that breaks it then
+    too is handed over as a failed row (:func:`failed_rows`) instead of being retried
+    for ever.  On Dask the scheduler retries a task on other workers itself; a batch it
+    gives up (``KilledWorker``) is split into single runs, and a single run it gives up
+    is a failed row.
 
     Args:
         spec: The campaign.
@@ -389,40 +523,130 @@ def execute(spec: CampaignSpec, work: Iterable[list[Task]], executor: _Executor,
         max_pending: Most batches submitted and not yet finished.
         run_one_fn: Passed to :func:`run_batch`.
         dask: Submit with ``pure=False`` (a ``distributed.Client``).
+        rebuild: Returns a fresh executor after ``executor`` broke (shutting the broken
+            one down); without it a broken executor's error propagates.
+        max_retries: Most times a run is run again after its worker died, >= 0.
     """
     done: queue.Queue[Any] = queue.Queue()
     todo = iter(work)
-    pending: set[Any] = set()
+    pending: dict[Any, list[Task]] = {}
+    again: collections.deque[list[Task]] = collections.deque()  # runs of failed batches
+    alone: collections.deque[Task] = collections.deque()  # their last retry, alone
+    strikes: dict[str, int] = {}
     extra = {"pure": False} if dask else {}
+    state = {"solo": False, "broken": False, "breaks": 0}
+    lost: list[list[Task]] = []
 
-    def submit_next() -> bool:
-        batch = next(todo, None)
-        if batch is None:
-            return False
-        fut = executor.submit(run_batch, spec, batch, run_one_fn, **extra)
-        pending.add(fut)
-        fut.add_done_callback(done.put)
-        return True
+    def next_batch() -> list[Task] | None:
+        if alone:
+            if pending:
+                return None  # wait until the pool is empty
+            state["solo"] = True
+            return [alone.popleft()]
+        if again:
+            return again.popleft()
+        return next(todo, None)
+
+    def fill() -> None:
+        while len(pending) < max_pending and not state["solo"]:
+            batch = next_batch()
+            if batch is None:
+                return
+            try:
+                fut = executor.submit(run_batch, spec, batch, run_one_fn, **extra)
+            except concurrent.futures.BrokenExecutor:
+                if rebuild is None:
+                    raise
+                if state["solo"]:  # not run: no strike
+                    alone.appendleft(batch[0])
+                    state["solo"] = False
+                else:
+                    again.appendleft(batch)
+                state["broken"] = True
+                return
+            pending[fut] = batch
+            fut.add_done_callback(done.put)
+
+    def finished(fut: Any, batch: list[Task]) -> None:
+        """Hand over the rows of a finished batch, or note the batch as lost."""
+        try:
+            rows = fut.result()
+        except Exception as exc:
+            if not _worker_lost(exc):
+                raise
+            if rebuild is None and not dask:
+                raise
+            lost.append(batch)
+            state["broken"] = state["broken"] or not dask
+            return
+        state["breaks"] = 0
+        on_rows(rows)
+
+    def recover() -> None:
+        """Collect the fate of every batch in flight, rebuild, and queue the lost runs."""
+        nonlocal executor
+        if state["broken"]:
+            waiting = list(pending)
+            with contextlib.suppress(Exception):
+                concurrent.futures.wait(waiting, timeout=60)
+            for fut in waiting:
+                batch = pending.pop(fut)
+                if fut.done():
+                    finished(fut, batch)
+                else:  # pragma: no cover - a broken pool fails every future at once
+                    lost.append(batch)
+            state["breaks"] += 1
+            if state["breaks"] > MAX_BREAKS:
+                raise concurrent.futures.BrokenExecutor(
+                    f"the worker pool broke {MAX_BREAKS} times in a row without finishing "
+                    "a batch; giving up")
+            assert rebuild is not None
+            executor = rebuild()
+            state["broken"] = False
+        state["solo"] = False
+        for batch in lost:
+            if dask and len(batch) > 1:
+                again.extend([t] for t in batch)
+                continue
+            for task in batch:
+                n = strikes[task.key] = strikes.get(task.key, 0) + 1
+                if dask or n > max_retries:
+                    why = ("the scheduler gave up after its retries" if dask else
+                           f"{n} times" if n > 1 else "once")
+                    on_rows(failed_rows(spec, [task], f"{WORKER_DIED} ({why}); given up"))
+                elif n == max_retries:
+                    alone.append(task)
+                else:
+                    again.append([task])
+        lost.clear()
 
     try:
-        for _ in range(max_pending):
-            if not submit_next():
+        while True:
+            if state["broken"] or lost:
+                recover()
+            fill()
+            if state["broken"]:
+                continue
+            if not pending:
                 break
-        while pending:
             try:
                 fut = done.get(timeout=0.2)
             except queue.Empty:
                 continue
-            pending.discard(fut)
-            on_rows(fut.result())
-            submit_next()
+            batch = pending.pop(fut, None)
+            if batch is None:  # a future of a pool already replaced
+                continue
+            state["solo"] = False
+            finished(fut, batch)
     except KeyboardInterrupt:  # hand over the batches that have finished, then stop
         while True:
             try:
                 fut = done.get_nowait()
             except queue.Empty:
                 break
-            pending.discard(fut)
+            batch = pending.pop(fut, None)
+            if batch is None:
+                continue
             try:
                 rows = fut.result()
             except BaseException:  # noqa: BLE001 - interrupted or failed: not written
@@ -510,7 +734,8 @@ def run_campaign(spec: CampaignSpec, out: Path, *, scheduler: str | Any | None =
                  max_runs: int | None = None, batch_size: int = 4, part_size: int = 500,
                  flush_seconds: float = 60.0, progress: bool = True,
                  retry_errors: bool = False, run_one_fn: RunOne | None = None,
-                 spec_text: str | None = None, engine: str = "auto") -> CampaignRun:
+                 spec_text: str | None = None, engine: str = "auto",
+                 max_retries: int = MAX_RETRIES) -> CampaignRun:
     """Run every task of ``spec`` not yet in ``out`` and write the rows there.
 
     An interruption (KeyboardInterrupt) writes every finished row before it propagates.
@@ -532,6 +757,8 @@ def run_campaign(spec: CampaignSpec, out: Path, *, scheduler: str | Any | None =
             :func:`run_one` (or :func:`run_one_reference` with ``engine="reference"``).
         spec_text: The spec's TOML text, written as ``campaign.toml``.
         engine: ``"auto"`` or ``"reference"`` (see :func:`run_one`).
+        max_retries: Most times a run is run again after its worker process died, >= 0
+            (see :func:`execute`); then it is written with status ``error``.
 
     Returns:
         The :class:`CampaignRun` of this call.
@@ -549,6 +776,8 @@ def run_campaign(spec: CampaignSpec, out: Path, *, scheduler: str | Any | None =
         run_one_fn = run_one_reference
     if max_runs is not None and max_runs < 0:
         raise InputError(f"--max-runs must be >= 0, got {max_runs}")
+    if max_retries < 0:
+        raise InputError(f"max_retries must be >= 0, got {max_retries}")
     out = Path(out)
     client = _connect(scheduler) if scheduler is not None else None
     try:
@@ -557,7 +786,7 @@ def run_campaign(spec: CampaignSpec, out: Path, *, scheduler: str | Any | None =
                                max_runs=max_runs, batch_size=batch_size, part_size=part_size,
                                flush_seconds=flush_seconds, progress=progress,
                                retry_errors=retry_errors, run_one_fn=run_one_fn,
-                               spec_text=spec_text)
+                               spec_text=spec_text, max_retries=max_retries)
     finally:
         if client is not None and client is not scheduler:
             client.close()
@@ -579,7 +808,8 @@ def _connect(scheduler: Any) -> Any:
 def _run_locked(spec: CampaignSpec, out: Path, *, client: Any, workers: int | None,
                 serial: bool, max_runs: int | None, batch_size: int, part_size: int,
                 flush_seconds: float, progress: bool, retry_errors: bool,
-                run_one_fn: RunOne | None, spec_text: str | None) -> CampaignRun:
+                run_one_fn: RunOne | None, spec_text: str | None,
+                max_retries: int) -> CampaignRun:
     """Run the body of :func:`run_campaign`, with the directory locked."""
     meta = _check_meta(spec, out)
     store.write_meta(out, meta)
@@ -591,7 +821,7 @@ def _run_locked(spec: CampaignSpec, out: Path, *, client: Any, workers: int | No
     if max_runs is not None:
         todo = todo[:max_runs]
     writer = store.PartWriter(out, part_size=part_size)
-    pool: concurrent.futures.ProcessPoolExecutor | None = None
+    pool: WorkerPool | None = None
     executor: Any
     if client is not None:
         executor = client
@@ -601,9 +831,8 @@ def _run_locked(spec: CampaignSpec, out: Path, *, client: Any, workers: int | No
         executor, n_workers, backend = SerialExecutor(), 1, "serial"
     else:
         n_workers = workers or os.cpu_count() or 1
-        pool = concurrent.futures.ProcessPoolExecutor(
-            max_workers=n_workers, mp_context=multiprocessing.get_context("spawn"))
-        executor, backend = pool, f"process pool ({n_workers} workers)"
+        pool = WorkerPool(n_workers)
+        executor, backend = pool.executor, f"process pool ({n_workers} workers)"
     bar = None
     if progress:
         from tqdm import tqdm
@@ -631,7 +860,8 @@ def _run_locked(spec: CampaignSpec, out: Path, *, client: Any, workers: int | No
     try:
         execute(spec, batches(todo, batch_size), executor, on_rows=on_rows,
                 max_pending=2 * n_workers, run_one_fn=run_one_fn,
-                dask=client is not None)
+                dask=client is not None, rebuild=pool.rebuild if pool else None,
+                max_retries=max_retries)
     except KeyboardInterrupt:
         interrupted = True
         raise
@@ -641,7 +871,7 @@ def _run_locked(spec: CampaignSpec, out: Path, *, client: Any, workers: int | No
         if bar is not None:
             bar.close()
         if pool is not None:
-            pool.shutdown(wait=not interrupted, cancel_futures=True)
+            pool.shutdown(wait=not interrupted)
         run = CampaignRun(out=out, total=len(tasks), done_before=len(tasks) -
                           len([t for t in tasks if t.key not in done]),
                           new=counts["new"], seconds=seconds, workers=n_workers,
@@ -654,6 +884,7 @@ def _run_locked(spec: CampaignSpec, out: Path, *, client: Any, workers: int | No
             "engine": ("auto" if run_one_fn is None else "reference"
                        if run_one_fn is run_one_reference else "custom"),
             "errors": counts["errors"], "host": platform.node(),
+            "pool_restarts": pool.builds - 1 if pool is not None else 0,
             "cpu": platform.processor() or platform.machine(),
             "coavoid": __version__})
         store.write_meta(out, meta)

@@ -6,11 +6,15 @@ The results are Parquet parts, written atomically; the description is
     DIR/campaign.json            the normalized spec, its identity hash, the sessions
     DIR/campaign.toml            a copy of the spec file as given (when it came from one)
     DIR/runs/part-00000.parquet  one row per run (COLUMNS), in parts of a few hundred rows
+    DIR/runs/corrupt/            parts found unreadable, set aside (never read again)
     DIR/.lock                    held (flock) while a campaign process writes here
 
 A part is written to a hidden temporary file, synced and renamed into place, so a part is
 either complete or absent: an interrupted campaign loses only the runs not yet written.
-Reading takes every part in order and keeps the last row of each ``run_key``.
+Reading takes every part in order and keeps the last row of each ``run_key``.  A part that
+cannot be read all the same (truncated or emptied by a disk or a copy, not by this code) is
+moved to ``runs/corrupt/`` with a one-line warning on stderr, and its runs count as not
+done: the next run of the campaign runs them again.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import contextlib
 import datetime
 import json
 import os
+import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -31,7 +36,7 @@ from coavoid.errors import InputError
 from coavoid.sim.metrics import SPEC_KEYS
 
 __all__ = ["COLUMNS", "SCHEMA", "PartWriter", "campaign_lock", "done_keys", "read_meta",
-           "read_runs", "write_meta"]
+           "read_runs", "set_aside", "write_meta"]
 
 _TYPES = {"int": pa.int64(), "float": pa.float64(), "bool": pa.bool_(), "str": pa.string()}
 
@@ -58,6 +63,8 @@ TIMING_COLUMNS = ("wall_time_s", "step_time_us", "step_time_p95_us")
 
 RUNS = "runs"
 META = "campaign.json"
+#: The folder of ``runs`` where unreadable parts are set aside.
+CORRUPT = "corrupt"
 
 
 def _clean(value: Any, kind: str) -> Any:
@@ -136,7 +143,8 @@ class PartWriter:
         self.folder.mkdir(parents=True, exist_ok=True)
         for stale in self.folder.glob(".part-*.tmp"):  # a write cut short earlier
             stale.unlink()
-        numbers = [int(p.stem.split("-")[1]) for p in part_paths(out)]
+        # parts set aside keep their numbers: a new part never takes the name of an old one
+        numbers = [_part_number(p) for p in [*part_paths(out), *_set_aside_paths(out)]]
         self.next = max(numbers, default=-1) + 1
         self.part_size = part_size
         self.buffer: list[dict[str, Any]] = []
@@ -169,10 +177,70 @@ class PartWriter:
         self.rows_written += len(rows)
 
 
+def _part_number(path: Path) -> int:
+    try:
+        return int(path.name.split(".")[0].split("-")[1])
+    except (IndexError, ValueError):
+        return -1
+
+
+def _set_aside_paths(out: Path | str) -> list[Path]:
+    folder = Path(out) / RUNS / CORRUPT
+    return sorted(folder.glob("part-*")) if folder.is_dir() else []
+
+
+def _read_part(path: Path) -> pa.Table:
+    """Read one part into the columns of :data:`SCHEMA` (missing columns are null).
+
+    Raises:
+        pyarrow.ArrowException: The file is not a readable Parquet part of a campaign.
+        OSError: The file cannot be read.
+    """
+    t = pq.read_table(path)
+    if "run_key" not in t.column_names or t.column("run_key").null_count:
+        raise pa.ArrowInvalid("no run_key column, or a row without one")
+    for f in SCHEMA:
+        if f.name not in t.column_names:
+            t = t.append_column(f, pa.nulls(t.num_rows, type=f.type))
+    return t.select(SCHEMA.names).cast(SCHEMA)
+
+
+def set_aside(path: Path, reason: str) -> Path | None:
+    """Move an unreadable part to ``runs/corrupt/`` and warn on stderr (one line).
+
+    Args:
+        path: The part.
+        reason: Why it cannot be read.
+
+    Returns:
+        Where it went, or ``None`` when it could not be moved (a read-only directory: it
+            is only left out) or was already moved by another process.
+    """
+    reason = " ".join(reason.split())
+    dest = path.parent / CORRUPT / path.name
+    n = 0
+    while dest.exists():
+        n += 1
+        dest = path.parent / CORRUPT / f"{path.name}.{n}"
+    try:
+        dest.parent.mkdir(exist_ok=True)
+        os.replace(path, dest)
+    except FileNotFoundError:
+        return None  # set aside meanwhile by another reader
+    except OSError as exc:
+        print(f"coavoid: warning: {path}: unreadable run part ({reason}); left out, and "
+              f"not moved aside ({exc.strerror or exc})", file=sys.stderr)
+        return None
+    print(f"coavoid: warning: {path}: unreadable run part ({reason}); moved to {dest}, its "
+          "runs will be run again", file=sys.stderr)
+    return dest
+
+
 def read_runs(out: Path | str, *, columns: Sequence[str] | None = None) -> pa.Table:
     """Return every run of a campaign directory, one row per ``run_key``.
 
-    The last row written of a ``run_key`` wins.
+    The last row written of a ``run_key`` wins.  A part that cannot be read is set aside
+    (:func:`set_aside`) and its rows are left out.
 
     Args:
         out: The campaign directory.
@@ -184,11 +252,10 @@ def read_runs(out: Path | str, *, columns: Sequence[str] | None = None) -> pa.Ta
     """
     tables = []
     for path in part_paths(out):
-        t = pq.read_table(path)
-        missing = [f for f in SCHEMA if f.name not in t.column_names]
-        for f in missing:
-            t = t.append_column(f, pa.nulls(t.num_rows, type=f.type))
-        tables.append(t.select(SCHEMA.names).cast(SCHEMA))
+        try:
+            tables.append(_read_part(path))
+        except (pa.ArrowException, OSError) as exc:
+            set_aside(path, f"{type(exc).__name__}: {exc}")
     if not tables:
         table = SCHEMA.empty_table()
     else:
