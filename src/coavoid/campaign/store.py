@@ -61,6 +61,11 @@ SCHEMA = pa.schema([pa.field(name, _TYPES[kind]) for name, kind in COLUMNS])
 #: Columns that measure this machine rather than the run (left out of determinism checks).
 TIMING_COLUMNS = ("wall_time_s", "step_time_us", "step_time_p95_us")
 
+#: The statuses of rows that are not simulated runs: the controller does not apply, the
+#: build refused the scenario, the run raised or its worker process died.  Any other status
+#: (those of :data:`coavoid.sim.result.STATUSES` and any a newer simulator adds) is a run.
+NOT_SIMULATED = ("not applicable", "refused", "error")
+
 RUNS = "runs"
 META = "campaign.json"
 #: The folder of ``runs`` where unreadable parts are set aside.

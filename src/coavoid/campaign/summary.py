@@ -3,9 +3,11 @@
 :func:`summarize` writes ``summary.md``, ``summary.json`` and the figures.  Definitions
 (``docs/campaigns.md``):
 
-* a run is *simulated* when it finished with status ``ok``, ``collision``, ``diverged``,
-  ``timeout`` or ``infeasible``; runs that do not apply to a controller, that the build
-  refused, or that raised are counted apart and left out of every rate;
+* a run is *simulated* when it has a status other than those of
+  :data:`coavoid.campaign.store.NOT_SIMULATED` (``ok``, ``collision``, ``diverged``,
+  ``timeout``, ``infeasible``, and any status a newer simulator adds); runs that do not
+  apply to a controller, that the build refused, or that raised or lost their worker are
+  counted apart and left out of every rate;
 * rates are shares of the simulated runs: *collision* (any ``phi <= r``), *convergence*
   (``converged`` of ``docs/formats.md``), *deadlock* (:func:`coavoid.campaign.runner.classify`);
   each with its exact Clopper-Pearson 95 % interval, and the collision rate also with the
@@ -37,8 +39,6 @@ from coavoid.output.files import write_json
 
 __all__ = ["summarize"]
 
-SIMULATED = ("ok", "collision", "diverged", "timeout", "infeasible")
-"""The statuses of a simulated run, the runs every rate is a share of."""
 CONFIDENCE = 0.95
 """The confidence level of every interval and upper bound of the summary."""
 #: Two paired values within this relative difference are a tie (the same trajectory).
@@ -75,6 +75,16 @@ class _Runs:
         return self.cols[name]
 
 
+def _simulated(status: np.ndarray) -> np.ndarray:
+    """Which rows are simulated runs, the runs every rate is a share of.
+
+    Every status but those of :data:`coavoid.campaign.store.NOT_SIMULATED` (and a
+    missing one): a status this version does not know is a simulated run that did not
+    end ``ok``, so it counts in every rate and never as a convergence.
+    """
+    return ~np.isin(status, store.NOT_SIMULATED) & (status != "")
+
+
 def _rate(k: int, n: int) -> dict[str, Any]:
     lo, hi = clopper_pearson(k, n, CONFIDENCE)
     return {"k": k, "n": n, "rate": k / n if n else None,
@@ -93,10 +103,10 @@ def _quantiles(x: np.ndarray) -> dict[str, Any]:
 
 def _controller_stats(runs: _Runs, sel: np.ndarray) -> dict[str, Any]:
     status, outcome = runs["status"][sel], runs["outcome"][sel]
-    sim = np.isin(status, SIMULATED)
+    sim = _simulated(status)
     n = int(sim.sum())
     ok = sel & (runs["status"] == "ok")
-    conv = sel & runs["converged"]
+    conv = sel & (runs["outcome"] == "converged")
     k_col = int((outcome[sim] == "collision").sum())
     out: dict[str, Any] = {
         "rows": int(sel.sum()), "simulated": n,
@@ -111,8 +121,7 @@ def _controller_stats(runs: _Runs, sel: np.ndarray) -> dict[str, Any]:
         "control_energy": _quantiles(runs["control_energy"][ok]),
         "convergence_time": _quantiles(runs["convergence_time"][conv]),
         "step_time_us": _quantiles(runs["step_time_us"][ok]),
-        "wall_time_s": _quantiles(runs["wall_time_s"][sel & np.isin(runs["status"],
-                                                                     SIMULATED)]),
+        "wall_time_s": _quantiles(runs["wall_time_s"][sel & _simulated(runs["status"])]),
         "engines": sorted({str(e) for e in runs["engine"][sel] if e}),
     }
     return out
@@ -127,7 +136,7 @@ def _strata(runs: _Runs, controllers: Sequence[str]) -> dict[str, Any]:
     for n in sorted({int(a) for a in runs["n_arms"] if a > 0}):
         groups.append((f"{n} arms", runs["n_arms"] == n))
     out: dict[str, Any] = {}
-    sim = np.isin(runs["status"], SIMULATED)
+    sim = _simulated(runs["status"])
     for c in controllers:
         row = {}
         for label, mask in groups:
@@ -198,14 +207,14 @@ def _sweep(runs: _Runs, meta: dict[str, Any]) -> dict[str, Any] | None:
     names = [k for k in ("ka", "delta", "kv", "mu_eps") if k in spec["sweep"]]
     out: dict[str, Any] = {"mode": spec["sweep"].get("mode", "grid"), "params": names,
                            "controllers": {}}
-    sim = np.isin(runs["status"], SIMULATED)
+    sim = _simulated(runs["status"])
     for c in sorted(set(runs["controller"]), key=str):
         points: list[dict[str, Any]] = []
         for p in sorted({int(x) for x in runs["sweep_point"][runs["controller"] == c]}):
             sel = (runs["controller"] == c) & (runs["sweep_point"] == p)
             s = sel & sim
             ok = sel & (runs["status"] == "ok")
-            conv = sel & runs["converged"]
+            conv = sel & (runs["outcome"] == "converged")
             first = int(np.nonzero(sel)[0][0])
             n = int(s.sum())
             md, en, ct = (runs["min_distance"][ok], runs["control_energy"][ok],
@@ -320,7 +329,8 @@ def _boxes(runs: _Runs, controllers: Sequence[str], path: Path) -> Path:
     ok = runs["status"] == "ok"
     panels = (("min_distance", ok, "minimum distance [m]", False),
               ("control_energy", ok, "control energy [N² m² s]", True),
-              ("convergence_time", runs["converged"], "convergence time [s]", False))
+              ("convergence_time", runs["outcome"] == "converged", "convergence time [s]",
+               False))
     for ax, (key, mask, label, log) in zip(axes, panels, strict=True):
         data, labels = [], []
         for c in controllers:
@@ -467,7 +477,7 @@ def summarize(out: Path, report_dir: Path | None = None) -> Path:
             "energy": _ecdf(runs, controllers, "control_energy", runs["status"] == "ok",
                                  "control energy [N² m² s]", rep / "energy.png", log=True),
             "convergence_time": _ecdf(runs, controllers, "convergence_time",
-                                           runs["converged"], "convergence time [s]",
+                                      runs["outcome"] == "converged", "convergence time [s]",
                                            rep / "convergence_time.png"),
             "boxes": _boxes(runs, controllers, rep / "distributions.png")}
     if sweep is not None:
@@ -629,8 +639,9 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
                     f"{' ☆' if p['pareto_distance_energy'] else ''} |")
             lines.append("")
     lines += ["## Definitions", "",
-              "- *simulated*: the run finished with status ok, collision, diverged, timeout or "
-              "infeasible; not applicable, refused and error rows are left out of the rates.",
+              "- *simulated*: the run finished with a status (ok, collision, diverged, timeout, "
+              "infeasible, ...); not applicable, refused and error rows (an exception, or a "
+              "worker process that died) are left out of the rates.",
               "- *collision*: some pair reached φ ≤ r. *convergence*: `converged` of "
               "docs/formats.md (‖q − q_goal‖ ≤ 1e-3 rad reached and kept to the end).",
               "- *deadlock*: finished `ok` without collision or convergence, still ≥ 0.05 rad "
