@@ -478,7 +478,7 @@ def summarize(out: Path, report_dir: Path | None = None) -> Path:
                                  "control energy [N² m² s]", rep / "energy.png", log=True),
             "convergence_time": _ecdf(runs, controllers, "convergence_time",
                                       runs["outcome"] == "converged", "convergence time [s]",
-                                           rep / "convergence_time.png"),
+                                      rep / "convergence_time.png"),
             "boxes": _boxes(runs, controllers, rep / "distributions.png")}
     if sweep is not None:
         figs["pareto"] = _pareto_figure(sweep, rep / "sweep_pareto.png")
