@@ -1,8 +1,8 @@
 """A campaign process for the fault tests, started as a subprocess by ``test_faults.py``.
 
-``python faults.py MODE OUT [WORKERS]`` runs the tiny campaign of the tests into ``OUT``
-on a local pool of ``WORKERS`` processes (default 2), one run per batch and one row per
-part (every finished run is on disk at once), and exits 0.  ``MODE``:
+``python faults.py MODE OUT [WORKERS [MAX_RETRIES]]`` runs the tiny campaign of the tests
+into ``OUT`` on a local pool of ``WORKERS`` processes (default 2), one run per batch and one
+row per part (every finished run is on disk at once), and exits 0.  ``MODE``:
 
 * ``slow``: every run sleeps :data:`SLOW` seconds first (time to kill something);
 * ``poison``: the run :data:`POISON` kills its own worker process (SIGKILL) every time.
@@ -55,9 +55,10 @@ def poison(scenario: Any, controller: str) -> dict[str, Any]:
 def main(argv: list[str]) -> int:
     mode, out = argv[0], Path(argv[1])
     workers = int(argv[2]) if len(argv) > 2 else 2
+    retries = int(argv[3]) if len(argv) > 3 else 2
     fn = {"slow": slow, "poison": poison}[mode]
     run = run_campaign(loads_campaign(TINY), out, workers=workers, progress=False,
-                       batch_size=1, part_size=1, run_one_fn=fn)
+                       batch_size=1, part_size=1, run_one_fn=fn, max_retries=retries)
     print(f"{run.new} new", flush=True)
     return 0
 

@@ -121,7 +121,6 @@ def test_same_seed_same_results_and_parts_are_atomic(tmp_path: Path) -> None:
     by = {r["run_key"]: r for r in rows}
     assert by["000000/none/000"]["mu_eps"] == 50.0
     assert by["000000/cooperative-noperturb/000"]["mu_eps"] == 0.0
-    assert all(r["outcome"] == classify(r) for r in rows)
     assert {r["engine"] for r in rows} == {"compiled"}  # closed-form kinds, planar cells
 
 
@@ -152,6 +151,68 @@ def test_compiled_engine_agrees_with_the_reference_path(tmp_path: Path) -> None:
         if a["converged"]:
             assert abs(a["convergence_time"] - b["convergence_time"]) <= 1.5 * spec.dt
     assert {r["outcome"] for r in ref.values()} >= {"collision"}
+
+
+def _metrics(status: str = "ok", *, collided: bool = False, converged: bool = False,
+             final_error: float | None = 0.3, final_drift: float | None = 0.001
+             ) -> dict[str, Any]:
+    return {"status": status, "collided": collided, "converged": converged,
+            "final_error": final_error, "final_drift": final_drift}
+
+
+@pytest.mark.parametrize("metrics, outcome", [
+    (_metrics(converged=True, final_error=2e-4, final_drift=1e-6), "converged"),
+    # deadlock: ok, not converged, >= 0.05 rad from the goal, < 0.01 rad of motion in 1 s
+    (_metrics(final_error=0.3, final_drift=0.001), "deadlock"),
+    (_metrics(final_error=0.05, final_drift=0.0099), "deadlock"),
+    (_metrics(final_error=0.0499, final_drift=0.001), "unsettled"),  # near the goal
+    (_metrics(final_error=0.3, final_drift=0.01), "unsettled"),  # still moving
+    (_metrics(final_error=0.3, final_drift=None), "unsettled"),  # no drift measured
+    (_metrics("diverged", final_error=None, final_drift=None), "diverged"),
+    (_metrics("timeout"), "timeout"),
+    (_metrics("collision", collided=True, final_drift=0.5), "collision"),
+    (_metrics("diverged", collided=True), "collision"),  # collided, then blew up
+    (_metrics("ok", collided=True, converged=True), "collision"),
+    # a status this version does not know is never a convergence (nor a deadlock)
+    (_metrics("certificate-broken", converged=True, final_error=1e-4), "certificate-broken"),
+    (_metrics("certificate-broken", final_error=0.3, final_drift=0.0), "certificate-broken"),
+    ({"status": "not applicable", "message": "cbf-qp: not applicable"}, "not applicable"),
+    ({"status": "error", "message": "RuntimeError: boom"}, "error"),
+])
+def test_outcome_of_hand_built_metrics(metrics: dict[str, Any], outcome: str) -> None:
+    assert classify(metrics) == outcome
+
+
+def test_summary_counts_an_unknown_status_as_a_run_that_did_not_converge(
+        tmp_path: Path) -> None:
+    """Rows written by hand (known outcomes): one converged, one deadlock, one collision,
+    one with a status this version does not know (converged flag set), one error."""
+    from coavoid.campaign.runner import Task, _row
+    from coavoid.campaign.store import PartWriter, write_meta
+
+    spec = tiny(n_scenarios=5, controllers=["cooperative"])
+    cases = [_metrics(converged=True, final_error=1e-4, final_drift=0.0),
+             _metrics(final_error=0.3, final_drift=0.0),
+             _metrics("collision", collided=True),
+             _metrics("certificate-broken", converged=True, final_error=1e-4),
+             {"status": "error", "message": "worker died"}]
+    out = tmp_path / "hand"
+    out.mkdir()
+    write_meta(out, {"name": spec.name, "identity": spec.identity(), "spec": spec.to_dict(),
+                     "sessions": []})
+    writer = PartWriter(out)
+    writer.add([_row(spec, Task(i, 0, "cooperative"), None, None,
+                     {**m, "convergence_time": 1.0 if m.get("converged") else None}, 0.1)
+                for i, m in enumerate(cases)])
+    writer.flush()
+    summarize(out)
+    coop = json.loads((out / "summary.json").read_text())["controllers"]["cooperative"]
+    assert coop["rows"] == 5 and coop["simulated"] == 4 and coop["error"] == 1
+    assert coop["outcomes"] == {"certificate-broken": 1, "collision": 1, "converged": 1,
+                                "deadlock": 1, "error": 1}
+    assert (coop["convergence"]["k"], coop["convergence"]["n"]) == (1, 4)
+    assert (coop["collision"]["k"], coop["deadlock"]["k"]) == (1, 1)
+    assert coop["convergence_time"]["n"] == 1
 
 
 class _Interrupt:

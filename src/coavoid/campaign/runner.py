@@ -356,7 +356,7 @@ _PR_SET_PDEATHSIG = 1
 PARENT_POLL_SECONDS = 1.0
 
 
-def die_with_parent(parent: int) -> None:
+def die_with_parent(parent: int, *, kernel: bool = True) -> None:
     """Make this worker process end when the campaign process ``parent`` dies.
 
     The initializer of every pool worker: a worker whose parent was killed (SIGKILL, an
@@ -368,8 +368,9 @@ def die_with_parent(parent: int) -> None:
 
     Args:
         parent: The process id of the campaign process.
+        kernel: Ask the kernel too (Linux); ``False`` leaves only the watchdog (tests).
     """
-    if sys.platform.startswith("linux"):
+    if kernel and sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             libc = ctypes.CDLL(None, use_errno=True)
             libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)

@@ -333,8 +333,11 @@ def now() -> str:
 def campaign_lock(out: Path) -> Iterator[None]:
     """Hold ``DIR/.lock`` while writing; refuse a second campaign process on the directory.
 
-    The lock (``flock``) goes with the process, so a killed run leaves none behind.  On
-    a system without ``fcntl`` there is no locking.
+    The lock is an ``flock`` on ``DIR/.lock``, which holds the process id of its holder
+    (for the refusal's message).  The kernel releases the lock when its process ends, so
+    a lock file left by a killed campaign (a stale lock, naming a dead process) does not
+    stop the next one: it takes the lock and writes its own process id.  On a system
+    without ``fcntl`` there is no locking.
 
     Args:
         out: The campaign directory, created if needed.
@@ -351,13 +354,20 @@ def campaign_lock(out: Path) -> Iterator[None]:
     except ImportError:  # pragma: no cover - not POSIX: no locking
         yield
         return
-    with open(out / ".lock", "w") as f:
+    with open(out / ".lock", "a+") as f:  # "a+": a refused process must not erase the pid
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            raise InputError(f"{out}: another campaign process is writing to this "
-                             "directory") from None
+            f.seek(0)
+            holder = f.read().strip()
+            who = f" (pid {holder})" if holder.isdigit() else ""
+            raise InputError(f"{out}: another campaign process{who} is writing to this "
+                             "directory; wait for it to finish or stop it") from None
         try:
+            f.seek(0)
+            f.truncate()
+            f.write(f"{os.getpid()}\n")
+            f.flush()
             yield
         finally:
             fcntl.flock(f, fcntl.LOCK_UN)
