@@ -5,7 +5,9 @@ into ``OUT`` on a local pool of ``WORKERS`` processes (default 2), one run per b
 row per part (every finished run is on disk at once), and exits 0.  ``MODE``:
 
 * ``slow``: every run sleeps :data:`SLOW` seconds first (time to kill something);
-* ``poison``: the run :data:`POISON` kills its own worker process (SIGKILL) every time.
+* ``poison``: the run :data:`POISON` kills its own worker process (SIGKILL) every time;
+* ``dask``: as ``slow``, on a Dask ``LocalCluster`` of ``WORKERS`` worker processes that
+  this process starts (as a user's script would).
 
 The run functions live here, in a module the spawned workers import by name.
 """
@@ -56,9 +58,18 @@ def main(argv: list[str]) -> int:
     mode, out = argv[0], Path(argv[1])
     workers = int(argv[2]) if len(argv) > 2 else 2
     retries = int(argv[3]) if len(argv) > 3 else 2
-    fn = {"slow": slow, "poison": poison}[mode]
-    run = run_campaign(loads_campaign(TINY), out, workers=workers, progress=False,
-                       batch_size=1, part_size=1, run_one_fn=fn, max_retries=retries)
+    spec = loads_campaign(TINY)
+    if mode == "dask":
+        from distributed import LocalCluster
+
+        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cluster:
+            run = run_campaign(spec, out, scheduler=cluster.scheduler_address,
+                               progress=False, batch_size=1, part_size=1, run_one_fn=slow)
+    else:
+        fn = {"slow": slow, "poison": poison}[mode]
+        run = run_campaign(spec, out, workers=workers, progress=False, batch_size=1,
+                           part_size=1, run_one_fn=fn, max_retries=retries)
     print(f"{run.new} new", flush=True)
     return 0
 

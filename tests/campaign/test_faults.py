@@ -125,6 +125,22 @@ def test_sigkill_of_the_campaign_ends_its_workers_and_resource_tracker(
           timeout=15)
 
 
+def test_sigkill_of_a_script_with_a_dask_local_cluster_ends_its_workers(
+        tmp_path: Path, processes: list[psutil.Process]) -> None:
+    """The Dask path starts no process of its own; a ``LocalCluster`` that the campaign's
+    script starts ends with it (distributed's nanny watches its parent)."""
+    pytest.importorskip("distributed")
+    out = tmp_path / "d"
+    proc = _start(processes, "dask", str(out), "1")
+    _first_part(out)  # the worker process is running runs
+    kids = psutil.Process(proc.pid).children(recursive=True)
+    processes.extend(kids)
+    assert any("spawn_main" in " ".join(k.cmdline()) for k in kids)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=30)
+    _wait("the Dask worker to end", lambda: not any(map(_alive, kids)), timeout=20)
+
+
 def test_a_worker_whose_parent_dies_ends_without_the_kernel_signal(
         tmp_path: Path, processes: list[psutil.Process]) -> None:
     """The portable fallback of :func:`die_with_parent`: the watchdog thread alone."""
@@ -281,6 +297,42 @@ def test_without_a_rebuild_a_broken_pool_still_raises() -> None:
     with pytest.raises(BrokenProcessPool):
         execute(spec, batches(plan(spec), 2), _FlakyPool(lambda k: True),
                 on_rows=lambda rows: None, max_pending=2, run_one_fn=_fake_run)
+
+
+def test_a_batch_dask_gives_up_is_split_and_only_its_culprit_fails() -> None:
+    """On Dask the scheduler retries a task on other workers itself; a batch it gives up
+    (``KilledWorker``) is run again run by run, and the single run it gives up is a
+    failed row."""
+    distributed = pytest.importorskip("distributed")
+    spec = loads_campaign(TINY)
+    tasks = plan(spec)
+    culprit = "000001/none/000"
+    submitted: list[list[str]] = []
+
+    class Client:
+        def submit(self, fn: Any, *args: Any, pure: bool = True
+                   ) -> concurrent.futures.Future[Any]:
+            assert pure is False
+            keys = [t.key for t in args[1]]
+            submitted.append(keys)
+            fut: concurrent.futures.Future[Any] = concurrent.futures.Future()
+            if culprit in keys:
+                fut.set_exception(distributed.scheduler.KilledWorker(
+                    task="run_batch", last_worker="tcp://w", allowed_failures=3))
+            else:
+                fut.set_result(fn(*args))
+            return fut
+
+    rows: list[dict[str, Any]] = []
+    execute(spec, batches(tasks, 3), Client(), on_rows=rows.extend, max_pending=2,
+            run_one_fn=_fake_run, dask=True)
+    assert sorted(r["run_key"] for r in rows) == sorted(t.key for t in tasks)
+    failed = {r["run_key"]: r["message"] for r in rows if r["status"] != "ok"}
+    assert failed == {culprit: f"{WORKER_DIED} (the scheduler gave up after its retries); "
+                      "given up"}
+    first = next(b for b in submitted if culprit in b)
+    assert len(first) == 3 and [culprit] in submitted  # split, then alone
+    assert all([k] in submitted for k in first)
 
 
 # --------------------------------------------------------------------------- item 9
