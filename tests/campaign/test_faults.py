@@ -10,6 +10,7 @@ from __future__ import annotations
 import concurrent.futures
 import json
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -212,13 +213,14 @@ def test_a_run_that_kills_its_worker_every_time_is_a_failed_row(
 
 
 class _FlakyPool:
-    """A pool of one worker thread that dies on :data:`faults.POISON`'s run, as a process
-    pool does: the batch running and every batch queued behind it fail with
-    BrokenProcessPool, and the pool refuses new work."""
+    """A pool of one worker thread that dies on a poison run, as a process pool does: the
+    batch running and every batch queued behind it fail with BrokenProcessPool, and the
+    pool refuses new work.  An idle worker thread blocks (no polling)."""
 
     def __init__(self, poison: Callable[[str], bool]) -> None:
         self.poison, self.lock = poison, threading.Lock()
-        self.jobs: list[tuple[concurrent.futures.Future[Any], Any, tuple[Any, ...]]] = []
+        self.jobs: queue.Queue[tuple[concurrent.futures.Future[Any], Any, tuple[Any, ...]]] \
+            = queue.Queue()
         self.broken = False
         self.ran: list[str] = []
         threading.Thread(target=self._work, daemon=True).start()
@@ -228,24 +230,20 @@ class _FlakyPool:
             if self.broken:
                 raise BrokenProcessPool("the pool is broken")
             fut: concurrent.futures.Future[Any] = concurrent.futures.Future()
-            self.jobs.append((fut, fn, args))
+            self.jobs.put((fut, fn, args))
             return fut
 
     def _work(self) -> None:
         while True:
-            with self.lock:
-                job = self.jobs.pop(0) if self.jobs else None
-            if job is None:
-                time.sleep(0.001)
-                continue
-            fut, fn, args = job
+            fut, fn, args = self.jobs.get()
             keys = [t.key for t in args[1]]
             if any(map(self.poison, keys)):
                 with self.lock:
                     self.broken = True
-                    for f, _, _ in [job, *self.jobs]:
-                        f.set_exception(BrokenProcessPool("a worker died"))
-                    self.jobs.clear()
+                    fut.set_exception(BrokenProcessPool("a worker died"))
+                    while not self.jobs.empty():
+                        queued, _, _ = self.jobs.get()
+                        queued.set_exception(BrokenProcessPool("a worker died"))
                 return
             self.ran.extend(keys)
             fut.set_result(fn(*args))
