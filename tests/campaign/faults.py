@@ -36,7 +36,7 @@ duration = 0.3
 mu_eps = 50.0
 """
 #: Seconds each run of ``slow`` waits before it runs.
-SLOW = 0.6
+SLOW = 0.4
 #: The (scenario name, controller) of the run that kills its worker in ``poison``.
 POISON = ("tiny-000001", "none")
 

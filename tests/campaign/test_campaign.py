@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from faults import TINY  # the tiny campaign of every test here
 
 from coavoid.campaign.generate import generate, planar_mass_matrices
 from coavoid.campaign.runner import classify, plan, run_campaign, run_one
@@ -22,18 +23,6 @@ from coavoid.errors import ScenarioError
 from coavoid.model.arms.planar import PlanarArm
 from coavoid.scenarios.build import build
 from conftest import run_cli
-
-TINY = """
-[campaign]
-name = "tiny"
-seed = 11
-n_scenarios = 4
-controllers = ["cooperative", "cooperative-noperturb", "none"]
-duration = 0.3
-
-[controller]
-mu_eps = 50.0
-"""
 
 
 def tiny(**campaign: Any) -> Any:

@@ -24,6 +24,7 @@ from typing import Any
 import psutil
 import pyarrow.parquet as pq
 import pytest
+from faults import POISON, TINY
 
 from coavoid.campaign.runner import WORKER_DIED, Task, batches, execute, plan, run_campaign
 from coavoid.campaign.spec import loads_campaign
@@ -33,8 +34,6 @@ from conftest import run_cli
 
 HERE = Path(__file__).resolve().parent
 FAULTS = HERE / "faults.py"
-sys.path.insert(0, str(HERE))
-from faults import POISON, TINY  # noqa: E402
 
 #: Seconds to wait for a campaign process to start its workers or finish (a loaded machine,
 #: and numba's cache loaded by every fresh worker).
