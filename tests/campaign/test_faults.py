@@ -342,7 +342,8 @@ def _one_warning(stderr: str, part: Path) -> None:
     assert "Traceback" not in stderr
 
 
-def test_unreadable_parts_are_set_aside_and_their_runs_rerun(tmp_path: Path) -> None:
+def test_unreadable_parts_are_set_aside_and_their_runs_rerun(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     spec_file = tmp_path / "tiny.toml"
     spec_file.write_text(TINY)
     spec = loads_campaign(TINY)
@@ -350,7 +351,7 @@ def test_unreadable_parts_are_set_aside_and_their_runs_rerun(tmp_path: Path) -> 
     run_campaign(spec, out, serial=True, progress=False, part_size=4)
     parts = sorted((out / "runs").glob("part-*.parquet"))
     assert len(parts) == 3
-    truncated, emptied = parts[0], parts[1]
+    truncated, emptied, last = parts
     data = truncated.read_bytes()
     truncated.write_bytes(data[: len(data) // 2])  # a copy cut short
     proc = run_cli("summarize", str(out))
@@ -364,9 +365,14 @@ def test_unreadable_parts_are_set_aside_and_their_runs_rerun(tmp_path: Path) -> 
     _one_warning(proc.stderr, emptied)
     assert "12 runs" in proc.stdout and "4 already" in proc.stdout
     assert not truncated.exists() and not emptied.exists()
+    capsys.readouterr()
+    last.write_bytes(last.read_bytes()[:-8])  # the footer's end lost: found by the resume
     again = run_campaign(spec, out, serial=True, progress=False, part_size=4)
-    assert again.done_before == 4 and again.new == 8
-    assert all(p.name not in {truncated.name, emptied.name} for p in again.parts)
+    _one_warning(capsys.readouterr().err, last)
+    assert again.done_before == 0 and again.new == 12
+    assert [p.name for p in again.parts] == [f"part-{i:05d}.parquet" for i in (3, 4, 5)]
+    assert sorted(p.name for p in (out / "runs" / "corrupt").iterdir()) == [
+        p.name for p in parts]
     run_campaign(spec, tmp_path / "whole", serial=True, progress=False)
     assert _table(out).equals(_table(tmp_path / "whole"))
     assert run_campaign(spec, out, serial=True, progress=False).new == 0

@@ -364,7 +364,9 @@ def die_with_parent(parent: int, *, kernel: bool = True) -> None:
     the multiprocessing resource tracker alive.  On Linux the kernel sends SIGKILL when
     the parent dies (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon thread polls
     ``os.getppid()`` every :data:`PARENT_POLL_SECONDS` and exits the process when the
-    parent changed.  A worker whose parent is already gone exits at once.
+    parent changed.  A worker whose parent is already gone exits at once.  (The kernel's
+    signal follows the thread that started the worker: the pool is started, and shut
+    down, by the thread that runs the campaign.)
 
     Args:
         parent: The process id of the campaign process.
