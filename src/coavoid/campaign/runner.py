@@ -508,14 +508,15 @@ def execute(spec: CampaignSpec, work: Iterable[list[Task]], executor: _Executor,
     finished are handed over, the pending ones cancelled, and the interrupt re-raised.
 
     A worker process that dies (killed, out of memory, a crash in compiled code) breaks a
-    process pool: every batch then in flight fails.  With ``rebuild`` the loop hands over
-    the batches that had finished, gets a fresh executor from ``rebuild()`` and runs the
-    runs of the failed batches again, one run per batch; a run in flight at
-    ``max_retries`` breaks runs once more alone in the pool, and a run that breaks it then
-    too is handed over as a failed row (:func:`failed_rows`) instead of being retried
-    for ever.  On Dask the scheduler retries a task on other workers itself; a batch it
-    gives up (``KilledWorker``) is split into single runs, and a single run it gives up
-    is a failed row.
+    process pool: every batch then in flight fails, and which run killed the worker is
+    not known.  With ``rebuild`` the loop hands over the batches that had finished, gets
+    a fresh executor from ``rebuild()`` and runs the runs of the failed batches again,
+    one run per batch.  Each run counts the breaks it was in flight at; at
+    ``max_retries`` breaks it runs once more alone in the pool (so that a break then is
+    its own), and a run that breaks the pool then too is handed over as a failed row
+    (:func:`failed_rows`) instead of being retried for ever.  On Dask the scheduler
+    retries a task on other workers itself; a batch it gives up (``KilledWorker``) is
+    split into single runs, and a single run it gives up is a failed row.
 
     Args:
         spec: The campaign.
