@@ -26,7 +26,15 @@ import pyarrow.parquet as pq
 import pytest
 from faults import POISON, TINY
 
-from coavoid.campaign.runner import WORKER_DIED, Task, batches, execute, plan, run_campaign
+from coavoid.campaign.runner import (
+    WORKER_DIED,
+    Task,
+    batches,
+    execute,
+    plan,
+    run_batch,
+    run_campaign,
+)
 from coavoid.campaign.spec import loads_campaign
 from coavoid.campaign.store import TIMING_COLUMNS, campaign_lock, read_runs
 from coavoid.errors import InputError
@@ -61,6 +69,17 @@ def _alive(p: psutil.Process) -> bool:
         return p.is_running() and p.status() != psutil.STATUS_ZOMBIE
     except psutil.NoSuchProcess:
         return False
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled_kernels() -> None:
+    """Run the tiny campaign's runs once here, so that numba's disk cache holds the kernels.
+
+    Every spawned worker then loads them instead of compiling them itself, which on a
+    cold checkout (CI) costs minutes per worker generation.
+    """
+    spec = loads_campaign(TINY)
+    run_batch(spec, plan(spec)[:3])
 
 
 @pytest.fixture
