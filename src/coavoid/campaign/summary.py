@@ -34,6 +34,7 @@ from coavoid.campaign import store
 from coavoid.campaign.stats import clopper_pearson, pareto_mask, upper_bound
 from coavoid.errors import InputError
 from coavoid.output.files import write_json
+from coavoid.output.format import format_value
 
 __all__ = ["summarize"]
 
@@ -403,9 +404,7 @@ def _pct(r: dict[str, Any], upper: bool = False) -> str:
 def _num(x: Any, digits: int = 4) -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "–"
-    if isinstance(x, float):
-        return f"{x:.3e}" if x != 0 and (abs(x) >= 1e5 or abs(x) < 1e-3) else f"{x:.{digits}g}"
-    return str(x)
+    return format_value(x, digits)
 
 
 def _throughput(meta: dict[str, Any]) -> dict[str, Any]:

@@ -47,6 +47,7 @@ import numpy as np
 from coavoid._version import __version__
 from coavoid.output.files import run_metrics, write_json
 from coavoid.output.format import format_value as _fmt
+from coavoid.output.format import markdown_cell
 from coavoid.scenarios import Scenario, load_scenario
 from coavoid.scenarios.build import build
 from coavoid.sim.metrics import CONVERGENCE_TOL
@@ -472,7 +473,7 @@ def _markdown(rows: list[dict[str, Any]], summaries: list[dict[str, Any]],
         for r in rows:
             if r["scenario"] != name:
                 continue
-            msg = str(r["message"]).replace("|", "/")
+            msg = markdown_cell(r["message"])
             if len(msg) > 90:
                 msg = msg[:87] + "..."
             parts.append(f"| {r['sweep']} | {_label(r['value'])} | {r['status']} | "
