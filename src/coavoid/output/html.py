@@ -26,6 +26,7 @@ from typing import Any
 
 from coavoid._version import __version__
 from coavoid.errors import InputError
+from coavoid.output.format import format_value, header, nobreak_numbers
 from coavoid.scenarios.catalog import builtin_files
 from coavoid.sim.metrics import SPEC_KEYS
 
@@ -138,10 +139,10 @@ def _finite(x: Any) -> bool:
 
 
 def fmt(x: Any) -> str:
-    """Return a value as the page shows it.
+    """Return a value as the page shows it: :func:`~coavoid.output.format.format_value`.
 
-    Floats to 6 significant digits (``NaN``, ``inf``, ``-inf`` spelled out), booleans
-    as yes/no, missing values (``None``) as an en dash, containers as compact JSON.
+    The one number format of every report (4 significant digits; ``NaN``, ``inf``
+    spelled out; booleans as yes/no; ``None`` as ``n/a``).
 
     Args:
         x: A value of a metrics or summary file.
@@ -149,19 +150,23 @@ def fmt(x: Any) -> str:
     Returns:
         The text of the table cell.
     """
-    if x is None:
-        return "–"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, float):
-        if math.isnan(x):
-            return "NaN"
-        if math.isinf(x):
-            return "inf" if x > 0 else "-inf"
-        return f"{x:.6g}"
-    if isinstance(x, dict | list):
-        return json.dumps(x, separators=(", ", ": "), default=str)
-    return str(x)
+    return format_value(x)
+
+
+def _value_html(x: Any) -> str:
+    """Return the escaped content of a cell (never a JSON dump).
+
+    A mapping is a definition list, a list of mappings or lists an ordered list, anything
+    else the text of :func:`fmt`.
+    """
+    if isinstance(x, dict):
+        if not x:
+            return "none"
+        items = "".join(f"<dt>{_e(k)}</dt><dd>{_value_html(v)}</dd>" for k, v in x.items())
+        return f'<dl class="kv">{items}</dl>'
+    if isinstance(x, list) and any(isinstance(v, dict | list) for v in x):
+        return "<ol>" + "".join(f"<li>{_value_html(v)}</li>" for v in x) + "</ol>"
+    return _e(fmt(x))
 
 
 def _exact(x: Any) -> str:
@@ -177,7 +182,7 @@ def _cell(x: Any, key: str = "") -> str:
     if not _finite(x):
         cls = ' class="num bad"'
     attr = f' data-key="{_e(key)}"' if key else ""
-    return f'<td{cls}{attr} data-value="{_e(_exact(x))}">{_e(fmt(x))}</td>'
+    return f'<td{cls}{attr} data-value="{_e(_exact(x))}">{_value_html(x)}</td>'
 
 
 def _table(headers: Sequence[str], rows: Iterable[Sequence[str]], table_id: str,
@@ -191,7 +196,7 @@ def _table(headers: Sequence[str], rows: Iterable[Sequence[str]], table_id: str,
 
 def _text_td(x: Any, cls: str = "") -> str:
     c = f' class="{cls}"' if cls else ""
-    return f"<td{c}>{_e(x)}</td>"
+    return f"<td{c}>{nobreak_numbers(_e(x))}</td>"
 
 
 def _rate(r: dict[str, Any] | None, upper: bool = False) -> str:
@@ -263,7 +268,7 @@ def _worst(levels: Iterable[str]) -> str:
 
 
 def _banner(level: str, headline: str, lines: Sequence[str]) -> str:
-    items = "".join(f"<li>{_e(x)}</li>" for x in lines)
+    items = "".join(f"<li>{nobreak_numbers(_e(x))}</li>" for x in lines)
     return (f'<section id="status" class="banner {level}" data-level="{level}">'
             f'<p class="headline">Status: <strong id="status-text">{_e(headline)}</strong></p>'
             f"<ul>{items}</ul></section>")
@@ -329,6 +334,56 @@ def _toml_value(v: Any) -> str | None:
     return None
 
 
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def _toml_key(k: Any) -> str:
+    return str(k) if _BARE_KEY.fullmatch(str(k)) else json.dumps(str(k))
+
+
+def toml_text(data: dict[str, Any], comment: str = "") -> str:
+    """Return ``data`` (a scenario's or campaign's JSON form) as a TOML file's text.
+
+    Scalars and lists of scalars first, then each table (``[a.b]``) and array of tables
+    (``[[a.b]]``); ``None`` (a value left to its default) is written as a comment.
+    The reports show scenarios and campaigns this way, as the file a user writes, so
+    that the text can be saved and run as it is.
+
+    Args:
+        data: The JSON-ready mapping (``Scenario.to_dict()``, a campaign spec).
+        comment: A first comment line, if any.
+
+    Returns:
+        The TOML text, ending in a newline.
+    """
+    lines = [f"# {comment}"] if comment else []
+
+    def table(d: dict[str, Any], path: str) -> None:
+        subs = []
+        for k, v in d.items():
+            key = _toml_key(k)
+            if isinstance(v, dict) or (isinstance(v, list) and v
+                                       and all(isinstance(x, dict) for x in v)):
+                subs.append((key, v))
+                continue
+            text = _toml_value(v) if v is not None else None
+            if v is None:
+                lines.append(f"# {key}: not set (its default)")
+            elif text is None:  # a list mixing tables and values: no TOML form
+                lines.append(f"{key} = {json.dumps(json.dumps(v, default=str))}")
+            else:
+                lines.append(f"{key} = {text}")
+        for key, v in subs:
+            name = f"{path}.{key}" if path else key
+            for item in (v if isinstance(v, list) else [v]):
+                lines.append("")
+                lines.append(f"[[{name}]]" if isinstance(v, list) else f"[{name}]")
+                table(item, name)
+
+    table(data, "")
+    return "\n".join(lines).strip("\n") + "\n"
+
+
 def _diff(a: Any, b: Any, path: str, out: list[tuple[str, Any]]) -> bool:
     """Collect the leaf differences that take ``a`` to ``b`` as (dotted key, value).
 
@@ -370,13 +425,13 @@ def run_command(scenario: dict[str, Any] | None, out: str) -> tuple[str, str]:
 
     name = scenario.get("name")
     if not isinstance(name, str) or name not in builtin_scenarios():
-        return fallback, ("not a built-in scenario: write scenario.json above as a TOML "
+        return fallback, ("not a built-in scenario: save the scenario above as a TOML "
                           "file and run it")
     base = load_scenario(name).to_dict()
     diffs: list[tuple[str, Any]] = []
     if not _diff(base, scenario, "", diffs):
-        return fallback, (f"differs from the built-in {name!r} in its structure: write "
-                          "scenario.json above as a TOML file and run it")
+        return fallback, (f"differs from the built-in {name!r} in its structure: save "
+                          "the scenario above as a TOML file and run it")
     args = ["coavoid", "run", name, "--out", out]
     for key, value in diffs:
         if key == "controller.kind" and isinstance(value, str):
@@ -423,7 +478,7 @@ def _metrics_rows(rows: Sequence[dict[str, Any]], lead: Sequence[str]) -> list[l
 
 
 def _spec_headers(lead: Sequence[str]) -> list[str]:
-    return [*lead, "status", *(k for k in SPEC_KEYS if k != "status")]
+    return [*lead, "status", *(header(k) for k in SPEC_KEYS if k != "status")]
 
 
 def _run_page(d: Path) -> dict[str, Any]:
@@ -445,18 +500,18 @@ def _run_page(d: Path) -> dict[str, Any]:
             value = _cell(metrics[k], k).replace("<td", '<td class="bad"', 1)
         else:
             value = _cell(metrics.get(k), k)
-        spec_rows.append([_text_td(k, "key"), value])
-    extra = [[_text_td(k, "key"), _cell(v, k)] for k, v in metrics.items()
-             if k not in SPEC_KEYS]
+        spec_rows.append([_text_td(header(k)), _text_td(k, "key"), value])
+    extra = [[_text_td(header(k)), _text_td(k, "key"), _cell(v, k)]
+             for k, v in metrics.items() if k not in SPEC_KEYS]
     body = ("<p>Every contract key of metrics.json (docs/formats.md); the exact value of "
             "each cell is in its <code>data-value</code> attribute.</p>"
-            + _table(["key", "value"], spec_rows, "metrics", "kv"))
+            + _table(["metric", "key", "value"], spec_rows, "metrics", "kv"))
     if extra:
-        body += "<h3>Other metrics</h3>" + _table(["key", "value"], extra, "metrics-extra",
-                                                   "kv")
+        body += "<h3>Other metrics</h3>" + _table(["metric", "key", "value"], extra,
+                                                   "metrics-extra", "kv")
     command, note = run_command(scenario, str(d))
-    scen_text = (json.dumps(scenario, indent=2, default=str) if scenario is not None
-                 else "scenario.json is missing")
+    scen_text = (toml_text(scenario, "scenario.json of this run, as a scenario file")
+                 if isinstance(scenario, dict) else "scenario.json is missing")
     pngs = sorted(d.glob("*.png"))
     return {"title": f"Run {name} [{kind}]", "level": level, "headline": headline,
             "banner": [detail], "metrics": body, "claims": None, "pngs": pngs,
@@ -511,7 +566,8 @@ def _comparison_page(d: Path) -> dict[str, Any]:
                              "values (cooperative vs other)"], claim_rows, "claims"))
     defs = s.get("scenario_definitions")
     if isinstance(defs, dict) and defs:
-        scen_text = json.dumps(defs, indent=2, default=str)
+        scen_text = "\n".join(toml_text(v, f"--- {k}") for k, v in defs.items()
+                              if isinstance(v, dict))
     else:
         scen_text = _builtin_texts(scenarios)
     args = ["coavoid", "compare", *scenarios, "--controllers", ",".join(controllers),
@@ -544,8 +600,8 @@ def _builtin_texts(names: Sequence[str]) -> str:
             parts.append(f"# --- {name} (built-in)\n{builtins[name].read_text()}")
         elif is_random_swap(name):
             seed = int(name.rsplit("-", 1)[1])
-            parts.append(f"# --- {name} (generated)\n"
-                         + json.dumps(random_planar_swap(seed).to_dict(), indent=2))
+            parts.append(toml_text(random_planar_swap(seed).to_dict(),
+                                   f"--- {name} (generated)"))
         else:
             parts.append(f"# --- {name}: not a built-in scenario; not recorded here")
     return "\n\n".join(parts)
@@ -618,14 +674,14 @@ def _campaign_page(d: Path) -> dict[str, Any]:
     metrics = ("<p>Distributions over the runs: median [5 %, 95 %]; minimum distance, energy "
                "and step time over the runs that finished ok, convergence time over the "
                "converged runs (the keys of docs/formats.md).</p>"
-               + _table(["controller", *dist_keys],
+               + _table(["controller", *(header(k) for k in dist_keys)],
                         [[_text_td(c), *(q(p.get(k)) for k in dist_keys)]
                          for c, p in per.items()], "metrics"))
     spec_text = ""
     if (d / "campaign.toml").is_file():
         spec_text = (d / "campaign.toml").read_text()
     elif isinstance(meta, dict) and meta.get("spec"):
-        spec_text = json.dumps(meta["spec"], indent=2, default=str)
+        spec_text = toml_text(meta["spec"], "the campaign's spec (campaign.json)")
     else:
         spec_text = "the campaign file is not in this directory"
     builtins = _builtin_campaigns()
@@ -726,13 +782,18 @@ h1{font-size:1.7em;margin:.3em 0 .1em}h2{margin-top:1.6em;border-bottom:1px soli
 .banner.fail .headline{font-size:1.7em;color:#a40e26}
 table{border-collapse:collapse;margin:.6em 0;font-size:.9em;background:#fff}
 th,td{border:1px solid #d0d4da;padding:.25em .5em;vertical-align:top;text-align:left}
-th{background:#eef1f4}td.num{text-align:right;font-variant-numeric:tabular-nums}
+th{background:#eef1f4}td.num{text-align:right;font-variant-numeric:tabular-nums;
+ white-space:nowrap}
+span.num{white-space:nowrap}
+dl.kv{margin:0;display:grid;grid-template-columns:auto auto;gap:0 .8em}
+dl.kv dt{font-family:ui-monospace,monospace}dl.kv dd{margin:0;white-space:nowrap;
+ font-variant-numeric:tabular-nums}
 td.bad,td.status.fail{background:#ffe5e3;color:#a40e26;font-weight:600}
 td.status.ok{color:#1a7f37}td.status.warn{background:#fff6dc}
 td.key{font-family:ui-monospace,monospace}
 .verdict.good{color:#1a7f37;font-weight:600}.verdict.bad{color:#a40e26;font-weight:600}
 .verdict.partial{color:#9a6700;font-weight:600}
-.scroll{overflow-x:auto}
+.scroll{overflow-x:auto;max-width:100%}
 figure{background:#fff;border:1px solid #d0d4da;border-radius:6px;margin:1em 0;
  padding:.6em;text-align:center}
 figure img{max-width:100%;height:auto}figcaption{color:#3d444d;margin-top:.4em}
