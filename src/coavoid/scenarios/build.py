@@ -215,7 +215,7 @@ def arm_capsules(arm: Any, *, given: Sequence[Capsule] | None = None,
     for body, verts in _body_vertices(arm).items():
         a, b, radius = fit_capsule(verts)
         caps.append(Capsule(body=body, a=tuple(map(float, a)), b=tuple(map(float, b)),
-                            radius=float(radius) + margin, name=f"body{body}"))
+                            radius=float(radius) + margin, name=arm.body_name(body)))
     return caps
 
 

@@ -697,6 +697,24 @@ class UrdfArm:
         return float(pin.computePotentialEnergy(self.model, self.data, self.configuration(q)))
 
     # --- geometry ---------------------------------------------------------------------
+    def body_name(self, body: int) -> str:
+        """Return the URDF link that names body ``body`` (reports, pair labels).
+
+        Body 0 is named by the root link, body ``k`` by the first link that kept joint
+        ``k`` moves (links rigidly attached further on, across locked joints, belong to
+        the same body).
+
+        Args:
+            body: Body index, 0 (the base) to ``n``.
+
+        Returns:
+            The link's name, ``body<k>`` if no link frame belongs to the body.
+        """
+        for frame in self.model.frames:
+            if frame.type == pin.FrameType.BODY and int(frame.parentJoint) == int(body):
+                return str(frame.name)
+        return f"body{body}"
+
     def collision_vertices(self) -> list[tuple[int, FloatArray, str]]:
         """Return ``(body, vertices, name)`` for every collision object of the arm.
 
