@@ -17,6 +17,10 @@ theme:
 
 hooks:
   - tools/docs_hooks.py   # generates the commands and benchmark tables at build time
+  - tools/docs_tables.py  # keeps the numbers of the report tables on one line
+
+extra_css:
+  - stylesheets/extra.css # wide tables scroll; numbers do not wrap
 
 # Large generated data stay in the repository, out of the site.
 exclude_docs: |

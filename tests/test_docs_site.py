@@ -9,7 +9,11 @@ root, hooks in ``tools/docs_hooks.py``); the tests then read the built HTML:
 * the scenario-format page documents every key of every table of the schema, with the
   defaults of the dataclasses, and nothing else;
 * the benchmark page summarises every committed ``benchmarks/results/*.json``;
-* nothing is loaded from the network (no web fonts, no CDN).
+* nothing is loaded from the network (no web fonts, no CDN);
+* every Markdown table renders as a table (no ``| a | b |`` line left as text), and the
+  report tables keep their numbers on one line and scroll when wide.
+
+The build is not timed: a timed test on a shared machine fails for the machine's load.
 """
 
 from __future__ import annotations
@@ -23,7 +27,6 @@ import os
 import re
 import subprocess
 import sys
-import time
 from html.parser import HTMLParser
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
@@ -41,7 +44,6 @@ else:  # pragma: no cover - Python 3.10
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
-BUILD_BUDGET_S = 60.0
 
 
 @dataclasses.dataclass
@@ -49,20 +51,17 @@ class Build:
     site: Path
     returncode: int
     output: str
-    seconds: float
 
 
 @pytest.fixture(scope="module")
 def build(tmp_path_factory: pytest.TempPathFactory) -> Build:
     site = tmp_path_factory.mktemp("site")
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
-    start = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
     )
-    return Build(site, proc.returncode, proc.stdout + proc.stderr,
-                 time.perf_counter() - start)
+    return Build(site, proc.returncode, proc.stdout + proc.stderr)
 
 
 class _Page(HTMLParser):
@@ -73,7 +72,10 @@ class _Page(HTMLParser):
         self.links: list[str] = []
         self.ids: set[str] = set()
         self.text: list[str] = []
+        #: the visible text outside <pre> and <code>
+        self.prose: list[str] = []
         self._skip = 0
+        self._code = 0
 
     def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
         a = dict(attrs)
@@ -87,14 +89,20 @@ class _Page(HTMLParser):
                 self.links.append(str(a[key]))
         if tag in ("script", "style"):
             self._skip += 1
+        if tag in ("pre", "code"):
+            self._code += 1
 
     def handle_endtag(self, tag: str) -> None:
         if tag in ("script", "style") and self._skip:
             self._skip -= 1
+        if tag in ("pre", "code") and self._code:
+            self._code -= 1
 
     def handle_data(self, data: str) -> None:
         if not self._skip:
             self.text.append(data)
+            if not self._code:
+                self.prose.append(data)
 
 
 def _page(path: Path) -> _Page:
@@ -115,10 +123,9 @@ def _html(build: Build, page: str) -> Path:
 # --------------------------------------------------------------------------- the build
 
 
-def test_strict_build_succeeds_within_budget(build: Build) -> None:
+def test_strict_build_succeeds(build: Build) -> None:
     assert build.returncode == 0, build.output[-4000:]
     assert "WARNING" not in build.output, build.output[-4000:]
-    assert build.seconds < BUILD_BUDGET_S, f"the build took {build.seconds:.1f} s"
     for page in ("", "quickstart", "math", "scenarios", "commands", "reference",
                  "benchmarks", "reproduction/report", "baselines", "mpc", "batch"):
         assert _html(build, page).is_file(), page
@@ -382,3 +389,65 @@ def test_benchmark_page_summarises_every_results_file(build: Build) -> None:
     step = json.loads((ROOT / "benchmarks" / "results" / "step.json").read_text())
     median = step["controller_evaluation"]["cooperative"]["median_us"]
     assert f"{median:.4g} µs" in text
+
+
+# --------------------------------------------------------------------------- tables
+
+#: a line of visible text that is a Markdown table row (3 pipes or more, first and last
+#: character a pipe) or a separator row: a table that did not render
+_RAW_ROW = re.compile(r"^\s*\|(?:[^|\n]*\|){2,}\s*$")
+_RAW_SEPARATOR = re.compile(r"\|\s*:?-{3,}:?\s*\|")
+
+
+def _raw_table_lines(text: str) -> list[str]:
+    return [line for line in text.splitlines()
+            if _RAW_ROW.match(line) or _RAW_SEPARATOR.search(line)]
+
+
+def test_raw_table_lines_are_recognised() -> None:
+    """The detector of the next test finds the broken tables it is meant to find."""
+    import markdown
+
+    from coavoid.output.format import markdown_table
+
+    broken = "| run | max |u| |\n|---|---|\n| a | 1 |"
+    page = _Page()
+    page.feed(markdown.markdown(broken, extensions=["tables"]))
+    assert _raw_table_lines("".join(page.prose))
+    fixed = markdown_table([{"run": "a", "u": 1.0}], [("run", "run"), ("u", "max |u|")])
+    page = _Page()
+    page.feed(markdown.markdown(fixed, extensions=["tables"]))
+    assert not _raw_table_lines("".join(page.prose))
+    assert "max |u|" in page.text
+
+
+def test_every_table_renders(build: Build) -> None:
+    """No page shows a Markdown table as raw text (outside code): every cell was escaped."""
+    pages = sorted(build.site.rglob("*.html"))
+    assert len(pages) > 20
+    broken = {}
+    for path in pages:
+        lines = _raw_table_lines("".join(_page(path).prose))
+        if lines:
+            broken[str(path.relative_to(build.site))] = lines[0][:160]
+    assert not broken, broken
+    # the generated reports render their tables
+    html = _html(build, "comparison/comparison").read_text(encoding="utf-8")
+    assert html.count("<table>") >= 10
+    assert "max ‖u‖∞ [N m]" in " ".join(_page(_html(build, "comparison/comparison")).text)
+
+
+def test_report_numbers_stay_on_one_line_and_tables_scroll(build: Build) -> None:
+    """Every number in scientific notation of a table is in a no-wrap span, and the style
+    sheet makes wide tables scroll."""
+    sci = re.compile(r"\d[eE][-+]\d")
+    html = _html(build, "comparison/comparison").read_text(encoding="utf-8")
+    tables = re.findall(r"<table\b.*?</table>", html, re.S)
+    assert tables and any(sci.search(t) for t in tables)
+    for table in tables:
+        bare = re.sub(r'<span class="num">[^<]*</span>', "", table)
+        assert not sci.search(re.sub(r"<[^>]*>", " ", bare)), table[:200]
+    css = (build.site / "stylesheets" / "extra.css").read_text(encoding="utf-8")
+    assert re.search(r"span\.num\s*\{[^}]*white-space:\s*nowrap", css)
+    assert re.search(r"table:not\(\[class\]\)\s*\{[^}]*overflow-x:\s*auto", css)
+    assert "stylesheets/extra.css" in html
