@@ -1,6 +1,8 @@
 """The HTML report (coavoid.output.html, ``coavoid report``): kinds, status, metrics, claims,
 figures, escaping, the reproducing command, the CLI lines, and a render of every kind in
-headless Chromium (4 launches: each one dumps the DOM and takes a screenshot)."""
+headless Chromium (5 launches: each one dumps the DOM and takes a screenshot; the last
+renders the comparison in a narrow window, where its numbers must stay on one line and its
+wide table must scroll)."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import re
 import shlex
 import shutil
 import subprocess
+import sys
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
@@ -20,12 +23,19 @@ import pytest
 
 from coavoid.cli import main
 from coavoid.errors import InputError
+from coavoid.output.format import format_value
 from coavoid.output.html import detect_kind, reproduce_command, write_report
+from coavoid.scenarios.io import parse_scenario
 from coavoid.sim.metrics import SPEC_KEYS
 from conftest import ROOT
 
 DEMO = ROOT / "docs" / "campaigns" / "demo"
 REPRODUCTION = ROOT / "docs" / "reproduction"
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
 
 
 class _Doc(HTMLParser):
@@ -89,10 +99,14 @@ def _check_metrics(doc: _Doc, metrics: dict[str, Any]) -> None:
         assert json.loads(exact) == want, (key, exact, want)
         if isinstance(want, bool):
             assert text == ("yes" if want else "no"), (key, text)
+        elif isinstance(want, float) and math.isfinite(want):
+            # 4 significant digits, the rule of every report (the exact value is above)
+            assert float(text) == float(f"{want:.3e}"), (key, text)
+            assert text == format_value(want), (key, text)
         elif isinstance(want, float):
-            assert math.isclose(float(text), want, rel_tol=1e-5, abs_tol=1e-300), (key, text)
+            assert text == {"nan": "NaN", "inf": "inf", "-inf": "-inf"}[str(want)], (key, text)
         elif want is None:
-            assert text == "–"
+            assert text == "n/a"
         else:
             assert text == str(want), (key, text)
 
@@ -161,8 +175,11 @@ def test_run_report_has_every_metric_and_is_self_contained(dirs: dict[str, Path]
     assert doc.scripts == 0
     assert all(link.startswith(("data:", "#")) for link in doc.links), doc.links
     assert not re.search(r"https?://", text)
-    assert json.loads(doc.by_id["scenario-text"]) == json.loads((d / "scenario.json")
-                                                                .read_text())
+    # the scenario is shown as a scenario file that runs as it is: the same scenario
+    shown = doc.by_id["scenario-text"]
+    assert not shown.lstrip().startswith("{")
+    assert parse_scenario(tomllib.loads(shown)).to_dict() == json.loads(
+        (d / "scenario.json").read_text())
 
 
 def test_collision_and_nan_runs_are_never_a_success(dirs: dict[str, Path],
@@ -294,8 +311,22 @@ def test_cli_report_lines_and_refusals(dirs: dict[str, Path], tmp_path: Path,
 CHECK = ("<script>window.addEventListener('load',function(){var im=document.images,n=0;"
          "for(var i=0;i<im.length;i++){if(im[i].complete&&im[i].naturalWidth>0)n++;}"
          "var p=document.createElement('p');p.id='img-check';"
-         "p.textContent='loaded '+n+' of '+im.length;document.body.appendChild(p);});"
+         "p.textContent='loaded '+n+' of '+im.length;document.body.appendChild(p);"
+         # numbers laid out on more than one line, and tables cut at their box's edge
+         "var nums=document.querySelectorAll('td.num, span.num'),wrapped=0;"
+         "for(var i=0;i<nums.length;i++){var r=document.createRange();"
+         "r.selectNodeContents(nums[i]);if(r.getClientRects().length>1)wrapped++;}"
+         "var ts=document.querySelectorAll('table'),cut=0,scrolls=0;"
+         "for(var i=0;i<ts.length;i++){var box=ts[i].parentElement;"
+         "var over=ts[i].getBoundingClientRect().right>box.getBoundingClientRect().right+1;"
+         "var can=getComputedStyle(box).overflowX=='auto'&&box.scrollWidth>box.clientWidth;"
+         "if(can)scrolls++;if(over&&!can)cut++;}"
+         "var de=document.documentElement;if(de.scrollWidth>de.clientWidth)cut++;"
+         "var q=document.createElement('p');q.id='layout-check';"
+         "q.textContent='numbers '+nums.length+' wrapped '+wrapped+' cut '+cut+"
+         "' scrolling '+scrolls;document.body.appendChild(q);});"
          "</script>")
+_LAYOUT = re.compile(r"numbers (\d+) wrapped (\d+) cut (\d+) scrolling (\d+)")
 
 
 def _chromium() -> str:
@@ -310,12 +341,12 @@ def _chromium() -> str:
     return found
 
 
-def _render(chromium: str, page: Path, shot: Path, profile: Path) -> str:
-    """One launch: the DOM after load, and a 1280 x 2000 screenshot."""
+def _render(chromium: str, page: Path, shot: Path, profile: Path, width: int = 1280) -> str:
+    """One launch: the DOM after load, and a ``width`` x 2000 screenshot."""
     proc = subprocess.run(
         [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
          "--no-first-run", "--disable-background-networking", "--disable-component-update",
-         "--disable-sync", f"--user-data-dir={profile}", "--window-size=1280,2000",
+         "--disable-sync", f"--user-data-dir={profile}", f"--window-size={width},2000",
          f"--screenshot={shot}", "--dump-dom", page.absolute().as_uri()],
         capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -356,3 +387,86 @@ def test_reports_render_in_headless_chromium(dirs: dict[str, Path], tmp_path: Pa
         hits = sum(c for c, rgb in top.getcolors(maxcolors=1_000_000) or []
                    if max(abs(a - b) for a, b in zip(rgb, banner, strict=True)) <= 2)
         assert hits > 20_000, (kind, hits)
+        layout = _LAYOUT.fullmatch(doc.by_id["layout-check"])
+        assert layout is not None, doc.by_id["layout-check"]
+        assert int(layout[1]) > 0 and int(layout[2]) == 0 and int(layout[3]) == 0, \
+            (kind, layout[0])
+    # in a narrow window the comparison's wide table scrolls, its numbers stay whole
+    page = tmp_path / "comparison.html"
+    dom = _render(chromium, page, tmp_path / "narrow.png", tmp_path / "profile", width=560)
+    layout = _LAYOUT.fullmatch(_parse(dom).by_id["layout-check"])
+    assert layout is not None
+    assert int(layout[1]) > 10 and int(layout[2]) == 0 and int(layout[3]) == 0, layout[0]
+    assert int(layout[4]) >= 1, layout[0]
+
+
+# --------------------------------------------------------------------------- readability
+
+
+class _Visible(HTMLParser):
+    """The text a reader sees (attributes, scripts and styles left out), and the headers."""
+
+    def __init__(self) -> None:
+        super().__init__(convert_charrefs=True)
+        self.text: list[str] = []
+        self.headers: dict[str, list[str]] = {}
+        self._skip = 0
+        self._table = ""
+        self._th: list[str] | None = None
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        if tag in ("script", "style"):
+            self._skip += 1
+        if tag == "table":
+            self._table = dict(attrs).get("id") or ""
+        if tag == "th":
+            self._th = []
+
+    def handle_endtag(self, tag: str) -> None:
+        if tag in ("script", "style"):
+            self._skip -= 1
+        if tag == "th" and self._th is not None:
+            self.headers.setdefault(self._table, []).append("".join(self._th))
+            self._th = None
+
+    def handle_data(self, data: str) -> None:
+        if not self._skip:
+            self.text.append(data)
+        if self._th is not None:
+            self._th.append(data)
+
+
+def _visible(path: Path) -> _Visible:
+    v = _Visible()
+    v.feed(path.read_text(encoding="utf-8"))
+    return v
+
+
+def test_reports_show_tables_and_files_not_json(dirs: dict[str, Path]) -> None:
+    """No report shows a JSON dump: values are cells or definition lists, and scenarios
+    and campaigns are shown as the TOML files a user writes."""
+    json_like = re.compile(r'[{\[]\s*"[^"\n]*"\s*:')
+    for kind in ("run", "collision", "comparison", "campaign", "reproduction"):
+        d = dirs[kind]
+        path = d / "report.html" if (d / "report.html").is_file() else write_report(d)
+        text = "".join(_visible(path).text)
+        assert not json_like.search(text), (kind, json_like.search(text))
+    # a mapping metric is a definition list, with the pair names as its terms
+    d = dirs["run"]
+    m = json.loads((d / "metrics.json").read_text())
+    assert isinstance(m["min_distance_per_pair"], dict) and m["min_distance_per_pair"]
+    html = (d / "report.html").read_text()
+    for name, value in m["min_distance_per_pair"].items():
+        assert f"<dt>{name}</dt><dd>{format_value(value)}</dd>" in html
+
+
+def test_report_headers_have_units(dirs: dict[str, Path]) -> None:
+    from coavoid.output.format import METRIC_HEADERS
+
+    heads = _visible(dirs["comparison"] / "report.html").headers["metrics"]
+    assert heads == ["scenario", "controller", "status",
+                     *(METRIC_HEADERS[k] for k in SPEC_KEYS if k != "status")]
+    units = [h for h in heads if re.search(r"\[[^\]]+\]$", h)]
+    assert {"min distance [m]", "at t [s]", "final error [rad]", "converged at [s]",
+            "max ‖u‖∞ [N m]", "step median [µs]"} <= set(units)
+    assert "energy ∫‖u‖² [N² m² s]" in heads

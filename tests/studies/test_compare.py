@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -37,8 +38,36 @@ def test_compare_writes_every_file(tmp_path: Path) -> None:
     assert float(by[("paper-dual-2dof", "cooperative")]["min_distance"]) > 0.1
     md = (out / "comparison.md").read_text()
     assert "## random-swap-2" in md and "| distance-only |" in md
+    # every table renders (no cell splits its row): 2 scenarios and the claims, each with
+    # its header row and one row per run or claim, every header with its unit
+    import markdown
+
+    from coavoid.output.format import format_value
+
+    html = markdown.markdown(md, extensions=["tables"])
+    tables = re.findall(r"<table>.*?</table>", html, re.S)
+    assert len(tables) == 3
+    heads = re.findall(r"<th>(.*?)</th>", tables[0])
+    assert heads[:3] == ["controller", "status", "min distance [m]"]
+    assert "max ‖u‖∞ [N m]" in heads and "energy ∫‖u‖² [N² m² s]" in heads
+    for table in tables[:2]:
+        rows = re.findall(r"<tr>(.*?)</tr>", table, re.S)
+        assert len(rows) == 4  # header + 3 controllers
+        assert all(len(re.findall(r"<t[hd]>", r)) == len(heads) for r in rows)
+    assert tables[2].count("<tr>") == 1 + len(summary_claims(out))
+    assert "lower integral of |du/dt|^2" in tables[2]
+    assert not re.search(r"^\|.*\|$", re.sub(r"<[^>]*>", "", html), re.M)
+    # the numbers of the report are those of the CSV in the one report format
+    coop = by[("paper-dual-2dof", "cooperative")]
+    cells = re.findall(r"<td>(.*?)</td>", tables[0].split("</tr>")[1])
+    assert cells[2] == format_value(float(coop["min_distance"]))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["controllers"] == ["cooperative", "distance-only", "none"]
+
+
+def summary_claims(out: Path) -> list[dict[str, object]]:
+    claims: list[dict[str, object]] = json.loads((out / "summary.json").read_text())["claims"]
+    return claims
 
 
 @pytest.mark.parametrize("args, words", [
