@@ -151,7 +151,7 @@ def relative_velocity(res: SimulationResult, path: Path, t_max: float | None = N
     if t_max is not None:
         ax.set_xlim(0, t_max)
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("[m/s]")
+    ax.set_ylabel("speed, distance rate [m/s]")
     ax.set_title("End-effector speeds and relative velocity")
     ax.legend(fontsize=8)
     return _save(fig, path)
