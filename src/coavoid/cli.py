@@ -13,8 +13,10 @@ into exit status 2.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn
 
@@ -54,11 +56,24 @@ def cmd_scenarios(_args: argparse.Namespace) -> int:
 def _sets(args: argparse.Namespace) -> list[str]:
     """The --set overrides, with --plant (and --controller) as the keys they stand for."""
     sets = list(args.set or [])
-    if getattr(args, "controller", None):
-        sets.append(f'controller.kind="{args.controller}"')
-    if getattr(args, "plant", None):
-        sets.append(f'plant.engine="{args.plant}"')
+    if getattr(args, "controller", None) is not None:  # '' is refused by the schema
+        sets.append(f"controller.kind={json.dumps(args.controller)}")
+    if getattr(args, "plant", None) is not None:
+        sets.append(f"plant.engine={json.dumps(args.plant)}")
     return sets
+
+
+def _owned(*names: str, suffixes: tuple[str, ...] = (".png",)) -> Callable[[str], bool]:
+    """Whether a name in an output directory belongs to an older output of one command.
+
+    Used by :func:`~coavoid.output.files.staged_output` so that a rerun leaves no file
+    of the older output beside the new one.
+    """
+    known = frozenset(names)
+    return lambda name: name in known or name.endswith(suffixes)
+
+
+_STUDY_FILES = ("runs", "figures", "report.md", "report.html", "summary.json")
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -74,10 +89,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
         ScenarioError: If the scenario is unknown, unreadable or invalid.
         InputError: If an override or the scenario's values are refused.
     """
-    from coavoid.scenarios.build import build
+    from coavoid.scenarios.build import build, goal_warnings
 
     scenario = _load(args.scenario, _sets(args))
     setup = build(scenario)
+    for line in goal_warnings(setup):
+        print(f"coavoid: warning: {scenario.name}: {line}", file=sys.stderr)
     print(f"{scenario.name}: valid ({setup.cell.n_arms} arms, {setup.cell.n_dof} joints, "
           f"{setup.cell.n_pairs} pairs, controller {scenario.controller.kind}, plant "
           f"{scenario.plant.engine})")
@@ -99,13 +116,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         ScenarioError: If the scenario is unknown, unreadable or invalid.
         InputError: If an override or the scenario's values are refused.
     """
-    from coavoid.output.files import write_run
+    from coavoid.output.files import check_out_dir, write_run
     from coavoid.scenarios.build import build
 
+    out = check_out_dir(args.out)
     scenario = _load(args.scenario, _sets(args))
     setup = build(scenario)
     res = setup.run()
-    out = Path(args.out)
     m = write_run(res, out, scenario=scenario.to_dict(), figures=not args.no_figures,
                   label=scenario.name)
     md = m["min_distance"]
@@ -140,7 +157,9 @@ def cmd_report(args: argparse.Namespace) -> int:
     Returns:
         The exit status: 0.
     """
-    _html_report(Path(args.dir), Path(args.out) if args.out else None)
+    from coavoid.output.files import check_out_file
+
+    _html_report(Path(args.dir), None if args.out is None else check_out_file(args.out))
     return 0
 
 
@@ -158,21 +177,23 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     Raises:
         InputError: If ``args.what`` is neither ``paper`` nor ``deadlocks``.
     """
+    from coavoid.output.files import check_out_dir, staged_output
     from coavoid.studies.reproduce import reproduce_paper
 
-    if args.what == "paper":
-        report = reproduce_paper(Path(args.out), quick=args.quick, progress=not args.quiet,
-                                 trajectories=not args.no_trajectories)
-    elif args.what == "deadlocks":
-        from coavoid.studies.deadlocks import reproduce_deadlocks
-
-        report = reproduce_deadlocks(Path(args.out), quick=args.quick,
-                                     progress=not args.quiet)
-    else:
+    if args.what not in ("paper", "deadlocks"):
         raise InputError(f"unknown reproduction {args.what!r}; valid: paper, deadlocks")
-    print(f"wrote {report}")
+    out = check_out_dir(args.out)
+    with staged_output(out, _owned(*_STUDY_FILES)) as tmp:
+        if args.what == "paper":
+            report = reproduce_paper(tmp, quick=args.quick, progress=not args.quiet,
+                                     trajectories=not args.no_trajectories)
+        else:
+            from coavoid.studies.deadlocks import reproduce_deadlocks
+
+            report = reproduce_deadlocks(tmp, quick=args.quick, progress=not args.quiet)
+    print(f"wrote {out / report.relative_to(tmp)}")
     if args.what == "paper":
-        _html_report(Path(args.out))
+        _html_report(out)
     return 0
 
 
@@ -191,15 +212,19 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     from coavoid.scenarios import builtin_scenarios
     from coavoid.studies.robustness import SCENARIOS, reproduce_robustness
 
+    from coavoid.output.files import check_out_dir, staged_output
+
     names = tuple(args.scenarios) if args.scenarios else SCENARIOS
     known = builtin_scenarios()
     for name in names:
         if name not in known:
             raise InputError(f"--scenarios: no built-in scenario {name!r}; available: "
                              f"{', '.join(known)}")
-    report = reproduce_robustness(Path(args.out), quick=args.quick, progress=not args.quiet,
-                                  scenarios=names)
-    print(f"wrote {report}")
+    out = check_out_dir(args.out)
+    with staged_output(out, _owned(*_STUDY_FILES, "robustness.md", "robustness.csv")) as tmp:
+        report = reproduce_robustness(tmp, quick=args.quick, progress=not args.quiet,
+                                      scenarios=names)
+    print(f"wrote {out / report.relative_to(tmp)}")
     return 0
 
 
@@ -228,13 +253,18 @@ def cmd_compare(args: argparse.Namespace) -> int:
         kinds = tuple(k for k in DEFAULT_CONTROLLERS if k in CONTROLLER_KINDS)
     else:
         kinds = parse_controllers(args.controllers)
+    from coavoid.output.files import check_out_dir, staged_output
+
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0, got {args.duration!r}")
+    out = check_out_dir(args.out)
     scenarios = resolve_scenarios(args.scenarios)
-    report = compare(scenarios, kinds, Path(args.out), duration=args.duration,
-                     progress=not args.quiet)
-    print(f"wrote {report} ({len(scenarios)} scenarios x {len(kinds)} controllers)")
-    _html_report(Path(args.out))
+    with staged_output(out, _owned(*_STUDY_FILES, "comparison.md", "comparison.csv")) as tmp:
+        report = compare(scenarios, kinds, tmp, duration=args.duration,
+                         progress=not args.quiet)
+    print(f"wrote {out / report.relative_to(tmp)} ({len(scenarios)} scenarios x "
+          f"{len(kinds)} controllers)")
+    _html_report(out)
     return 0
 
 
@@ -275,9 +305,11 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     from coavoid.campaign.runner import run_campaign
     from coavoid.campaign.spec import builtin_campaigns, load_campaign
 
+    from coavoid.output.files import check_out_dir
+
     spec = load_campaign(args.spec)
     path = Path(args.spec) if Path(args.spec).is_file() else builtin_campaigns()[args.spec]
-    out = Path(args.out)
+    out = check_out_dir(args.out)  # resumable: written in place, never staged
     if args.dry_run:
         from coavoid.campaign.runner import plan
         from coavoid.campaign.store import done_keys
@@ -316,8 +348,9 @@ def cmd_summarize(args: argparse.Namespace) -> int:
         The exit status: 0.
     """
     from coavoid.campaign.summary import summarize
+    from coavoid.output.files import check_out_dir
 
-    report = summarize(Path(args.dir), Path(args.out) if args.out else None)
+    report = summarize(Path(args.dir), None if args.out is None else check_out_dir(args.out))
     print(f"wrote {report}")
     _html_report(report.parent)
     return 0
@@ -347,8 +380,12 @@ def cmd_animate(args: argparse.Namespace) -> int:
     """
     from coavoid.output.animate import animate_run
 
+    from coavoid.output.files import check_out_file
+
     if args.dpi < 10:
         raise InputError(f"--dpi must be >= 10, got {args.dpi}")
+    if args.out is not None:
+        check_out_file(args.out)
     info = animate_run(args.run_dir, args.out, fps=args.fps, speed=args.speed,
                        max_frames=args.max_frames, dpi=args.dpi, at=args.at)
     if info.path.suffix.lower() == ".png":
@@ -381,9 +418,10 @@ def make_parser() -> argparse.ArgumentParser:
         s.add_argument("--plant", choices=PLANTS,
                        help="the plant: coavoid (its own integrator, the default) or mujoco "
                        "(the independent physics check); shorthand for --set plant.engine=")
+        s.add_argument("--controller", help="shorthand for --set controller.kind=KIND")
         if name == "run":
-            s.add_argument("--out", required=True, help="output directory")
-            s.add_argument("--controller", help="shorthand for --set controller.kind=KIND")
+            s.add_argument("--out", required=True, help="output directory (written beside "
+                           "it and moved into place; an older run's files are replaced)")
             s.add_argument("--no-figures", action="store_true", help="skip the figures")
         s.set_defaults(func=func)
     s = sub.add_parser("reproduce", help="reproduce the paper's example with all controllers "

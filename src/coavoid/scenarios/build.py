@@ -28,7 +28,7 @@ from coavoid.scenarios.schema import (
     SafetySpec,
     Scenario,
 )
-from coavoid.scenarios.validate import quoted_and
+from coavoid.scenarios.validate import MAX_LOG_BYTES, quoted_and
 from coavoid.sim.simulate import SimulationResult, simulate
 
 
@@ -178,8 +178,12 @@ def _body_vertices(arm: Any) -> dict[int, np.ndarray]:
     return {body: np.vstack(per_body[body]) for body in sorted(per_body)}
 
 
-def _capsules(arm: Any, spec: ArmSpec, saf: SafetySpec) -> list[Capsule]:
+def _capsules(arm: Any, spec: ArmSpec, saf: SafetySpec, index: int) -> list[Capsule]:
     """The arm's capsules for its scenario entry (see :func:`arm_capsules`)."""
+    for k, c in enumerate(spec.capsules):
+        if c.body > arm.n_dof:
+            raise ScenarioError(f"body {c.body} does not exist: {arm.name} has bodies 0 "
+                                f"(the base) to {arm.n_dof}", field=f"arms[{index}].capsules[{k}].body")
     given = [Capsule(body=c.body, a=c.a, b=c.b, radius=c.radius, name=f"cap{k}")
              for k, c in enumerate(spec.capsules)] if spec.capsules else None
     radius = spec.link_radius if spec.link_radius is not None else saf.link_radius
@@ -384,6 +388,88 @@ def _controller(scenario: Scenario, cell: Cell, arms: Sequence[Any], q_goal: np.
     return controller
 
 
+def _check_log_size(scenario: Scenario, cell: Cell) -> None:
+    """Refuse a run whose log (held in memory) would exceed :data:`MAX_LOG_BYTES`."""
+    samples = round(scenario.duration / scenario.dt) + 1
+    # t, V, Vdot; q, qd, u, u_o, u_a, u_eps (+ MuJoCo's torque) per joint; phi, phidot, W
+    # (+ MuJoCo's distance) per pair; the perturbation amplitude per arm; step times
+    per_sample = 4 + 7 * cell.n_dof + 4 * cell.n_pairs + cell.n_arms
+    size = 8 * samples * per_sample
+    if size > MAX_LOG_BYTES:
+        raise ScenarioError(
+            f"with dt = {scenario.dt!r} s the run would log {samples:.3g} samples of "
+            f"{per_sample} values ({size / 1024**3:.3g} GiB), more than the "
+            f"{MAX_LOG_BYTES / 1024**3:g} GiB a run may hold in memory; shorten duration or "
+            "raise dt", field="duration")
+
+
+def _link_names(arm: Any) -> dict[int, str]:
+    """Map each body of a URDF arm (0 = base, k = moved by joint k) to its link's name."""
+    names: dict[int, str] = {}
+    model = getattr(arm, "model", None)
+    for frame in getattr(model, "frames", ()):
+        body = int(frame.parentJoint)
+        if getattr(frame.type, "name", "") == "BODY" and body not in names:
+            names[body] = str(frame.name)
+    return names
+
+
+def pair_labels(cell: Cell) -> list[str]:
+    """Return a label per pair with link names where the cell has them.
+
+    A capsule fitted to a URDF body is named by its link (``left:panda_link4``), an
+    end-effector point by its arm and a given or planar capsule by its own name.
+
+    Args:
+        cell: A cell.
+
+    Returns:
+        One label per pair, ``"<i>-<j>"``.
+    """
+    links = [_link_names(arm) for arm in cell.arms]
+
+    def side(arm: int, prim: int) -> str:
+        label = cell.labels[arm]
+        if prim < 0:
+            return label
+        cap = cell.capsules[arm][prim]
+        if cap.name == f"body{cap.body}" and cap.body in links[arm]:
+            return f"{label}:{links[arm][cap.body]}"
+        return f"{label}:{cap.name}"
+
+    return [f"{side(p.arm_i, p.prim_i)}-{side(p.arm_j, p.prim_j)}" for p in cell.pairs]
+
+
+def goal_warnings(setup: Setup, *, most: int = 5) -> list[str]:
+    """Return warnings about the goal configuration that Theorem 1 does not cover.
+
+    Theorem 1 (convergence to the goals) assumes the goals outside every pair's
+    detection radius ``R``; a goal configuration with a pair closer than ``R`` is
+    allowed (Remark 1 of the paper), but the guarantee does not hold for it.
+
+    Args:
+        setup: A built scenario.
+        most: The most pairs named, the closest first (the rest are counted).
+
+    Returns:
+        One line per warning (none when every pair's goal distance is at least ``R``).
+    """
+    cell = setup.cell
+    phi = cell.distances(setup.q_goal)
+    labels = pair_labels(cell)
+    inside = sorted((k for k, pair in enumerate(cell.pairs) if phi[k] < pair.R),
+                    key=lambda k: float(phi[k]))  # the closest first
+    if not inside:
+        return []
+    listed = ", ".join(f"{labels[k]} (phi = {phi[k]:.3g} m < R = {cell.pairs[k].R:g} m)"
+                       for k in inside[:most])
+    more = f" and {len(inside) - most} more" if len(inside) > most else ""
+    n = len(inside)
+    return [f"the goal configuration puts {n} pair{'s' if n != 1 else ''} closer than R, "
+            f"outside the assumption of Theorem 1 (goals outside R; convergence is not "
+            f"guaranteed): {listed}{more}"]
+
+
 def build(scenario: Scenario) -> Setup:
     """Build the :class:`Setup` of ``scenario``.
 
@@ -416,8 +502,8 @@ def build(scenario: Scenario) -> Setup:
     capsules: list[list[Capsule]] = [[] for _ in arms]
     meshes: list[list[Any]] | None = None
     if saf.geometry in ("capsules", "meshes"):
-        capsules = [_capsules(arm, spec, saf) for arm, spec in zip(arms, scenario.arms,
-                                                                    strict=True)]
+        capsules = [_capsules(arm, spec, saf, i)
+                    for i, (arm, spec) in enumerate(zip(arms, scenario.arms, strict=True))]
     if saf.geometry == "meshes":  # the capsules become the broad phase of the hulls
         meshes = [arm_meshes(arm, caps, i) for i, (arm, caps) in enumerate(zip(arms, capsules,
                                                                              strict=True))]
@@ -427,6 +513,7 @@ def build(scenario: Scenario) -> Setup:
                        overrides={k: (o.r, o.R, o.ka, o.delta) for k, o in overrides.items()},
                        q_ref=[np.asarray(spec.q0, dtype=float) for spec in scenario.arms])
     cell = Cell(arms, pairs, capsules, meshes=meshes)
+    _check_log_size(scenario, cell)
     plant_cell = Cell(true_arms, pairs, capsules, meshes=meshes) if mismatch else None
     gains = tuple(arm_gains(ctl, a) for a in scenario.arms)
     q0 = np.concatenate([np.asarray(a.q0, dtype=float) for a in scenario.arms])

@@ -25,6 +25,7 @@ from coavoid.scenarios.schema import (
     Scenario,
 )
 from coavoid.scenarios.tomlfile import read_toml, toml_data, tomllib
+from coavoid.scenarios.validate import MAX_DEPTH, too_deep
 
 __all__ = ["load_scenario", "load_with_overrides", "loads_scenario", "parse_scenario",
            "set_key"]
@@ -130,7 +131,8 @@ def parse_scenario(data: Mapping[str, Any], *, source: str = "<dict>") -> Scenar
     safety = _parse_safety(top["safety"])
     raw_arms = val.list_of_tables(top["arms"], "arms", "[[arms]]")
     if not raw_arms:
-        raise ScenarioError("at least one arm ([[arms]] table) is required", field="arms")
+        raise ScenarioError("is empty; at least one arm ([[arms]] table) is required",
+                            field="arms")
     arms = tuple(_parse_arm(raw, i) for i, raw in enumerate(raw_arms))
     plant = _parse_plant(top.get("plant", {}))
     rest = {k: v for k, v in top.items() if k not in ("controller", "safety", "arms", "plant")}
@@ -267,17 +269,29 @@ def load_with_overrides(name_or_path: str, sets: Sequence[str] | None = None) ->
         if name_or_path not in builtins:
             return load_scenario(name_or_path)  # raises the standard "not found" error
         path = builtins[name_or_path]
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"cannot read {path}: {exc}") from None
+    data = read_toml(path)
     for item in sets:
         key, eq, text = item.partition("=")
         if not eq or not key.strip():
-            raise InputError(f"--set {item!r}: expected KEY=VALUE, e.g. controller.kv=500")
+            raise InputError(f"--set {_cut(item)!r}: expected KEY=VALUE, e.g. controller.kv=500")
+        key = key.strip()
         try:
             value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
             value = text  # a bare word: take it as a string
-        set_key(data, key.strip(), value)
+        except RecursionError:
+            value = None
+        if value is None or too_deep(value, MAX_DEPTH - key.count(".") - 1) is not None:
+            raise ScenarioError(f"--set: arrays or inline tables nested more than {MAX_DEPTH} "
+                                "levels deep", field=key)
+        set_key(data, key, value)
+    deep = too_deep(data)
+    if deep is not None:
+        raise ScenarioError(f"--set: keys nested more than {MAX_DEPTH} levels deep",
+                            field=deep or None)
     return parse_scenario(data, source=str(path))
+
+
+def _cut(text: str, limit: int = 60) -> str:
+    """Return ``text`` cut to ``limit`` characters for a message."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."

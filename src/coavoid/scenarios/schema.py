@@ -267,6 +267,7 @@ class ControllerSpec:
         _set(self, "mpc_torque_weight", val.nonnegative(self.mpc_torque_weight,
                                                      "mpc_torque_weight"))
         _set(self, "mpc_margin", val.nonnegative(self.mpc_margin, "mpc_margin"))
+        val.check_bounds(self)
         limited = registry.kinds_with_option("torque_limit")
         if math.isfinite(self.torque_limit) and self.kind not in limited:
             raise ScenarioError(f"is a constraint of the kinds {val.quoted_and(limited)} only "
@@ -322,6 +323,7 @@ class PairSpec:
             raise ScenarioError(
                 f"must be smaller than R ({self.R!r}), got {self.r!r}", field="r"
             )
+        val.check_bounds(self)
 
     def to_dict(self) -> dict[str, Any]:
         """Return plain JSON-able data, the keys of one ``[[safety.pairs]]`` table."""
@@ -372,6 +374,7 @@ class SafetySpec:
         _set(self, "capsule_margin", val.nonnegative(self.capsule_margin, "capsule_margin"))
         _set(self, "r", val.positive(self.r, "r"))
         _set(self, "R", val.positive(self.R, "R"))
+        val.check_bounds(self)
         if not self.r < self.R:
             raise ScenarioError(
                 f"must be smaller than R ({self.R!r}), got {self.r!r}", field="r"
@@ -435,6 +438,7 @@ class CapsuleSpec:
         _set(self, "a", val.vector(self.a, "a", length=3, why="a point [x, y, z]"))
         _set(self, "b", val.vector(self.b, "b", length=3, why="a point [x, y, z]"))
         _set(self, "radius", val.positive(self.radius, "radius"))
+        val.check_bounds(self)
 
     def to_dict(self) -> dict[str, Any]:
         """Return plain JSON-able data, the keys of one ``[[arms.capsules]]`` table."""
@@ -590,6 +594,7 @@ class ArmSpec:
         if not self._auto(self.kv_joints):
             _set(self, "kv_joints", val.positive_vector(self.kv_joints, "kv_joints", length=n,
                                                      why=why))
+        val.check_bounds(self)
 
     def _post_init_urdf(self) -> None:
         for key in ("links", "masses", "com", "inertias"):
@@ -741,6 +746,7 @@ class PlantSpec:
         _set(self, "noise_seed", val.count(self.noise_seed, "noise_seed", "the noise's seed"))
         _set(self, "delay_periods", val.count(self.delay_periods, "delay_periods",
                                            "whole control periods"))
+        val.check_bounds(self)
 
     def changed(self) -> tuple[str, ...]:
         """Return the keys other than ``engine`` that differ from their defaults.
@@ -847,6 +853,13 @@ class Scenario:
                                       why="[gx, gy] in the plane of the arms"))
         _set(self, "wall_time_limit", val.positive(self.wall_time_limit, "wall_time_limit"))
         _set(self, "control_period", val.nonnegative(self.control_period, "control_period"))
+        val.check_bounds(self)
+        samples = self.duration / self.dt
+        if samples > val.MAX_SAMPLES:
+            raise ScenarioError(
+                f"with dt = {self.dt!r} s makes {samples:.3g} samples, more than the "
+                f"{val.MAX_SAMPLES:.0e} a run may log (its log is held in memory); shorten "
+                "duration or raise dt", field="duration")
         if self.control_period > 0:
             ratio = self.control_period / self.dt
             if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
@@ -872,7 +885,8 @@ class Scenario:
             )
         arms = list(self.arms)
         if not arms:
-            raise ScenarioError("at least one arm ([[arms]] table) is required", field="arms")
+            raise ScenarioError("is empty; at least one arm ([[arms]] table) is required",
+                                field="arms")
         names: dict[str, int] = {}
         for i, arm in enumerate(arms):
             if not isinstance(arm, ArmSpec):

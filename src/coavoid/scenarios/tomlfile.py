@@ -15,6 +15,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 from coavoid.errors import ScenarioError
+from coavoid.scenarios.validate import MAX_DEPTH, too_deep
 
 __all__ = ["one_line", "read_toml", "toml_data", "tomllib"]
 
@@ -45,9 +46,69 @@ def toml_data(text: str, source: str) -> dict[str, Any]:
         ScenarioError: If the text is not valid TOML (one line naming ``source``).
     """
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"invalid TOML in {source}: {one_line(str(exc))}") from None
+    except RecursionError:  # tomllib recurses once per level of nesting
+        raise ScenarioError(f"invalid TOML in {source}: arrays or inline tables nested more "
+                            f"than {MAX_DEPTH} levels deep", field=_deep_key(text)) from None
+    deep = too_deep(data)
+    if deep is not None:
+        raise ScenarioError(f"arrays or inline tables nested more than {MAX_DEPTH} levels "
+                            f"deep in {source}", field=deep or None)
+    return data
+
+
+def _deep_key(text: str) -> str | None:
+    """Return the dotted key whose value opens more than :data:`MAX_DEPTH` brackets.
+
+    A scan of the text that does not parse it (the parser's recursion failed): strings
+    and comments are skipped, table headers are followed, and the key is the one that
+    starts the line where the nesting began.  ``None`` when no key is found.
+    """
+    table, key, depth = "", "", 0
+    seen: dict[str, int] = {}
+    i, n = 0, len(text)
+    line_start = True
+    while i < n:
+        c = text[i]
+        if c in "\"'":
+            quote = text[i:i + 3] if text[i:i + 3] in ('"""', "'''") else c
+            end = text.find(quote, i + len(quote))
+            while end > 0 and quote[0] == '"' and text[end - 1] == "\\":
+                end = text.find(quote, end + 1)
+            i = n if end < 0 else end + len(quote)
+            line_start = False
+            continue
+        if c == "#":
+            end = text.find("\n", i)
+            i = n if end < 0 else end
+            continue
+        if c == "\n":
+            line_start = True
+        elif depth == 0 and line_start and c == "[":
+            end = text.find("\n", i)
+            end = n if end < 0 else end
+            header = text[i:end].split("#")[0].strip()
+            table = header.strip("[]").strip()
+            if header.startswith("[["):  # an array of tables: its entries are numbered
+                seen[table] = seen.get(table, -1) + 1
+                table = f"{table}[{seen[table]}]"
+            i = end
+            continue
+        elif depth == 0 and c == "=":
+            line = text[text.rfind("\n", 0, i) + 1:i].strip()
+            key = f"{table}.{line}" if table else line
+        elif c in "[{":
+            depth += 1
+            if depth > MAX_DEPTH:
+                return key or None
+        elif c in "]}":
+            depth = max(depth - 1, 0)
+        if not c.isspace():
+            line_start = False
+        i += 1
+    return None
 
 
 def read_toml(path: Path) -> dict[str, Any]:

@@ -23,9 +23,16 @@ from typing import Any
 from coavoid.errors import ScenarioError
 
 __all__ = [
+    "BOUNDS",
     "INF_WORDS",
+    "MAX_DEPTH",
+    "MAX_LOG_BYTES",
+    "MAX_SAMPLES",
+    "Bound",
     "arm_index",
     "arm_model",
+    "bounded_fields",
+    "check_bounds",
     "check_keys",
     "choice",
     "count",
@@ -33,6 +40,7 @@ __all__ = [
     "factor_or_list",
     "is_list",
     "join_field",
+    "too_deep",
     "keys_of",
     "list_of_tables",
     "nonnegative",
@@ -52,6 +60,210 @@ __all__ = [
 
 INF_WORDS = frozenset({"inf", "+inf", "infinity", "+infinity"})
 """The strings (lower-cased, stripped) read as +inf where a key allows ``inf``."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Bound:
+    """The range of sane values of a physical quantity of a scenario.
+
+    A value outside it makes a run meaningless (an arm frozen by 1e300 m/s^2 of gravity,
+    a step below a nanosecond, a gain whose torque overflows) and is refused.  An
+    infinity that its key allows (``mu_o``, ``torque_limit``, ...) is not checked here.
+
+    Attributes:
+        lo: The least value (for an open bound, the least is any value above it).
+        hi: The largest value.
+        unit: The unit, for the message and docs.
+        lo_open: Whether ``lo`` itself is refused (``> lo`` rather than ``>= lo``).
+        magnitude: Whether the bound is on ``|value|`` (``-hi <= value <= hi``; ``lo``
+            unused).
+    """
+
+    lo: float
+    hi: float
+    unit: str = ""
+    lo_open: bool = False
+    magnitude: bool = False
+
+    def text(self) -> str:
+        """Return the range as text: ``"between 1e-07 and 1 s"``, ``"within ±100 rad"``."""
+        unit = f" {self.unit}" if self.unit else ""
+        if self.magnitude:
+            return f"within ±{self.hi:g}{unit}"
+        if self.lo_open:
+            return f"> {self.lo:g} and <= {self.hi:g}{unit}"
+        return f"between {self.lo:g} and {self.hi:g}{unit}"
+
+
+_GAIN_HI = 1e6
+_TORQUE_HI = 1e6  # N m
+_TIME_HI = 1e6  # s
+
+BOUNDS: dict[str, Bound] = {
+    # timing and integration
+    "duration": Bound(0.0, _TIME_HI, "s", lo_open=True),
+    "dt": Bound(1e-7, 1.0, "s"),
+    "rtol": Bound(1e-13, 0.1),
+    "atol": Bound(1e-15, 1.0),
+    "wall_time_limit": Bound(0.0, 1e7, "s", lo_open=True),
+    "control_period": Bound(0.0, 1.0, "s"),
+    "gravity": Bound(0.0, 100.0, "m/s^2", magnitude=True),
+    "gravity_3d": Bound(0.0, 100.0, "m/s^2", magnitude=True),
+    # [controller] (per-arm overrides of the same name share the bound)
+    "kp": Bound(1e-9, _GAIN_HI),
+    "mu_o": Bound(1e-9, _GAIN_HI),
+    "kv": Bound(1e-9, _GAIN_HI, "N m s/rad"),
+    "kv_joints": Bound(1e-9, _GAIN_HI, "N m s/rad"),
+    "ka": Bound(1e-9, _GAIN_HI),
+    "delta": Bound(1e-9, 1e3, "m/s"),
+    "rho": Bound(0.0, _TORQUE_HI, "N m"),
+    "rho_eps": Bound(0.0, 1e3, "rad/s"),
+    "mu_eps": Bound(0.0, _TORQUE_HI, "N m"),
+    "k_eps": Bound(0.0, _TORQUE_HI, "N m"),
+    "stall_speed": Bound(1e-9, 1e3, "rad/s"),
+    "stall_error": Bound(1e-9, 1e3, "rad"),
+    "stall_dwell": Bound(1e-9, _TIME_HI, "s"),
+    "stall_filter": Bound(1e-9, _TIME_HI, "s"),
+    "eta": Bound(1e-9, 1e9),
+    "detour_step": Bound(0.0, 100.0, "rad"),
+    "detour_timeout": Bound(1e-9, _TIME_HI, "s"),
+    "detour_tol": Bound(1e-9, 100.0, "rad"),
+    "mpc_horizon": Bound(1.0, 1e4),
+    "mpc_torque_weight": Bound(0.0, _GAIN_HI),
+    "mpc_margin": Bound(0.0, 10.0, "m"),
+    "cbf_alpha1": Bound(1e-9, _GAIN_HI, "1/s"),
+    "cbf_alpha2": Bound(1e-9, _GAIN_HI, "1/s"),
+    "cbf_margin": Bound(0.0, 10.0, "m"),
+    "torque_limit": Bound(1e-9, 1e9, "N m"),
+    # [safety] and [[safety.pairs]]
+    "r": Bound(1e-6, 10.0, "m"),
+    "R": Bound(1e-6, 100.0, "m"),
+    "link_radius": Bound(1e-6, 10.0, "m"),
+    "capsule_margin": Bound(0.0, 1.0, "m"),
+    # [[arms]] and [[arms.capsules]]
+    "links": Bound(1e-3, 100.0, "m"),
+    "masses": Bound(1e-3, 1e4, "kg"),
+    "com": Bound(0.0, 100.0, "m"),
+    "inertias": Bound(1e-12, 1e6, "kg m^2"),
+    "base_position": Bound(0.0, 1e3, "m", magnitude=True),
+    "base_angle": Bound(0.0, 100.0, "rad", magnitude=True),
+    "q0": Bound(0.0, 100.0, "rad", magnitude=True),
+    "q_goal": Bound(0.0, 100.0, "rad", magnitude=True),
+    "qd0": Bound(0.0, 100.0, "rad/s", magnitude=True),
+    "a": Bound(0.0, 100.0, "m", magnitude=True),
+    "b": Bound(0.0, 100.0, "m", magnitude=True),
+    "radius": Bound(1e-6, 10.0, "m"),
+    # [plant]
+    "continue_after_collision": Bound(0.0, _TIME_HI, "s"),
+    "mass_factor": Bound(0.01, 100.0),
+    "inertia_factor": Bound(0.01, 100.0),
+    "disturbance": Bound(0.0, _TORQUE_HI, "N m"),
+    "disturbance_tau": Bound(1e-9, _TIME_HI, "s"),
+    "disturbance_freq": Bound(1e-9, 1e4, "Hz"),
+    "noise_q": Bound(0.0, 10.0, "rad"),
+    "noise_qd": Bound(0.0, 100.0, "rad/s"),
+    "delay_periods": Bound(0.0, 1e6),
+}
+"""The sane range of every physical quantity of a scenario, by key (``docs/scenarios.md``).
+
+A key of the same name in several tables (``kp`` of ``[controller]`` and of an arm,
+``torque_limit`` of ``[controller]``, an arm and ``[plant]``, ``r`` of ``[safety]`` and
+of a pair) has one bound.  ``base`` is checked as ``base_position`` (its x, y, z) and
+``base_angle`` (its yaw, or roll, pitch, yaw).  :func:`check_bounds` applies them.
+"""
+
+MAX_SAMPLES = 10_000_000
+"""The most samples a run may log (``duration / dt``): the log is held in memory."""
+
+MAX_LOG_BYTES = 2 * 1024**3
+"""The most memory a run's log may take (its samples times the values logged per sample,
+8 bytes each; checked when the scenario is built, which knows the joints and pairs)."""
+
+MAX_DEPTH = 64
+"""The deepest nesting of arrays and inline tables in a scenario or campaign file."""
+
+
+def bounded_fields(cls: type) -> tuple[str, ...]:
+    """Return the fields of a spec dataclass that have a :data:`BOUNDS` entry.
+
+    Args:
+        cls: The dataclass.
+
+    Returns:
+        The field names, in their order (``base`` stands for ``base_position`` and
+            ``base_angle``).
+    """
+    return tuple(f.name for f in dataclasses.fields(cls)
+                 if f.name in BOUNDS or f.name == "base")
+
+
+def check_bounds(obj: object, names: Sequence[str] | None = None) -> None:
+    """Refuse a field of ``obj`` outside its :data:`BOUNDS` entry.
+
+    Args:
+        obj: A spec dataclass whose fields are already normalized (floats, tuples of
+            floats or ``None``).
+        names: The fields to check, each a key of :data:`BOUNDS` (``"base"`` is checked
+            as ``base_position`` and ``base_angle``); ``None``: every field of ``obj``
+            that has one (:func:`bounded_fields`).
+
+    Raises:
+        ScenarioError: For the first value outside its range, its ``field`` the field's
+            name.
+    """
+    for name in bounded_fields(type(obj)) if names is None else names:
+        value = getattr(obj, name)
+        if value is None:
+            continue
+        values = value if isinstance(value, tuple) else (value,)
+        for i, x in enumerate(values):
+            key = name
+            if name == "base":
+                planar = len(values) == 3
+                key = "base_angle" if (i == 2 if planar else i >= 3) else "base_position"
+            bound = BOUNDS[key]
+            _check_bound(x, bound, name, i if isinstance(value, tuple) else None)
+
+
+def _check_bound(x: float, bound: Bound, field: str, element: int | None) -> None:
+    if math.isinf(x):
+        return  # allowed by the key's own check (inf for "none")
+    if bound.magnitude:
+        ok = abs(x) <= bound.hi
+    else:
+        ok = (x > bound.lo if bound.lo_open else x >= bound.lo) and x <= bound.hi
+    # zero is "off" for the keys that take >= 0; a key that needs > 0 has lo > 0
+    if ok:
+        return
+    where = "" if element is None else f"element {element} "
+    raise ScenarioError(f"{where}must be {bound.text()} (its sane range), got {x!r}",
+                        field=field)
+
+
+def too_deep(data: object, limit: int = MAX_DEPTH) -> str | None:
+    """Return the dotted path of the first value nested deeper than ``limit``, else ``None``.
+
+    Walks iteratively, so any depth is safe (a recursive walk, ``repr`` or ``deepcopy``
+    of such data would raise :class:`RecursionError`).
+
+    Args:
+        data: Parsed TOML data.
+        limit: The deepest nesting allowed (arrays and tables, the top level is 0).
+
+    Returns:
+        The path (``"controller.x"``, ``"arms[0].q0"``), or ``None`` when within limit.
+    """
+    stack: list[tuple[object, str, int]] = [(data, "", 0)]
+    while stack:
+        value, path, depth = stack.pop()
+        if depth > limit:
+            return path
+        if isinstance(value, Mapping):
+            stack.extend((v, join_field(path, k), depth + 1) for k, v in value.items())
+        elif is_list(value):
+            assert isinstance(value, Sequence)
+            stack.extend((v, path, depth + 1) for v in value)
+    return None
 
 
 

@@ -41,8 +41,12 @@ from __future__ import annotations
 import copy
 import math
 import os
-from collections.abc import Mapping, Sequence
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
+from xml.etree import ElementTree
 from typing import Any, ClassVar
 
 import numpy as np
@@ -97,6 +101,82 @@ def _is_continuous(joint: Any) -> bool:
 
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0),
          "JointModelRZ": (0.0, 0.0, 1.0)}
+
+
+def _check_urdf_text(path: Path) -> None:
+    """Refuse what the URDF parser would accept in silence or with noise only.
+
+    A link mass that is not a finite number >= 0 (urdfdom drops an unparsable inertial
+    with a message on stderr and goes on), and a link with two parent joints (a closed
+    chain, which a URDF cannot describe).
+
+    Raises:
+        InputError: For the first such link, or a file that is not XML.
+    """
+    try:
+        root = ElementTree.parse(path).getroot()
+    except (ElementTree.ParseError, OSError) as exc:
+        raise InputError(f"source: cannot load URDF {str(path)!r}: not valid XML "
+                         f"({' '.join(str(exc).split())})") from None
+    for link in root.iter("link"):
+        mass = link.find("inertial/mass")
+        if mass is None:
+            continue
+        text = mass.get("value", "")
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value >= 0.0):
+            raise InputError(f"source: link {link.get('name')!r} of {path.name} has mass "
+                             f"{text!r}; a mass must be a finite number >= 0 kg")
+    parents: dict[str, str] = {}
+    for joint in root.iter("joint"):
+        child = joint.find("child")
+        if child is None:
+            continue
+        name = child.get("link", "")
+        if name in parents:
+            raise InputError(f"source: link {name!r} of {path.name} has two parents (joints "
+                             f"{parents[name]!r} and {joint.get('name')!r}); a URDF is a "
+                             "tree")
+        parents[name] = str(joint.get("name"))
+
+
+@contextmanager
+def _quiet_stderr() -> Iterator[list[str]]:
+    """Send what C code writes to file descriptor 2 to a temporary file.
+
+    urdfdom and Pinocchio print parser messages straight to fd 2, past ``sys.stderr``;
+    the command line must keep its one-line contract.  Yields a list that holds the
+    captured text once the block has ended.
+    """
+    fd = 2  # C code writes to fd 2, whatever Python's sys.stderr is
+    sys.stderr.flush()
+    try:
+        saved = os.dup(fd)
+    except OSError:  # pragma: no cover - no fd 2 at all
+        yield []
+        return
+    captured: list[str] = []
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), fd)
+        try:
+            yield captured
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+            sink.seek(0)
+            captured.append(sink.read().decode("utf-8", "replace"))
+
+
+def _first_error(noise: str) -> str:
+    """Return the parser's first ``Error:`` message of ``noise`` on one line (or "")."""
+    for line in noise.splitlines():
+        line = line.strip()
+        if line.startswith("Error:"):
+            return " ".join(line[len("Error:"):].split())
+    return ""
 
 
 class UrdfArm:
@@ -169,14 +249,21 @@ class UrdfArm:
         self.urdf_path = urdf_path
         share = share_folder()
         dirs = [str(share)] + [str(p) for p in list(urdf_path.parents)[:3]]
-        try:
-            full, geom, _visual = pin.buildModelsFromUrdf(str(urdf_path), package_dirs=dirs)
-        except Exception as exc:  # Pinocchio raises ValueError/RuntimeError on bad files
-            msg = " ".join(str(exc).split())
-            raise InputError(f"source: cannot load URDF {str(urdf_path)!r}: {msg}") from None
+        _check_urdf_text(urdf_path)
+        with _quiet_stderr() as noise:
+            try:
+                full, geom, _visual = pin.buildModelsFromUrdf(str(urdf_path), package_dirs=dirs)
+                failure = None
+            except Exception as exc:  # Pinocchio raises ValueError/RuntimeError on bad files
+                failure = " ".join(str(exc).split())
+        if failure is not None:
+            detail = _first_error("".join(noise))
+            raise InputError(f"source: cannot load URDF {str(urdf_path)!r}: {failure}"
+                             + (f" ({detail})" if detail else ""))
 
         ee_frame, kept = self._choose_chain(full, entry, user_locked)
         self._reduce(full, geom, kept, entry, user_locked)
+        self._check_masses()
         self._add_end_effector(ee_frame, entry)
         self._place_base()
         self.data = self.model.createData()
@@ -233,6 +320,19 @@ class UrdfArm:
         self.compiled_kernel = "serial"
 
     # --- construction ---------------------------------------------------------------
+    def _check_masses(self) -> None:
+        """Refuse a moving body without mass (its joint's row of ``M`` could vanish)."""
+        model = self.model
+        for k in range(1, model.njoints):
+            mass = float(model.inertias[k].mass)
+            if not mass > 0.0:
+                links = [f.name for f in model.frames
+                         if int(f.parentJoint) == k and f.type == pin.FrameType.BODY]
+                link = f"link {links[0]!r}, " if links else ""
+                raise InputError(f"source: the body moved by joint {model.names[k]!r} ({link}"
+                                 f"with every link fixed to it) has mass {mass:g} in "
+                                 f"{self.urdf_path.name}; a moving body needs a mass > 0")
+
     @staticmethod
     def _resolve(source: str) -> tuple[Path, RobotEntry | None, str | None]:
         if not isinstance(source, str) or not source:
@@ -252,6 +352,11 @@ class UrdfArm:
                 if (folder / entry.urdf).resolve() == resolved:
                     return resolved, entry, robot
             return resolved, None, None
+        if path.is_dir():
+            raise InputError(f"source: {key!r} is a directory, not a URDF file")
+        if path.exists():
+            raise InputError(f"source: {key!r} is not a regular file (a device, pipe or "
+                             "socket), not a URDF file")
         looks_like_path = (os.sep in key or key.lower().endswith((".urdf", ".xml"))
                            or (os.altsep is not None and os.altsep in key))
         if looks_like_path:
