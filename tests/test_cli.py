@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import json
 import re
 from pathlib import Path
@@ -149,3 +150,146 @@ def test_divergence_is_reported(tmp_path: Path) -> None:
     assert proc.returncode == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "diverged" and m["converged"] is False
+
+
+# ------------------------------------------------------------ output paths (issue 13, item 4)
+
+def _bad_outs(tmp_path: Path) -> dict[str, str]:
+    afile = tmp_path / "afile"
+    afile.write_text("not a directory\n")
+    return {"an existing file": str(afile), "a path under a file": str(afile / "sub"),
+            "the empty path": ""}
+
+
+OUT_COMMANDS = [
+    ["run", "paper-dual-2dof", "--no-figures"],
+    ["compare", "paper-dual-2dof", "--controllers", "none", "--duration", "0.01"],
+    ["reproduce", "paper", "--quick"],
+    ["robustness", "--quick"],
+    ["campaign", "demo", "--max-runs", "1"],
+    ["summarize", "SOMEDIR"],
+]
+
+
+@pytest.mark.parametrize("argv", OUT_COMMANDS, ids=[a[0] for a in OUT_COMMANDS])
+def test_bad_out_refused_before_any_work(argv: list[str], tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str],
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    from coavoid.scenarios.build import Setup
+
+    def no_work(*_a: object, **_k: object) -> None:
+        raise AssertionError("worked before refusing --out")
+
+    monkeypatch.setattr(Setup, "run", no_work)
+    for name in ("compare", "reproduce_paper", "reproduce_robustness"):
+        for module in ("coavoid.studies.compare", "coavoid.studies.reproduce",
+                       "coavoid.studies.robustness"):
+            monkeypatch.setattr(f"{module}.{name}", no_work, raising=False)
+    monkeypatch.setattr("coavoid.campaign.runner.run_campaign", no_work)
+    monkeypatch.setattr("coavoid.campaign.summary.summarize", no_work)
+    args = [str(tmp_path) if a == "SOMEDIR" else a for a in argv]
+    for what, out in _bad_outs(tmp_path).items():
+        assert main([*args, "--out", out]) == 2, what
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("coavoid: error: --out"), (what, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+@pytest.mark.parametrize("argv", [["animate", "RUN"], ["report", "RUN"]])
+def test_bad_out_file_refused(argv: list[str], tmp_path: Path,
+                              capsys: pytest.CaptureFixture[str]) -> None:
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    args = [str(tmp_path) if a == "RUN" else a for a in argv]
+    for out in ("", str(tmp_path), str(afile / "x.gif")):
+        assert main([*args, "--out", out]) == 2, out
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "--out" in err, err
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0,
+                    reason="root writes into read-only directories")
+def test_read_only_out_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        for out in (ro, ro / "sub"):
+            assert main(["run", "paper-dual-2dof", "--no-figures", "--out", str(out)]) == 2
+            assert "not writable" in capsys.readouterr().err
+        assert list(ro.iterdir()) == []
+    finally:
+        ro.chmod(0o755)
+
+
+def test_rerun_never_mixes_two_runs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run"
+    short = ["--set", "duration=0.05", "--set", "dt=0.005"]
+    assert main(["run", "paper-dual-2dof", "--out", str(out), *short]) == 0
+    first = {p.name for p in out.iterdir()}
+    assert {"joint_angles.png", "metrics.json", "report.html"} <= first
+    (out / "notes.txt").write_text("mine\n")  # not a file of a run: kept
+    assert main(["run", "mirror-deadlock", "--out", str(out), "--no-figures", *short]) == 0
+    capsys.readouterr()
+    names = {p.name for p in out.iterdir()}
+    assert not any(n.endswith(".png") for n in names), names
+    assert names == {"metrics.json", "trajectory.csv", "scenario.json", "report.html",
+                     "notes.txt"}
+    assert json.loads((out / "scenario.json").read_text())["name"] == "mirror-deadlock"
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
+
+
+def test_failed_write_leaves_old_run(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "run"
+    short = ["--set", "duration=0.05", "--set", "dt=0.005", "--no-figures"]
+    assert main(["run", "paper-dual-2dof", "--out", str(out), *short]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def broken(*_a: object, **_k: object) -> None:
+        raise OSError("disk full")
+
+    monkeypatch.setattr("coavoid.output.files.write_trajectory", broken)
+    assert main(["run", "mirror-deadlock", "--out", str(out), *short]) == 1
+    capsys.readouterr()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_study_rerun_replaces_its_files(tmp_path: Path) -> None:
+    from coavoid.output.files import staged_output
+
+    out = tmp_path / "study"
+    out.mkdir()
+    for name in ("distance_old.png", "summary.json", "keep.txt"):
+        (out / name).write_text("old")
+    (out / "runs").mkdir()
+    (out / "runs" / "x").write_text("old")
+    with staged_output(out, lambda n: n in ("runs", "summary.json") or n.endswith(".png")
+                       ) as tmp:
+        (tmp / "summary.json").write_text("new")
+        (tmp / "distance_new.png").write_text("new")
+    assert sorted(p.name for p in out.iterdir()) == ["distance_new.png", "keep.txt",
+                                                      "summary.json"]
+    assert (out / "summary.json").read_text() == "new"
+    with pytest.raises(RuntimeError), staged_output(out) as tmp:
+        (tmp / "summary.json").write_text("newer")
+        raise RuntimeError("study failed")
+    assert (out / "summary.json").read_text() == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["study"]
+
+
+def test_unwritable_out_refused_even_as_root(tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str],
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    # root may write anywhere: os.access stands in for a read-only directory
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real = os.access
+    monkeypatch.setattr("coavoid.output.files.os.access",
+                        lambda p, mode: Path(p) != ro and real(p, mode))
+    for out in (ro, ro / "sub"):
+        assert main(["run", "paper-dual-2dof", "--no-figures", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "not writable" in err and str(ro) in err
+    assert list(ro.iterdir()) == []
