@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import csv
-import os
 import json
+import os
 import re
 from pathlib import Path
 
@@ -265,12 +265,19 @@ def test_study_rerun_replaces_its_files(tmp_path: Path) -> None:
         (out / name).write_text("old")
     (out / "runs").mkdir()
     (out / "runs" / "x").write_text("old")
-    with staged_output(out, lambda n: n in ("runs", "summary.json") or n.endswith(".png")
-                       ) as tmp:
+    def owned(name: str) -> bool:
+        return name in ("runs", "summary.json") or name.endswith(".png")
+
+    with staged_output(out, owned, marker="report.md") as tmp:  # no report.md: not a study
+        (tmp / "summary.json").write_text("new")
+    assert sorted(p.name for p in out.iterdir()) == ["distance_old.png", "keep.txt", "runs",
+                                                      "summary.json"]
+    (out / "report.md").write_text("old")
+    with staged_output(out, owned, marker="report.md") as tmp:
         (tmp / "summary.json").write_text("new")
         (tmp / "distance_new.png").write_text("new")
     assert sorted(p.name for p in out.iterdir()) == ["distance_new.png", "keep.txt",
-                                                      "summary.json"]
+                                                      "report.md", "summary.json"]
     assert (out / "summary.json").read_text() == "new"
     with pytest.raises(RuntimeError), staged_output(out) as tmp:
         (tmp / "summary.json").write_text("newer")

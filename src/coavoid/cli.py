@@ -183,7 +183,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if args.what not in ("paper", "deadlocks"):
         raise InputError(f"unknown reproduction {args.what!r}; valid: paper, deadlocks")
     out = check_out_dir(args.out)
-    with staged_output(out, _owned(*_STUDY_FILES)) as tmp:
+    with staged_output(out, _owned(*_STUDY_FILES), marker="report.md") as tmp:
         if args.what == "paper":
             report = reproduce_paper(tmp, quick=args.quick, progress=not args.quiet,
                                      trajectories=not args.no_trajectories)
@@ -209,10 +209,9 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     Raises:
         InputError: If a name of ``--scenarios`` is not a built-in scenario.
     """
+    from coavoid.output.files import check_out_dir, staged_output
     from coavoid.scenarios import builtin_scenarios
     from coavoid.studies.robustness import SCENARIOS, reproduce_robustness
-
-    from coavoid.output.files import check_out_dir, staged_output
 
     names = tuple(args.scenarios) if args.scenarios else SCENARIOS
     known = builtin_scenarios()
@@ -221,7 +220,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
             raise InputError(f"--scenarios: no built-in scenario {name!r}; available: "
                              f"{', '.join(known)}")
     out = check_out_dir(args.out)
-    with staged_output(out, _owned(*_STUDY_FILES, "robustness.md", "robustness.csv")) as tmp:
+    with staged_output(out, _owned(*_STUDY_FILES, "robustness.md", "robustness.csv"),
+                       marker="robustness.md") as tmp:
         report = reproduce_robustness(tmp, quick=args.quick, progress=not args.quiet,
                                       scenarios=names)
     print(f"wrote {out / report.relative_to(tmp)}")
@@ -259,7 +259,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise InputError(f"--duration must be > 0, got {args.duration!r}")
     out = check_out_dir(args.out)
     scenarios = resolve_scenarios(args.scenarios)
-    with staged_output(out, _owned(*_STUDY_FILES, "comparison.md", "comparison.csv")) as tmp:
+    with staged_output(out, _owned(*_STUDY_FILES, "comparison.md", "comparison.csv"),
+                       marker="comparison.md") as tmp:
         report = compare(scenarios, kinds, tmp, duration=args.duration,
                          progress=not args.quiet)
     print(f"wrote {out / report.relative_to(tmp)} ({len(scenarios)} scenarios x "
@@ -304,7 +305,6 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     """
     from coavoid.campaign.runner import run_campaign
     from coavoid.campaign.spec import builtin_campaigns, load_campaign
-
     from coavoid.output.files import check_out_dir
 
     spec = load_campaign(args.spec)
@@ -379,7 +379,6 @@ def cmd_animate(args: argparse.Namespace) -> int:
         InputError: If ``--dpi`` is below 10.
     """
     from coavoid.output.animate import animate_run
-
     from coavoid.output.files import check_out_file
 
     if args.dpi < 10:

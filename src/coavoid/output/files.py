@@ -97,8 +97,11 @@ def check_out_file(out: str | os.PathLike[str], option: str = "--out") -> Path:
 
 
 def _stage_dir(path: Path) -> Path:
-    """Create the temporary directory of :func:`staged_output`: beside ``path`` when its
-    parent is writable, else inside ``path`` (an existing writable directory)."""
+    """Create the temporary directory of :func:`staged_output`.
+
+    Beside ``path`` when its parent is writable, else inside ``path`` (an existing
+    writable directory).
+    """
     parent = path.parent
     if path.is_dir() and not os.access(parent, os.W_OK | os.X_OK):
         parent = path
@@ -121,20 +124,23 @@ def _remove(path: Path) -> None:
 
 @contextmanager
 def staged_output(out: str | os.PathLike[str], owned: Callable[[str], bool] | None = None,
-                  *, option: str = "--out") -> Iterator[Path]:
+                  *, marker: str | None = None, option: str = "--out") -> Iterator[Path]:
     """Write an output directory in a fresh sibling directory and move it into place.
 
     The body writes into the yielded temporary directory (beside ``out``).  When it
     succeeds, ``out`` is that directory (renamed) if it did not exist or was empty;
     otherwise every entry of ``out`` that the new output also has, or that ``owned``
-    claims as a file of an older output of the same kind, is removed and the new
-    entries are moved in.  Other files of ``out`` are kept.  When the body fails the
+    claims as a file of an older output of the same kind (when ``out`` holds
+    ``marker``, the file that shows such an output), is removed and the new entries are
+    moved in.  Other files of ``out`` are kept.  When the body fails the
     temporary directory is removed and ``out`` is left as it was.
 
     Args:
         out: The output directory (checked with :func:`check_out_dir`).
         owned: Whether a name in ``out`` belongs to an older output of the same kind
             (removed even when the new output lacks it); ``None``: none.
+        marker: The name of a file that every output of this kind has; ``owned`` is
+            applied only when ``out`` holds it (``None``: always).
         option: How messages name the directory.
 
     Yields:
@@ -157,6 +163,8 @@ def staged_output(out: str | os.PathLike[str], owned: Callable[[str], bool] | No
             os.replace(tmp, path)
             return
         new = {entry.name for entry in tmp.iterdir()}
+        if marker is not None and not (path / marker).is_file():
+            owned = None  # not an older output of this kind: replace only what is new
         for entry in list(path.iterdir()):
             if entry == tmp:
                 continue
@@ -289,7 +297,7 @@ def write_run(res: SimulationResult, out: Path, *, scenario: dict[str, Any] | No
             (:func:`check_out_dir`).
     """
     metrics = run_metrics(res)
-    with staged_output(out, RUN_FILES.__contains__) as tmp:
+    with staged_output(out, RUN_FILES.__contains__, marker="metrics.json") as tmp:
         write_json(metrics, tmp / "metrics.json")
         write_trajectory(res, tmp / "trajectory.csv")
         if scenario is not None:

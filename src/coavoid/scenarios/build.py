@@ -183,7 +183,8 @@ def _capsules(arm: Any, spec: ArmSpec, saf: SafetySpec, index: int) -> list[Caps
     for k, c in enumerate(spec.capsules):
         if c.body > arm.n_dof:
             raise ScenarioError(f"body {c.body} does not exist: {arm.name} has bodies 0 "
-                                f"(the base) to {arm.n_dof}", field=f"arms[{index}].capsules[{k}].body")
+                                f"(the base) to {arm.n_dof}",
+                                field=f"arms[{index}].capsules[{k}].body")
     given = [Capsule(body=c.body, a=c.a, b=c.b, radius=c.radius, name=f"cap{k}")
              for k, c in enumerate(spec.capsules)] if spec.capsules else None
     radius = spec.link_radius if spec.link_radius is not None else saf.link_radius

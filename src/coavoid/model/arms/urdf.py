@@ -46,8 +46,8 @@ import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from xml.etree import ElementTree
 from typing import Any, ClassVar
+from xml.etree import ElementTree
 
 import numpy as np
 import pinocchio as pin
