@@ -256,3 +256,17 @@ def test_goal_warning_names_urdf_links() -> None:
     assert all(label.count(":panda_") == 2 for label in labels), labels[:3]
     warnings = goal_warnings(setup)
     assert len(warnings) == 1 and "left:panda_" in warnings[0] and "right:panda_" in warnings[0]
+
+
+def test_deep_mapping_refused_by_parse_scenario() -> None:
+    from coavoid.scenarios import parse_scenario
+
+    data: dict[str, object] = {"name": "deep"}
+    cur = data
+    for _ in range(5_000):  # deeper than the recursion limit: refused, not a crash
+        cur["controller"] = {}
+        cur = cur["controller"]  # type: ignore[assignment]
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(data)
+    assert str(info.value.field).startswith("controller.controller")
+    assert "nested" in str(info.value) and "\n" not in str(info.value)

@@ -157,7 +157,7 @@ def staged_output(out: str | os.PathLike[str], owned: Callable[[str], bool] | No
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     try:
-        if path.is_dir() and not any(path.iterdir()):
+        if path.is_dir() and not path.is_symlink() and not any(path.iterdir()):
             path.rmdir()
         if not path.exists():
             os.replace(tmp, path)

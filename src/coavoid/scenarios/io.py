@@ -125,6 +125,10 @@ def parse_scenario(data: Mapping[str, Any], *, source: str = "<dict>") -> Scenar
             path.
     """
     top = val.table(data, "", "a scenario")
+    deep = too_deep(top)
+    if deep is not None:  # before anything recurses into it (repr, deepcopy)
+        raise ScenarioError(f"arrays or tables nested more than {MAX_DEPTH} levels deep",
+                            field=deep or None)
     val.check_keys(top, _TOP_KEYS, ("name", "duration", "dt", "safety", "arms"), "",
                 "the top level")
     controller = _parse_controller(top.get("controller", {}))
