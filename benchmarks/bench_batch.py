@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import platform
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -32,8 +31,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from _timing import cpu_name, report
-from coavoid import __version__
+from _timing import machine, report
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
 from coavoid.scenarios.random import random_planar_swap
@@ -152,16 +150,19 @@ def main() -> None:
     args = ap.parse_args()
 
     results: dict[str, Any] = {
-        "coavoid": __version__, "python": platform.python_version(), "numpy": np.__version__,
-        "numba": numba.__version__, "cpu": cpu_name(), "machine": platform.machine(),
-        "cpu_count": os.cpu_count(), "load_average_before": _load(),
+        **machine(numba=numba.__version__), "load_average_before": _load(),
         "run": {"scenario": "paper-dual-2dof", "controller": "cooperative", "duration_s": 8.0,
                 "dt_s": 1e-3, "steps": 8000},
     }
     setup = build(load_scenario("paper-dual-2dof"))
+    import coavoid.sim.batch as batch_module
+
+    cached = any(Path(batch_module.__file__).parent.glob("__pycache__/batch*.nbi"))
     t0 = time.perf_counter()
     run_compiled(setup, duration=0.01)
-    results["first_call_s"] = time.perf_counter() - t0  # compile, or load numba's cache
+    # with numba's on-disk cache present this is a cached load, not a cold compile
+    results["first_call_cached_s" if cached else "first_call_cold_compile_s"] = (
+        time.perf_counter() - t0)
     single = _single(setup, args.runs, args.repeats)
     results["compiled_one_process"] = single
 

@@ -10,10 +10,15 @@
 ``--codegen`` picks how the MPC's program is evaluated (``auto``: the compiled per-arm
 blocks when a C compiler is there; ``never``: the same blocks in CasADi's virtual
 machine; ``inlined``: the earlier single-expression program); the backend used and the
-time to build the controller are recorded.
+times to build the controller are recorded: ``mpc_build_first_s``, the scenario's first
+build in the process (the per-arm blocks derived; their C library compiled only if it is
+not in the on-disk cache, that part is ``mpc_compile_s``) and ``mpc_build_cached_s``, the
+controller built again with the blocks cached in the process.
 
-Median and p95 after warm-up; JSON output with the machine recorded.  The machine is
-shared and noisy: compare ratios measured in one run, not absolute numbers across runs.
+Every call (law evaluation, MPC solve, closed-loop step) timed on its own: p50 (median),
+p95, p99, max; JSON output with the commit, machine and yardsticks
+(benchmarks/_timing.py).  The machine is shared and noisy: compare ratios measured in one
+run, not absolute numbers across runs.
 
     python benchmarks/bench_mpc.py --out benchmarks/results/mpc.json
 """
@@ -22,15 +27,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import platform
 import time
 from pathlib import Path
 
 import casadi
 import numpy as np
 
-from _timing import cpu_name, report, stats, time_calls
-from coavoid import __version__
+from _timing import machine, report, stats, time_calls
 from coavoid.control.mpc.controller import MpcController
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
@@ -54,23 +57,28 @@ def main() -> None:
     st = coop.cell.state(q, qd)
     z = coop.controller.initial_internal()
     results: dict[str, object] = {
-        "coavoid": __version__, "python": platform.python_version(),
-        "casadi": casadi.__version__, "cpu": cpu_name(), "machine": platform.machine(),
+        **machine(casadi=casadi.__version__),
         "state": {"t": float(res.t[k - 5]), "phi": float(st.phi[0]),
                   "phidot": float(st.phidot[0])},
         "control_period": args.period, "horizon": args.horizon,
     }
     results["cooperative_evaluation"] = time_calls(lambda: coop.controller(st, z), 20000,
-                                                   batch=50, warmup=200)
+                                                   warmup=200)
 
     scen = paper.replace(control_period=args.period,
                          controller={"kind": "mpc", "mpc_horizon": args.horizon})
+    t0 = time.perf_counter()
     setup = build(scen)
+    results["mpc_build_first_s"] = time.perf_counter() - t0
     ctrl = setup.controller
     assert isinstance(ctrl, MpcController)
+    results["mpc_compile_s"] = ctrl.compile_s
     t0 = time.perf_counter()
+    first_codegen = ctrl.codegen
     ctrl = dataclasses.replace(ctrl, codegen=args.codegen)
-    results["mpc_build_s"] = time.perf_counter() - t0
+    # the same backend again is a cached build; another backend is a first build of it
+    key = "cached" if args.codegen == first_codegen else f"first_{args.codegen}"
+    results[f"mpc_build_{key}_s"] = time.perf_counter() - t0
     results["mpc_backend"] = ctrl.backend
     setup = dataclasses.replace(setup, controller=ctrl)
     cold = []

@@ -5,8 +5,10 @@ The scenario is ``generate(load_campaign("swaps-10k"), index).scenario`` (index 
 ``--duration`` seconds.  For every repetition, each backend of ``MpcController.codegen``
 (``inlined``: the earlier single-expression program; ``never``: the per-arm blocks in
 CasADi's virtual machine; ``auto``: the blocks compiled) builds its controller from the
-same arguments and runs the same closed loop.  Recorded: the controller's build time,
-the run's wall time, the per-solve median and p95, IPOPT iterations, and the largest
+same arguments and runs the same closed loop.  Recorded: the controller's build time
+(``build_first_s`` in the first repetition, ``build_cached_s`` after it, when the blocks
+are cached in the process), the run's wall time, the per-solve p50 (median), p95, p99 and
+max, IPOPT iterations, and the largest
 difference of the trajectories and torques from the first backend's (they solve the same
 program, so only round-off).  The libraries of the compiled backend are built first if
 they are not in the cache, and that compile time is recorded separately.
@@ -18,15 +20,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import platform
 import time
 from pathlib import Path
 
 import casadi
 import numpy as np
 
-from _timing import cpu_name, report
-from coavoid import __version__
+from _timing import machine, report
 from coavoid.campaign.generate import generate
 from coavoid.campaign.runner import campaign_variant
 from coavoid.campaign.spec import load_campaign
@@ -57,8 +57,7 @@ def main() -> None:
         blocks = arm_blocks(n, base.substeps)
         compile_s[f"{n}_links"] = {"backend": blocks.backend, "compile_s": blocks.compile_s}
     results: dict[str, object] = {
-        "coavoid": __version__, "python": platform.python_version(),
-        "casadi": casadi.__version__, "cpu": cpu_name(), "machine": platform.machine(),
+        **machine(casadi=casadi.__version__),
         "campaign": args.campaign, "index": args.index, "duration": args.duration,
         "joints": [arm.n_dof for arm in cell.arms], "pairs": cell.n_pairs,
         "compile": compile_s,
@@ -66,7 +65,7 @@ def main() -> None:
     backends = args.backends.split(",")
     runs: dict[str, list[dict[str, object]]] = {b: [] for b in backends}
     reference = None
-    for _ in range(args.reps):
+    for rep in range(args.reps):
         for codegen in backends:
             t0 = time.perf_counter()
             ctrl = dataclasses.replace(base, codegen=codegen)
@@ -76,12 +75,16 @@ def main() -> None:
             wall = time.perf_counter() - t0
             ms = np.array([h[2] for h in ctrl.history])
             row: dict[str, object] = {
-                "backend": ctrl.backend, "build_s": build_s, "run_s": wall,
+                "backend": ctrl.backend, "run_s": wall,
                 "status": res.status, "solves": int(ms.size),
                 "solve_median_ms": float(np.median(ms)),
                 "solve_p95_ms": float(np.percentile(ms, 95)),
+                "solve_p99_ms": float(np.percentile(ms, 99)), "solve_max_ms": float(ms.max()),
                 "iterations": int(sum(h[1] for h in ctrl.history)),
             }
+            # the setup's own backend (base.codegen) was built with the setup: cached
+            cached = rep > 0 or codegen == base.codegen
+            row["build_cached_s" if cached else "build_first_s"] = build_s
             if reference is None:
                 reference = res
             else:
@@ -97,10 +100,14 @@ def main() -> None:
     def med(b: str, key: str) -> float:
         return float(np.median([float(r[key]) for r in runs[b]]))  # type: ignore[arg-type]
 
+    def med_build(b: str) -> float:
+        return float(np.median([float(r.get("build_first_s", r.get("build_cached_s", 0.0)))
+                                for r in runs[b]]))  # type: ignore[arg-type]
+
     results["speedup_vs_" + ref] = {
         b: {"run": med(ref, "run_s") / med(b, "run_s"),
-            "run_with_build": (med(ref, "run_s") + med(ref, "build_s"))
-            / (med(b, "run_s") + med(b, "build_s")),
+            "run_with_build": (med(ref, "run_s") + med_build(ref))
+            / (med(b, "run_s") + med_build(b)),
             "solve_median": med(ref, "solve_median_ms") / med(b, "solve_median_ms")}
         for b in backends[1:]}
     report(results, args.out)

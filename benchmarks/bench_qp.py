@@ -18,8 +18,10 @@ run; the rows change between samples), the whole filter step
 with the State given and with the State computed.  The closed-form controller of the same
 scenario is timed on the same states in the same run, interleaved with the filter in
 rounds, and the ratios are reported.
-Median and p95 in microseconds after warm-up; JSON output.  The machine is shared and
-noisy: compare the ratios, measured in one run, rather than absolute numbers across runs.
+Every call timed on its own after warm-up: p50 (median), p95, p99 and max in
+microseconds; JSON output with the commit, machine and yardsticks (benchmarks/_timing.py).
+The machine is shared and noisy: compare the ratios, measured in one run, rather than
+absolute numbers across runs.
 
     python benchmarks/bench_qp.py --out benchmarks/results/qp.json
 """
@@ -27,20 +29,18 @@ noisy: compare the ratios, measured in one run, rather than absolute numbers acr
 from __future__ import annotations
 
 import argparse
-import platform
+import importlib.metadata
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import daqp
 import numba
 import numpy as np
 import osqp
 import proxsuite
 
-from _timing import cpu_name, report, stats
-from coavoid import __version__
+from _timing import machine, report, stats_ns, time_ns
 from coavoid.control.cbf_qp.controller import QP_SOLVERS, CbfQpController, QpProblem
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import Setup, build
@@ -71,32 +71,29 @@ def _engaged(setup: Setup, margin: float, duration: float, after: float | None
 def _interleaved(fns: dict[str, Callable[[], object]], calls: int, rounds: int
                  ) -> dict[str, dict[str, float]]:
     """Time every function of ``fns`` in ``rounds`` interleaved rounds (one round: each
-    function in turn, ``calls // rounds`` calls in batches of 20 after a warm-up), so that a
-    change of the machine's load hits all of them alike; the statistics pool the rounds."""
-    samples: dict[str, list[float]] = {name: [] for name in fns}
+    function in turn, ``calls // rounds`` calls, each timed on its own, after a warm-up), so
+    that a change of the machine's load hits all of them alike; the statistics pool the
+    rounds."""
+    samples: dict[str, list[np.ndarray]] = {name: [] for name in fns}
     per_round = max(20, calls // rounds)
     for _ in range(rounds):
         for name, fn in fns.items():
-            for _ in range(20):
-                fn()
-            for _ in range(per_round // 20):
-                t0 = time.perf_counter()
-                for _ in range(20):
-                    fn()
-                samples[name].append((time.perf_counter() - t0) / 20)
-    return {name: stats(v) for name, v in samples.items()}
+            samples[name].append(time_ns(fn, per_round, warmup=20))
+    return {name: stats_ns(np.concatenate(v)) for name, v in samples.items()}
 
 
 def _sequence(ctrl: CbfQpController, problems: list[QpProblem], passes: int
-              ) -> tuple[list[float], int]:
-    """Solve ``problems`` in order and back, ``passes`` times: per-solve times, iterations."""
+              ) -> tuple[list[int], int]:
+    """Solve ``problems`` in order and back, ``passes`` times: per-solve times [ns],
+    iterations."""
     samples, iters = [], 0
     order = problems + problems[::-1]
+    clock = time.perf_counter_ns
     for _ in range(passes):
         for pp in order:
-            t0 = time.perf_counter()
+            t0 = clock()
             r = ctrl.solve(pp)
-            samples.append(time.perf_counter() - t0)
+            samples.append(clock() - t0)
             iters += r.iterations
     return samples, iters
 
@@ -141,7 +138,7 @@ def _case(setup: Setup, margin: float, duration: float, after: float | None, cal
                           "step_with_state": timing["cooperative.step_with_state"]}
     # warm-started sequences, interleaved by rounds as well
     problems = {s: [c.problem(x) for x in seq_states] for s, c in ctrls.items()}
-    seq: dict[str, list[float]] = {s: [] for s in ctrls}
+    seq: dict[str, list[int]] = {s: [] for s in ctrls}
     iters = dict.fromkeys(ctrls, 0)
     passes = max(1, calls // (2 * len(seq_states) * rounds))
     for _ in range(rounds):
@@ -154,7 +151,7 @@ def _case(setup: Setup, margin: float, duration: float, after: float | None, cal
     for solver, entry in solvers.items():
         for name in ("problem", "solve_fixed", "step", "step_with_state"):
             entry[name] = timing[f"{solver}.{name}"]
-        entry["solve_sequence"] = stats(seq[solver])
+        entry["solve_sequence"] = stats_ns(seq[solver])
         entry["iterations_sequence_mean"] = iters[solver] / len(seq[solver])
         entry["ratio_step_to_cooperative_law"] = entry["step"]["median_us"] / c_law
         entry["ratio_step_with_state_to_cooperative"] = (
@@ -173,12 +170,9 @@ def main() -> None:
     ap.add_argument("--window", type=int, default=40, help="consecutive samples per sequence")
     ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds per measurement")
     args = ap.parse_args()
-    results: dict[str, Any] = {
-        "coavoid": __version__, "python": platform.python_version(), "numpy": np.__version__,
-        "numba": numba.__version__, "daqp": getattr(daqp, "__version__", "0.11"),
-        "proxsuite": proxsuite.__version__, "osqp": osqp.__version__, "cpu": cpu_name(),
-        "machine": platform.machine(),
-    }
+    results: dict[str, Any] = machine(
+        numba=numba.__version__, daqp=importlib.metadata.version("daqp"),
+        proxsuite=proxsuite.__version__, osqp=osqp.__version__)
     paper = build(load_scenario("paper-dual-2dof"))
     results["paper_dual_2dof"] = _case(paper, 0.0, 0.3, None, args.calls, args.window,
                                        args.rounds)

@@ -7,7 +7,8 @@ chosen (by bisection) so that the closest link pair is 0.08 m apart (r = 0.02 m,
 R = 0.2 m): every arm is engaged with its neighbours, as on a production line.
 Every link of every arm is paired with every link of every other arm (9 pairs per arm
 pair); the broad phase culls the far ones.  The step is one controller evaluation on a
-given State, and, separately, State plus controller.
+given State, and, separately, State plus controller; every call timed on its own (p50,
+p95, p99, max); the JSON records the commit, machine and yardsticks (benchmarks/_timing.py).
 
     python benchmarks/bench_scaling.py --out benchmarks/results/scaling.json \
         --plot docs/comparison/scaling.png
@@ -17,14 +18,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import platform
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from _timing import report, time_calls
-from coavoid import ArmGains, CooperativeController, PlanarArm, __version__
+from _timing import machine, report, time_calls
+from coavoid import ArmGains, CooperativeController, PlanarArm
 from coavoid.model.cell import Capsule, Cell, Pair
 
 ARMS = (2, 4, 8, 16)
@@ -82,9 +82,7 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=400)
     args = ap.parse_args()
     kinds = [k for k in args.kinds.split(",") if k]
-    results: dict[str, Any] = {"coavoid": __version__, "python": platform.python_version(),
-                               "machine": platform.machine(), "cpu": platform.processor(),
-                               "rows": []}
+    results: dict[str, Any] = {**machine(), "rows": []}
     rng = np.random.default_rng(0)
     for n in ARMS:
         cell, q = engaged_row(n)
@@ -95,16 +93,16 @@ def main() -> None:
                                "narrow_pairs": int(st.narrow.sum()),
                                "min_phi": float(st.phi.min()),
                                "state": time_calls(lambda c=cell, q=q, qd=qd: c.state(q, qd),
-                                                   args.calls, batch=10, warmup=20)}
+                                                   args.calls, warmup=20)}
         for kind in kinds:
             ctrl = controller(kind, cell, q)
             z = ctrl.initial_internal(qd)
             entry[kind] = {
                 "controller": time_calls(lambda c=ctrl, z=z, st=st: c(st, z), args.calls,
-                                         batch=10, warmup=20),
+                                         warmup=20),
                 "state_and_controller": time_calls(
                     lambda c=ctrl, z=z, cl=cell, q=q, qd=qd: c(cl.state(q, qd), z), args.calls,
-                    batch=10, warmup=20),
+                    warmup=20),
             }
         results["rows"].append(entry)
         print(f"{n} arms: {cell.n_pairs} pairs, {entry['engaged_pairs']} engaged, "

@@ -1,12 +1,19 @@
 """Benchmarks of link-level avoidance (issue 3 targets).
 
 * one cooperative controller step for two Pandas with capsule pairs, kinematics included
-  (State computation + law), at an engaged state of the crossing (target: median <= 100 us);
+  (State computation + law), at the crossing's closest approach (2.85 s, found over a 3.2 s
+  run and checked to be a minimum) (target: median <= 100 us);
 * how the step grows with the number of planar 3-link arms (2, 4, 8) with and without
   the bounding-sphere broad phase, all link pairs between arms, in one run;
 * one State evaluation for the same two Pandas at the same state with
   ``geometry = "meshes"`` (coal on the convex hulls, capsules as the broad phase) against
-  ``"capsules"``, and the time to build each cell from the scenario.
+  ``"capsules"``, and the time to build each cell from the scenario: the first build in
+  the process (``build_first_s``: imports done, compiled code loaded from numba's on-disk
+  cache when it is there, so not a cold build on a fresh machine) and a second build of the
+  same scenario (``build_cached_s``: everything cached in the process).
+
+Every call timed on its own after warm-up (p50, p95, p99, max); the JSON records the
+commit, the machine and its yardsticks (benchmarks/_timing.py).
 
     python benchmarks/bench_spatial.py --out benchmarks/results/spatial.json
 """
@@ -16,21 +23,20 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 
-from _timing import report, time_calls
-from coavoid import ArmGains, CooperativeController, PlanarArm, __version__
+from _timing import closest_approach, machine, report, time_calls
+from coavoid import ArmGains, CooperativeController, PlanarArm
 from coavoid.model.cell import Capsule, Cell, Pair
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
 
 
 def _time(fn, n: int) -> dict[str, float]:  # noqa: ANN001
-    return time_calls(fn, n, batch=20, warmup=50)
+    return time_calls(fn, n, warmup=50)
 
 
 def _ring(n_arms: int, broad_phase: bool
@@ -56,24 +62,31 @@ def _ring(n_arms: int, broad_phase: bool
 
 def _meshes_vs_capsules(q: np.ndarray, qd: np.ndarray, calls: int) -> dict[str, object]:
     """State evaluation (kinematics, dynamics, distances) in both geometries at ``q, qd``;
-    the cells are built twice and the second build is timed (compiled code cached)."""
+    each cell is built twice, both builds timed (first in the process, then cached)."""
     base = load_scenario("two-pandas-crossing")
     out: dict[str, object] = {}
     states = {}
     for geometry in ("capsules", "meshes"):
         scenario = base.replace(safety=dataclasses.replace(base.safety, geometry=geometry))
+        t0 = time.perf_counter()
         build(scenario)
+        build_first_s = time.perf_counter() - t0
         t0 = time.perf_counter()
         cell = build(scenario).cell
-        build_s = time.perf_counter() - t0
+        build_cached_s = time.perf_counter() - t0
         st = cell.state(q, qd)
         states[geometry] = st
         out[geometry] = {
-            "build_s": build_s, "pairs": cell.n_pairs, "narrow_pairs": int(st.narrow.sum()),
+            "build_first_s": build_first_s, "build_cached_s": build_cached_s,
+            "pairs": cell.n_pairs, "narrow_pairs": int(st.narrow.sum()),
             "refined_pairs": 0 if st.refined is None else int(st.refined.sum()),
             "min_phi": float(st.phi.min()),
             "state": _time(lambda cell=cell: cell.state(q, qd), calls),
         }
+    out["build_note"] = ("build_first_s: the first build of that geometry in this process "
+                         "(the capsule cell was built once before, for the state: its first "
+                         "build is two_pandas.build_first_in_process_s); build_cached_s: "
+                         "the same build again")
     caps, mesh = out["capsules"], out["meshes"]
     out["state_median_ratio_meshes_over_capsules"] = (
         mesh["state"]["median_us"] / caps["state"]["median_us"])  # type: ignore[index]
@@ -85,17 +98,19 @@ def main() -> None:
     ap.add_argument("--out", type=Path)
     ap.add_argument("--calls", type=int, default=2000)
     args = ap.parse_args()
-    results: dict[str, object] = {"coavoid": __version__, "python": platform.python_version(),
-                                  "machine": platform.machine(), "cpu": platform.processor()}
+    results: dict[str, object] = machine()
+    t0 = time.perf_counter()
     setup = build(load_scenario("two-pandas-crossing"))
-    res = setup.simulate(duration=1.0)  # approach: capsule pairs engaged by now
-    k = int(np.argmin(res.phi.min(axis=1)))
+    build_first = time.perf_counter() - t0
+    res = setup.simulate(duration=3.2)  # past the closest approach (2.85 s)
+    k = closest_approach(res)
     q, qd = res.q[k].copy(), res.qd[k].copy()
     cell, ctrl = setup.cell, setup.controller
     z = ctrl.initial_internal(qd)
     st = cell.state(q, qd)
     results["two_pandas"] = {
-        "pairs": cell.n_pairs, "narrow_pairs": int(st.narrow.sum()),
+        "t": float(res.t[k]), "build_first_in_process_s": build_first, "pairs": cell.n_pairs,
+        "narrow_pairs": int(st.narrow.sum()),
         "min_phi": float(st.phi.min()),
         "state": _time(lambda: cell.state(q, qd), args.calls),
         "law": _time(lambda: ctrl(st, z), args.calls),

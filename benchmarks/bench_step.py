@@ -5,8 +5,10 @@
 * the other controller kinds, as ratios to cooperative measured in the same run;
 * the whole paper run, 8 s at 1 ms RK4, logging every step (target: < 1 s).
 
-Median and p95 after warm-up; JSON output with the machine recorded.  The machine is
-shared and noisy: compare ratios measured in one run, not absolute numbers across runs.
+Every call timed on its own after warm-up (p50, p95, p99, max of single calls); JSON
+output with the commit, the machine and its yardsticks recorded (benchmarks/_timing.py).
+The machine is shared and noisy: compare ratios measured in one run, not absolute numbers
+across runs.
 
     python benchmarks/bench_step.py --out benchmarks/results/step.json
 """
@@ -15,22 +17,20 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import platform
 import time
 from pathlib import Path
 
 import numba
 import numpy as np
 
-from _timing import cpu_name, report, time_calls
-from coavoid import __version__
+from _timing import machine, report, time_calls
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
 from coavoid.sim.simulate import _Plant
 
 
 def _time_calls(fn, n: int) -> dict[str, float]:  # noqa: ANN001
-    return time_calls(fn, n, batch=50, warmup=200)
+    return time_calls(fn, n, warmup=200)
 
 
 def main() -> None:
@@ -48,8 +48,7 @@ def main() -> None:
     cell = setup.cell
     st = cell.state(q, qd)
     results: dict[str, object] = {
-        "coavoid": __version__, "python": platform.python_version(), "numpy": np.__version__,
-        "numba": numba.__version__, "cpu": cpu_name(), "machine": platform.machine(),
+        **machine(numba=numba.__version__),
         "state": {"t": float(res.t[k - 5]), "phi": float(st.phi[0]),
                   "phidot": float(st.phidot[0])},
     }

@@ -15,15 +15,13 @@ build included) on each engine, measured interleaved in one process.
 from __future__ import annotations
 
 import argparse
-import platform
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from _timing import cpu_name, report
-from coavoid import __version__
+from _timing import machine, report
 from coavoid.campaign.generate import generate
 from coavoid.campaign.runner import classify, run_one
 from coavoid.campaign.spec import load_campaign
@@ -70,8 +68,7 @@ def main() -> None:
     timing = {name: {"median_s": float(np.median(v)), "p95_s": float(np.percentile(v, 95)),
                      "n": len(v)} for name, v in wall.items()}
     timing["ratio_of_medians"] = timing["reference"]["median_s"] / timing["compiled"]["median_s"]
-    report({"benchmark": "campaign_engines", "coavoid": __version__,
-            "machine": {"cpu": cpu_name(), "python": platform.python_version()},
+    report({"benchmark": "campaign_engines", **machine(),
             "scenarios": args.scenarios, "kinds": list(KINDS), "groups": groups,
             "wall_per_run": timing}, args.out)
 

@@ -159,15 +159,21 @@ def test_step_loop_reproduces_simulate_on_the_paper_example() -> None:
 
 def test_held_gravity_torque_differs_by_order_dt() -> None:
     """Sending tau = u + G(q_k) held over dt, gravity is compensated at the sample only:
-    the trajectory departs from the exact-compensation run by O(dt) (measured 1.6e-5 rad
-    over the paper run; 4e-6 rad within 1 s)."""
+    the trajectory departs from the exact-compensation run by O(dt) (measured within 1 s:
+    1.6e-5 rad at 1 ms, 2.8e-6 at 0.5 ms, 1.4e-6 at 0.25 ms): halving dt halves the
+    departure once dt is small enough (1 ms is not yet: k_v dt / lambda_min(M) = 1.45)."""
     setup = coavoid.paper_example()
     dt = setup.scenario.dt
-    ref = setup.simulate(control_period=dt, duration=1.0)
-    qs, results = user_loop(setup, 1000, dt, send="tau")
-    diff = np.abs(qs - ref.q).max()
-    assert 1e-9 < diff < 1e-4
-    r = results[0]
+    gaps, first = [], None
+    for h in (dt, dt / 2, dt / 4):
+        ref = setup.simulate(dt=h, control_period=h, duration=1.0)
+        qs, results = user_loop(setup, round(1.0 / h), h, send="tau")
+        every = round(dt / h)
+        gaps.append(float(np.abs(qs[::every] - ref.q[::every]).max()))
+        first = first or results
+    assert gaps[2] > 0 and gaps[0] > gaps[1] > gaps[2]
+    assert 1.7 < gaps[1] / gaps[2] < 2.3  # order 1: ratio 2 (measured 1.99)
+    r = first[0]
     np.testing.assert_allclose(r.tau, r.u + r.G, rtol=0, atol=0)
     np.testing.assert_allclose(r.G, setup.cell.state(setup.q0, setup.qd0).G)
     assert np.abs(r.G).max() > 1.0

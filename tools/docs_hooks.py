@@ -191,7 +191,8 @@ def commands_markdown(parser: argparse.ArgumentParser, level: int = 2) -> str:
 
 # --------------------------------------------------------------------------- benchmarks
 
-_MACHINE_KEYS = ("cpu", "cpu_count", "machine", "python", "numpy", "numba", "coavoid")
+_MACHINE_KEYS = ("commit", "cpu", "cpu_count", "machine", "python", "numpy", "numba",
+                 "coavoid")
 _TIMINGS = (("median_us", "p95_us", "µs"), ("median_s", "p95_s", "s"),
             ("runs_per_min_median", "runs_per_min_min", "runs/min"))
 
@@ -225,8 +226,10 @@ def _walk(node: Any, path: str, timings: list[str], ratios: list[str], targets: 
             second = node.get(spread)
             spread_name = "p95" if spread.startswith("p95") else "min"
             samples = node.get("n", node.get("runs_per_repeat", ""))
+            tail = "".join(f", {q} {_fmt(node[f'{q}_us'])} {unit}" for q in ("p99", "max")
+                           if unit == "µs" and isinstance(node.get(f"{q}_us"), (int, float)))
             timings.append(f"| `{_cell(path)}` | {_fmt(node[median])} {unit} | "
-                           f"{spread_name} {_fmt(second)} {unit} | {_fmt(samples)} |")
+                           f"{spread_name} {_fmt(second)} {unit}{tail} | {_fmt(samples)} |")
             break
     for key, value in node.items():
         sub = f"{path}.{key}" if path else key
@@ -268,6 +271,11 @@ def benchmarks_markdown(root: Path) -> str:
         shown = [f"{k} `{machine[k]}`" for k in _MACHINE_KEYS if machine.get(k) not in (None, "")]
         if shown:
             out += ["Measured with " + ", ".join(shown) + ".", ""]
+        sticks = data.get("yardsticks")
+        if isinstance(sticks, dict):
+            out += ["Yardsticks measured in the same run (per call, median / p95): " + ", ".join(
+                f"{k} {_fmt(v.get('median_ns'))} / {_fmt(v.get('p95_ns'))} ns"
+                for k, v in sticks.items() if isinstance(v, dict)) + ".", ""]
         timings: list[str] = []
         ratios: list[str] = []
         targets: list[str] = []

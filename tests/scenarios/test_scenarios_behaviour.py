@@ -36,9 +36,21 @@ def test_paper_example_adaptive_agrees_and_certifies(paper: Scenario) -> None:
     m = compute_metrics(res)
     assert m["status"] == "ok" and m["converged"] and m["min_distance"] > paper.safety.r
     assert m["lyapunov_max_increase"] <= 1e-9 * m["lyapunov_initial"]
-    rk4 = compute_metrics(build(dataclasses.replace(paper, dt=2.5e-4)).simulate())
-    # the event-located minimum distance is the limit the fixed-step runs approach
-    assert abs(rk4["min_distance"] - m["min_distance"]) < 0.01
+    fine = build(dataclasses.replace(paper, dt=2.5e-4)).simulate()
+    rk4 = compute_metrics(fine)
+    # the event-located minimum distance is the limit the fixed-step runs approach: their
+    # gap is no more than the state error and the sampling explain.  phi is the distance of
+    # the end points of two 2-link arms with 1 m links: a joint error e moves an end point
+    # by at most (l1 + 2 l2) e = 3e, phi by 6e; the minimum of samples dt apart misses the
+    # true one by at most max|phi''| (dt/2)^2 / 2.  (Measured: gap 4.5e-7 m; the bound,
+    # 2.7e-4 m, is from the measured joint error 3.7e-5 rad.  The order of the error is
+    # tests/sim/test_convergence_order.py.)
+    every = round(paper.dt / 2.5e-4)
+    e_q = float(np.abs(fine.q[::every] - res.q).max())
+    phidd = float(np.abs(np.diff(res.phi[:, 0], 2)).max()) / paper.dt ** 2
+    assert all(np.all(a.lengths == 1.0) for a in build(paper).cell.arms)
+    bound = 6 * e_q + phidd * (2.5e-4 / 2) ** 2 / 2
+    assert abs(rk4["min_distance"] - m["min_distance"]) <= bound, (e_q, phidd, bound)
 
 
 def test_section5_reading_is_slow_and_misses_collision(paper: Scenario) -> None:
