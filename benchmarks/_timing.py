@@ -40,12 +40,14 @@ def cpu_name() -> str:
 
 
 def commit() -> str:
-    """The checked-out commit (``git rev-parse HEAD``), ``+dirty`` when the tree has changes,
+    """The checked-out commit (``git rev-parse HEAD``), ``+dirty`` when src/ or benchmarks/
+    have uncommitted changes,
     ``"unknown"`` outside a git repository."""
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
                              text=True, timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                "src", "benchmarks"],
                                cwd=ROOT, capture_output=True, text=True, timeout=10,
                                check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
