@@ -151,9 +151,24 @@ def test_model_errors(paper: Scenario) -> None:
                                    f * setup.true_cell.arms[a].gravity_vector(q[2 * a:2 * a + 2]),
                                    rtol=1e-13)
     heavy = mujoco(paper, 1.0, mass_factor=2.0)
-    # wrong gravity compensation: a steady error of (f - 1) G / kp^2
     err = compute_metrics(nominal)["final_error"], compute_metrics(heavy)["final_error"]
     assert err[1] > 10 * err[0] and err[1] > 5e-4
+    # wrong gravity compensation: at rest the plant needs tau = G (true), the law sends
+    # u_o + f G with u_o = -kp^2 e (eq. 11 reading, inside mu_o), so the steady error is
+    # e = q - q_goal = (f - 1) G(q) / kp^2.  What is left of the transient at 1 s is the
+    # nominal run's distance from its goal (same gains, same start): it bounds the gap
+    # (measured: gap 4.24e-5 rad = the nominal's 4.24e-5; offset up to 1.2e-3 rad; at 2 s
+    # both are 1.9e-9)
+    residual = float(np.abs(nominal.q[-1] - setup.controller.q_goal).max())
+    for f, run in ((2.0, heavy), (0.5, mujoco(paper, 1.0, mass_factor=0.5))):
+        qf = run.q[-1]
+        G = np.concatenate([arm.gravity_vector(qf[2 * a:2 * a + 2])
+                            for a, arm in enumerate(setup.true_cell.arms)])
+        kp = np.repeat([g.k_p for g in setup.controller.gains], 2)
+        offset = (f - 1.0) * G / kp ** 2
+        assert np.abs(offset).max() > 10 * residual
+        np.testing.assert_allclose(qf - setup.controller.q_goal, offset, rtol=0,
+                                   atol=1.5 * residual)
     # the law uses M only in its certificate: an inertia error leaves the motion alone
     inertia = mujoco(paper, 1.0, inertia_factor=3.0)
     assert np.array_equal(inertia.q, nominal.q) and np.array_equal(inertia.u, nominal.u)
