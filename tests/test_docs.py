@@ -1,5 +1,7 @@
 """The ```python blocks of the scripting guides and the README run as written (in order,
-one process per page, so a block may use the names of the blocks above it)."""
+one process per page, so a block may use the names of the blocks above it) and print what
+the page says they print: the output a ``print(...)  # comment`` line promises in its
+comment, and the facts the page states about the other printed lines (CLAIMS)."""
 
 from __future__ import annotations
 
@@ -14,6 +16,27 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 #: page -> the least number of python blocks it has (so that a lost fence fails)
 PAGES = {"docs/api.md": 3, "docs/urdf.md": 3, "README.md": 2}
+#: page -> regular expressions, each must match a whole line of the page's output
+CLAIMS: dict[str, list[str]] = {
+    # the run: status ok, min distance (4 decimals), converged, V never rose
+    "docs/api.md": [r"ok 0\.1\d{3} True True",
+                    # five steps of the user's loop: t = 4 dt, V-dot < 0 and vdot_ok
+                    r"0\.004 [\d.e+]+ -[\d.e+]+ True [\d.]+ 0\.1 arm0-arm1 \[[\d.e+ ]+\]",
+                    r"\('cooperative', .*'cbf-qp', 'mpc'\)"],
+    # the Panda has 7 arm joints; the two-arm run ends ok, farther apart than r = 0.04 m
+    "docs/urdf.md": [r"7 \('panda_joint1', 'panda_joint2'\) Franka Panda; .*",
+                     r"\d+ panda:body\d-ur5:body\d", r"ok 0\.(0[4-9]|[1-9])\d*"],
+    # the paper example's closest approach, beyond r = 0.1 m
+    "README.md": [r"0\.1[1-9]\d*"],
+}
+#: ``print(...)  # comment`` lines whose comment describes the output instead of showing it
+PROSE_COMMENTS = {"torques to send, the certificate"}
+
+
+def promised_output(block: str) -> list[str]:
+    """The outputs promised by the ``print(...)   # output`` lines of a block."""
+    return [c.strip() for c in re.findall(r"^\s*print\(.*\)\s+#\s*(.+)$", block, re.M)
+            if c.strip() not in PROSE_COMMENTS]
 
 
 def python_blocks(text: str) -> list[str]:
@@ -28,6 +51,8 @@ def python_blocks(text: str) -> list[str]:
 def test_blocks_are_found() -> None:
     blocks = python_blocks("x\n```python\na = 1\n```\n  ```python\n  b = 2\n  ```\n")
     assert blocks == ["a = 1\n", "b = 2\n"]
+    assert promised_output("x = f()   # no print\nprint(x)   # 4 ['a-b']\nprint(y)\n") == [
+        "4 ['a-b']"]
 
 
 @pytest.mark.parametrize("page", PAGES)
@@ -42,3 +67,11 @@ def test_page_code_runs(page: str, tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                           timeout=300, cwd=tmp_path, env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = [line.strip() for line in proc.stdout.splitlines()]
+    promised = [c for b in blocks for c in promised_output(b)]
+    assert promised or page == "README.md"
+    for text in promised:
+        assert text in lines, f"the page promises {text!r}; the blocks printed:\n{proc.stdout}"
+    for pattern in CLAIMS[page]:
+        assert any(re.fullmatch(pattern, line) for line in lines), \
+            f"{pattern!r} matches no line of:\n{proc.stdout}"

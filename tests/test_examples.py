@@ -26,13 +26,48 @@ EXPECTED: dict[str, list[str]] = {
                           r"closest approach 0\.1[0-9]+ m, V-dot <= 0 at every step: True",
                           r"step compute time: median \d+ us"],
     "compare_controllers": [r"cooperative +ok +0\.1471", r"none +collision"],
+    "animate_run": [r"status ok: closest approach 0\.14\d\d m at t = 0\.\d+ s",
+                    r"wrote .*paper\.gif: \d+ frames at 25 fps, [\d.]+ s \(half speed\)"],
+    "html_report": [r"status ok: min distance 0\.14\d\d m, converged True; \d+ kB",
+                    r"report: file://.*report\.html"],
     "campaign_small": [r"campaign small: 16 new runs",
                        r"cooperative +8 runs: collision rate 0\.00",
                        r"none +8 runs: collision rate", r"summary: .*summary\.md"],
 }
 OUTPUTS = {"quickstart": "metrics.json", "own_urdf_arms": "metrics.json",
            "control_loop_1khz": "certificate.csv", "compare_controllers": "compare.csv",
-           "campaign_small": "summary.json"}
+           "campaign_small": "summary.json", "animate_run": "paper.gif",
+           "html_report": "report.html"}
+
+
+def check_animate_run(out: Path, stdout: str) -> None:
+    """The GIF holds the frames the script says, and 1.2 s at half speed lasts 2.4 s."""
+    from PIL import Image
+
+    m = re.search(r"(\d+) frames at ([\d.]+) fps, ([\d.]+) s", stdout)
+    assert m
+    frames, fps, seconds = int(m[1]), float(m[2]), float(m[3])
+    with Image.open(out / "paper.gif") as gif:
+        assert gif.format == "GIF" and gif.n_frames == frames
+    assert abs(seconds - frames / fps) < 0.01
+    assert abs(seconds - 2 * 1.2) <= 1 / fps
+
+
+def check_html_report(out: Path, stdout: str) -> None:
+    """The page is as large as the script says and shows the run's own metrics."""
+    import json
+
+    m = re.search(r"min distance ([\d.]+) m, converged (\w+); (\d+) kB", stdout)
+    assert m
+    page = out / "report.html"
+    assert page.stat().st_size // 1024 == int(m[3])
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert f"{metrics['min_distance']:.4f}" == m[1] and str(metrics["converged"]) == m[2]
+    html = page.read_text()
+    assert repr(metrics["min_distance"]) in html and 'data-level="ok"' in html
+
+
+CHECKS = {"animate_run": check_animate_run, "html_report": check_html_report}
 
 
 def test_there_are_examples() -> None:
@@ -54,3 +89,5 @@ def test_example_runs(path: Path, tmp_path: Path) -> None:
         assert re.search(pattern, proc.stdout), f"{pattern!r} not in:\n{proc.stdout}"
     if path.stem in OUTPUTS:
         assert (out / OUTPUTS[path.stem]).stat().st_size > 0
+    if path.stem in CHECKS:
+        CHECKS[path.stem](out, proc.stdout)
