@@ -654,6 +654,9 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
 
     while t < duration - 1e-12:
         if time.perf_counter() - start > wall_limit:
+            if next_log == 0:  # keep the initial sample: a run's log is never empty
+                _, st0, out0 = fil.full(x)
+                log.add(t, st0, out0)
             return "timeout", f"wall-time limit of {wall_limit:g} s reached at t = {t:.3f} s", \
                 events
         if getattr(plant.ctrl, "detour_step", 0.0) > 0.0:
