@@ -25,7 +25,7 @@ CLAIMS: dict[str, list[str]] = {
                     r"\('cooperative', .*'cbf-qp', 'mpc'\)"],
     # the Panda has 7 arm joints; the two-arm run ends ok, farther apart than r = 0.04 m
     "docs/urdf.md": [r"7 \('panda_joint1', 'panda_joint2'\) Franka Panda; .*",
-                     r"\d+ panda:body\d-ur5:body\d", r"ok 0\.(0[4-9]|[1-9])\d*"],
+                     r"\d+ panda:\w+-ur5:\w+", r"ok 0\.(0[4-9]|[1-9])\d*"],
     # the paper example's closest approach, beyond r = 0.1 m
     "README.md": [r"0\.1[1-9]\d*"],
 }
