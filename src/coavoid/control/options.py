@@ -43,6 +43,13 @@ KP_READINGS: tuple[str, ...] = ("eq11", "section5")
 the paper's eq. 11) or ``"section5"`` (stiffness ``k_p``, as its section 5 writes it).
 See ``docs/math.md``."""
 
+PHIDOT_FORMS: tuple[str, ...] = ("true", "paper")
+"""The distance rate the cooperative weight ``W`` reads: ``"true"`` (SPEC correction 1,
+``phidot = g_i qd_i + g_j qd_j``, the same ``W`` for both arms of a pair) or ``"paper"``
+(the paper's own ``dphi/dq_i (qd_i - qd_j)``, one ``W`` per arm of the pair; arms of equal
+joint count only, fixed-step integration only).  ``"paper"`` exists to measure what the
+correction changes (``coavoid reproduce paper``); see ``docs/math.md``."""
+
 DEADLOCK_DETECTORS: tuple[str, ...] = ("stall", "paper")
 """Deadlock detectors: ``"stall"`` (filtered low speed away from the goal, with a dwell
 time) or ``"paper"`` (the paper's activation test)."""
@@ -133,6 +140,8 @@ K_EPS = 0.0
 """Activation threshold ``k_eps`` of the paper's deadlock detector."""
 KP_READING = "eq11"
 """Default reading of ``k_p`` (one of :data:`KP_READINGS`)."""
+PHIDOT_FORM = "true"
+"""Default distance rate of ``W`` (one of :data:`PHIDOT_FORMS`): the true one."""
 DEADLOCK_DETECTOR = "stall"
 """Default deadlock detector (one of :data:`DEADLOCK_DETECTORS`)."""
 STALL_SPEED = 0.05

@@ -391,6 +391,9 @@ def simulate(
         hold = period_steps(control_period, dt)
         if integrator != "rk4":
             raise InputError("control_period needs integrator = 'rk4'")
+    if integrator != "rk4" and getattr(controller, "phidot_form", "true") != "true":
+        raise InputError("phidot_form 'paper' needs integrator = 'rk4' (the event-locating "
+                         "integrator switches W on the true phidot)")
     x0 = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
     plant = _Plant(cell, controller)
     n_steps = int(round(duration / dt))

@@ -74,6 +74,7 @@ from coavoid.control.cooperative.law import (
     BRANCH_GIVEN,
     BRANCH_NATURAL,
     BRANCH_RECEDING,
+    KIND_COOPERATIVE_PAPER_RATE,
     LawParams,
     LawState,
     control_law,
@@ -128,6 +129,10 @@ class CooperativeController(StepLoop):
         detour_tol: Distance to the detour goal that ends a detour [rad], ``> 0``.
         detour_mode: ``"deflect"`` (default) or ``"yield"``; see
             :mod:`coavoid.control.cooperative.supervisor`.
+        phidot_form: The rate ``W`` reads (kind ``cooperative``), one of
+            :data:`~coavoid.control.options.PHIDOT_FORMS`: ``"true"`` (default) or
+            ``"paper"``, the paper's own ``dphi/dq_i (qd_i - qd_j)`` (Correction 1
+            undone, to measure it; arms of equal joint count, fixed-step RK4 only).
 
     Raises:
         InputError: On an unknown ``kind``, ``kp_reading``, ``detector`` or
@@ -148,6 +153,7 @@ class CooperativeController(StepLoop):
     detour_timeout: float = options.DETOUR_TIMEOUT
     detour_tol: float = options.DETOUR_TOL
     detour_mode: str = options.DETOUR_MODE
+    phidot_form: str = options.PHIDOT_FORM
     _law: LawParams = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -176,9 +182,19 @@ class CooperativeController(StepLoop):
         if not (self.detour_step >= 0 and self.detour_timeout > 0 and self.detour_tol > 0):
             raise InputError("detour_step must be >= 0, detour_timeout and detour_tol > 0")
 
+        code = _KIND_CODE[self.kind]
+        if self.phidot_form not in options.PHIDOT_FORMS:
+            raise InputError(f"unknown phidot_form {self.phidot_form!r}; valid: "
+                             f"{', '.join(options.PHIDOT_FORMS)}")
+        if self.phidot_form == "paper" and self.kind == "cooperative":
+            m = np.diff(c.offsets)
+            if any(m[a] != m[b] for a, b in c.pair_arms):
+                raise InputError("phidot_form 'paper' needs arms of equal joint count in "
+                                 "every pair (it subtracts their joint velocities)")
+            code = KIND_COOPERATIVE_PAPER_RATE
         # the compiled law's parameters, packed once (rows ARM_*, PAIR_* of law.py)
         self._law = LawParams(
-            kind=_KIND_CODE[self.kind], reading=READINGS[self.kp_reading],
+            kind=code, reading=READINGS[self.kp_reading],
             detector=DETECTORS.index(self.detector), offsets=c.offsets, pair_arms=c.pair_arms,
             q_goal=self.q_goal, k_v=joint_damping(self.gains, c.arms),  # per joint
             arm=np.ascontiguousarray(

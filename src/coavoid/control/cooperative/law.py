@@ -38,6 +38,7 @@ from coavoid.control.cooperative.terms import (
     avoidance_potential_derivative,
     dot,
     orthogonal_direction_into,
+    paper_distance_rate,
     robust_term_component,
     tracking_potential_of_norm,
     tracking_torque_component,
@@ -54,6 +55,9 @@ KIND_DISTANCE_ONLY = 2
 """The same barrier with ``W = delta`` always."""
 KIND_APF = 3
 """Khatib's FIRAS potential."""
+KIND_COOPERATIVE_PAPER_RATE = 4
+"""The cooperative weight read from the paper's own rate ``dphi/dq_i (qd_i - qd_j)``, one
+``W`` per arm of the pair (Correction 1 undone; option ``phidot_form = "paper"``)."""
 
 DETECTOR_STALL = 0
 """Deadlock detector ``stall`` (index in ``DEADLOCK_DETECTORS``)."""
@@ -260,6 +264,9 @@ def law_into(p, s, z, d, branch, w_given, blas, w):  # pragma: no cover - compil
     n_pairs = s.phi.shape[0]
     V = 0.0
     Vdot = 0.0
+    for j in range(n):
+        w.u_a[j] = 0.0
+        w.u_eps[j] = 0.0
     # --- avoidance (per pair) ----------------------------------------------------------
     for k in range(n_pairs):
         r, R = p.pair[PAIR_R, k], p.pair[PAIR_RMAX, k]
@@ -291,13 +298,28 @@ def law_into(p, s, z, d, branch, w_given, blas, w):  # pragma: no cover - compil
             dU = apf_potential_derivative(s.phi[k], r, R, p.pair[PAIR_ETA, k])
             coef = dU if dU != 0.0 else 0.0
             V += U if U != 0.0 else 0.0
+        elif kind == KIND_COOPERATIVE_PAPER_RATE:  # the paper's W_ij and W_ji, each its own
+            ai, aj = p.pair_arms[k, 0], p.pair_arms[k, 1]
+            si, sj = p.offsets[ai], p.offsets[aj]
+            m = p.offsets[ai + 1] - si
+            Wk = velocity_weight(paper_distance_rate(s.grad, s.qd, k, si, sj, m), delta,
+                                 p.pair[PAIR_WEPS, k])
+            Wj = velocity_weight(paper_distance_rate(s.grad, s.qd, k, sj, si, m), delta,
+                                 p.pair[PAIR_WEPS, k])
+            V += delta * k_a * Va if Va != 0.0 else 0.0
+            if dVa != 0.0:  # u_a here (coef stays 0); Vdot with each arm's own W
+                rate_i = 0.0
+                rate_j = 0.0
+                for j in range(m):
+                    w.u_a[si + j] -= k_a * Wk * dVa * s.grad[k, si + j]
+                    w.u_a[sj + j] -= k_a * Wj * dVa * s.grad[k, sj + j]
+                    rate_i += s.grad[k, si + j] * s.qd[si + j]
+                    rate_j += s.grad[k, sj + j] * s.qd[sj + j]
+                Vdot += k_a * dVa * ((delta - Wk) * rate_i + (delta - Wj) * rate_j)
         w.Va[k] = Va
         w.dVa[k] = dVa
         w.W[k] = Wk
         w.coef[k] = coef
-    for j in range(n):
-        w.u_a[j] = 0.0
-        w.u_eps[j] = 0.0
     for k in range(n_pairs):
         ck = w.coef[k]
         if ck != 0.0:

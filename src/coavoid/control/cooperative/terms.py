@@ -211,6 +211,37 @@ def velocity_weight(phidot: float, delta: float, w_eps: float = 0.0) -> float:
 
 
 @njit(cache=True)
+def paper_distance_rate(grad: np.ndarray, qd: np.ndarray, k: int, s_i: int, s_j: int,
+                        m: int) -> float:
+    """Return the paper's distance rate for arm ``i`` of pair ``k`` (Correction 1 undone).
+
+    .. math::
+
+        φ̇_paper,i = ∂φ/∂q_i (q̇_i − q̇_j)
+
+    It equals the true rate ``g_i qd_i + g_j qd_j`` only when ``g_j = -g_i`` (both arms
+    with the same Jacobian at that instant); for arm ``j`` swap ``i`` and ``j``.  Only for
+    measuring what the correction changes (option ``phidot_form = "paper"``, see
+    ``docs/math.md``).
+
+    Args:
+        grad: Pair rows ``dphi_k/dq`` over all joints [m/rad], ``(P, N)``.
+        qd: Stacked joint velocities [rad/s], ``(N,)``.
+        k: The pair.
+        s_i: First joint of arm ``i``.
+        s_j: First joint of arm ``j``.
+        m: Joints of each of the two arms (equal).
+
+    Returns:
+        The rate [m/s].
+    """
+    acc = 0.0
+    for j in range(m):
+        acc += grad[k, s_i + j] * (qd[s_i + j] - qd[s_j + j])
+    return acc
+
+
+@njit(cache=True)
 def apf_potential(phi: float, r: float, R: float, eta: float) -> float:
     """Return Khatib's FIRAS potential ``U`` on the clearance (the ``apf`` baseline).
 
