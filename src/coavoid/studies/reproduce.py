@@ -25,13 +25,26 @@ from coavoid.output.format import format_value as _fmt
 from coavoid.output.format import markdown_table as _table
 from coavoid.scenarios import Scenario, load_scenario
 from coavoid.scenarios.build import Setup, build
-from coavoid.sim.metrics import compute_metrics
+from coavoid.sim.metrics import CONVERGENCE_TOL, compute_metrics, end_effector_paths
 from coavoid.sim.simulate import SimulationResult
 
 BASELINES = ("none", "distance-only", "apf", "cooperative")
 OPTIMISATION_BASELINES = OPTIMISATION_KINDS
 STEPS_FULL = (0.01, 2e-3, 1e-3, 5e-4, 2.5e-4)
 STEPS_QUICK = (0.01, 1e-3, 5e-4)
+CLAIM_TOL = 0.05
+"""Relative tolerance of the claims' comparisons: ``x`` is lower than ``y`` when
+``x < (1 - CLAIM_TOL) y``, higher when ``x > (1 + CLAIM_TOL) y``, else the same."""
+TIMING_MARGIN = 0.25
+"""Claim 5: a controller is cheaper per step when the other's interleaved median time is
+more than ``1 + TIMING_MARGIN`` times its own (a margin no machine load moves)."""
+SWEEP_KA = (0.005, 0.05, 0.5)
+"""Claim 3: the avoidance gains ``k_a`` of the sweep (the paper's 0.5 and below)."""
+SWEEP_DELTA = (0.02, 0.1, 0.5)
+"""Claim 3: the offsets ``delta`` [m/s] of the sweep (the paper's 0.1 in the middle)."""
+SWEEP_DT, SWEEP_DURATION = 5e-4, 1.5
+"""Claim 3: the sweep's RK4 step [s] (its min distances agree with the event-located
+ones to 3e-4 m) and duration [s] (the closest approach is at about 0.1 s)."""
 
 
 class _Runner:
@@ -128,12 +141,26 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     _, free, m_free = R.run(paper.replace(controller={"kind": "none"}), "paper-none-continued",
                             stop_on_collision=False)
     adaptive: dict[str, dict[str, Any]] = {}
+    adaptive_runs: dict[str, SimulationResult] = {}
     for kind in BASELINES[1:]:
-        _, _, m = R.run(paper.replace(controller={"kind": kind}, integrator="adaptive"),
-                        f"paper-{kind}-adaptive")
+        _, res, m = R.run(paper.replace(controller={"kind": kind}, integrator="adaptive"),
+                          f"paper-{kind}-adaptive")
         adaptive[kind] = m
+        adaptive_runs[kind] = res
+    # claim 4: every controller applies the same torques until avoidance first acts; the
+    # energy and the torque rate are compared after that start-up window
+    t_window = min(_avoidance_start(runs[k]) for k in BASELINES[1:])
+    free_paths = end_effector_paths(free)
+    for kind in BASELINES[1:]:
+        for rows, res_k in ((main, runs[kind]), (adaptive, adaptive_runs[kind])):
+            rows[kind].update(_task_measures(res_k, t_window, free_paths))
+    _, res_half, m_half = R.run(paper.replace(integrator="adaptive", dt=5e-4),
+                                "paper-cooperative-adaptive-0.5ms")
+    m_half.update(_task_measures(res_half, t_window, None))
     summary["paper"] = main
     summary["paper_adaptive"] = adaptive
+    summary["claim4_window_s"] = t_window
+    summary["paper_adaptive_half_ms"] = m_half
     coop = runs["cooperative"]
     plots.joint_angles(coop, figs / "fig2_joint_angles.png",
                        "Joint angles, cooperative law (paper Fig. 2)")
@@ -153,8 +180,10 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     study: list[dict[str, Any]] = []
     for kind in ("cooperative", "distance-only"):
         for dt in steps:
-            _, _, m = R.run(paper.replace(controller={"kind": kind}, dt=dt),
-                            f"step-{kind}-{dt:g}")
+            _, res, m = R.run(paper.replace(controller={"kind": kind}, dt=dt),
+                              f"step-{kind}-{dt:g}")
+            if m["status"] == "ok":
+                m.update(_task_measures(res, t_window, None))
             study.append({"controller": kind, "integrator": "rk4", **m})
         _, _, m = R.run(paper.replace(controller={"kind": kind}, integrator="adaptive"),
                         f"step-{kind}-adaptive")
@@ -166,10 +195,36 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     readings: list[dict[str, Any]] = []
     for reading in ("eq11", "section5"):
         for kind in ("none", "cooperative"):
-            _, _, m = R.run(paper.replace(controller={"kind": kind, "kp_reading": reading}),
-                            f"reading-{reading}-{kind}", stop_on_collision=False)
-            readings.append({"reading": reading, "controller": kind, **m})
+            _, res, m = R.run(paper.replace(controller={"kind": kind, "kp_reading": reading}),
+                              f"reading-{reading}-{kind}", stop_on_collision=False)
+            readings.append({"reading": reading, "controller": kind, **m,
+                             **_time_scale(res)})
     summary["kp_readings"] = readings
+    # the time scale: the paper's figures converge in about 8 s (800 steps of 0.01 s)
+    # (the eq. 11 rows are the 8 s runs above: that reading converges long before 8 s)
+    scale = [m for m in readings if m["reading"] == "eq11"]
+    for kind in ("none", "cooperative"):
+        _, res, m = R.run(paper.replace(controller={"kind": kind, "kp_reading": "section5"},
+                                        duration=40.0),
+                          f"timescale-section5-{kind}", stop_on_collision=False)
+        scale.append({"reading": "section5", "controller": kind, **m, **_time_scale(res)})
+    summary["time_scale"] = scale
+
+    # the paper's own rate in W (SPEC correction 1 undone), measured on the example
+    literal: list[dict[str, Any]] = []
+    for dt in (1e-3, 5e-4):
+        for form in ("true", "paper"):
+            setup = build(paper.replace(dt=dt))
+            ctrl: Any = setup.controller  # a CooperativeController (a dataclass)
+            setup = dataclasses.replace(setup, controller=dataclasses.replace(
+                ctrl, phidot_form=form))
+            res = setup.simulate()
+            m = compute_metrics(res)
+            m.update(form=form, dt=dt, **_rate_disagreement(res))
+            R.say(f"phidot {form} at dt {dt:g}: {m['status']}, min distance "
+                  f"{_fmt(m['min_distance'])} m")
+            literal.append(m)
+    summary["phidot_forms"] = literal
 
     # 4. deadlock -------------------------------------------------------------------------
     dead = load_scenario("mirror-deadlock")
@@ -215,7 +270,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
         for kind in ("cooperative", "distance-only"):
             _, res, m = R.run(scn.replace(controller={"kind": kind}),
                               f"remark1-{case.split()[0]}-{kind}")
-            m.update(case=case, controller=kind)
+            m.update(case=case, controller=kind, W_final=float(np.max(res.W[-1])))
             rem_rows.append(m)
             rem_runs[f"{kind}, {case.split()[0]}"] = res
     summary["remark1"] = rem_rows
@@ -234,10 +289,30 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
         _, _, m = R.run(variant, f"paper-{kind}")
         optim[kind] = m
     summary["paper_optimisation"] = optim
+    timing = _interleaved_timing(paper, runs["cooperative"], rounds=3 if quick else 7)
+    summary["timing"] = timing
 
-    # 7. claims ----------------------------------------------------------------------------
+    # 7. claim 3: a small sweep of k_a and delta ------------------------------------------
+    sweep: list[dict[str, Any]] = []
+    for k_a in SWEEP_KA:
+        for delta in SWEEP_DELTA:
+            row: dict[str, Any] = {"k_a": k_a, "delta": delta}
+            for kind in ("cooperative", "distance-only"):
+                scn = paper.replace(controller={"kind": kind, "ka": k_a, "delta": delta},
+                                    dt=SWEEP_DT, duration=SWEEP_DURATION)
+                m = compute_metrics(build(scn).simulate())
+                row[kind] = {key: m[key] for key in ("status", "collided", "min_distance",
+                                                     "avoidance_active_fraction")}
+            sweep.append(row)
+            R.say(f"sweep k_a {k_a:g}, delta {delta:g}: min distance cooperative "
+                  f"{_fmt(row['cooperative']['min_distance'])} m, distance-only "
+                  f"{_fmt(row['distance-only']['min_distance'])} m")
+    summary["claim3_sweep"] = sweep
+
+    # 8. claims ----------------------------------------------------------------------------
     claims = _claims(main, adaptive, study, readings, dl_rows, m_none_dl, rem_rows, balance,
-                     optim)
+                     optim, extra={"window": t_window, "half_ms": m_half, "sweep": sweep,
+                                   "timing": timing, "scale": scale, "literal": literal})
     summary["claims"] = claims
     write_json(summary, out / "summary.json")
     report = out / "report.md"
@@ -245,6 +320,161 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
                               balance, rem_rows, claims, summary, quick))
     R.say(f"report written to {report}")
     return report
+
+
+def _avoidance_start(res: SimulationResult) -> float:
+    """Return the first sample time [s] at which the run's avoidance torque is non-zero."""
+    active = np.any(res.u_a != 0.0, axis=1)
+    return float(res.t[int(np.argmax(active))]) if active.any() else float(res.t[-1])
+
+
+def _task_measures(res: SimulationResult, t_window: float,
+                   free_paths: np.ndarray | None) -> dict[str, Any]:
+    """Return claim 4's measures of a run: energy and torque rate after ``t_window``.
+
+    ``energy_after`` is the integral of ``|u|^2`` over ``t >= t_window`` (trapezoidal),
+    ``torque_rate_after`` that of ``|du/dt|^2`` (forward differences, as the
+    ``smoothness`` metric), ``energy_share_before`` the share of the whole run's energy
+    built before ``t_window``.  With the no-avoidance run's end-effector paths
+    ``free_paths`` (same sample times): ``path_deviation_max`` [m], the largest distance
+    of an end effector from where it is at the same instant without avoidance, and
+    ``path_deviation_integral`` [m s], its integral summed over the arms.
+    """
+    t = res.t
+    keep = t >= t_window - 1e-12
+    usq = np.sum(res.u ** 2, axis=1)
+
+    def trapz(y: np.ndarray, x: np.ndarray) -> float:
+        return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x))) if x.size > 1 else 0.0
+
+    total = trapz(usq, t)
+    after = trapz(usq[keep], t[keep])
+    rate = np.sum((np.diff(res.u, axis=0) / np.diff(t)[:, None]) ** 2, axis=1) * np.diff(t)
+    out: dict[str, Any] = {
+        "energy_after": after, "energy_share_before": 1.0 - after / total if total else 0.0,
+        "torque_rate_after": float(np.sum(rate[t[:-1] >= t_window - 1e-12])),
+    }
+    if free_paths is not None:
+        paths = end_effector_paths(res)
+        n = min(paths.shape[0], free_paths.shape[0])
+        dev = np.linalg.norm(paths[:n] - free_paths[:n], axis=2)
+        out["path_deviation_max"] = float(dev.max())
+        out["path_deviation_integral"] = trapz(dev.sum(axis=1), t[:n])
+    return out
+
+
+def _time_scale(res: SimulationResult) -> dict[str, Any]:
+    """Return the first contact time and the error at 8 s of a (long) run."""
+    cell = res.cell
+    hit = np.nonzero(np.any(res.phi <= cell.r, axis=1))[0]
+    err = np.linalg.norm(res.q - res.controller.q_goal, axis=1)
+    k8 = min(int(np.searchsorted(res.t, 8.0 - 1e-9)), res.t.size - 1)
+    return {"first_contact": float(res.t[hit[0]]) if hit.size else None,
+            "error_at_8s": float(err[k8])}
+
+
+def _rate_disagreement(res: SimulationResult) -> dict[str, Any]:
+    """Compare the paper's rate ``dphi/dq_i (qd_i - qd_j)`` with the true one in a run.
+
+    Over the samples with the pair inside R: ``rate_sign_differs`` the share where the
+    paper's rate of either arm has another sign than the true ``phidot`` (so ``W`` takes
+    the other branch), ``rate_max_difference`` [m/s] the largest difference.
+    """
+    cell = res.cell
+    inside = np.nonzero(np.any(res.phi < cell.R, axis=1))[0]
+    differs, worst = 0, 0.0
+    (a, b), = cell.pair_arms[:1]
+    sa, sb = cell.slices[a], cell.slices[b]
+    for k in inside:
+        st = cell.state(res.q[k], res.qd[k])
+        g, qd = st.grad[0], st.qd
+        true = float(st.phidot[0])
+        rel = qd[sa] - qd[sb]
+        rates = (float(g[sa] @ rel), float(-(g[sb] @ rel)))
+        differs += any((x > 0) != (true > 0) for x in rates)
+        worst = max(worst, *(abs(x - true) for x in rates))
+    return {"rate_sign_differs": differs / inside.size if inside.size else 0.0,
+            "rate_max_difference": worst, "samples_inside_R": int(inside.size)}
+
+
+def _interleaved_timing(paper: Scenario, coop: SimulationResult, rounds: int
+                        ) -> dict[str, Any]:
+    """Time the cooperative law and the CBF-QP filter on the same states, interleaved.
+
+    The states are every 10th sample of the cooperative run's first second (where the
+    avoidance acts); each round evaluates both controllers on each state in turn, so a
+    change of machine load reaches both alike.  Returns the median times [us] and their
+    ratio.  (The MPC, a digital controller with a warm-started plan, is timed by its own
+    run.)
+    """
+    from coavoid.scenarios.variants import controller_variant
+
+    ctrls = {"cooperative": build(paper).controller}
+    if "cbf-qp" in CONTROLLER_KINDS:
+        variant = controller_variant(paper, "cbf-qp")
+        assert not isinstance(variant, str)
+        ctrls["cbf-qp"] = build(variant).controller
+    cell = coop.cell
+    idx = np.nonzero(coop.t <= 1.0)[0][::10]
+    states = [cell.state(coop.q[k], coop.qd[k]) for k in idx]
+    zs = {name: c.initial_internal() for name, c in ctrls.items()}
+    times: dict[str, list[float]] = {name: [] for name in ctrls}
+    for _ in range(rounds):
+        for st in states:
+            for name, c in ctrls.items():
+                t0 = time.perf_counter()
+                c(st, zs[name])
+                times[name].append(time.perf_counter() - t0)
+    med = {name: float(np.median(v)) * 1e6 for name, v in times.items()}
+    out: dict[str, Any] = {f"{name}_median_us": v for name, v in med.items()}
+    out["evaluations"] = len(states) * rounds
+    if "cbf-qp" in med:
+        out["cbf-qp_ratio"] = med["cbf-qp"] / med["cooperative"]
+    return out
+
+
+def _time_scale_text(scale: list[dict[str, Any]]) -> str:
+    """Return the paragraph on the time scale, from the rows of ``time_scale``."""
+    by = {(m["reading"], m["controller"]): m for m in scale}
+    e_c, s_n, s_c = (by.get(k, {}) for k in (("eq11", "cooperative"), ("section5", "none"),
+                                              ("section5", "cooperative")))
+    contact = s_n.get("first_contact")
+    return (
+        "The paper's figures converge in about 800 time steps of its 0.01 s, about 8 s. "
+        f"Neither reading has that time scale: under eq. 11 the cooperative law converges at "
+        f"t = {_fmt(e_c.get('convergence_time'))} s; under section 5 it is still "
+        f"{_fmt(s_c.get('error_at_8s'))} rad from its goals at 8 s ("
+        + (f"converged at {_fmt(s_c.get('convergence_time'))} s" if s_c.get("converged")
+           else f"{_fmt(s_c.get('final_error'))} rad, not converged, at the end")
+        + f" of a {_fmt(s_c.get('duration'))} s run), and "
+        "its arms without avoidance, which stay apart within 8 s, "
+        + (f"collide at t = {_fmt(contact)} s" if contact is not None else "never collide")
+        + f" in a {_fmt(s_n.get('duration'))} s run. So the 8 s window alone cannot choose "
+        "the reading: the eq. 11 reading is chosen because it gives what the figures show "
+        "(a collision of the unprotected arms as they cross, about 0.1 s into the motion, "
+        "and convergence with avoidance), at a time scale "
+        + (f"{8.0 / e_c['convergence_time']:.0f} times shorter than the figures' axis."
+           if e_c.get("convergence_time") else "other than the figures' axis."))
+
+
+def _literal_summary(rows: list[dict[str, Any]]) -> str:
+    """Return one sentence on what the correction changes, from the paired runs."""
+    pairs: dict[float, dict[str, dict[str, Any]]] = {}
+    for m in rows:
+        pairs.setdefault(m["dt"], {})[m["form"]] = m
+    dt = min(pairs)
+    t, p = pairs[dt].get("true"), pairs[dt].get("paper")
+    if not t or not p:
+        return ""
+    return (f"At the finest step ({_fmt(dt)} s) the paper's rate has the other sign than "
+            f"the true one in {_fmt(100 * p['rate_sign_differs'])} % of the samples inside R "
+            f"(by up to {_fmt(p['rate_max_difference'])} m/s); the min distance moves from "
+            f"{_fmt(t['min_distance'])} m to {_fmt(p['min_distance'])} m, the energy from "
+            f"{_fmt(t['control_energy'])} to {_fmt(p['control_energy'])}, and the "
+            f"largest sampled Vdot is {_fmt(p['vdot_max'])} W against "
+            f"{_fmt(t['vdot_max'])} W. With one W per arm the pair term of Vdot, "
+            f"k_a V_a' ((delta - W_i) g_i qd_i + (delta - W_j) g_j qd_j), has no sign of its "
+            f"own: the proof's argument needs the true rate, whatever this example shows.")
 
 
 def _deadlock_figure(runs: dict[str, SimulationResult], path: Path) -> Path:
@@ -272,8 +502,14 @@ def _claims(main: dict[str, dict[str, Any]], adaptive: dict[str, dict[str, Any]]
             study: list[dict[str, Any]],
             readings: list[dict[str, Any]], dl: list[dict[str, Any]], dl_none: dict[str, Any],
             rem: list[dict[str, Any]], balance: dict[str, dict[str, float]],
-            optim: dict[str, dict[str, Any]] | None = None) -> list[dict[str, str]]:
-    """Return the verdicts computed from the measurements (holds / partly / does not hold)."""
+            optim: dict[str, dict[str, Any]] | None = None,
+            extra: dict[str, Any] | None = None) -> list[dict[str, str]]:
+    """Return the verdicts computed from the measurements (holds / partly / does not hold).
+
+    ``extra`` carries claim 3's sweep (``sweep``), claim 4's window (``window`` [s]) and
+    half-step run (``half_ms``), and claim 5's interleaved timing (``timing``).
+    """
+    ex = extra or {}
     c = main["cooperative"]
     adap = adaptive["cooperative"]
     r = 0.1
@@ -296,86 +532,194 @@ def _claims(main: dict[str, dict[str, Any]], adaptive: dict[str, dict[str, Any]]
         + (", ".join(f"dt {_fmt(s['dt'])} s: {s['status']}" for s in failed) or "none failed")
         + " (a diverged integration is a numerical failure, not a collision); "
         f"without avoidance: {main['none']['status']} at t = {_fmt(main['none']['t_end'])} s")
-    # 2 convergence + Remark 1
+    # 2 convergence + Remark 1 (converged: the project's own tolerance, CONVERGENCE_TOL)
     rec = {(x["case"], x["controller"]): x for x in rem}
     rc = rec[("receding to the goals", "cooperative")]
     ac = rec[("approaching the goals", "cooperative")]
-    conv = c["converged"]
-    exact_rec = (rc["final_error"] or 1.0) < 1e-9
-    exact_app = (ac["final_error"] or 1.0) < 1e-9
-    verdict = "holds" if conv and exact_rec and exact_app else (
-        "partly" if conv and exact_rec else "does not hold")
+    rd = rec[("receding to the goals", "distance-only")]
+    conv = c["converged"] and (c["final_error"] or 1.0) <= CONVERGENCE_TOL
+    conv_rec = rc["converged"] and (rc["final_error"] or 1.0) <= CONVERGENCE_TOL
+    verdict = "holds" if conv and conv_rec else (
+        "partly" if conv or conv_rec else "does not hold")
     add(2, "Convergence to the goals (Theorem 1) and Remark 1 (goals inside R)", verdict,
         f"paper example: converged {_fmt(conv)} at t = {_fmt(c['convergence_time'])} s "
-        f"(final error {_fmt(c['final_error'])} rad); Remark 1 receding: cooperative "
-        f"final error {_fmt(rc['final_error'])} rad (converged {_fmt(rc['converged'])}), "
-        f"distance-only {_fmt(rec[('receding to the goals', 'distance-only')]['final_error'])}"
-        f" rad; Remark 1 approaching the goals: cooperative final error "
-        f"{_fmt(ac['final_error'])} rad, the same offset as distance-only "
-        f"({_fmt(rec[('approaching the goals', 'distance-only')]['final_error'])} rad): W = delta "
-        f"at rest, so the barrier stays on at the goal (small here only because the "
-        f"stiffness is k_p^2 = 1e4)")
+        f"(final error {_fmt(c['final_error'])} rad; converged means the error stays "
+        f"within {_fmt(CONVERGENCE_TOL)} rad). Remark 1, the arms receding as they reach "
+        f"their goals (the case it covers): cooperative final error "
+        f"{_fmt(rc['final_error'])} rad, W = {_fmt(rc['W_final'])} at the end (converged "
+        f"{_fmt(conv_rec)}); distance-only {_fmt(rd['final_error'])} rad (converged "
+        f"{_fmt(rd['converged'])}: with stiffness k_p^2 = 1e4 the barrier's offset at the "
+        f"goal is below the tolerance, so the Remark's contrast with distance-only "
+        f"avoidance shows only below it). Outside the Remark's condition, the arms at rest "
+        f"while approaching (not counted against the claim): W = {_fmt(ac['W_final'])} "
+        f"at rest and the cooperative final error is {_fmt(ac['final_error'])} "
+        f"rad, the same offset as distance-only "
+        f"({_fmt(rec[('approaching the goals', 'distance-only')]['final_error'])} rad)")
     # 3 less conservative (judged on the event-locating runs, the accurate ones)
     ks = ("cooperative", "distance-only", "apf")
     d_c, d_d, d_a = (adaptive[k]["min_distance"] for k in ks)
     r_c, r_d, r_a = (main[k]["min_distance"] for k in ks)
     closer = d_c < d_d and d_c < d_a
-    add(3, "Less conservative than distance-only avoidance: passes closer to r",
-        "holds" if closer else "does not hold",
-        f"min distance (event-locating integrator) cooperative {_fmt(d_c)} m, distance-only "
-        f"(W = delta) {_fmt(d_d)} m, APF {_fmt(d_a)} m (RK4 1 ms: {_fmt(r_c)} / {_fmt(r_d)} / "
-        f"{_fmt(r_a)} m; r = {r} m). While approaching, W = delta - phidot is much larger than"
-        f" delta, so at equal k_a and delta the cooperative barrier pushes harder; it is "
-        f"active {_fmt(100 * adaptive['cooperative']['avoidance_active_fraction'])} % of the "
-        f"time against {_fmt(100 * adaptive['distance-only']['avoidance_active_fraction'])} %")
-    # 4 smoother, lower energy, less interference
-    e_c, e_d, e_a = (adaptive[k]["control_energy"] for k in ks)
-    a_c, a_d, a_a = (adaptive[k]["avoidance_energy"] for k in ks)
-    s_c, s_d, s_a = (adaptive[k]["smoothness"] for k in ks)
-    better_e = e_c < e_d and e_c < e_a
-    better_s = s_c < s_d and s_c < s_a
-    t_c, t_d = adap["convergence_time"], adaptive["distance-only"]["convergence_time"]
-    verdict = "holds" if better_e and better_s else ("partly" if better_e or better_s
-                                                     else "does not hold")
-    add(4, "Smoother and lower energy (integral of |u|^2), less interference with the task",
-        verdict,
-        f"event-locating runs: energy cooperative {_fmt(e_c)}, distance-only {_fmt(e_d)}, APF "
-        f"{_fmt(e_a)} N^2 m^2 s (RK4 1 ms: {_fmt(main['cooperative']['control_energy'])} / "
-        f"{_fmt(main['distance-only']['control_energy'])} / "
-        f"{_fmt(main['apf']['control_energy'])}: the ranking flips with the integration "
-        f"error at the switch); avoidance part of it (integral of |u_a|^2) {_fmt(a_c)} / "
-        f"{_fmt(a_d)} / {_fmt(a_a)}; integral of squared torque rate {_fmt(s_c)} / {_fmt(s_d)}"
-        f" / {_fmt(s_a)} (dominated by the start of the task); convergence time {_fmt(t_c)} s"
-        f" vs {_fmt(t_d)} s (distance-only)")
-    # 5 closed form
+    sweep = ex.get("sweep", [])
+
+    def safe(m: dict[str, Any]) -> bool:
+        return m["status"] == "ok" and not m["collided"]
+
+    both = [x for x in sweep if safe(x["cooperative"]) and safe(x["distance-only"])]
+    closer_at = [x for x in both if x["cooperative"]["min_distance"]
+                 < x["distance-only"]["min_distance"]]
+    safe_c = [x for x in sweep if safe(x["cooperative"])]
+    safe_d = [x for x in sweep if safe(x["distance-only"])]
+    best_c = min(safe_c, key=lambda x: x["cooperative"]["min_distance"], default=None)
+    best_d = min(safe_d, key=lambda x: x["distance-only"]["min_distance"], default=None)
+
+    def at(x: dict[str, Any] | None, kind: str) -> str:
+        if x is None:
+            return "none safe"
+        return (f"{_fmt(x[kind]['min_distance'])} m at k_a = {_fmt(x['k_a'])}, "
+                f"delta = {_fmt(x['delta'])}")
+
+    sweep_text = (
+        f"Sweep over k_a in {{{', '.join(_fmt(v) for v in SWEEP_KA)}}} and delta in "
+        f"{{{', '.join(_fmt(v) for v in SWEEP_DELTA)}}} m/s (RK4 {_fmt(SWEEP_DT)} s): "
+        f"both laws safe at {len(both)} of {len(sweep)} settings; the cooperative law "
+        f"passes closer than distance-only at the same setting in {len(closer_at)} of them"
+        + (" (" + "; ".join(f"k_a = {_fmt(x['k_a'])}, delta = {_fmt(x['delta'])}: "
+                            f"{_fmt(x['cooperative']['min_distance'])} against "
+                            f"{_fmt(x['distance-only']['min_distance'])} m"
+                            for x in closer_at) + ")" if closer_at else "")
+        + f"; closest safe pass over the sweep: cooperative {at(best_c, 'cooperative')}, "
+        f"distance-only {at(best_d, 'distance-only')}") if sweep else "no sweep run"
+    verdict3 = "holds" if closer and (not sweep or len(closer_at) == len(both)) else (
+        "partly" if closer or closer_at else "does not hold")
+    add(3, "Less conservative than distance-only avoidance: passes closer to r", verdict3,
+        f"at the paper's gains, min distance (event-locating integrator) cooperative "
+        f"{_fmt(d_c)} m, distance-only (W = delta) {_fmt(d_d)} m, APF {_fmt(d_a)} m (RK4 1 ms: "
+        f"{_fmt(r_c)} / {_fmt(r_d)} / {_fmt(r_a)} m; r = {r} m). The evidence the paper "
+        f"would use: the cooperative avoidance acts "
+        f"{_fmt(100 * adaptive['cooperative']['avoidance_active_fraction'])} % of the time "
+        f"against {_fmt(100 * adaptive['distance-only']['avoidance_active_fraction'])} % "
+        f"(distance-only) and {_fmt(100 * adaptive['apf']['avoidance_active_fraction'])} % "
+        f"(APF): it acts less often, but while approaching W = delta - phidot is far larger "
+        f"than delta, so when it acts it pushes harder. {sweep_text}")
+    # 4 smoother, lower energy, less interference (after the start-up window)
+    t_w = ex.get("window", 0.0)
+
+    def cmp(x: float | None, y: float | None) -> str:
+        if x is None or y is None:
+            return "n/a"
+        return "lower" if x < (1 - CLAIM_TOL) * y else (
+            "higher" if x > (1 + CLAIM_TOL) * y else "same")
+
+    measures = (("energy_after", "energy after the window"),
+                ("avoidance_energy", "avoidance energy"),
+                ("torque_rate_after", "torque-rate integral after the window"),
+                ("convergence_time", "convergence time"),
+                ("path_deviation_max", "largest deviation from the no-avoidance path"))
+    ranks = {key: [cmp(adaptive["cooperative"].get(key), adaptive[b].get(key))
+                   for b in ("distance-only", "apf")] for key, _ in measures}
+    better = {key: all(v == "lower" for v in r_) for key, r_ in ranks.items()}
+    worse = {key: any(v == "higher" for v in r_) for key, r_ in ranks.items()}
+    parts = {"energy": better["energy_after"],  # the claim's measure; u_a's is context
+             "smoother": better["torque_rate_after"],
+             "interference": (better["convergence_time"] or better["path_deviation_max"])
+             and not (worse["convergence_time"] or worse["path_deviation_max"])}
+    verdict4 = "holds" if all(parts.values()) else (
+        "partly" if any(parts.values()) else "does not hold")
+
+    def trio(key: str, rows: dict[str, dict[str, Any]]) -> str:
+        return " / ".join(_fmt(rows[k].get(key)) for k in ks)
+
+    rk_half = [x for x in study if x["controller"] in ("cooperative", "distance-only")
+               and x["integrator"] == "rk4" and x["status"] == "ok"]
+    by_dt: dict[float, dict[str, Any]] = {}
+    for x in rk_half:
+        by_dt.setdefault(x["dt"], {})[x["controller"]] = x
+    paired = {dt: v for dt, v in sorted(by_dt.items(), reverse=True) if len(v) == 2}
+    rk_text = "; ".join(
+        f"dt {_fmt(dt)} s: {_fmt(v['cooperative']['energy_after'])} / "
+        f"{_fmt(v['distance-only']['energy_after'])} (torque rate "
+        f"{_fmt(v['cooperative']['torque_rate_after'])} / "
+        f"{_fmt(v['distance-only']['torque_rate_after'])})" for dt, v in paired.items())
+    lower_at = [dt for dt, v in paired.items() if cmp(
+        v["cooperative"]["energy_after"], v["distance-only"]["energy_after"]) == "lower"]
+    not_at = [dt for dt in paired if dt not in lower_at]
+    rk_verdict = (f"the cooperative energy after the window is lower at dt "
+                  f"{', '.join(_fmt(d) for d in lower_at) or 'none'} s and not at "
+                  f"{', '.join(_fmt(d) for d in not_at) or 'none'} s (where the switch of W "
+                  f"chatters)")
+    half = ex.get("half_ms", {})
+    add(4, "Smoother and lower energy (integral of the squared torque), less interference "
+        "with the task", verdict4,
+        f"until t = {_fmt(t_w)} s, when avoidance first acts, every controller applies the "
+        f"same torques: that start-up transient holds "
+        f"{_fmt(100 * adaptive['cooperative']['energy_share_before'])} % of the cooperative "
+        f"run's energy (whole-run energies {trio('control_energy', adaptive)}: the 2 % "
+        f"differences of the whole run flip with the integrator, RK4 1 ms "
+        f"{trio('control_energy', main)}). Compared over t >= {_fmt(t_w)} s on the "
+        f"event-located runs, cooperative / distance-only / APF, with a tolerance of "
+        f"{_fmt(100 * CLAIM_TOL)} % (lower, same or higher against distance-only, APF): "
+        + "; ".join(f"{label} {trio(key, adaptive)} ({', '.join(ranks[key])})"
+                    for key, label in measures)
+        + f" (energies in N^2 m^2 s, torque rate in N^2 m^2 / s, times in s, deviations "
+        f"in m). So: lower energy {_fmt(parts['energy'])}, smoother {_fmt(parts['smoother'])}"
+        f", less interference {_fmt(parts['interference'])}. The event-located cooperative "
+        f"run logged at 0.5 ms gives {_fmt(half.get('energy_after'))} and "
+        f"{_fmt(half.get('torque_rate_after'))}. Under RK4, cooperative / distance-only: "
+        f"{rk_text}: {rk_verdict}; the cooperative torque rate under RK4 is dominated by "
+        f"that chatter, so smoothness is judged on the event-located runs")
+    # 5 closed form (interleaved timing with a margin; the MPC from its own run)
     optim = optim or {}
-    if not optim:
-        add(5, "Closed form: cheaper per step than optimisation-based safety (CBF-QP, MPC)",
-            "not yet measured",
-            f"one cooperative controller evaluation: median {_fmt(c['step_time_us'])} us; no "
-            f"optimisation-based baseline was run")
+    timing = ex.get("timing", {})
+    margin = 1.0 + TIMING_MARGIN
+
+    def rank(ratio: float | None) -> str:
+        if ratio is None:
+            return "not measured"
+        return "cheaper" if ratio > margin else (
+            "dearer" if ratio < 1.0 / margin else "not distinguishable")
+
+    ratios: dict[str, float | None] = {}
+    if "cbf-qp_ratio" in timing:
+        ratios["cbf-qp"] = timing["cbf-qp_ratio"]
+    for kind, m in optim.items():
+        if kind not in ratios:
+            ratios[kind] = (m["step_time_us"] / c["step_time_us"]
+                            if m.get("step_time_us") and c.get("step_time_us") else None)
+    missing = [k for k in OPTIMISATION_BASELINES if k not in ratios]
+    outcome = {k: rank(v) for k, v in ratios.items()}
+    if not ratios:
+        verdict5 = "not yet measured"
+    elif missing:
+        verdict5 = "partly measured"
+    elif all(v == "cheaper" for v in outcome.values()):
+        verdict5 = "holds"
+    elif any(v == "cheaper" for v in outcome.values()):
+        verdict5 = "partly"
     else:
-        parts, cheaper = [], True
-        for kind, m in optim.items():
-            ratio = (m["step_time_us"] / c["step_time_us"]
-                     if m.get("step_time_us") and c.get("step_time_us") else None)
-            cheaper = cheaper and ratio is not None and ratio > 1.0
-            parts.append(
-                f"{kind}: median {_fmt(m['step_time_us'])} us per evaluation "
-                f"(p95 {_fmt(m['step_time_p95_us'])} us), {_fmt(ratio)} times the cooperative "
-                f"law's, run {m['status']}, min distance {_fmt(m['min_distance'])} m, "
-                f"converged {_fmt(m['converged'])} at {_fmt(m['convergence_time'])} s, energy "
-                f"{_fmt(m['control_energy'])}")
-        missing = [k for k in OPTIMISATION_BASELINES if k not in optim]
-        add(5, "Closed form: cheaper per step than optimisation-based safety (CBF-QP, MPC)",
-            ("holds" if cheaper else "does not hold") if not missing else "partly measured",
-            f"cooperative: median {_fmt(c['step_time_us'])} us per evaluation (p95 "
-            f"{_fmt(c['step_time_p95_us'])} us); " + "; ".join(parts)
-            + ". Medians of the runs' own controller evaluations in this one process; the "
-            "benchmarks (benchmarks/bench_qp.py, bench_mpc.py) time them on the same states. "
-            "Cheaper per step is not the whole story: the MPC acts every 10 ms, and the "
-            "closed-form law held for 10 ms diverges on this stiff example (k_v = 1000)"
-            + (f"; not run: {', '.join(missing)}" if missing else ""))
+        verdict5 = "does not hold"
+    parts5 = []
+    for kind, ratio in ratios.items():
+        m = optim.get(kind, {})
+        how = (f"interleaved with the cooperative law on {timing.get('evaluations')} "
+               f"evaluations of the same states: median {_fmt(timing.get('cbf-qp_median_us'))}"
+               f" us against {_fmt(timing.get('cooperative_median_us'))} us"
+               if kind == "cbf-qp" and "cbf-qp_ratio" in timing else
+               f"its run's median {_fmt(m.get('step_time_us'))} us against the cooperative "
+               f"run's {_fmt(c['step_time_us'])} us")
+        parts5.append(f"{kind}: {_fmt(ratio)} times the cooperative law's time per "
+                      f"evaluation ({how}), so the closed form is {outcome[kind]}; its run "
+                      f"{m.get('status', 'n/a')}, min distance "
+                      f"{_fmt(m.get('min_distance'))} m, converged at "
+                      f"{_fmt(m.get('convergence_time'))} s")
+    add(5, "Closed form: cheaper per step than optimisation-based safety (CBF-QP, MPC)",
+        verdict5,
+        f"cheaper means the other takes more than {_fmt(margin)} times as long (a margin "
+        f"machine load does not move when both are timed together); "
+        + "; ".join(parts5)
+        + ". Cheaper per step is not the whole story: the MPC acts every 10 ms, and the "
+        "closed-form law held for 10 ms diverges on this stiff example (k_v = 1000)"
+        + (f"; not run: {', '.join(missing)}" if missing else ""))
     # 6 perturbation
     rows = {x["case"]: x for x in dl}
     nop, stall = rows["no perturbation"], rows["stall detector"]
@@ -474,7 +818,9 @@ def _report(main: dict[str, dict[str, Any]], free: dict[str, Any],
         "",
         "Corrections applied (see docs/math.md): the distance rate is the true "
         "phidot = g_i qd_i + g_j qd_j (the paper's joint-space relative velocity is right only "
-        "for identical Jacobians); the deadlock perturbation is generalised to any m.",
+        "for identical Jacobians; its effect on this example is measured below, under "
+        "\"The paper's own distance rate\"); the deadlock perturbation is generalised to "
+        "any m.",
         "",
         "## Claims of the paper, measured",
         "",
@@ -540,6 +886,69 @@ def _report(main: dict[str, dict[str, Any]], free: dict[str, Any],
                           ("status", "status"), ("min_distance", "min phi [m]"),
                           ("final_error", "error at 8 s [rad]"),
                           ("convergence_time", "converged at [s]")]),
+        "",
+        "### The time scale",
+        "",
+        _time_scale_text(summary["time_scale"]),
+        "",
+        _table(summary["time_scale"], [
+            ("reading", "reading"), ("controller", "controller"), ("duration", "run [s]"),
+            ("status", "status"),
+            ("min_distance", "min phi [m]"), ("first_contact", "first phi <= r at [s]"),
+            ("error_at_8s", "error at 8 s [rad]"), ("final_error", "error at the end [rad]"),
+            ("convergence_time", "converged at [s]")]),
+        "",
+        "## The paper's own distance rate (correction 1 undone)",
+        "",
+        "The paper's weight reads the rate dphi/dq_i (qd_i - qd_j) for arm i (and "
+        "dphi/dq_j (qd_j - qd_i) for arm j), which is the distance rate only when both arms "
+        "have the same Jacobian. `phidot_form = \"paper\"` (an option of the cooperative "
+        "controller, fixed-step RK4 only) gives each arm of the pair the paper's own W; "
+        "`true` is the corrected law. Rows with the same dt are the same run but for W.",
+        "",
+        _table(summary["phidot_forms"], [
+            ("form", "rate in W"), ("dt", "dt [s]"), ("status", "status"),
+            ("min_distance", "min phi [m]"), ("final_error", "final error [rad]"),
+            ("convergence_time", "converged at [s]"), ("control_energy", "energy"),
+            ("avoidance_active_fraction", "avoidance active"),
+            ("lyapunov_max_increase", "max rise of V"), ("vdot_max", "max Vdot [W]"),
+            ("rate_sign_differs", "share inside R with the other sign"),
+            ("rate_max_difference", "largest rate error [m/s]")]),
+        "",
+        _literal_summary(summary["phidot_forms"]),
+        "",
+        "## Claim 3: a sweep of k_a and delta",
+        "",
+        "Each setting runs both laws (RK4, "
+        f"{_fmt(SWEEP_DT)} s, {_fmt(SWEEP_DURATION)} s); min phi over the run, r = 0.1 m.",
+        "",
+        _table([{"k_a": x["k_a"], "delta": x["delta"],
+                 **{f"{k}_{key}": x[k][key] for k in ("cooperative", "distance-only")
+                    for key in ("status", "min_distance", "avoidance_active_fraction")}}
+                for x in summary["claim3_sweep"]], [
+            ("k_a", "k_a"), ("delta", "delta [m/s]"),
+            ("cooperative_status", "cooperative"), ("cooperative_min_distance", "min phi [m]"),
+            ("cooperative_avoidance_active_fraction", "avoidance active"),
+            ("distance-only_status", "distance-only"),
+            ("distance-only_min_distance", "min phi [m]"),
+            ("distance-only_avoidance_active_fraction", "avoidance active")]),
+        "",
+        "## Claim 4: energy, smoothness and interference after the start-up window",
+        "",
+        f"Window: t >= {_fmt(summary['claim4_window_s'])} s, the first sample at which any "
+        "controller's avoidance torque is non-zero (before it the runs are identical). "
+        "Path deviation: distance of each end effector from where it is at the same "
+        "instant in the no-avoidance run (continued past its collision).",
+        "",
+        _table([{"label": m["label"], **m} for m in
+                [main[k] for k in BASELINES[1:]] + [adaptive[k] for k in BASELINES[1:]]], [
+            ("label", "run"), ("control_energy", "energy, whole run"),
+            ("energy_share_before", "share before the window"),
+            ("energy_after", "energy after"), ("avoidance_energy", "avoidance energy"),
+            ("torque_rate_after", "torque-rate integral after"),
+            ("convergence_time", "converged at [s]"),
+            ("path_deviation_max", "largest path deviation [m]"),
+            ("path_deviation_integral", "integrated path deviation [m s]")]),
         "",
         "## Deadlock: mirror-symmetric head-on swap",
         "",
