@@ -589,7 +589,9 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
         lines += ["## Paired comparisons (claims 3 and 4)", "",
                   "Same scenario and sweep point, both runs `ok`: the share of pairs where "
                   "`cooperative` passes strictly closer (smaller minimum distance: less "
-                  "conservative, claim 3) and uses strictly less control energy (claim 4), "
+                  "conservative, claim 3) and uses strictly less control energy over the "
+                  "whole run, start-up transient included (claim 4; the reproduction "
+                  "compares after it), "
                   "with 95 % intervals; *ties* are pairs with equal values (relative "
                   "difference ≤ 1e-9: the avoidance never acted differently); the median "
                   "ratio cooperative / other.", "",
