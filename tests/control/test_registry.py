@@ -87,6 +87,7 @@ def test_scenario_page_lists_every_option_value() -> None:
     """Every enumeration of options.py that a scenario file can set is on the page."""
     text = (DOCS / "scenarios.md").read_text(encoding="utf-8")
     not_scenario_values = {"CBF_CURVATURES",  # an option of the class, not a scenario key
+                           "PHIDOT_FORMS",  # likewise (docs/api.md)
                            "PERTURBATIONS"}  # key names, documented as keys
     checked = 0
     for name in dir(options):
