@@ -20,15 +20,21 @@ from coavoid.control.cbf_qp.controller import CbfQpController
 from coavoid.control.cooperative.controller import KINDS, CooperativeController
 from coavoid.control.gains import ArmGains
 from coavoid.control.loop import StepResult
-from coavoid.errors import CoavoidError, InputError, ScenarioError
+from coavoid.errors import (
+    CoavoidError,
+    CollisionSetError,
+    InputError,
+    NonFiniteTorqueError,
+    ScenarioError,
+)
 from coavoid.model.arms.planar import PlanarArm
 from coavoid.model.cell import Capsule, Cell, Pair, State
 from coavoid.sim.simulate import SimulationResult, simulate
 
 __all__ = [
     "CONTROLLER_KINDS", "KINDS", "ArmGains", "Capsule", "CbfQpController", "Cell", "CoavoidError",
-    "ControlOutput", "Controller", "CooperativeController", "InputError", "Pair", "PlanarArm",
-    "ScenarioError",
+    "CollisionSetError", "ControlOutput", "Controller", "CooperativeController", "InputError",
+    "NonFiniteTorqueError", "Pair", "PlanarArm", "ScenarioError",
     "SimulationResult", "State", "StepResult", "__version__", "from_scenario", "make_cell",
     "make_controller", "paper_example", "simulate", "urdf_arm",
 ]

@@ -27,7 +27,7 @@ import numpy as np
 
 from coavoid.control import options as o
 from coavoid.control import registry
-from coavoid.control.gains import ArmGains
+from coavoid.control.gains import ArmGains, check_pair_values
 from coavoid.control.options import CONTROLLER_KINDS as CONTROLLER_KINDS  # re-exported
 from coavoid.control.options import GEOMETRIES
 from coavoid.errors import InputError
@@ -105,10 +105,12 @@ def make_cell(arms: Sequence[Any], *, r: float = o.R_COLLISION, R: float = o.R_D
 
     Raises:
         InputError: For no arm, an unknown ``geometry``, a negative or non-finite radius
-            or margin, not ``0 < r < R``, a ``capsules`` list of the wrong length or given
-            with ``"end-effector"``, ``"meshes"`` with a planar arm or given capsules, or a
-            ``pairs`` key that is not two arm indices or a value key outside
-            ``r, R, k_a, delta``.
+            or margin, not ``0 < r < R``, a ``k_a`` or ``delta`` that is not finite and > 0
+            (also in ``pairs``; the ranges of
+            :data:`~coavoid.control.options.PAIR_GAIN_BOUNDS`), a ``capsules`` list of the
+            wrong length or given with ``"end-effector"``, ``"meshes"`` with a planar arm
+            or given capsules, or a ``pairs`` key that is not two arm indices or a value
+            key outside ``r, R, k_a, delta``.
     """
     from coavoid.scenarios.build import PairValues, arm_capsules, arm_meshes, cell_pairs
 
@@ -155,7 +157,9 @@ def make_cell(arms: Sequence[Any], *, r: float = o.R_COLLISION, R: float = o.R_D
         overrides[(i, j)] = (vals.get("r"), vals.get("R"), vals.get("k_a"), vals.get("delta"))
     pair_list = cell_pairs(arms, caps, geometry=geometry, r=r, R=R, k_a=k_a, delta=delta,
                            self_collision=self_collision, overrides=overrides)
-    return Cell(arms, pair_list, caps, meshes=meshes)
+    cell = Cell(arms, pair_list, caps, meshes=meshes)
+    check_pair_values(cell)
+    return cell
 
 
 _GAIN_NAMES = tuple(f.name for f in dataclasses.fields(ArmGains))
@@ -204,7 +208,10 @@ def make_controller(cell: Cell, kind: str = o.CONTROLLER_KIND, *, q_goal: Sequen
     Raises:
         InputError: For an unknown ``kind``, ``k_v_joints`` without ``gains`` in a cell
             of several arms, ArmGains fields given beside ``gains``, ``gains`` that are
-            not ArmGains, a ``q_goal`` of the wrong shape or not finite, a missing
+            not one ArmGains per arm, a gain out of its range (NaN, ``k_v < 0``, ...: the
+            ranges of :data:`~coavoid.control.options.ARM_GAIN_BOUNDS` and, for the
+            cell's pairs, :data:`~coavoid.control.options.PAIR_GAIN_BOUNDS`; the message
+            names the gain), a ``q_goal`` of the wrong shape or not finite, a missing
             required option or an unknown option.
     """
     entry = registry.get(kind)
@@ -214,12 +221,8 @@ def make_controller(cell: Cell, kind: str = o.CONTROLLER_KIND, *, q_goal: Sequen
             raise InputError("k_v_joints differs per arm: give gains=(ArmGains(...), ...)")
         gains = tuple(ArmGains(k_p=k_p, k_v=k_v, mu_o=mu_o, rho=rho, mu_eps=mu_eps,
                                k_eps=k_eps, **arm_opts) for _ in cell.arms)
-    else:
-        gains = tuple(gains)
-        if arm_opts:
-            raise InputError(f"give {', '.join(sorted(arm_opts))} inside gains=(ArmGains...)")
-        if not all(isinstance(g, ArmGains) for g in gains):
-            raise InputError("gains: expected one ArmGains per arm")
+    elif arm_opts:
+        raise InputError(f"give {', '.join(sorted(arm_opts))} inside gains=(ArmGains...)")
     goal = np.asarray(q_goal, dtype=float)
     if goal.shape != (cell.n_dof,) or not np.all(np.isfinite(goal)):
         raise InputError(f"q_goal: expected {cell.n_dof} finite stacked joint values, got "
@@ -232,7 +235,7 @@ def make_controller(cell: Cell, kind: str = o.CONTROLLER_KIND, *, q_goal: Sequen
     if bad:
         raise InputError(f"unknown option(s) {', '.join(bad)} for controller {kind!r}; valid: "
                          f"{', '.join(sorted(valid | set(_GAIN_NAMES)))}")
-    return entry.build(cell, goal, gains, kp_reading, **options)
+    return entry.build(cell, goal, gains, kp_reading, **options)  # each checks its gains
 
 
 def from_scenario(name_or_path: str | PathLike[str]) -> Any:

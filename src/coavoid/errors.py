@@ -71,3 +71,66 @@ class UnsafeStateError(ScenarioError):
         self.pair = pair
         self.distance = distance
         super().__init__(message, field=field)
+
+
+class CollisionSetError(InputError):
+    """A state inside a pair's collision set (``phi <= r``), refused by a control step.
+
+    :meth:`~coavoid.control.loop.StepLoop.step` of every controller raises it before
+    evaluating the law: inside the collision set the closed-form law is undefined (its
+    barrier is infinite at ``phi = r``; the torque would be ``inf`` and ``Vdot`` NaN), and
+    the optimisation-based kinds have no admissible barrier there.  The simulator does not
+    raise it: a run that reaches ``phi <= r`` ends with status ``collision``.
+
+    Attributes:
+        pair: The name of the pair deepest inside its collision set.
+        pair_index: Its index among the cell's pairs.
+        distance: Its distance ``phi`` [m].
+        r: Its collision radius [m].
+    """
+
+    def __init__(self, message: str, *, pair: str, pair_index: int, distance: float,
+                 r: float) -> None:
+        """Create the error.
+
+        Args:
+            message: The one-line message.
+            pair: The name of the pair deepest inside its collision set.
+            pair_index: Its index among the cell's pairs.
+            distance: Its distance ``phi`` [m].
+            r: Its collision radius [m].
+        """
+        self.pair = pair
+        self.pair_index = pair_index
+        self.distance = distance
+        self.r = r
+        super().__init__(message)
+
+
+class NonFiniteTorqueError(CoavoidError):
+    """A control step computed a torque, or a certificate value, that is not finite.
+
+    :meth:`~coavoid.control.loop.StepLoop.step` of every controller raises it instead of
+    returning a NaN or infinite ``tau`` (which a robot must never receive), or a ``V`` /
+    ``Vdot`` that is not finite (the step's torque would then be uncertified), e.g. for a
+    finite but huge ``q`` whose tracking potential overflows.  The inputs were finite and
+    outside every collision set (those are refused first, with :class:`InputError` and
+    :class:`CollisionSetError`).
+
+    Attributes:
+        kind: The controller kind.
+        quantity: What is not finite: ``"tau"``, ``"V"``, ``"Vdot"`` or ``"phi"`` (the
+            pair distances at the state).
+    """
+
+    def __init__(self, message: str, *, kind: str, quantity: str) -> None:
+        """Create the error.
+
+        Args:
+            message: The one-line message.
+            kind: The controller kind.
+            quantity: What is not finite (``"tau"``, ``"V"``, ``"Vdot"`` or ``"phi"``).
+        """
+        self.kind = kind
+        self.quantity = quantity
+        super().__init__(message)

@@ -21,9 +21,10 @@ The contract, per kind and cell:
 * the State the controllers read: pair rows ``dphi/dq`` against central differences of
   ``phi``, ``phidot = grad . qd``;
 * at the goal, at rest, with no pair within R: ``u = 0``;
-* refusal of bad input with :class:`~coavoid.errors.InputError` naming the field; the
-  cases not refused today are ``xfail(strict=True)`` citing issue 13, so they flip when
-  fixed.
+* refusal of bad input with :class:`~coavoid.errors.InputError` naming the field (gains
+  out of range, wrong lengths of ``q``, ``q_dot``, ``q_goal``, ``z``), of a state inside
+  a collision set by ``step`` (:class:`~coavoid.errors.CollisionSetError`) and of a
+  step's non-finite torque or certificate (:class:`~coavoid.errors.NonFiniteTorqueError`).
 
 A kind that refuses a cell must do so with an InputError whose message names the kind;
 the refusals known today are listed in ``KNOWN_REFUSALS`` and every other pair of kind and
@@ -83,9 +84,6 @@ N_STATES = 8
 
 SLOW_KINDS = frozenset({options.MPC_KIND})
 """Kinds that solve a nonlinear program per call: checked at fewer states."""
-
-ISSUE_13 = "issue 13 item 6: gains are not validated when a controller is built"
-
 
 kinds = pytest.mark.parametrize("kind", registered_kinds())
 cells = pytest.mark.parametrize("cell_name", list(CELLS))
@@ -529,12 +527,11 @@ def test_an_unknown_kind_is_refused_by_name(kind: str) -> None:
 
 
 @kinds
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=ISSUE_13)
 @pytest.mark.parametrize("gain", [{"k_p": math.nan}, {"k_v": -1.0}, {"mu_eps": -1.0}],
                          ids=["k_p=nan", "k_v<0", "mu_eps<0"])
 def test_bad_gain_values_are_refused(kind: str, gain: dict[str, float]) -> None:
-    """Not refused today: NaN or negative gains build a controller (NaN or energy-injecting
-    torques follow)."""
+    """NaN or negative gains (NaN or energy-injecting torques would follow) are refused
+    when the controller is built (issue 13 item 6)."""
     name = next(iter(gain))
     try:
         build(kind, "paper", gains=None, **gain)
@@ -553,10 +550,8 @@ def step_or_refusal(ctrl: Any, q: np.ndarray, qd: np.ndarray) -> StepResult | No
 
 
 @kinds
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="issue 13 item 6: step inside the collision set returns +-inf "
-                          "torques or NaN Vdot with only safe=False")
 def test_step_inside_the_collision_set_raises(kind: str) -> None:
+    """Issue 13 item 6: it returned +-inf torques or NaN Vdot with only ``safe=False``."""
     s = setup_of("paper")
     c = s.cell
     q = s.q0 + 0.5 * (s.q_goal - s.q0)  # the tips of the swapping arms meet
@@ -568,10 +563,9 @@ def test_step_inside_the_collision_set_raises(kind: str) -> None:
 
 
 @kinds
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="issue 13 items 3 and 6: a finite but huge q is accepted; V is inf "
-                          "(cbf-qp: NaN torques with feasible=True)")
 def test_a_huge_finite_q_gives_finite_values_or_is_refused(kind: str) -> None:
+    """Issue 13 items 3 and 6: a finite but huge q gave V = inf (cbf-qp: NaN torques with
+    feasible=True)."""
     s = setup_of("paper")
     q = s.q0.copy()
     q[0] = 1e300

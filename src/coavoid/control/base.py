@@ -16,7 +16,31 @@ from typing import Any, Protocol
 import numpy as np
 
 from coavoid.control.gains import ArmGains
+from coavoid.errors import InputError
 from coavoid.model.cell import Cell, State
+
+
+def check_fits(cell: Cell, n_internal: int, state: State, z: Any) -> None:
+    """Check that ``state`` and ``z`` fit a controller of ``cell`` with ``n_internal`` states.
+
+    Every controller's ``__call__`` starts with it.
+
+    Args:
+        cell: The controller's cell.
+        n_internal: The number of its own states.
+        state: The State given.
+        z: The controller states given (``None``: zeros, always fits).
+
+    Raises:
+        InputError: If the State is not of a cell with the same joint and pair counts, or
+            ``z`` is not ``(n_internal,)``.
+    """
+    if (z is not None and np.shape(z) != (n_internal,)) or state.q.shape != (cell.n_dof,) \
+            or state.phi.shape != (cell.n_pairs,):
+        raise InputError(f"state/z do not fit this controller's cell ({cell.n_dof} joints, "
+                         f"{cell.n_pairs} pairs, {n_internal} controller states; got "
+                         f"{state.q.shape[0]} joints, {state.phi.shape[0]} pairs, z of shape "
+                         f"{np.shape(z) if z is not None else (n_internal,)})")
 
 
 @dataclass(frozen=True, slots=True)

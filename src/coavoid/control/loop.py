@@ -9,15 +9,20 @@ what :func:`~coavoid.sim.simulate.simulate` does at one control instant with
    speed and dwell timer; see ``n_internal``) over the elapsed ``dt`` with the rate
    ``zdot`` of the previous call, held: ``z += dt zdot`` (the simulator's held RK4 step
    does exactly this), and the controller's clock ``t += dt``;
-2. compute the :class:`~coavoid.model.cell.State` at ``(q, qd)`` and evaluate the law;
-3. run the detour supervisor (``supervise``, a no-op unless ``detour_step > 0``); if it
-   switches a goal, evaluate the law again at the switched states, as the simulator does;
+2. compute the :class:`~coavoid.model.cell.State` at ``(q, qd)``; refuse a state inside
+   a collision set (some ``phi_k <= r_k``: the closed-form law is undefined there) with
+   :class:`~coavoid.errors.CollisionSetError`, from the distances the State holds;
+3. evaluate the law, and run the detour supervisor (``supervise``, a no-op unless
+   ``detour_step > 0``); if it switches a goal, evaluate the law again at the switched
+   states, as the simulator does;
 4. return the torque to send, ``tau = u + G(q)``: the law's ``u`` assumes exact gravity
    compensation (``u* = u + G``, see ``docs/math.md``, Plant), and the certificate
-   with it.
+   with it.  A ``tau``, ``V`` or ``Vdot`` that is not finite is never returned:
+   :class:`~coavoid.errors.NonFiniteTorqueError`.
 
 The first call after construction or :meth:`StepLoop.reset` starts the clock at 0 and
-``z`` at ``initial_internal(qd)``; its ``dt`` is checked but not integrated.
+``z`` at ``initial_internal(qd)``; its ``dt`` is checked but not integrated.  A call that
+raises leaves the loop as it was (clock, ``z``, the rate of the last call).
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from coavoid.errors import InputError
+from coavoid.errors import CollisionSetError, InputError, NonFiniteTorqueError
 
 if TYPE_CHECKING:
     from coavoid.control.base import ControlOutput
@@ -59,7 +64,9 @@ class StepResult:
         vdot_ok: Whether ``Vdot <= 0`` held (to the tolerance :data:`VDOT_TOL`).
         phi_min: The smallest pair distance [m] (``inf`` without pairs).
         r: The collision radius of that pair [m] (``nan`` without pairs).
-        safe: Whether every pair is outside its collision set (``phi > r``).
+        safe: Whether every pair is outside its collision set (``phi > r``): always
+            True, since a step inside raises
+            :class:`~coavoid.errors.CollisionSetError` (kept for scripts that test it).
         pair: The name of the closest pair (``""`` without pairs).
         pair_index: Its index (``-1`` without pairs).
         phi: All pair distances [m], ``(P,)``.
@@ -143,7 +150,8 @@ class StepLoop:
         The step follows the module docstring: advance the held states ``z += dt zdot``
         and the clock, evaluate the law at ``(q, q_dot)``, run the detour supervisor,
         and return ``tau = u + G(q)``.  On the first call after construction or
-        :meth:`reset`, ``dt`` is checked but not integrated.
+        :meth:`reset`, ``dt`` is checked but not integrated.  A call that raises
+        changes nothing: the next call continues from the last successful one.
 
         Args:
             q: Joint angles [rad], stacked over the arms of the controller's cell,
@@ -156,6 +164,10 @@ class StepLoop:
 
         Raises:
             InputError: For wrong shapes, non-finite values or ``dt <= 0``.
+            CollisionSetError: If ``q`` is inside a pair's collision set (``phi <= r``);
+                the law is not evaluated.
+            NonFiniteTorqueError: If the torque ``tau``, ``V`` or ``Vdot`` computed at
+                this state is not finite (e.g. a finite but huge ``q``).
         """
         ctrl: Any = self
         cell = ctrl.cell
@@ -168,43 +180,79 @@ class StepLoop:
             raise InputError(f"dt: expected a number of seconds, got {dt!r}") from None
         if not (math.isfinite(dt) and dt > 0):
             raise InputError(f"dt must be finite and > 0, got {dt!r}")
+        # the loop's new values, committed only once the step has succeeded
         loop = self._loop
         if loop is None:
-            loop = {"z": np.asarray(ctrl.initial_internal(qd), dtype=float), "t": 0.0,
-                    "tc": 0.0, "zdot": None, "names": cell.pair_names()}
-            self._loop = loop
-        elif loop["zdot"] is not None:
-            loop["z"] = loop["z"] + dt * loop["zdot"]
-            # compensated sum: after k equal steps the clock is k dt to round-off, as the
-            # simulator's i * dt (its supervisor compares times against timeouts)
-            y = dt - loop["tc"]
-            t_new = loop["t"] + y
-            loop["tc"] = (t_new - loop["t"]) - y
-            loop["t"] = t_new
-        z = loop["z"]
-        t = loop["t"]
+            z = np.asarray(ctrl.initial_internal(qd), dtype=float)
+            t, tc, names = 0.0, 0.0, cell.pair_names()
+        else:
+            z, t, tc, names = loop["z"], loop["t"], loop["tc"], loop["names"]
+            if loop["zdot"] is not None:
+                z = z + dt * loop["zdot"]
+                # compensated sum: after k equal steps the clock is k dt to round-off, as
+                # the simulator's i * dt (its supervisor compares times against timeouts)
+                y = dt - tc
+                t_new = t + y
+                tc = (t_new - t) - y
+                t = t_new
         st = cell.state(q, qd)
+        phi, r_all = st.phi, cell.r
+        if cell.n_pairs:
+            k = int(np.argmin(phi))
+            if not np.all(phi > r_all):  # also NaN
+                _refuse_state(ctrl.kind, phi, r_all, names)
+            phi_min, r, pair = float(phi[k]), float(r_all[k]), names[k]
+        else:
+            k, phi_min, r, pair = -1, math.inf, math.nan, ""
         out = ctrl(st, z)
         events: tuple[str, ...] = ()
         if ctrl.detour_step > 0.0:
             z_new, labels = ctrl.supervise(t, st, out, z)
             if labels:
                 z = np.asarray(z_new, dtype=float)
-                loop["z"] = z
                 out = ctrl(st, z)
                 events = tuple(labels)
-        loop["zdot"] = np.asarray(out.zdot, dtype=float)
-        if cell.n_pairs:
-            k = int(np.argmin(st.phi))
-            phi_min, r, pair = float(st.phi[k]), float(cell.r[k]), loop["names"][k]
-        else:
-            k, phi_min, r, pair = -1, math.inf, math.nan, ""
         V, Vdot = float(out.V), float(out.Vdot)
+        tau = out.u + st.G
+        # one sum in the common case; the exact test only when it overflows or is NaN
+        if not math.isfinite(float(tau.sum()) + V + Vdot):
+            _refuse_output(ctrl.kind, tau, V, Vdot, out.info)
+        self._loop = {"z": z, "t": t, "tc": tc, "zdot": np.asarray(out.zdot, dtype=float),
+                      "names": names}
         return StepResult(
-            t=t, tau=out.u + st.G, u=out.u, G=st.G, V=V, Vdot=Vdot,
+            t=t, tau=tau, u=out.u, G=st.G, V=V, Vdot=Vdot,
             vdot_ok=bool(Vdot <= VDOT_TOL * (1.0 + abs(V))),
-            phi_min=phi_min, r=r, safe=bool(np.all(st.phi > cell.r)), pair=pair,
-            pair_index=k, phi=st.phi, W=out.W,
+            phi_min=phi_min, r=r, safe=True, pair=pair,
+            pair_index=k, phi=phi, W=out.W,
             u_a=out.u_a, u_eps=out.u_eps, eps_amp=out.eps_amp, events=events,
             feasible=bool(out.feasible), info=out.info, state=st, output=out,
         )
+
+
+def _refuse_state(kind: str, phi: np.ndarray, r: np.ndarray, names: list[str]) -> None:
+    """Raise for a state with some ``phi_k <= r_k`` (or a NaN distance)."""
+    if not np.all(np.isfinite(phi)):
+        k = int(np.nonzero(~np.isfinite(phi))[0][0])
+        raise NonFiniteTorqueError(f"{kind}: the distance of pair {names[k]} is not finite "
+                                   f"({phi[k]!r}) at this state", kind=kind, quantity="phi")
+    k = int(np.argmin(phi - r))  # the deepest inside its collision set
+    raise CollisionSetError(
+        f"q: inside the collision set of pair {names[k]} (phi = {phi[k]:.6g} m <= r = "
+        f"{r[k]:g} m), where the law is undefined", pair=names[k], pair_index=k,
+        distance=float(phi[k]), r=float(r[k]))
+
+
+def _refuse_output(kind: str, tau: np.ndarray, V: float, Vdot: float, info: str) -> None:
+    """Raise if ``tau``, ``V`` or ``Vdot`` is not finite (their sum may only overflow)."""
+    bad = np.nonzero(~np.isfinite(tau))[0]
+    why = f" ({info})" if info else ""
+    if bad.size:
+        raise NonFiniteTorqueError(
+            f"{kind}: the torque is not finite at this state (joints "
+            f"{', '.join(map(str, bad.tolist()))}: {tau[bad[0]]!r}){why}", kind=kind,
+            quantity="tau")
+    for name, value in (("V", V), ("Vdot", Vdot)):
+        if not math.isfinite(value):
+            raise NonFiniteTorqueError(
+                f"{kind}: {name} is not finite ({value!r}) at this state, so its torque is "
+                f"not certified (a huge q?){why}", kind=kind, quantity=name)

@@ -10,6 +10,7 @@ keys that set them in a scenario file.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 # --------------------------------------------------------------------------- enumerations
 
@@ -192,6 +193,68 @@ solve over neighbouring samples takes 5.7 / 9.1 us (paper / two Pandas) against 
 for warm-started ProxQP and 32 / 227 for OSQP."""
 TORQUE_LIMIT = math.inf
 """Joint torque bound [N m] of the optimisation-based kinds (``inf``: none)."""
+
+# --------------------------------------------------------------------------- valid ranges
+
+
+class Bound(NamedTuple):
+    """The valid range of a number: ``x > low`` (``strict``) or ``x >= low``.
+
+    NaN is never in range, and ``+inf`` only with ``inf``.
+
+    Attributes:
+        low: The lower bound.
+        strict: ``x > low`` (else ``x >= low``).
+        inf: ``+inf`` is valid (it means "none", e.g. no saturation).
+    """
+
+    low: float = 0.0
+    strict: bool = True
+    inf: bool = False
+
+    def admits(self, x: float) -> bool:
+        """Return whether ``x`` is in range (False for NaN).
+
+        Args:
+            x: The value.
+
+        Returns:
+            ``low < x`` (or ``<=``), and ``x`` finite unless :attr:`inf`.
+        """
+        above = x > self.low if self.strict else x >= self.low
+        return bool(above and (self.inf or math.isfinite(x)))
+
+    def __str__(self) -> str:
+        """Return the range as a message reads it (``finite and > 0``, ``> 0 (inf: none)``)."""
+        rel = f"{'>' if self.strict else '>='} {self.low:g}"
+        return f"{rel} (inf: none)" if self.inf else f"finite and {rel}"
+
+
+POSITIVE = Bound()
+"""Finite and > 0."""
+NONNEGATIVE = Bound(strict=False)
+"""Finite and >= 0."""
+POSITIVE_OR_INF = Bound(inf=True)
+"""> 0, or ``inf`` for "none"."""
+
+ARM_GAIN_BOUNDS: dict[str, Bound] = {
+    "k_p": POSITIVE, "mu_o": POSITIVE_OR_INF, "k_v": POSITIVE, "k_v_joints": POSITIVE,
+    "rho": NONNEGATIVE, "rho_eps": NONNEGATIVE, "mu_eps": NONNEGATIVE, "k_eps": NONNEGATIVE,
+    "stall_speed": POSITIVE, "stall_error": POSITIVE, "stall_dwell": POSITIVE,
+    "stall_filter": POSITIVE,
+}
+"""Field of :class:`~coavoid.control.gains.ArmGains` -> its valid range (``k_v_joints``:
+each value).  ``k_p > 0`` and ``k_v > 0`` make the goal the unique equilibrium of the
+tracking part (paper section 4); ``mu_o`` bounds the tracking torque; the robust and
+perturbation gains are off at 0 and inject energy below it; the ``stall`` detector divides
+by its dwell time and filter time constant."""
+
+PAIR_GAIN_BOUNDS: dict[str, Bound] = {"r": POSITIVE, "R": POSITIVE, "k_a": POSITIVE,
+                                      "delta": POSITIVE}
+"""Value of a pair (:class:`~coavoid.model.cell.Pair`) -> its valid range, with ``r < R``
+besides: the collision radius inside the detection radius, a barrier that repels
+(``k_a > 0``) and a weight ``W`` that stays > 0 while a pair approaches (``delta > 0``,
+paper eq. 12)."""
 
 # --------------------------------------------------------------------------- gain names
 

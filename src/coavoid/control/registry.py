@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from types import MappingProxyType
 from typing import Any
 
@@ -105,14 +105,15 @@ class ControllerKind:
         return frozenset(f.name for f in fields if f.init) - set(BASE_ARGUMENTS) - set(
             self.fixed)
 
-    def build(self, cell: Any, q_goal: np.ndarray, gains: tuple[Any, ...], kp_reading: str,
+    def build(self, cell: Any, q_goal: np.ndarray, gains: Sequence[Any], kp_reading: str,
               **options: Any) -> Any:
         """Return the controller of this kind for ``cell``.
 
         Args:
             cell: The cell to control.
             q_goal: The stacked goal joint values, ``(n_dof,)`` [rad].
-            gains: One :class:`~coavoid.control.gains.ArmGains` per arm.
+            gains: One :class:`~coavoid.control.gains.ArmGains` per arm (the class
+                checks them, :func:`~coavoid.control.gains.check_gains`).
             kp_reading: The reading of ``k_p``, one of
                 :data:`~coavoid.control.options.KP_READINGS`.
             **options: The kind's own options (after ``adapt``, if set), among

@@ -21,11 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coavoid.control import options
-from coavoid.control.base import ControlOutput, NoInternalStates
+from coavoid.control.base import ControlOutput, NoInternalStates, check_fits
 from coavoid.control.cbf_qp.filter import FD_STEP, QpProblem, filter_problem, planar_tip_curvature
 from coavoid.control.cbf_qp.solvers import QpResult, make_solver
 from coavoid.control.cooperative.controller import READINGS
-from coavoid.control.gains import ArmGains, joint_damping
+from coavoid.control.gains import ArmGains, check_gains, joint_damping
 from coavoid.control.loop import StepLoop
 from coavoid.errors import InputError
 from coavoid.model.cell import Cell, State
@@ -81,9 +81,11 @@ class CbfQpController(NoInternalStates, StepLoop):
     Raises:
         InputError: On construction, if an option is not one of its valid values, a gain
             or ``fd_step`` is not finite and > 0, ``margin`` is out of range, ``gains``
-            has not one entry per arm, ``q_goal`` or ``torque_limit`` has the wrong
-            shape, a torque limit is not > 0, or ``curvature = "analytic"`` is asked for
-            a cell that is not planar with end-effector pairs only.
+            has not one entry per arm or a pair value of the cell is out of range
+            (:func:`~coavoid.control.gains.check_gains`), ``q_goal`` or ``torque_limit``
+            has the wrong shape, ``q_goal`` is not finite, a torque limit is not > 0, or
+            ``curvature = "analytic"`` is asked for a cell that is not planar with
+            end-effector pairs only.
     """
 
     cell: Cell
@@ -125,11 +127,10 @@ class CbfQpController(NoInternalStates, StepLoop):
             raise InputError(f"margin must be >= 0 and below every pair's R - r ({gap:g} m), "
                              f"got {self.margin!r}")
         self._r0 = c.r + self.margin
-        if len(self.gains) != c.n_arms:
-            raise InputError("need one ArmGains per arm")
+        self.gains = check_gains(self.gains, c)
         self.q_goal = np.ascontiguousarray(self.q_goal, dtype=float)
-        if self.q_goal.shape != (c.n_dof,):
-            raise InputError(f"q_goal: expected {c.n_dof} values")
+        if self.q_goal.shape != (c.n_dof,) or not np.all(np.isfinite(self.q_goal)):
+            raise InputError(f"q_goal: expected {c.n_dof} finite values")
         try:
             tau = np.array(np.broadcast_to(np.asarray(self.torque_limit, dtype=float),
                                            (c.n_dof,)))
@@ -242,12 +243,14 @@ class CbfQpController(NoInternalStates, StepLoop):
         """Filter the nominal torque at ``state``.
 
         When every row is slack at ``u_nom`` no solver is called and ``u = u_nom``; when
-        the solver fails ``u = u_nom`` and ``feasible`` is False; non-finite data give
-        ``u = nan`` (the simulator reports ``diverged``).
+        the solver fails ``u = u_nom`` and ``feasible`` is False.  A non-finite state
+        gives ``u = nan`` (the simulator reports ``diverged``); a finite state whose
+        problem data are not (a huge ``q`` whose ``V`` or rows overflow) gives
+        ``u = nan`` with ``feasible`` False: no torque was found.
 
         Args:
             state: The cell's state.
-            z: Internal states (the filter has none; ignored).
+            z: Internal states: the filter has none, ``None`` or ``(0,)``.
             branch: Ignored.
             d: A known disturbance ``(N,)`` [N m], in the rows and the certificate.
             w_given: Ignored.
@@ -258,12 +261,10 @@ class CbfQpController(NoInternalStates, StepLoop):
                 the certificate and ``info`` the solver's status.
 
         Raises:
-            InputError: If ``state`` does not fit the controller's cell.
+            InputError: If ``state`` or ``z`` do not fit the controller's cell.
         """
         c = self.cell
-        if state.q.shape != (c.n_dof,) or state.phi.shape != (c.n_pairs,):
-            raise InputError(f"state does not fit this controller's cell ({c.n_dof} joints, "
-                             f"{c.n_pairs} pairs)")
+        check_fits(c, 0, state, z)
         st = self.stats
         st["calls"] += 1
         p = self.problem(state, d)
@@ -273,8 +274,14 @@ class CbfQpController(NoInternalStates, StepLoop):
         Vdot = p.Vdot
         u_a = self._zeros_n
         if not p.finite:
-            u = np.full(c.n_dof, np.nan)  # the simulator reports "diverged"
-            info = "non-finite state"
+            u = np.full(c.n_dof, np.nan)
+            if np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.qd)):
+                # finite state, overflowing data: no torque found, and say so
+                feasible = False
+                info = (f"{self.qp_solver}: not solved, the problem data are not finite at "
+                        f"this finite state (V = {p.V:g})")
+            else:
+                info = "non-finite state"  # the simulator reports "diverged"
         elif p.slack:
             u = p.u_nom
             st["skipped"] += 1

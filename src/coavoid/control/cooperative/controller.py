@@ -67,7 +67,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coavoid.control import options
-from coavoid.control.base import ControlOutput
+from coavoid.control.base import ControlOutput, check_fits
 from coavoid.control.cooperative.law import (
     ARM_GAINS,
     BRANCH_APPROACHING,
@@ -81,7 +81,7 @@ from coavoid.control.cooperative.law import (
 )
 from coavoid.control.cooperative.supervisor import supervise_deflect, supervise_yield
 from coavoid.control.cooperative.terms import READING_EQ11, READING_SECTION5
-from coavoid.control.gains import ArmGains, joint_damping
+from coavoid.control.gains import ArmGains, check_gains, checked_number, joint_damping
 from coavoid.control.loop import StepLoop
 from coavoid.control.options import CLOSED_FORM_KINDS, DEADLOCK_DETECTORS, DETOUR_MODES
 from coavoid.errors import InputError
@@ -131,9 +131,11 @@ class CooperativeController(StepLoop):
 
     Raises:
         InputError: On an unknown ``kind``, ``kp_reading``, ``detector`` or
-            ``detour_mode``, not one ``ArmGains`` per arm, a ``q_goal`` of the wrong
-            length, a negative or non-finite ``w_eps``, or ``detour_step < 0``,
-            ``detour_timeout <= 0`` or ``detour_tol <= 0``.
+            ``detour_mode``, not one ``ArmGains`` per arm, a pair value of the cell out of
+            range (:func:`~coavoid.control.gains.check_gains`), a ``q_goal`` of the wrong
+            length or not finite, an ``eta`` not ``(n_pairs,)`` finite values > 0, a
+            negative or non-finite ``w_eps``, or ``detour_step < 0``,
+            ``detour_timeout <= 0`` or ``detour_tol <= 0`` (or not finite).
     """
 
     cell: Cell
@@ -158,23 +160,28 @@ class CooperativeController(StepLoop):
             raise InputError(f"unknown kp_reading {self.kp_reading!r}; valid: eq11, section5")
         if self.detector not in DETECTORS:
             raise InputError(f"unknown deadlock detector {self.detector!r}; valid: stall, paper")
-        if len(self.gains) != self.cell.n_arms:
-            raise InputError("need one ArmGains per arm")
+        self.gains = check_gains(self.gains, self.cell)
         self.q_goal = np.ascontiguousarray(self.q_goal, dtype=float)
-        if self.q_goal.shape != (self.cell.n_dof,):
-            raise InputError(f"q_goal: expected {self.cell.n_dof} values")
+        if self.q_goal.shape != (self.cell.n_dof,) or not np.all(np.isfinite(self.q_goal)):
+            raise InputError(f"q_goal: expected {self.cell.n_dof} finite values")
         c = self.cell
         if self.eta is None:
             self.eta = 2.0 * c.k_a * (c.R - c.r) ** 2
         self.eta = np.ascontiguousarray(self.eta, dtype=float)
+        if self.eta.shape != (c.n_pairs,) or not np.all(np.isfinite(self.eta)) \
+                or np.any(self.eta <= 0):
+            raise InputError(f"eta must be {c.n_pairs} finite values > 0 (one per pair), got "
+                             f"{self.eta!r}")
         self.w_eps = np.ascontiguousarray(np.broadcast_to(self.w_eps, (c.n_pairs,)), dtype=float)
         if np.any(self.w_eps < 0) or not np.all(np.isfinite(self.w_eps)):
             raise InputError("w_eps must be finite and >= 0")
         if self.detour_mode not in DETOUR_MODES:
             raise InputError(f"unknown detour_mode {self.detour_mode!r}; valid: "
                              f"{', '.join(DETOUR_MODES)}")
-        if not (self.detour_step >= 0 and self.detour_timeout > 0 and self.detour_tol > 0):
-            raise InputError("detour_step must be >= 0, detour_timeout and detour_tol > 0")
+        self.detour_step = checked_number("detour_step", self.detour_step, options.NONNEGATIVE)
+        self.detour_timeout = checked_number("detour_timeout", self.detour_timeout,
+                                             options.POSITIVE)
+        self.detour_tol = checked_number("detour_tol", self.detour_tol, options.POSITIVE)
 
         # the compiled law's parameters, packed once (rows ARM_*, PAIR_* of law.py)
         self._law = LawParams(
@@ -300,12 +307,8 @@ class CooperativeController(StepLoop):
         Raises:
             InputError: If ``state`` or ``z`` do not fit this controller's cell.
         """
-        c = self.cell
+        check_fits(self.cell, self.n_internal, state, z)
         z = np.zeros(self.n_internal) if z is None else z
-        if z.shape != (self.n_internal,) or state.q.shape != (c.n_dof,) \
-                or state.phi.shape != (c.n_pairs,):
-            raise InputError(f"state/z do not fit this controller's cell ({c.n_dof} joints, "
-                             f"{c.n_pairs} pairs, {self.n_internal} controller states)")
         out = control_law(
             self._law,
             LawState(state.q, state.qd, state.M, state.phi, state.grad, state.phidot,

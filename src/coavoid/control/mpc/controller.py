@@ -46,9 +46,10 @@ and multipliers), when the measured state is where that plan predicted it; other
 from the state held constant and zero torque.  IPOPT's iteration cap ``max_iter`` bounds
 a solve; no wall-clock cap is set (one would make the result depend on the machine's
 speed).  A plan is used when its largest constraint violation (dynamics defects, squared
-distances, torque box) is at most ``accept_violation``, whatever IPOPT's status: at the
-iteration cap a feasible iterate is a safe if not optimal plan, while IPOPT's
-"acceptable" level alone tolerates violations up to 1e-2.  Otherwise the output is
+distances, torque box) is at most ``accept_violation``, whatever IPOPT's status (except
+:data:`REJECTED_STATUSES`, a diverging or failed solve): at the iteration cap a feasible
+iterate is a safe if not optimal plan, while IPOPT's "acceptable" level alone tolerates
+violations up to 1e-2.  Otherwise the output is
 ``feasible = False`` with the status in ``info``, and the run ends as ``infeasible``.
 
 The certificate of the closed-form law does not hold for this controller; its output
@@ -67,15 +68,26 @@ import casadi as ca
 import numpy as np
 
 from coavoid.control import options
-from coavoid.control.base import ControlOutput, NoInternalStates
+from coavoid.control.base import ControlOutput, NoInternalStates, check_fits
 from coavoid.control.cooperative.controller import READINGS
 from coavoid.control.cooperative.terms import READING_EQ11, tracking_potential, tracking_torque
-from coavoid.control.gains import ArmGains
+from coavoid.control.gains import ArmGains, check_gains, checked_number, joint_damping
 from coavoid.control.loop import StepLoop
 from coavoid.control.mpc.blocks import arm_blocks, compile_allowed, nonzeros
 from coavoid.errors import InputError
 from coavoid.model.arms import planar_symbolic as sym
 from coavoid.model.cell import Cell, State
+
+REJECTED_STATUSES = frozenset({
+    "Diverging_Iterates", "Invalid_Number_Detected", "Error_In_Step_Computation",
+    "Infeasible_Problem_Detected", "Not_Enough_Degrees_Of_Freedom", "Invalid_Problem_Definition",
+    "Invalid_Option", "Unrecoverable_Exception", "NonIpopt_Exception_Thrown",
+    "Insufficient_Memory", "Internal_Error"})
+"""IPOPT return statuses whose point is never used as a plan, whatever its violation: the
+iterates diverged (e.g. from a huge measured ``q``: IPOPT stops at once, with the cold
+guess, which keeps every constraint), hit a NaN, or the solve failed; a locally
+infeasible problem too.  The other statuses (solved, acceptable, iteration cap, search
+direction too small, restoration failed) leave the violation test to decide."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,7 +104,8 @@ class MpcSolution:
         solve_ms: The wall time of the solve [ms].
         violation: The largest constraint violation of the returned point (dynamics
             defects, squared distances [m^2], torque box).
-        feasible: Whether the plan is used (``violation <= accept_violation`` and finite).
+        feasible: Whether the plan is used (``violation <= accept_violation``, finite,
+            and a status not in :data:`REJECTED_STATUSES`).
         warm: Whether the solve started from the previous plan.
         cost: The objective's value at the returned point.
     """
@@ -240,32 +253,30 @@ class MpcController(NoInternalStates, StepLoop):
         if not c.fast:
             raise InputError("mpc supports planar end-effector cells (planar arms, "
                              "end-effector pairs between different arms)")
-        if len(self.gains) != c.n_arms:
-            raise InputError("need one ArmGains per arm")
+        self.gains = check_gains(self.gains, c)
         if self.kp_reading not in READINGS:
             raise InputError(f"unknown kp_reading {self.kp_reading!r}; valid: eq11, section5")
         self.q_goal = np.ascontiguousarray(self.q_goal, dtype=float)
-        if self.q_goal.shape != (c.n_dof,):
-            raise InputError(f"q_goal: expected {c.n_dof} values")
-        if not (np.isfinite(self.control_period) and self.control_period > 0):
-            raise InputError("mpc needs control_period > 0 (the period of its plan)")
+        if self.q_goal.shape != (c.n_dof,) or not np.all(np.isfinite(self.q_goal)):
+            raise InputError(f"q_goal: expected {c.n_dof} finite values")
+        self.control_period = checked_number("mpc control_period (the period of its plan)",
+                                             self.control_period, options.POSITIVE)
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, int | np.integer) \
                 or self.horizon < 1:
             raise InputError(f"mpc horizon must be an integer >= 1, got {self.horizon!r}")
-        if not (np.isfinite(self.torque_weight) and self.torque_weight >= 0):
-            raise InputError("mpc torque_weight must be finite and >= 0")
-        if not (np.isfinite(self.margin) and self.margin >= 0):
-            raise InputError("mpc margin must be finite and >= 0")
-        if not self.torque_limit > 0:
-            raise InputError("torque_limit must be > 0 (inf: none)")
-        if not (int(self.substeps) >= 1 and int(self.max_iter) >= 1):
-            raise InputError("substeps and max_iter must be >= 1")
+        for name, bound in (("torque_weight", options.NONNEGATIVE),
+                            ("margin", options.NONNEGATIVE),
+                            ("torque_limit", options.POSITIVE_OR_INF),
+                            ("accept_violation", options.NONNEGATIVE),
+                            ("warm_tolerance", options.NONNEGATIVE)):
+            setattr(self, name, checked_number(f"mpc {name}", getattr(self, name), bound))
+        for name in ("substeps", "max_iter"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+                raise InputError(f"mpc {name} must be an integer >= 1, got {v!r}")
         self.horizon = int(self.horizon)
         self._reading = READINGS[self.kp_reading]
-        kv = []
-        for g, arm in zip(self.gains, c.arms, strict=True):
-            kv += list(g.k_v_joints) if g.k_v_joints is not None else [g.k_v] * arm.n_dof
-        self._k_v = np.array(kv, dtype=float)
+        self._k_v = joint_damping(self.gains, c.arms)
         if self.codegen not in ("auto", "never", "inlined"):
             raise InputError(f"unknown mpc codegen {self.codegen!r}; valid: auto, never, "
                              "inlined")
@@ -563,10 +574,11 @@ class MpcController(NoInternalStates, StepLoop):
         gv = np.asarray(sol["g"]).ravel()
         viol = float(np.max(np.concatenate([self._lbg - gv, gv - self._ubg, [0.0]])))
         finite = bool(np.all(np.isfinite(wv)))
-        # a plan is used when it keeps its constraints, whatever made IPOPT stop: at its
-        # iteration cap a feasible iterate is a safe (if not optimal) plan, and
-        # "Solved_To_Acceptable_Level" alone allows violations of up to 1e-2
-        feasible = finite and viol <= self.accept_violation
+        # a plan is used when it keeps its constraints, whatever made IPOPT stop (at its
+        # iteration cap a feasible iterate is a safe, if not optimal, plan, and
+        # "Solved_To_Acceptable_Level" alone allows violations of up to 1e-2), unless the
+        # status says the point is no iterate of a working solve (diverging, NaN, error)
+        feasible = finite and viol <= self.accept_violation and status not in REJECTED_STATUSES
         blocks = wv.reshape(H, 3 * n)
         U = blocks[:, :n]
         X = np.vstack([x0, blocks[:, n:]])
@@ -601,7 +613,7 @@ class MpcController(NoInternalStates, StepLoop):
 
         Args:
             state: The measured state of the cell.
-            z: Internal states (none; ignored).
+            z: Internal states: none, ``None`` or ``(0,)``.
             branch: Accepted for the protocol and ignored.
             d: Accepted for the protocol and ignored.
             w_given: Accepted for the protocol and ignored.
@@ -612,13 +624,11 @@ class MpcController(NoInternalStates, StepLoop):
                 the held torque), ``feasible`` and IPOPT's status in ``info``.
 
         Raises:
-            InputError: If ``state`` does not fit the controller's cell.
+            InputError: If ``state`` or ``z`` do not fit the controller's cell.
         """
         c = self.cell
         n, P = c.n_dof, c.n_pairs
-        if state.q.shape != (n,) or state.phi.shape != (P,):
-            raise InputError(f"state does not fit this controller's cell ({n} joints, "
-                             f"{P} pairs)")
+        check_fits(c, 0, state, z)
         u_track = np.zeros(n)
         V = 0.0
         for a, sl in enumerate(c.slices):
