@@ -248,3 +248,42 @@ def test_old_controller_name_is_the_cooperative_controller_with_a_warning() -> N
     assert "Controller" in coavoid.__all__
     with pytest.raises(AttributeError, match="no attribute 'Kontroller'"):
         coavoid.Kontroller  # noqa: B018
+
+
+def test_the_step_errors_are_exported_and_documented() -> None:
+    """``coavoid.CollisionSetError`` (an InputError: the state given is refused) and
+    ``coavoid.NonFiniteTorqueError`` (a CoavoidError) are public, and docs/api.md says
+    when ``step`` raises them."""
+    from pathlib import Path
+
+    from coavoid import errors
+
+    assert coavoid.CollisionSetError is errors.CollisionSetError
+    assert coavoid.NonFiniteTorqueError is errors.NonFiniteTorqueError
+    assert {"CollisionSetError", "NonFiniteTorqueError"} <= set(coavoid.__all__)
+    assert issubclass(coavoid.CollisionSetError, InputError)
+    assert issubclass(coavoid.NonFiniteTorqueError, coavoid.CoavoidError)
+    assert not issubclass(coavoid.NonFiniteTorqueError, InputError)
+    page = (Path(__file__).parents[1] / "docs" / "api.md").read_text(encoding="utf-8")
+    for name in ("CollisionSetError", "NonFiniteTorqueError"):
+        assert f"coavoid.{name}" in page
+
+
+def test_a_user_loop_that_reaches_the_collision_set_is_told_so() -> None:
+    """The paper's swap without avoidance, by ``step``: the loop runs until the tips meet,
+    then ``step`` raises (it used to return +-inf torques with ``safe=False``)."""
+    setup = coavoid.paper_example()
+    ctrl = coavoid.make_controller(setup.cell, "none", q_goal=setup.q_goal)
+    q, qd, dt = setup.q0.copy(), setup.qd0.copy(), 1e-3
+    times = []
+    with pytest.raises(coavoid.CollisionSetError) as exc:
+        for _ in range(2000):
+            res = ctrl.step(q, qd, dt=dt)
+            assert res.safe and np.all(np.isfinite(res.tau)) and math.isfinite(res.Vdot)
+            times.append(res.t)
+            q, qd = rk4_plant(setup.cell, q, qd, res.u, dt, gravity_inside=True)
+    assert exc.value.pair == setup.cell.pair_names()[0]
+    assert exc.value.distance <= exc.value.r == setup.cell.r[0]
+    assert exc.value.distance == setup.cell.state(q, qd).phi[0]
+    # without avoidance the paper's swap collides at t = 0.096 s
+    assert 0.09 < times[-1] + dt < 0.1, times[-1]

@@ -281,6 +281,21 @@ def test_non_finite_state_is_reported_as_divergence_not_infeasibility(paper: Set
     assert out.feasible and not np.all(np.isfinite(out.u))
 
 
+def test_overflowing_data_at_a_finite_state_are_reported_infeasible(paper: Setup) -> None:
+    """Issue 13 item 6: at a finite but huge q (1e300 rad: V overflows) the filter found no
+    torque yet said ``feasible=True``; now it says it is not, and why.  At 1e150 rad the
+    data are finite and the filter answers as usual."""
+    ctrl = make(paper)
+    q = paper.q0.copy()
+    q[0] = 1e300
+    out = ctrl(paper.cell.state(q, np.zeros(4)))
+    assert not out.feasible
+    assert np.all(np.isnan(out.u)) and "not finite at this finite state" in out.info
+    q[0] = 1e150
+    out = ctrl(paper.cell.state(q, np.zeros(4)))
+    assert out.feasible and np.all(np.isfinite(out.u)) and math.isfinite(out.V)
+
+
 # --- the certificate ------------------------------------------------------------------------
 
 def test_vdot_is_the_derivative_of_v_along_the_plant(paper: Setup, paper_runs) -> None:

@@ -33,6 +33,7 @@ cell must build.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from functools import cache
 from typing import Any
@@ -541,6 +542,19 @@ def test_bad_gain_values_are_refused(kind: str, gain: dict[str, float]) -> None:
     raise AssertionError(f"{kind} accepted {gain}")
 
 
+@cache
+def colliding_state() -> np.ndarray:
+    """A configuration of the paper cell with the tips inside the collision set: near the
+    line from the start to the goal, where the tips of the swapping arms meet."""
+    s = setup_of("paper")
+    c = s.cell
+    q = s.q0 + 0.5 * (s.q_goal - s.q0)
+    rng = np.random.default_rng(3)
+    while c.state(q, np.zeros(c.n_dof)).phi[0] >= c.r[0]:
+        q = s.q0 + rng.uniform() * (s.q_goal - s.q0) + rng.normal(0.0, 0.2, c.n_dof)
+    return q
+
+
 def step_or_refusal(ctrl: Any, q: np.ndarray, qd: np.ndarray) -> StepResult | None:
     """``ctrl.step(q, qd)``, or ``None`` where it raises a CoavoidError (a refusal)."""
     try:
@@ -552,13 +566,8 @@ def step_or_refusal(ctrl: Any, q: np.ndarray, qd: np.ndarray) -> StepResult | No
 @kinds
 def test_step_inside_the_collision_set_raises(kind: str) -> None:
     """Issue 13 item 6: it returned +-inf torques or NaN Vdot with only ``safe=False``."""
-    s = setup_of("paper")
-    c = s.cell
-    q = s.q0 + 0.5 * (s.q_goal - s.q0)  # the tips of the swapping arms meet
-    rng = np.random.default_rng(3)
-    while c.state(q, np.zeros(c.n_dof)).phi[0] >= c.r[0]:
-        q = s.q0 + rng.uniform() * (s.q_goal - s.q0) + rng.normal(0.0, 0.2, c.n_dof)
-    res = step_or_refusal(controller(kind, "paper"), q, np.ones(c.n_dof))
+    c = setup_of("paper").cell
+    res = step_or_refusal(controller(kind, "paper"), colliding_state(), np.ones(c.n_dof))
     assert res is None, f"{kind}: step inside the collision set did not raise"
 
 
@@ -571,3 +580,120 @@ def test_a_huge_finite_q_gives_finite_values_or_is_refused(kind: str) -> None:
     q[0] = 1e300
     res = step_or_refusal(controller(kind, "paper"), q, np.zeros(s.cell.n_dof))
     assert res is None or (np.all(np.isfinite(res.tau)) and math.isfinite(res.V)), res
+
+
+@kinds
+@cells
+def test_a_wrong_length_z_is_refused(kind: str, cell_name: str) -> None:
+    """Every kind refuses controller states of another length (the CBF-QP and the MPC,
+    which have none, ignored them before issue 13 item 6); ``None`` means the initial ones."""
+    ctrl = controller(kind, cell_name)
+    s = setup_of(cell_name)
+    state = s.cell.state(*safe_states(cell_name)[0])
+    n = ctrl.n_internal
+    for z in (np.zeros(n + 1), np.zeros((1, n)), *([np.zeros(n - 1)] if n else [])):
+        with pytest.raises(InputError, match=r"^state/z do not fit this controller's cell") \
+                as exc:
+            ctrl(state, z)
+        assert f"{n} controller states" in str(exc.value) and "\n" not in str(exc.value)
+    if kind not in SLOW_KINDS:
+        np.testing.assert_array_equal(ctrl(state, None).u, ctrl(state, np.zeros(n)).u)
+
+
+def instrument(ctrl: Any, change: Any) -> list[int]:
+    """Make ``ctrl``'s ``__call__`` pass its output through ``change`` and count the calls
+    (the instance gets a subclass of its own class: special methods are looked up on the
+    type)."""
+    base = type(ctrl)
+    calls: list[int] = []
+
+    def call(self: Any, state: Any, z: Any = None, **kw: Any) -> ControlOutput:
+        calls.append(1)
+        return change(base.__call__(self, state, z, **kw))
+
+    ctrl.__class__ = type(f"Instrumented{base.__name__}", (base,), {"__call__": call})
+    return calls
+
+
+
+
+@kinds
+def test_collision_set_error_names_the_pair_and_changes_nothing(kind: str) -> None:
+    """The refusal inside the collision set is a :class:`CollisionSetError` (an
+    InputError) with the pair, its distance and radius; the law is not evaluated and the
+    loop (clock, states) is as before the call."""
+    ctrl = controller(kind, "paper")
+    s = setup_of("paper")
+    c = s.cell
+    q_in = colliding_state()
+    calls = instrument(ctrl, lambda out: out)
+    ctrl.reset()
+    ctrl.step(s.q0, s.qd0, dt=1e-3)
+    z_before = ctrl.internal
+    with pytest.raises(coavoid.CollisionSetError) as exc:
+        ctrl.step(q_in, np.ones(c.n_dof), dt=1e-3)
+    err = exc.value
+    assert isinstance(err, InputError)
+    phi = c.state(q_in, np.zeros(c.n_dof)).phi
+    assert (err.pair, err.pair_index) == (c.pair_names()[0], 0)
+    assert err.distance == phi[0] and err.r == c.r[0]
+    msg = str(err)
+    assert msg.startswith("q: inside the collision set of pair " + c.pair_names()[0])
+    assert f"{phi[0]:.6g}" in msg and "\n" not in msg
+    assert len(calls) == 1, "the law was evaluated inside the collision set"
+    np.testing.assert_array_equal(ctrl.internal, z_before)
+    res = ctrl.step(s.q0, s.qd0, dt=1e-3)
+    assert res.t == pytest.approx(1e-3, rel=1e-15) and res.safe
+
+
+@kinds
+@pytest.mark.parametrize("what", ["tau", "V", "Vdot"])
+def test_a_non_finite_torque_or_certificate_is_never_returned(kind: str, what: str) -> None:
+    """Whatever the controller computes, ``step`` never returns a non-finite ``tau``,
+    ``V`` or ``Vdot``: it raises :class:`NonFiniteTorqueError` naming the kind and the
+    quantity, and the loop is as before the call."""
+    ctrl = controller(kind, "paper")
+    s = setup_of("paper")
+    bad = {"tau": lambda o: dataclasses.replace(o, u=np.where(np.arange(o.u.size) == 2,
+                                                              math.nan, o.u)),
+           "V": lambda o: dataclasses.replace(o, V=math.inf),
+           "Vdot": lambda o: dataclasses.replace(o, Vdot=math.nan)}[what]
+    ctrl.reset()
+    ctrl.step(s.q0, s.qd0, dt=1e-3)
+    z_before = ctrl.internal
+    instrument(ctrl, bad)
+    with pytest.raises(coavoid.NonFiniteTorqueError) as exc:
+        ctrl.step(s.q0, s.qd0, dt=1e-3)
+    err = exc.value
+    assert isinstance(err, CoavoidError) and not isinstance(err, InputError)
+    assert (err.kind, err.quantity) == (kind, what)
+    msg = str(err)
+    assert msg.startswith(f"{kind}: ") and "\n" not in msg
+    if what == "tau":
+        assert "joints 2: nan" in msg
+    np.testing.assert_array_equal(ctrl.internal, z_before)
+
+
+@kinds
+def test_huge_but_finite_torques_are_returned(kind: str) -> None:
+    """Huge values are no refusal while they are finite (even where their sum would
+    overflow): ``step`` refuses what is not finite, nothing else."""
+    ctrl = controller(kind, "paper")
+    s = setup_of("paper")
+    instrument(ctrl, lambda o: dataclasses.replace(o, u=np.full(o.u.size, 1e308), V=1e308))
+    ctrl.reset()
+    res = ctrl.step(s.q0, s.qd0, dt=1e-3)
+    assert np.all(np.isfinite(res.tau)) and res.V == 1e308
+    assert np.all(res.tau > 1e307)
+
+
+@kinds
+def test_the_huge_q_refusal_says_what_is_not_finite(kind: str) -> None:
+    """At q = 1e300 rad the tracking potential overflows: ``V`` (or, for the CBF-QP, which
+    finds no torque there, ``tau``) is what the refusal names."""
+    s = setup_of("paper")
+    q = s.q0.copy()
+    q[0] = 1e300
+    with pytest.raises(coavoid.NonFiniteTorqueError) as exc:
+        controller(kind, "paper").step(q, np.zeros(s.cell.n_dof), dt=1e-3)
+    assert exc.value.quantity == ("tau" if kind == options.CBF_QP_KIND else "V"), str(exc.value)

@@ -13,7 +13,7 @@ import pytest
 from coavoid import PlanarArm
 from coavoid.cli import main
 from coavoid.control.cooperative.controller import READINGS
-from coavoid.control.mpc.controller import MpcController
+from coavoid.control.mpc.controller import REJECTED_STATUSES, MpcController
 from coavoid.errors import InputError, ScenarioError
 from coavoid.model.arms import planar_symbolic as sym
 from coavoid.model.cell import Cell
@@ -170,6 +170,23 @@ def test_impossible_avoidance_is_reported_not_raised(paper_mpc: Setup, engaged) 
     assert np.all(np.abs(out.u) <= 1.0 + 1e-6)
     res = simulate(c, ctrl, q, qd, duration=0.05, dt=1e-3, control_period=T_MPC)
     assert res.status == "infeasible" and "Infeasible" in res.message
+
+
+def test_a_diverging_solve_is_not_used(paper_mpc: Setup) -> None:
+    """Issue 13 item 6: at a huge measured q (1e150 rad) IPOPT stops at once with
+    ``Diverging_Iterates`` and returns the cold guess, whose constraint violation is 0:
+    that was reported ``feasible=True``.  A rejected status is never a plan."""
+    ctrl = paper_mpc.controller
+    q = paper_mpc.q0.copy()
+    q[0] = 1e150
+    out = ctrl(paper_mpc.cell.state(q, np.zeros(4)))
+    assert ctrl.last is not None and ctrl.last.status in REJECTED_STATUSES
+    assert ctrl.last.violation <= ctrl.accept_violation  # the violation alone would pass it
+    assert not out.feasible and not ctrl.last.feasible
+    assert "Diverging_Iterates" in out.info
+    # the next solve starts cold, and from the start state it is a plan again
+    out = ctrl(paper_mpc.cell.state(paper_mpc.q0, paper_mpc.qd0))
+    assert out.feasible and ctrl.last.status not in REJECTED_STATUSES and not ctrl.last.warm
 
 
 def test_output_and_certificate(paper_mpc: Setup, engaged) -> None:

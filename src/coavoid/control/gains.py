@@ -146,7 +146,7 @@ def check_pair_values(cell: Any) -> None:
     for k, label in enumerate(cell.pair_names()):
         for name, bound in o.PAIR_GAIN_BOUNDS.items():
             checked_number(f"pair {label}: {name}", values[name][k], bound)
-        r, R = values["r"][k], values["R"][k]
+        r, R = float(values["r"][k]), float(values["R"][k])
         if not r < R:
             raise InputError(f"pair {label}: need r < R, got r = {r!r}, R = {R!r}")
 

@@ -214,8 +214,7 @@ class StepLoop:
                 events = tuple(labels)
         V, Vdot = float(out.V), float(out.Vdot)
         tau = out.u + st.G
-        # one sum in the common case; the exact test only when it overflows or is NaN
-        if not math.isfinite(float(tau.sum()) + V + Vdot):
+        if not (math.isfinite(V) and math.isfinite(Vdot) and np.isfinite(tau).all()):
             _refuse_output(ctrl.kind, tau, V, Vdot, out.info)
         self._loop = {"z": z, "t": t, "tc": tc, "zdot": np.asarray(out.zdot, dtype=float),
                       "names": names}
@@ -234,7 +233,7 @@ def _refuse_state(kind: str, phi: np.ndarray, r: np.ndarray, names: list[str]) -
     if not np.all(np.isfinite(phi)):
         k = int(np.nonzero(~np.isfinite(phi))[0][0])
         raise NonFiniteTorqueError(f"{kind}: the distance of pair {names[k]} is not finite "
-                                   f"({phi[k]!r}) at this state", kind=kind, quantity="phi")
+                                   f"({float(phi[k])!r}) at this state", kind=kind, quantity="phi")
     k = int(np.argmin(phi - r))  # the deepest inside its collision set
     raise CollisionSetError(
         f"q: inside the collision set of pair {names[k]} (phi = {phi[k]:.6g} m <= r = "
@@ -243,13 +242,13 @@ def _refuse_state(kind: str, phi: np.ndarray, r: np.ndarray, names: list[str]) -
 
 
 def _refuse_output(kind: str, tau: np.ndarray, V: float, Vdot: float, info: str) -> None:
-    """Raise if ``tau``, ``V`` or ``Vdot`` is not finite (their sum may only overflow)."""
+    """Raise for the first of ``tau``, ``V`` and ``Vdot`` that is not finite."""
     bad = np.nonzero(~np.isfinite(tau))[0]
     why = f" ({info})" if info else ""
     if bad.size:
         raise NonFiniteTorqueError(
             f"{kind}: the torque is not finite at this state (joints "
-            f"{', '.join(map(str, bad.tolist()))}: {tau[bad[0]]!r}){why}", kind=kind,
+            f"{', '.join(map(str, bad.tolist()))}: {float(tau[bad[0]])!r}){why}", kind=kind,
             quantity="tau")
     for name, value in (("V", V), ("Vdot", Vdot)):
         if not math.isfinite(value):

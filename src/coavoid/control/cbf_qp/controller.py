@@ -106,6 +106,7 @@ class CbfQpController(NoInternalStates, StepLoop):
 
     def __post_init__(self) -> None:
         c = self.cell
+        self.gains = check_gains(self.gains, c)
         if self.qp_solver not in QP_SOLVERS:
             raise InputError(f"unknown qp_solver {self.qp_solver!r}; valid: "
                              f"{', '.join(QP_SOLVERS)}")
@@ -127,7 +128,6 @@ class CbfQpController(NoInternalStates, StepLoop):
             raise InputError(f"margin must be >= 0 and below every pair's R - r ({gap:g} m), "
                              f"got {self.margin!r}")
         self._r0 = c.r + self.margin
-        self.gains = check_gains(self.gains, c)
         self.q_goal = np.ascontiguousarray(self.q_goal, dtype=float)
         if self.q_goal.shape != (c.n_dof,) or not np.all(np.isfinite(self.q_goal)):
             raise InputError(f"q_goal: expected {c.n_dof} finite values")
