@@ -647,7 +647,8 @@ def test_collision_set_error_names_the_pair_and_changes_nothing(kind: str) -> No
 
 
 @kinds
-@pytest.mark.parametrize("what", ["tau", "V", "Vdot"])
+@pytest.mark.parametrize("what", ["tau", "tau=-inf", "V", "Vdot"])
+@pytest.mark.filterwarnings("ignore:invalid value encountered in dot:RuntimeWarning")
 def test_a_non_finite_torque_or_certificate_is_never_returned(kind: str, what: str) -> None:
     """Whatever the controller computes, ``step`` never returns a non-finite ``tau``,
     ``V`` or ``Vdot``: it raises :class:`NonFiniteTorqueError` naming the kind and the
@@ -656,6 +657,8 @@ def test_a_non_finite_torque_or_certificate_is_never_returned(kind: str, what: s
     s = setup_of("paper")
     bad = {"tau": lambda o: dataclasses.replace(o, u=np.where(np.arange(o.u.size) == 2,
                                                               math.nan, o.u)),
+           "tau=-inf": lambda o: dataclasses.replace(o, u=np.where(np.arange(o.u.size) == 2,
+                                                                   -math.inf, o.u)),
            "V": lambda o: dataclasses.replace(o, V=math.inf),
            "Vdot": lambda o: dataclasses.replace(o, Vdot=math.nan)}[what]
     ctrl.reset()
@@ -666,11 +669,11 @@ def test_a_non_finite_torque_or_certificate_is_never_returned(kind: str, what: s
         ctrl.step(s.q0, s.qd0, dt=1e-3)
     err = exc.value
     assert isinstance(err, CoavoidError) and not isinstance(err, InputError)
-    assert (err.kind, err.quantity) == (kind, what)
+    assert (err.kind, err.quantity) == (kind, what.split("=")[0])
     msg = str(err)
     assert msg.startswith(f"{kind}: ") and "\n" not in msg
-    if what == "tau":
-        assert "joints 2: nan" in msg
+    if what.startswith("tau"):
+        assert f"joints 2: {'-inf' if '=' in what else 'nan'}" in msg
     np.testing.assert_array_equal(ctrl.internal, z_before)
 
 

@@ -29,18 +29,20 @@ def check_fits(cell: Cell, n_internal: int, state: State, z: Any) -> None:
         cell: The controller's cell.
         n_internal: The number of its own states.
         state: The State given.
-        z: The controller states given (``None``: zeros, always fits).
+        z: The controller states given, an array (``None``: the initial ones, always
+            fits).
 
     Raises:
         InputError: If the State is not of a cell with the same joint and pair counts, or
             ``z`` is not ``(n_internal,)``.
     """
-    if (z is not None and np.shape(z) != (n_internal,)) or state.q.shape != (cell.n_dof,) \
+    z_shape = (n_internal,) if z is None else getattr(z, "shape", None)
+    if z_shape != (n_internal,) or state.q.shape != (cell.n_dof,) \
             or state.phi.shape != (cell.n_pairs,):
         raise InputError(f"state/z do not fit this controller's cell ({cell.n_dof} joints, "
                          f"{cell.n_pairs} pairs, {n_internal} controller states; got "
                          f"{state.q.shape[0]} joints, {state.phi.shape[0]} pairs, z of shape "
-                         f"{np.shape(z) if z is not None else (n_internal,)})")
+                         f"{np.shape(z)})")
 
 
 @dataclass(frozen=True, slots=True)

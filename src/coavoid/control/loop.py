@@ -184,9 +184,9 @@ class StepLoop:
         loop = self._loop
         if loop is None:
             z = np.asarray(ctrl.initial_internal(qd), dtype=float)
-            t, tc, names = 0.0, 0.0, cell.pair_names()
+            t, tc, names, zero = 0.0, 0.0, cell.pair_names(), np.zeros(n)
         else:
-            z, t, tc, names = loop["z"], loop["t"], loop["tc"], loop["names"]
+            z, t, tc, names, zero = loop["z"], loop["t"], loop["tc"], loop["names"], loop["0"]
             if loop["zdot"] is not None:
                 z = z + dt * loop["zdot"]
                 # compensated sum: after k equal steps the clock is k dt to round-off, as
@@ -214,10 +214,12 @@ class StepLoop:
                 events = tuple(labels)
         V, Vdot = float(out.V), float(out.Vdot)
         tau = out.u + st.G
-        if not (math.isfinite(V) and math.isfinite(Vdot) and np.isfinite(tau).all()):
+        # tau . 0 is 0 exactly when every tau_j is finite (inf * 0 and NaN * 0 are NaN, and
+        # it cannot overflow): a third of the cost of isfinite(tau).all()
+        if not (tau.dot(zero) == 0.0 and math.isfinite(V) and math.isfinite(Vdot)):
             _refuse_output(ctrl.kind, tau, V, Vdot, out.info)
         self._loop = {"z": z, "t": t, "tc": tc, "zdot": np.asarray(out.zdot, dtype=float),
-                      "names": names}
+                      "names": names, "0": zero}
         return StepResult(
             t=t, tau=tau, u=out.u, G=st.G, V=V, Vdot=Vdot,
             vdot_ok=bool(Vdot <= VDOT_TOL * (1.0 + abs(V))),
