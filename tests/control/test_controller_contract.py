@@ -21,9 +21,10 @@ The contract, per kind and cell:
 * the State the controllers read: pair rows ``dphi/dq`` against central differences of
   ``phi``, ``phidot = grad . qd``;
 * at the goal, at rest, with no pair within R: ``u = 0``;
-* refusal of bad input with :class:`~coavoid.errors.InputError` naming the field; the
-  cases not refused today are ``xfail(strict=True)`` citing issue 13, so they flip when
-  fixed.
+* refusal of bad input with :class:`~coavoid.errors.InputError` naming the field (gains
+  out of range, wrong lengths of ``q``, ``q_dot``, ``q_goal``, ``z``), of a state inside
+  a collision set by ``step`` (:class:`~coavoid.errors.CollisionSetError`) and of a
+  step's non-finite torque or certificate (:class:`~coavoid.errors.NonFiniteTorqueError`).
 
 A kind that refuses a cell must do so with an InputError whose message names the kind;
 the refusals known today are listed in ``KNOWN_REFUSALS`` and every other pair of kind and
@@ -32,6 +33,7 @@ cell must build.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from functools import cache
 from typing import Any
@@ -83,9 +85,6 @@ N_STATES = 8
 
 SLOW_KINDS = frozenset({options.MPC_KIND})
 """Kinds that solve a nonlinear program per call: checked at fewer states."""
-
-ISSUE_13 = "issue 13 item 6: gains are not validated when a controller is built"
-
 
 kinds = pytest.mark.parametrize("kind", registered_kinds())
 cells = pytest.mark.parametrize("cell_name", list(CELLS))
@@ -529,12 +528,11 @@ def test_an_unknown_kind_is_refused_by_name(kind: str) -> None:
 
 
 @kinds
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=ISSUE_13)
 @pytest.mark.parametrize("gain", [{"k_p": math.nan}, {"k_v": -1.0}, {"mu_eps": -1.0}],
                          ids=["k_p=nan", "k_v<0", "mu_eps<0"])
 def test_bad_gain_values_are_refused(kind: str, gain: dict[str, float]) -> None:
-    """Not refused today: NaN or negative gains build a controller (NaN or energy-injecting
-    torques follow)."""
+    """NaN or negative gains (NaN or energy-injecting torques would follow) are refused
+    when the controller is built (issue 13 item 6)."""
     name = next(iter(gain))
     try:
         build(kind, "paper", gains=None, **gain)
@@ -542,6 +540,19 @@ def test_bad_gain_values_are_refused(kind: str, gain: dict[str, float]) -> None:
         assert name in str(exc)
         return
     raise AssertionError(f"{kind} accepted {gain}")
+
+
+@cache
+def colliding_state() -> np.ndarray:
+    """A configuration of the paper cell with the tips inside the collision set: near the
+    line from the start to the goal, where the tips of the swapping arms meet."""
+    s = setup_of("paper")
+    c = s.cell
+    q = s.q0 + 0.5 * (s.q_goal - s.q0)
+    rng = np.random.default_rng(3)
+    while c.state(q, np.zeros(c.n_dof)).phi[0] >= c.r[0]:
+        q = s.q0 + rng.uniform() * (s.q_goal - s.q0) + rng.normal(0.0, 0.2, c.n_dof)
+    return q
 
 
 def step_or_refusal(ctrl: Any, q: np.ndarray, qd: np.ndarray) -> StepResult | None:
@@ -553,27 +564,139 @@ def step_or_refusal(ctrl: Any, q: np.ndarray, qd: np.ndarray) -> StepResult | No
 
 
 @kinds
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="issue 13 item 6: step inside the collision set returns +-inf "
-                          "torques or NaN Vdot with only safe=False")
 def test_step_inside_the_collision_set_raises(kind: str) -> None:
-    s = setup_of("paper")
-    c = s.cell
-    q = s.q0 + 0.5 * (s.q_goal - s.q0)  # the tips of the swapping arms meet
-    rng = np.random.default_rng(3)
-    while c.state(q, np.zeros(c.n_dof)).phi[0] >= c.r[0]:
-        q = s.q0 + rng.uniform() * (s.q_goal - s.q0) + rng.normal(0.0, 0.2, c.n_dof)
-    res = step_or_refusal(controller(kind, "paper"), q, np.ones(c.n_dof))
+    """Issue 13 item 6: it returned +-inf torques or NaN Vdot with only ``safe=False``."""
+    c = setup_of("paper").cell
+    res = step_or_refusal(controller(kind, "paper"), colliding_state(), np.ones(c.n_dof))
     assert res is None, f"{kind}: step inside the collision set did not raise"
 
 
 @kinds
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="issue 13 items 3 and 6: a finite but huge q is accepted; V is inf "
-                          "(cbf-qp: NaN torques with feasible=True)")
 def test_a_huge_finite_q_gives_finite_values_or_is_refused(kind: str) -> None:
+    """Issue 13 items 3 and 6: a finite but huge q gave V = inf (cbf-qp: NaN torques with
+    feasible=True)."""
     s = setup_of("paper")
     q = s.q0.copy()
     q[0] = 1e300
     res = step_or_refusal(controller(kind, "paper"), q, np.zeros(s.cell.n_dof))
     assert res is None or (np.all(np.isfinite(res.tau)) and math.isfinite(res.V)), res
+
+
+@kinds
+@cells
+def test_a_wrong_length_z_is_refused(kind: str, cell_name: str) -> None:
+    """Every kind refuses controller states of another length (the CBF-QP and the MPC,
+    which have none, ignored them before issue 13 item 6); ``None`` means the initial ones."""
+    ctrl = controller(kind, cell_name)
+    s = setup_of(cell_name)
+    state = s.cell.state(*safe_states(cell_name)[0])
+    n = ctrl.n_internal
+    for z in (np.zeros(n + 1), np.zeros((1, n)), *([np.zeros(n - 1)] if n else [])):
+        with pytest.raises(InputError, match=r"^state/z do not fit this controller's cell") \
+                as exc:
+            ctrl(state, z)
+        assert f"{n} controller states" in str(exc.value) and "\n" not in str(exc.value)
+    if kind not in SLOW_KINDS:
+        np.testing.assert_array_equal(ctrl(state, None).u, ctrl(state, np.zeros(n)).u)
+
+
+def instrument(ctrl: Any, change: Any) -> list[int]:
+    """Make ``ctrl``'s ``__call__`` pass its output through ``change`` and count the calls
+    (the instance gets a subclass of its own class: special methods are looked up on the
+    type)."""
+    base = type(ctrl)
+    calls: list[int] = []
+
+    def call(self: Any, state: Any, z: Any = None, **kw: Any) -> ControlOutput:
+        calls.append(1)
+        return change(base.__call__(self, state, z, **kw))
+
+    ctrl.__class__ = type(f"Instrumented{base.__name__}", (base,), {"__call__": call})
+    return calls
+
+
+
+
+@kinds
+def test_collision_set_error_names_the_pair_and_changes_nothing(kind: str) -> None:
+    """The refusal inside the collision set is a :class:`CollisionSetError` (an
+    InputError) with the pair, its distance and radius; the law is not evaluated and the
+    loop (clock, states) is as before the call."""
+    ctrl = controller(kind, "paper")
+    s = setup_of("paper")
+    c = s.cell
+    q_in = colliding_state()
+    calls = instrument(ctrl, lambda out: out)
+    ctrl.reset()
+    ctrl.step(s.q0, s.qd0, dt=1e-3)
+    z_before = ctrl.internal
+    with pytest.raises(coavoid.CollisionSetError) as exc:
+        ctrl.step(q_in, np.ones(c.n_dof), dt=1e-3)
+    err = exc.value
+    assert isinstance(err, InputError)
+    phi = c.state(q_in, np.zeros(c.n_dof)).phi
+    assert (err.pair, err.pair_index) == (c.pair_names()[0], 0)
+    assert err.distance == phi[0] and err.r == c.r[0]
+    msg = str(err)
+    assert msg.startswith("q: inside the collision set of pair " + c.pair_names()[0])
+    assert f"{phi[0]:.6g}" in msg and "\n" not in msg
+    assert len(calls) == 1, "the law was evaluated inside the collision set"
+    np.testing.assert_array_equal(ctrl.internal, z_before)
+    res = ctrl.step(s.q0, s.qd0, dt=1e-3)
+    assert res.t == pytest.approx(1e-3, rel=1e-15) and res.safe
+
+
+@kinds
+@pytest.mark.parametrize("what", ["tau", "tau=-inf", "V", "Vdot"])
+@pytest.mark.filterwarnings("ignore:invalid value encountered in dot:RuntimeWarning")
+def test_a_non_finite_torque_or_certificate_is_never_returned(kind: str, what: str) -> None:
+    """Whatever the controller computes, ``step`` never returns a non-finite ``tau``,
+    ``V`` or ``Vdot``: it raises :class:`NonFiniteTorqueError` naming the kind and the
+    quantity, and the loop is as before the call."""
+    ctrl = controller(kind, "paper")
+    s = setup_of("paper")
+    bad = {"tau": lambda o: dataclasses.replace(o, u=np.where(np.arange(o.u.size) == 2,
+                                                              math.nan, o.u)),
+           "tau=-inf": lambda o: dataclasses.replace(o, u=np.where(np.arange(o.u.size) == 2,
+                                                                   -math.inf, o.u)),
+           "V": lambda o: dataclasses.replace(o, V=math.inf),
+           "Vdot": lambda o: dataclasses.replace(o, Vdot=math.nan)}[what]
+    ctrl.reset()
+    ctrl.step(s.q0, s.qd0, dt=1e-3)
+    z_before = ctrl.internal
+    instrument(ctrl, bad)
+    with pytest.raises(coavoid.NonFiniteTorqueError) as exc:
+        ctrl.step(s.q0, s.qd0, dt=1e-3)
+    err = exc.value
+    assert isinstance(err, CoavoidError) and not isinstance(err, InputError)
+    assert (err.kind, err.quantity) == (kind, what.split("=")[0])
+    msg = str(err)
+    assert msg.startswith(f"{kind}: ") and "\n" not in msg
+    if what.startswith("tau"):
+        assert f"joints 2: {'-inf' if '=' in what else 'nan'}" in msg
+    np.testing.assert_array_equal(ctrl.internal, z_before)
+
+
+@kinds
+def test_huge_but_finite_torques_are_returned(kind: str) -> None:
+    """Huge values are no refusal while they are finite (even where their sum would
+    overflow): ``step`` refuses what is not finite, nothing else."""
+    ctrl = controller(kind, "paper")
+    s = setup_of("paper")
+    instrument(ctrl, lambda o: dataclasses.replace(o, u=np.full(o.u.size, 1e308), V=1e308))
+    ctrl.reset()
+    res = ctrl.step(s.q0, s.qd0, dt=1e-3)
+    assert np.all(np.isfinite(res.tau)) and res.V == 1e308
+    assert np.all(res.tau > 1e307)
+
+
+@kinds
+def test_the_huge_q_refusal_says_what_is_not_finite(kind: str) -> None:
+    """At q = 1e300 rad the tracking potential overflows: ``V`` (or, for the CBF-QP, which
+    finds no torque there, ``tau``) is what the refusal names."""
+    s = setup_of("paper")
+    q = s.q0.copy()
+    q[0] = 1e300
+    with pytest.raises(coavoid.NonFiniteTorqueError) as exc:
+        controller(kind, "paper").step(q, np.zeros(s.cell.n_dof), dt=1e-3)
+    assert exc.value.quantity == ("tau" if kind == options.CBF_QP_KIND else "V"), str(exc.value)
