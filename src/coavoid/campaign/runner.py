@@ -41,6 +41,7 @@ from coavoid.scenarios.variants import controller_variant
 from coavoid.sim.batch import refusal, run_compiled
 from coavoid.sim.metrics import compute_metrics
 from coavoid.sim.metrics import final_drift as _drift
+from coavoid.sim.result import FINISHED
 
 __all__ = ["DEADLOCK_DRIFT", "DEADLOCK_ERROR", "CampaignRun", "Task", "campaign_variant",
            "classify", "compiled_applies", "execute", "plan", "run_batch", "run_campaign",
@@ -226,7 +227,7 @@ def classify(m: dict[str, Any]) -> str:
     status = m.get("status")
     if m.get("collided"):
         return "collision"
-    if status != "ok":
+    if status not in FINISHED:  # an uncertified run is classified by what it reached
         return str(status)
     if m.get("converged"):
         return "converged"

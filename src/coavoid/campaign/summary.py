@@ -4,8 +4,9 @@
 (``docs/campaigns.md``):
 
 * a run is *simulated* when it finished with status ``ok``, ``collision``, ``diverged``,
-  ``timeout`` or ``infeasible``; runs that do not apply to a controller, that the build
-  refused, or that raised are counted apart and left out of every rate;
+  ``timeout``, ``infeasible`` or ``uncertified`` (counted apart as well); runs that do
+  not apply to a controller, that the build refused, or that raised are counted apart
+  and left out of every rate;
 * rates are shares of the simulated runs: *collision* (any ``phi <= r``), *convergence*
   (``converged`` of ``docs/formats.md``), *deadlock* (:func:`coavoid.campaign.runner.classify`);
   each with its exact Clopper-Pearson 95 % interval, and the collision rate also with the
@@ -34,10 +35,11 @@ from coavoid.campaign import store
 from coavoid.campaign.stats import clopper_pearson, pareto_mask, upper_bound
 from coavoid.errors import InputError
 from coavoid.output.files import write_json
+from coavoid.sim.result import STATUSES
 
 __all__ = ["summarize"]
 
-SIMULATED = ("ok", "collision", "diverged", "timeout", "infeasible")
+SIMULATED = STATUSES
 """The statuses of a simulated run, the runs every rate is a share of."""
 CONFIDENCE = 0.95
 """The confidence level of every interval and upper bound of the summary."""
@@ -102,6 +104,7 @@ def _controller_stats(runs: _Runs, sel: np.ndarray) -> dict[str, Any]:
         "rows": int(sel.sum()), "simulated": n,
         "not_applicable": int((status == "not applicable").sum()),
         "refused": int((status == "refused").sum()), "error": int((status == "error").sum()),
+        "uncertified": int((status == "uncertified").sum()),
         "outcomes": {str(o): int((outcome == o).sum()) for o in sorted(set(outcome))},
         "collision": {**_rate(k_col, n),
                       "upper95": upper_bound(k_col, n, CONFIDENCE) if n else None},
@@ -629,8 +632,10 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
                     f"{' ☆' if p['pareto_distance_energy'] else ''} |")
             lines.append("")
     lines += ["## Definitions", "",
-              "- *simulated*: the run finished with status ok, collision, diverged, timeout or "
-              "infeasible; not applicable, refused and error rows are left out of the rates.",
+              "- *simulated*: the run finished with status ok, collision, diverged, timeout, "
+              "infeasible or uncertified (its V rose beyond the integration tolerance; it is "
+              "classified by what it reached); not applicable, refused and error rows are "
+              "left out of the rates.",
               "- *collision*: some pair reached φ ≤ r. *convergence*: `converged` of "
               "docs/formats.md (‖q − q_goal‖ ≤ 1e-3 rad reached and kept to the end).",
               "- *deadlock*: finished `ok` without collision or convergence, still ≥ 0.05 rad "

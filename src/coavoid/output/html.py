@@ -224,9 +224,10 @@ def _verdict_class(verdict: str) -> str:
 def run_status(metrics: dict[str, Any]) -> tuple[str, str, str]:
     """Return the banner of one run: its level, headline and detail.
 
-    A run fails when its status is not ``ok``, when it collided, or when a contract
-    metric of ``docs/formats.md`` is NaN or infinite; it is a warning when it finished
-    ``ok`` without converging (or with contract keys missing).
+    A run fails when its status is not ``ok`` (``uncertified``: the certificate broke),
+    when it collided, or when a contract metric of ``docs/formats.md`` is NaN or infinite;
+    it is a warning when it finished ``ok`` without converging, with its certificate
+    not held (``certificate_held`` false, a MuJoCo run) or with contract keys missing.
 
     Args:
         metrics: The run's ``metrics.json``.
@@ -241,12 +242,19 @@ def run_status(metrics: dict[str, Any]) -> tuple[str, str, str]:
     missing = [k for k in SPEC_KEYS if k not in metrics]
     if not isinstance(status, str) or not status:
         return "fail", "STATUS UNKNOWN", "metrics.json has no status"
+    if status == "uncertified":
+        return "fail", "UNCERTIFIED: THE CERTIFICATE BROKE", message or \
+            "V rose beyond the integration tolerance"
     if status != OK_STATUS:
         return "fail", status.upper(), message or f"the run ended with status {status!r}"
     if metrics.get("collided"):
         return "fail", "COLLISION", "status ok but collided is true"
     if bad:
         return "fail", "NON-FINITE METRICS", f"NaN or infinite: {', '.join(bad)}"
+    if metrics.get("certificate_held") is False:  # a plant whose status does not say so
+        return "warn", "OK, CERTIFICATE NOT HELD", (
+            f"V rose by {fmt(metrics.get('certificate_violation'))} J, beyond the tolerance "
+            f"of {fmt(metrics.get('certificate_tolerance'))} J")
     if missing:
         return "warn", "OK, INCOMPLETE METRICS", f"missing keys: {', '.join(missing)}"
     if not metrics.get("converged"):

@@ -58,7 +58,16 @@ from coavoid.control.options import GRAVITY_COMPENSATIONS
 from coavoid.errors import InputError
 from coavoid.model.cell import Cell, State
 from coavoid.plant.mujoco_model import JointMap, compose, mujoco_warnings
-from coavoid.sim.simulate import RunLog, SimulationResult, check_run, check_step, period_steps
+from coavoid.sim.result import DEFAULT_RTOL
+from coavoid.sim.simulate import (
+    RunLog,
+    SimulationResult,
+    between_message,
+    between_samples,
+    check_run,
+    check_step,
+    period_steps,
+)
 
 __all__ = ["GRAVITY_COMPENSATIONS", "MUJOCO_INTEGRATORS", "Disturbance", "MujocoResult",
            "PlantProbe", "simulate_mujoco"]
@@ -499,6 +508,7 @@ def simulate_mujoco(
     gravity = _gravity_function(cell)
     n_steps = int(round(duration / dt))
     log = RunLog(n_steps + 1, n, cell.n_pairs, cell.n_arms)
+    located = np.full((cell.n_pairs, 2), np.nan)  # minima between samples (per pair)
     gap_log = np.empty((n_steps + 1, cell.n_pairs))
     ncon_log = np.zeros(n_steps + 1, dtype=np.int64)
     torque_log = np.empty((n_steps + 1, n))
@@ -535,7 +545,7 @@ def simulate_mujoco(
                 cell, controller, model, data, jmap, probe, log, gap_log, ncon_log,
                 torque_log, contact_log, counters, step_times, torque, continuous,
                 use_callback, robust, hold, dt, n_steps, start, wall_time_limit, failure, qd0,
-                lyapunov_divergence)
+                lyapunov_divergence, located)
     finally:
         mujoco.set_mjcb_control(previous)
     if warned and status == "diverged":
@@ -559,7 +569,7 @@ def simulate_mujoco(
         cell=cell, controller=controller, status=status, message=message,
         integrator=f"mujoco-{key}", dt=dt, duration=duration,
         step_times_us=np.asarray(step_times) * 1e6, wall_time_s=wall, events=events,
-        n_rhs=n_done * _STAGES.get(key, 1), **arrs,
+        n_rhs=n_done * _STAGES.get(key, 1), located_min=located, rtol=DEFAULT_RTOL, **arrs,
         plant_gap=gap, plant_phi=phi_plant, plant_ncontacts=ncon, plant_contacts=total,
         plant_contact_steps=int(np.count_nonzero(ncon)),
         plant_first_contact=float(arrs["t"][first[0]]) if first.size else None,
@@ -613,10 +623,13 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
           step_times: list[float], torque: np.ndarray, continuous: bool, use_callback: bool,
           robust: _Robust, hold: int, dt: float, n_steps: int, start: float,
           wall_limit: float, failure: list[BaseException], qd0: np.ndarray,
-          lyapunov_divergence: bool) -> tuple[str, str, list[tuple[float, str]], int]:
+          lyapunov_divergence: bool, located: np.ndarray
+          ) -> tuple[str, str, list[tuple[float, str]], int]:
     """Run the stepping loop of :func:`simulate_mujoco`.
 
     Returns the status, its message, the events and the number of MuJoCo steps taken.
+    Crossings of ``phi = r`` between samples are located as the reference's
+    (:func:`~coavoid.sim.simulate.between_samples`, minima into ``located``).
     """
     events: list[tuple[float, str]] = []
     z = controller.initial_internal(qd0)
@@ -630,6 +643,7 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
     queue: deque[np.ndarray] = deque()
     limit = robust.limit
     st_ctrl: State | None = None
+    st_prev: State | None = None
     with np.errstate(all="ignore"):
         for i in range(n_steps + 1):
             t = i * dt
@@ -663,6 +677,13 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
             log.add(t, st, out)
             if v0 is None:
                 v0 = float(out.V)
+            hit = None if st_prev is None else between_samples(cell, st_prev, st, dt, t - dt,
+                                                                located)
+            st_prev = st
+            if hit is not None and first_hit is None:  # before the sample: it came first
+                events.append((hit[0], "collision"))
+                first_hit = ("collision", between_message(cell, hit, located))
+                t_hit = hit[0]
             bad = check_step(st, out, cell, v0 if lyapunov_divergence else None)
             if bad is not None and bad[0] == "diverged" and not np.all(np.isfinite(out.u)) \
                     and np.all(np.isfinite(q)) and np.all(np.isfinite(qd)):

@@ -28,6 +28,15 @@ diverged), with ``f`` the closed loop of ``docs/math.md`` (Plant, The law) on
   There is no wall-time limit
 (a run is a fixed number of steps), so the status ``timeout`` never occurs.
 
+Between samples, as the reference (:func:`~coavoid.sim.simulate.between_samples`): the
+pairs that :func:`~coavoid.sim.simulate.suspect_pairs` picks are evaluated on the step's
+cubic Hermite interpolant (:func:`_locate`, the reference's ``locate_between``); a
+crossing of ``r`` ends the run as ``collision`` at the located time (before the checks of
+the sample that follows it), and the located minima enter ``min_distance``.  A run that
+finished is ``uncertified`` when its V rose beyond the tolerance
+(:func:`coavoid.sim.metrics.certificate_check`, one segment: no goal switches here; its
+``rtol`` the scenario's).
+
 Kernels.  ``kernels="fast"`` (the default) evaluates the closed loop in
 :func:`_closed_loop`: one compiled function without allocation that computes the planar
 State (``cell_kernels.planar_cell_state``: the dynamics of :mod:`coavoid.model.arms.planar`, the
@@ -77,8 +86,19 @@ from coavoid.errors import InputError
 from coavoid.model.arms.planar import point_kinematics
 from coavoid.model.cell import Cell
 from coavoid.model.cell_kernels import planar_cell_state
-from coavoid.sim.metrics import CONVERGENCE_TOL, final_drift
-from coavoid.sim.simulate import DIVERGENCE_FACTOR, _rk4_advance, block_solve, check_run
+from coavoid.sim.metrics import CONVERGENCE_TOL, certificate_metrics, final_drift
+from coavoid.sim.result import DEFAULT_RTOL, FINISHED
+from coavoid.sim.simulate import (
+    BETWEEN_S_TOL,
+    BETWEEN_SUBSAMPLES,
+    DIVERGENCE_FACTOR,
+    _rk4_advance,
+    block_solve,
+    check_run,
+    hermite_state,
+    suspect_pairs,
+    uncertified_message,
+)
 
 KERNELS = ("fast", "reference")
 """The values of ``kernels`` of :func:`run_compiled` (see the module docstring)."""
@@ -93,7 +113,9 @@ STATUS_DIVERGED_SAMPLE = 3
 """Status code: a non-finite state or torque at a sample (``diverged``)."""
 STATUS_DIVERGED_STEP = 4
 """Status code: a non-finite state after an RK4 step (``diverged``)."""
-_STATUS_NAMES = ("ok", "collision", "diverged", "diverged", "diverged")
+STATUS_COLLISION_BETWEEN = 5
+"""Status code: ``phi = r`` crossed between two samples (``collision``)."""
+_STATUS_NAMES = ("ok", "collision", "diverged", "diverged", "diverged", "collision")
 
 # Packed cell parameters (built once per run by _pack): rows of per-joint and per-arm
 # tables, so that the closed loop takes few arrays (the law's own are the controller's
@@ -130,7 +152,12 @@ A_INFO_PAIR = 19  # the colliding pair
 A_INFO_PHI = 20  # its phi
 A_INFO_V = 21  # V at a divergence
 A_INFO_T = 22  # time of the event that ended the run
-N_ACC = 23
+A_INFO_MIN_PHI = 23  # located minimum of the colliding pair between samples
+A_INFO_MIN_T = 24  # its time
+A_CERT_RISE = 25  # metrics.certificate_check: the largest rise of V above its allowed level
+A_CERT_T = 26  # its time
+A_CERT_REF = 27  # |V(0)|, the scale of its tolerance
+N_ACC = 28
 
 
 def _pack(cell: Cell) -> tuple[np.ndarray, np.ndarray]:
@@ -417,6 +444,98 @@ def _nanmax(m, v):  # pragma: no cover - compiled
     return v if v > m else m
 
 
+@njit(cache=True)
+def _pair_phi(q, k, law, jp, ap, exact, cell_args):  # pragma: no cover - compiled
+    """``phi`` of pair ``k`` at the configuration ``q`` (end-effector points, planar)."""
+    if exact:
+        return planar_cell_state(q, np.zeros(q.shape[0]), cell_args[0], cell_args[1],
+                                 cell_args[2], cell_args[3], cell_args[4], cell_args[5],
+                                 cell_args[6], cell_args[7])[3][k]
+    offsets = law.offsets
+    ex = np.zeros(2)
+    ey = np.zeros(2)
+    for side in range(2):
+        a = law.pair_arms[k, side]
+        th = ap[AP_YAW, a]
+        px = ap[AP_BX, a]
+        py = ap[AP_BY, a]
+        for j in range(offsets[a], offsets[a + 1]):
+            th += q[j]
+            px += jp[JP_L, j] * np.cos(th)
+            py += jp[JP_L, j] * np.sin(th)
+        ex[side] = px
+        ey[side] = py
+    return np.sqrt((ex[1] - ex[0]) ** 2 + (ey[1] - ey[0]) ** 2)
+
+
+@njit(cache=True)
+def _phi_at(s, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args
+            ):  # pragma: no cover - compiled
+    """``phi`` of pair ``k`` at the fraction ``s`` of a step, on its Hermite interpolant."""
+    q, _ = hermite_state(q0, qd0, q1, qd1, dt, s)
+    return _pair_phi(q, k, law, jp, ap, exact, cell_args)
+
+
+@njit(cache=True)
+def _locate(k, phi0, phi1, r, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args
+            ):  # pragma: no cover - compiled
+    """:func:`coavoid.sim.simulate.locate_between` of pair ``k``, compiled.
+
+    Returns ``(s_min, phi_min, s_hit)``, operation for operation as the reference.
+    """
+    n = BETWEEN_SUBSAMPLES
+    ss = np.empty(n + 1)
+    ph = np.empty(n + 1)
+    for j in range(n + 1):
+        ss[j] = j / n
+    ph[0] = phi0
+    ph[n] = phi1
+    for j in range(1, n):
+        ph[j] = _phi_at(ss[j], k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args)
+    j_best = int(np.argmin(ph))
+    s_min, phi_min = ss[j_best], ph[j_best]
+    lo, hi = ss[max(j_best - 1, 0)], ss[min(j_best + 1, n)]
+    g = 0.5 * (np.sqrt(5.0) - 1.0)
+    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+    fa = _phi_at(a, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args)
+    fb = _phi_at(b, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args)
+    while hi - lo > 1e-4:
+        if fa < fb:
+            hi, b, fb = b, a, fa
+            a = hi - g * (hi - lo)
+            fa = _phi_at(a, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args)
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + g * (hi - lo)
+            fb = _phi_at(b, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args)
+    if fa < phi_min:
+        s_min, phi_min = a, fa
+    if fb < phi_min:
+        s_min, phi_min = b, fb
+    first = -1
+    for j in range(1, n + 1):
+        if ph[j] <= r:
+            first = j
+            break
+    if first >= 0 and ss[first] <= s_min:
+        lo, hi = ss[first - 1], ss[first]
+    elif phi_min <= r:
+        lo = 0.0
+        for j in range(n + 1):
+            if ss[j] < s_min and ph[j] > r:
+                lo = ss[j]
+        hi = s_min
+    else:
+        return s_min, phi_min, np.nan
+    while hi - lo > BETWEEN_S_TOL:
+        mid = 0.5 * (lo + hi)
+        if _phi_at(mid, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args) <= r:
+            hi = mid
+        else:
+            lo = mid
+    return s_min, phi_min, hi
+
+
 @njit(cache=True, nogil=True)
 def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min, path, ring
                    ):  # pragma: no cover - compiled
@@ -462,6 +581,10 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
     v0 = np.nan
     v_prev = np.nan
     vdot_max = -np.inf
+    vdot_prev = 0.0
+    cert_level = 0.0
+    cert_rise = -np.inf
+    cert_t = np.nan
     pert = 0
     pert_pow = -np.inf
     usq_prev = 0.0
@@ -469,6 +592,13 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
     t_prev = 0.0
     samples = 0
     steps = 0
+    # the previous sample, for the check between samples (simulate.between_samples)
+    r_pair = pp[PAIR_R].copy()
+    q_prev = np.zeros(n)
+    qd_prev = np.zeros(n)
+    phi_prev = np.zeros(n_pairs)
+    spd_prev = np.zeros(n_pairs)
+    spd = np.zeros(n_pairs)
     for i in range(n_steps + 1):
         t = i * dt
         # --- the sample: first RK4 stage, with the diagnostics
@@ -485,6 +615,8 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
             k1[n:2 * n] = qdd
             k1[2 * n:] = out[10]
             ls.phi[:] = st[3]
+            ls.phidot[:] = st[5]
+            ls.tangent[:, :] = st[6]
             lw.u[:] = out[0]
             lw.u_a[:] = out[2]
             lw.u_eps[:] = out[4]
@@ -520,6 +652,39 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
                     pair_min[k] = v
                 if v <= pp[PAIR_R, k]:
                     collided = True
+            # --- between the previous sample and this one (simulate.between_samples)
+            for k in range(n_pairs):
+                w = 0.0
+                for j in range(n):
+                    w += ls.tangent[k, j] * x[n + j]
+                spd[k] = np.sqrt(ls.phidot[k] * ls.phidot[k] + w * w)
+            if i > 0:
+                t_hit = np.inf
+                for k in suspect_pairs(phi_prev, spd_prev, ls.phi, spd, r_pair, dt):
+                    s_min, phi_min, s_hit = _locate(
+                        k, phi_prev[k], ls.phi[k], r_pair[k], q_prev, qd_prev, x[:n],
+                        x[n:2 * n], dt, law, jp, ap, exact, cell_args)
+                    if not phi_min >= pair_min[k]:
+                        pair_min[k] = phi_min
+                    if not phi_min >= best:
+                        best = phi_min
+                        t_best = t_prev + s_min * dt
+                    if phi_min <= pp[PAIR_R, k]:
+                        collided = True
+                    if np.isfinite(s_hit) and t_prev + s_hit * dt < t_hit:
+                        t_hit = t_prev + s_hit * dt
+                        acc[A_INFO_PAIR] = k
+                        acc[A_INFO_MIN_PHI] = phi_min
+                        acc[A_INFO_MIN_T] = t_prev + s_min * dt
+                if np.isfinite(t_hit):
+                    status = STATUS_COLLISION_BETWEEN
+                    acc[A_INFO_T] = t_hit
+            for k in range(n_pairs):
+                phi_prev[k] = ls.phi[k]
+                spd_prev[k] = spd[k]
+            for j in range(n):
+                q_prev[j] = x[j]
+                qd_prev[j] = x[n + j]
         e2 = 0.0
         usq = 0.0
         uasq = 0.0
@@ -551,6 +716,7 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
         vdot_max = _nanmax(vdot_max, Vdot)
         if i == 0:
             v0 = V
+            cert_level = V
         else:
             dtk = t - t_prev
             e_s, e_c = _add(e_s, e_c, 0.5 * (usq + usq_prev) * dtk)
@@ -561,6 +727,13 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
                 du2 += du * du
             sm_s, sm_c = _add(sm_s, sm_c, du2 * dtk)
             dv_max = _nanmax(dv_max, V - v_prev)
+            # metrics.certificate_check (no goal switches here: one segment)
+            allow = dtk * max(0.0, vdot_prev, Vdot)
+            up = V - (cert_level + allow)
+            if not np.isnan(cert_rise) and not up <= cert_rise:
+                cert_rise = up
+                cert_t = t
+            cert_level = min(cert_level + allow, V)
             for a in range(n_arms):
                 dx = wa[WA_EEX, a] - ee_prev[a, 0]
                 dy = wa[WA_EEY, a] - ee_prev[a, 1]
@@ -569,12 +742,15 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
         uasq_prev = uasq
         t_prev = t
         v_prev = V
+        vdot_prev = Vdot
         for j in range(n):
             u_prev[j] = lw.u[j]
         for a in range(n_arms):
             ee_prev[a, 0] = wa[WA_EEX, a]
             ee_prev[a, 1] = wa[WA_EEY, a]
         # --- the reference's checks, in its order
+        if status == STATUS_COLLISION_BETWEEN:  # before the sample: it came first
+            break
         if np.isfinite(v0) and V > DIVERGENCE_FACTOR * (v0 + 1.0):
             status = STATUS_DIVERGED_V
             acc[A_INFO_V] = V
@@ -651,6 +827,9 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
     acc[A_VDOT_MAX] = vdot_max
     acc[A_PERT] = pert
     acc[A_PERT_POWER] = pert_pow
+    acc[A_CERT_RISE] = cert_rise
+    acc[A_CERT_T] = cert_t
+    acc[A_CERT_REF] = abs(v0)
 
 
 # --- Python entry points ---------------------------------------------------------------
@@ -806,7 +985,8 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
     _simulate_core(x0, n_steps, dt, law, jp, ap, kernels == "reference", cell.kernel_args(),
                    acc, pair_min, path, ring)
     wall = time.perf_counter() - t0
-    m = _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels)
+    rtol = float(getattr(getattr(setup, "scenario", None), "rtol", DEFAULT_RTOL))
+    m = _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels, rtol)
     m["final_drift"] = _final_drift(ring, int(acc[A_SAMPLES]), dt, window)
     return m
 
@@ -824,6 +1004,11 @@ def _final_drift(ring: np.ndarray, samples: int, dt: float, window: float) -> fl
 
 def _message(cell: Cell, code: int, acc: np.ndarray, dt: float) -> str:
     t = float(acc[A_INFO_T])
+    if code == STATUS_COLLISION_BETWEEN:
+        k = int(acc[A_INFO_PAIR])
+        return (f"pair {cell.pair_names()[k]} crossed phi = r = {cell.r[k]:g} m between "
+                f"samples at t = {t:.6f} s (minimum phi = {acc[A_INFO_MIN_PHI]:.6g} m at "
+                f"t = {acc[A_INFO_MIN_T]:.6f} s on the step's cubic Hermite interpolant)")
     if code == STATUS_COLLISION:
         k = int(acc[A_INFO_PAIR])
         return (f"pair {cell.pair_names()[k]} reached phi = {acc[A_INFO_PHI]:.6g} m "
@@ -839,10 +1024,16 @@ def _message(cell: Cell, code: int, acc: np.ndarray, dt: float) -> str:
 
 
 def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min: np.ndarray,
-             path: np.ndarray, duration: float, dt: float, wall: float, kernels: str
-             ) -> dict[str, Any]:
+             path: np.ndarray, duration: float, dt: float, wall: float, kernels: str,
+             rtol: float = DEFAULT_RTOL) -> dict[str, Any]:
     code = int(acc[A_STATUS])
     status = _STATUS_NAMES[code]
+    rise = float(acc[A_CERT_RISE])
+    t_rise = _f(acc[A_CERT_T])
+    tol = rtol * float(acc[A_CERT_REF])
+    message = _message(cell, code, acc, dt)
+    if status == "ok" and not rise <= tol:
+        status, message = "uncertified", uncertified_message(rise, t_rise, tol)
     samples = int(acc[A_SAMPLES])
     steps = int(acc[A_STEPS])
     t_end = (samples - 1) * dt
@@ -857,7 +1048,7 @@ def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min:
     m["final_error"] = _f(acc[A_FINAL_ERROR])
     last_bad = int(acc[A_LAST_BAD])
     ok_last = last_bad != samples - 1
-    converged = bool(ok_last and status == "ok" and t_end >= duration - 1e-9)
+    converged = bool(ok_last and status in FINISHED and t_end >= duration - 1e-9)
     m["converged"] = converged
     m["convergence_time"] = ((last_bad + 1) * dt if last_bad >= 0 else 0.0) if converged \
         else None
@@ -869,7 +1060,7 @@ def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min:
     m["step_time_us"] = None  # not measured: see time_per_step_us
     m["status"] = status
     # --- extra keys, as coavoid.sim.metrics -------------------------------------------------
-    m["message"] = _message(cell, code, acc, dt)
+    m["message"] = message
     m["t_end"] = t_end
     m["step_time_p95_us"] = None
     m["smoothness"] = _f(acc[A_SMOOTH]) if samples > 2 else 0.0
@@ -880,6 +1071,7 @@ def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min:
     m["lyapunov_final"] = _f(acc[A_V_END])
     m["goal_switches"] = 0
     m["lyapunov_max_increase_between_switches"] = m["lyapunov_max_increase"]
+    m.update(certificate_metrics(rise, t_rise, tol))
     m["vdot_max"] = _f(acc[A_VDOT_MAX])
     m["perturbation_active_fraction"] = float(acc[A_PERT]) / samples
     m["perturbation_max_power"] = _f(acc[A_PERT_POWER])

@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from coavoid.sim.result import FINISHED
+
 if TYPE_CHECKING:
     from coavoid.sim.result import SimulationResult
 
@@ -23,6 +25,94 @@ SPEC_KEYS = (
     "lyapunov_max_increase", "step_time_us", "status",
 )
 """The contract keys of ``metrics.json`` (see ``docs/formats.md``), in their order."""
+
+
+GOAL_SWITCH_PREFIXES = ("detour", "yield")
+"""Event labels of the supervisor's goal switches (``V`` legitimately jumps there)."""
+
+
+def goal_switch_times(events: list[tuple[float, str]]) -> list[float]:
+    """Return the times of a run's goal switches (the detour supervisor's waypoint changes).
+
+    Args:
+        events: The run's ``(t, label)`` events.
+
+    Returns:
+        The times [s] of the events labelled ``detour...`` or ``yield...``.
+    """
+    return [t_ev for t_ev, lab in events if lab.startswith(GOAL_SWITCH_PREFIXES)]
+
+
+def certificate_check(t: np.ndarray, V: np.ndarray, Vdot: np.ndarray,
+                      switch_times: list[float] | np.ndarray, rtol: float
+                      ) -> tuple[float, float | None, float]:
+    """Return how far ``V`` rose above what its certificate allows, between goal switches.
+
+    Along an exact solution ``V`` rises only by the work its logged ``Vdot`` admits (the
+    disturbance and the deadlock perturbation; ``docs/math.md``, Certificate).  With the
+    allowed level ``B`` reset to ``V`` at the start and right after each goal switch (a
+    switch at sample ``t_k`` changes the goal for the step ``k -> k+1``, which is skipped)
+    and, on every other step,
+
+    .. math::
+
+        a_k = (t_{k+1} − t_k) · max(0, V̇_k, V̇_{k+1}),
+        rise_{k+1} = V_{k+1} − (B + a_k),      B ← min(B + a_k, V_{k+1})
+
+    the rise is the largest ``rise_k`` and the tolerance ``rtol · max V_ref`` over the
+    segments' starting values ``V_ref``: the run's relative integration tolerance
+    (``rtol``) applied to the certificate's scale.
+
+    Args:
+        t: Sample times [s], ``(T,)``.
+        V: The certificate at the samples [J], ``(T,)``.
+        Vdot: Its rate [W], ``(T,)``.
+        switch_times: The goal switches' times [s].
+        rtol: The run's relative tolerance.
+
+    Returns:
+        ``(rise, t_rise, tolerance)``: the largest rise [J] (``-inf`` when no step
+            counts, ``nan`` when V is not finite), its time [s] (``None``: none) and the
+            tolerance [J].
+    """
+    sw = set(np.round(np.asarray(switch_times, dtype=float), 9).tolist())
+    level = float(V[0]) if V.size else 0.0
+    v_ref = abs(level)
+    rise, t_rise = -math.inf, None
+    for k in range(V.shape[0] - 1):
+        v1 = float(V[k + 1])
+        if round(float(t[k]), 9) in sw:
+            level = v1
+            v_ref = max(v_ref, abs(v1))
+            continue
+        allow = (t[k + 1] - t[k]) * max(0.0, float(Vdot[k]), float(Vdot[k + 1]))
+        up = v1 - (level + allow)
+        if not up <= rise:  # larger, or NaN
+            rise, t_rise = up, float(t[k + 1])
+            if math.isnan(up):
+                break
+        level = min(level + allow, v1)
+    return rise, t_rise, rtol * v_ref
+
+
+def certificate_metrics(rise: float, t_rise: float | None, tol: float) -> dict[str, Any]:
+    """Return the certificate keys of the metrics from :func:`certificate_check`'s result.
+
+    Args:
+        rise: The largest rise of V above its allowed level [J].
+        t_rise: Its time [s].
+        tol: The tolerance [J].
+
+    Returns:
+        ``certificate_held`` (the rise is within the tolerance), ``certificate_violation``
+            (the rise when beyond the tolerance, else 0) [J], ``t_certificate_violation``
+            [s] (``None`` when held) and ``certificate_tolerance`` [J].
+    """
+    held = bool(rise <= tol)
+    return {"certificate_held": held,
+            "certificate_violation": 0.0 if held else _f(rise),
+            "t_certificate_violation": None if held else t_rise,
+            "certificate_tolerance": _f(tol)}
 
 
 def final_drift(q: np.ndarray, t: np.ndarray, window: float) -> float:
@@ -97,13 +187,15 @@ def compute_metrics(res: SimulationResult) -> dict[str, Any]:
     contract of ``docs/formats.md``; with ``e(t) = |q(t) - q_goal|``
     (:func:`tracking_error`), integrals by the trapezoidal rule over the samples:
 
-    - ``min_distance`` [m], ``t_min_distance`` [s]: the smallest ``phi`` over samples
-      and pairs and its time (``None`` without pairs);
-    - ``collided``: some ``phi <= r`` was logged, or the status is ``collision``;
+    - ``min_distance`` [m], ``t_min_distance`` [s]: the smallest ``phi`` over samples,
+      the minima located between samples (``res.located_min``) and pairs, and its time
+      (``None`` without pairs);
+    - ``collided``: some ``phi <= r`` was logged or located, or the status is
+      ``collision``;
     - ``final_error`` [rad]: ``e(T)``;
-    - ``converged``: ``e(T) <=`` :data:`CONVERGENCE_TOL`, status ``ok`` and the run
-      reached its duration; ``convergence_time`` [s] the first sample from which ``e``
-      stays within the tolerance (``None`` unless converged);
+    - ``converged``: ``e(T) <=`` :data:`CONVERGENCE_TOL`, status ``ok`` or
+      ``uncertified`` and the run reached its duration; ``convergence_time`` [s] the
+      first sample from which ``e`` stays within the tolerance (``None`` unless converged);
     - ``control_energy``: ``∫ |u|² dt`` [N² m² s]; ``max_torque`` [N m]: ``max |u_j|``;
     - ``avoidance_active_fraction``: the share of samples with ``u_a ≠ 0``;
     - ``lyapunov_max_increase``: ``max_k (V_{k+1} − V_k)``;
@@ -119,7 +211,9 @@ def compute_metrics(res: SimulationResult) -> dict[str, Any]:
     ``min_distance_per_pair`` [m], by pair name, ``lyapunov_initial``,
     ``lyapunov_final``, ``goal_switches`` (supervisor ``detour``/``yield`` events),
     ``lyapunov_max_increase_between_switches`` (the rise of V over steps that start at
-    no goal switch; ``None`` if every step does), ``vdot_max``,
+    no goal switch; ``None`` if every step does), ``certificate_held``,
+    ``certificate_violation`` [J], ``t_certificate_violation`` [s] and
+    ``certificate_tolerance`` [J] (:func:`certificate_metrics`), ``vdot_max``,
     ``perturbation_active_fraction`` (share of samples with some ``eps_amp > 0``),
     ``perturbation_max_power`` [W] (``max |qdᵀ u_eps|``), ``integrator``, ``dt``,
     ``duration``, ``n_rhs_evaluations``, ``switch_events`` (the event-locating
@@ -140,11 +234,17 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
     cell = res.cell
     err = tracking_error(res)
     m: dict[str, Any] = {}
+    located = res.located_min if res.located_min is not None \
+        else np.full((cell.n_pairs, 2), np.nan)
     if cell.n_pairs and res.phi.size:
         flat = int(np.nanargmin(res.phi.min(axis=1)))
         m["min_distance"] = _f(res.phi[flat].min())
         m["t_min_distance"] = _f(t[flat])
-        collided = bool(np.any(res.phi <= cell.r)) or res.status == "collision"
+        if np.any(located[:, 0] < res.phi[flat].min()):  # a minimum between samples
+            k = int(np.nanargmin(located[:, 0]))
+            m["min_distance"], m["t_min_distance"] = _f(located[k, 0]), _f(located[k, 1])
+        collided = bool(np.any(res.phi <= cell.r) or np.any(located[:, 0] <= cell.r)) \
+            or res.status == "collision"
     else:
         m["min_distance"] = None
         m["t_min_distance"] = None
@@ -152,7 +252,8 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
     m["collided"] = collided
     m["final_error"] = _f(err[-1]) if err.size else None
     ok = err <= CONVERGENCE_TOL
-    converged = bool(ok.size and ok[-1] and res.status == "ok" and t[-1] >= res.duration - 1e-9)
+    converged = bool(ok.size and ok[-1] and res.status in FINISHED
+                     and t[-1] >= res.duration - 1e-9)
     m["converged"] = converged
     if converged:
         bad = np.nonzero(~ok)[0]
@@ -183,11 +284,12 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
     seg = np.linalg.norm(np.diff(paths, axis=0), axis=2) if t.size > 1 \
         else np.zeros((0, cell.n_arms))
     m["path_length"] = {arm.name: float(seg[:, a].sum()) for a, arm in enumerate(cell.arms)}
-    m["min_distance_per_pair"] = {name: _f(res.phi[:, k].min()) if res.phi.size else None
-                                  for k, name in enumerate(cell.pair_names())}
+    m["min_distance_per_pair"] = {
+        name: _f(np.fmin(res.phi[:, k].min(), located[k, 0])) if res.phi.size else None
+        for k, name in enumerate(cell.pair_names())}
     m["lyapunov_initial"] = _f(res.V[0]) if res.V.size else None
     m["lyapunov_final"] = _f(res.V[-1]) if res.V.size else None
-    switch_t = [t_ev for t_ev, lab in res.events if lab.startswith(("detour", "yield"))]
+    switch_t = goal_switch_times(res.events)
     m["goal_switches"] = len(switch_t)
     if dV.size and switch_t:
         # a switch at sample t_k changes the goal for the step k -> k+1
@@ -196,6 +298,8 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
             else None
     else:
         m["lyapunov_max_increase_between_switches"] = m["lyapunov_max_increase"]
+    rise, t_rise, tol = certificate_check(t, res.V, res.Vdot, switch_t, res.rtol)
+    m.update(certificate_metrics(rise, t_rise, tol))
     m["vdot_max"] = _f(np.max(res.Vdot)) if res.Vdot.size else None
     work_eps = np.abs(np.sum(res.qd * res.u_eps, axis=1))
     m["perturbation_active_fraction"] = float(np.mean(np.any(res.eps_amp > 0, axis=1))) \

@@ -10,8 +10,19 @@ import numpy as np
 from coavoid.control.base import Controller
 from coavoid.model.cell import Cell
 
-STATUSES = ("ok", "collision", "diverged", "timeout", "infeasible")
-"""The run statuses: only ``ok`` is a success."""
+STATUSES = ("ok", "collision", "diverged", "timeout", "infeasible", "uncertified")
+"""The run statuses: only ``ok`` is a success.
+
+``uncertified``: the run finished without collision, but its certificate ``V`` rose
+beyond the integration tolerance between goal switches
+(:func:`coavoid.sim.metrics.certificate_check`); every other failure takes precedence."""
+
+FINISHED = ("ok", "uncertified")
+"""The statuses of a run that reached its duration without collision or failure."""
+
+DEFAULT_RTOL = 1e-7
+"""Default relative integration tolerance of a run (the adaptive integrator's error
+control; the certificate check's tolerance for every integrator)."""
 
 
 @dataclass
@@ -52,6 +63,10 @@ class SimulationResult:
             supervisor (``detour...``, ``yield...``), switches of the event-locating
             integrator (``switch...``), the status that ended the run.
         n_rhs: Number of right-hand-side evaluations of the closed loop.
+        located_min: ``(P, 2)``: per pair, the smallest ``phi`` located between samples
+            [m] and its time [s] (``nan``: none located; see ``docs/math.md``,
+            Integration); ``None``: the simulator locates nothing between samples.
+        rtol: The run's relative integration tolerance (that of the certificate check).
     """
 
     cell: Cell
@@ -78,6 +93,8 @@ class SimulationResult:
     wall_time_s: float
     events: list[tuple[float, str]] = field(default_factory=list)
     n_rhs: int = 0
+    located_min: np.ndarray | None = None
+    rtol: float = DEFAULT_RTOL
 
     def metrics(self) -> dict[str, Any]:
         """Return the run's metrics, the contract keys of ``docs/formats.md`` first.

@@ -47,6 +47,7 @@ from coavoid.scenarios.build import build
 from coavoid.scenarios.random import is_random_swap, random_planar_swap
 from coavoid.scenarios.variants import NOT_APPLICABLE, controller_variant
 from coavoid.sim.metrics import SPEC_KEYS, compute_metrics
+from coavoid.sim.result import FINISHED
 from coavoid.sim.simulate import SimulationResult
 
 DEFAULT_CONTROLLERS = COMPARISON_KINDS
@@ -222,7 +223,7 @@ def _step_time_figure(runs: list[_Run], controllers: Sequence[str], path: Path) 
 
 def _value(runs: list[_Run], scenario: str, kind: str, key: str) -> float | None:
     m = next((r.metrics for r in runs if r.scenario == scenario and r.controller == kind), None)
-    if m is None or m.get("status") != "ok":
+    if m is None or m.get("status") not in FINISHED:  # uncertified: its numbers still count
         return None
     v = m.get(key)
     return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None

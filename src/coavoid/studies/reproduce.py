@@ -26,6 +26,7 @@ from coavoid.output.format import markdown_table as _table
 from coavoid.scenarios import Scenario, load_scenario
 from coavoid.scenarios.build import Setup, build
 from coavoid.sim.metrics import compute_metrics
+from coavoid.sim.result import FINISHED
 from coavoid.sim.simulate import SimulationResult
 
 BASELINES = ("none", "distance-only", "apf", "cooperative")
@@ -284,9 +285,9 @@ def _claims(main: dict[str, dict[str, Any]], adaptive: dict[str, dict[str, Any]]
 
     # 1 safety
     coop_runs = [s for s in study if s["controller"] == "cooperative"]
-    finished = [s for s in coop_runs if s["status"] == "ok"]
+    finished = [s for s in coop_runs if s["status"] in FINISHED]
     unsafe = [s for s in coop_runs if s["collided"]]
-    failed = [s for s in coop_runs if s["status"] != "ok"]
+    failed = [s for s in coop_runs if s["status"] != "ok"]  # uncertified named too
     safe_all = not unsafe and adap["status"] == "ok" and not adap["collided"]
     add(1, "Safety: the distance stays above r (Theorem 1)",
         "holds" if safe_all else "does not hold",

@@ -50,6 +50,7 @@ from coavoid.output.format import format_value as _fmt
 from coavoid.scenarios import Scenario, load_scenario
 from coavoid.scenarios.build import build
 from coavoid.sim.metrics import CONVERGENCE_TOL
+from coavoid.sim.result import FINISHED
 
 SCENARIOS = ("paper-dual-2dof", "two-pandas-crossing")
 """The built-in scenarios of the study."""
@@ -166,11 +167,11 @@ def _verdicts(m: dict[str, Any]) -> tuple[str | None, str | None]:
         unsafe = f"{m['plant_contacts']} MuJoCo contact{'s' if m['plant_contacts'] > 1 else ''}"
     elif m["collided"]:
         unsafe = "phi <= r"
-    elif m["status"] != "ok":
+    elif m["status"] not in FINISHED:
         unsafe = f"{m['status']} at {_fmt(m['t_end'], 3)} s, no contact before"
     unconverged = None
     if not m["converged"]:
-        if m["status"] not in ("ok", "collision"):
+        if m["status"] not in (*FINISHED, "collision"):
             unconverged = m["status"]
         elif m["status"] == "collision":
             unconverged = "stopped at the collision"

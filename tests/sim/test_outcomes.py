@@ -1,0 +1,191 @@
+"""Run outcomes that must never read ``ok`` (issue 13, items 1 and 2).
+
+1. A collision between samples: two 1-link arms whose end effectors meet head on at
+   about 26 m/s.  At a 10 ms step no sample lies inside ``r`` (the old sample-only check
+   called the run ``ok``); the crossing is located on the step's cubic Hermite
+   interpolant.  A pass 0.12 m apart (r = 0.1 m) stays clear and ``ok``.
+2. A broken certificate: the paper example at dt = 1.9 ms lets V rise by tens of J
+   (near RK4's stability limit) and is ``uncertified``; at 1 ms it is ``ok``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coavoid.api import paper_example
+from coavoid.campaign.runner import classify
+from coavoid.output.html import run_status
+from coavoid.scenarios import loads_scenario
+from coavoid.scenarios.build import Setup, build
+from coavoid.sim.batch import run_compiled
+from coavoid.sim.metrics import certificate_check
+from coavoid.sim.result import STATUSES
+from coavoid.sim.simulate import hermite_state, simulate
+
+R = 0.1
+OMEGA = 20.0  # rad/s of each arm
+A0 = 0.2  # rad, start angle of arm 0 (arm 1 mirrored)
+
+
+def pass_through(dt: float, offset: float = 0.0, integrator: str = "rk4") -> Setup:
+    """Two mirrored 1-link arms, bases 1.5 m apart; ``offset`` lifts arm 1's base [m]."""
+    arm = 'model = "planar"\nlinks = [1.0]\nmasses = [1.0]\ncom = [0.5]\ninertias = [0.1]\n'
+    return build(loads_scenario(f"""
+name = "pass-through"
+duration = 0.06
+dt = {dt}
+integrator = "{integrator}"
+[controller]
+kind = "none"
+kp = 1.0
+kv = 0.01
+mu_o = inf
+[safety]
+r = {R}
+R = 0.3
+geometry = "end-effector"
+[[arms]]
+{arm}base = [0.0, 0.0]
+q0 = [{A0}]
+qd0 = [{OMEGA}]
+q_goal = [1.5]
+[[arms]]
+{arm}base = [1.5, {offset}]
+q0 = [{math.pi - A0}]
+qd0 = [{-OMEGA}]
+q_goal = [{math.pi - 1.5}]
+"""))
+
+
+@pytest.fixture(scope="module")
+def event_time() -> float:
+    """The crossing time located by the event-locating integrator."""
+    res = pass_through(0.01, integrator="adaptive").simulate()
+    assert res.status == "collision"
+    return float(res.events[-1][0])
+
+
+def test_hermite_interpolant_matches_both_ends_and_is_exact_on_cubics() -> None:
+    rng = np.random.default_rng(1)
+    c = rng.standard_normal((4, 3))  # q(t) = c0 + c1 t + c2 t^2 + c3 t^3
+    t0, dt = 0.3, 0.05
+    def q(t: float) -> np.ndarray:
+        return c[0] + c[1] * t + c[2] * t**2 + c[3] * t**3
+    def qd(t: float) -> np.ndarray:
+        return c[1] + 2 * c[2] * t + 3 * c[3] * t**2
+    for s in (0.0, 0.37, 1.0):
+        qs, qds = hermite_state(q(t0), qd(t0), q(t0 + dt), qd(t0 + dt), dt, s)
+        np.testing.assert_allclose(qs, q(t0 + s * dt), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(qds, qd(t0 + s * dt), rtol=0, atol=1e-10)
+
+
+def test_pass_through_between_samples_is_a_collision(event_time: float) -> None:
+    res = pass_through(0.01).simulate()
+    assert float(res.phi.min()) > R  # no sample saw it: the old check said "ok"
+    m = res.metrics()
+    assert res.status == "collision" and m["collided"]
+    assert "between samples" in res.message
+    t_hit = res.events[-1][0]
+    assert res.events[-1][1] == "collision"
+    # the Hermite interpolant at 10 ms against Radau's event: the O(dt^4) error of the
+    # dense output, 26 m/s closing speed; measured 2e-7 s
+    assert abs(t_hit - event_time) < 1e-5
+    assert m["min_distance"] < R and res.t[-2] < m["t_min_distance"] < res.t[-1]
+
+
+@pytest.mark.parametrize("kernels", ["fast", "reference"])
+def test_compiled_core_reports_the_same_collision(kernels: str) -> None:
+    ref = pass_through(0.01).simulate().metrics()
+    m = run_compiled(pass_through(0.01), kernels=kernels)
+    assert m["status"] == "collision" and m["collided"]
+    assert m["message"].split(" (")[0] == ref["message"].split(" (")[0]
+    assert m["min_distance"] == pytest.approx(ref["min_distance"], rel=1e-6, abs=1e-9)
+    assert m["t_min_distance"] == pytest.approx(ref["t_min_distance"], abs=1e-9)
+
+
+def test_collision_at_a_sample_gets_the_located_time(event_time: float) -> None:
+    res = pass_through(0.001).simulate()
+    assert res.status == "collision"
+    assert abs(res.events[-1][0] - event_time) < 1e-7  # not the next 1 ms sample
+    assert abs(run_compiled(pass_through(0.001))["t_end"] - res.t[-1]) < 1e-12
+
+
+def test_close_pass_that_stays_clear_is_ok_and_reports_its_located_minimum() -> None:
+    res = pass_through(0.01, offset=0.12).simulate()
+    m = res.metrics()
+    assert res.status == "ok" and not m["collided"]
+    assert float(res.phi.min()) > 0.15  # the samples miss the closest approach
+    # the arms pass 0.12 m apart exactly (mirror symmetry); the located minimum
+    # is that to the interpolant's O(dt^4) error
+    assert m["min_distance"] == pytest.approx(0.12, abs=1e-6)
+    fused = run_compiled(pass_through(0.01, offset=0.12))
+    assert fused["status"] == "ok" and not fused["collided"]
+    assert fused["min_distance"] == pytest.approx(m["min_distance"], rel=1e-9)
+
+
+def test_far_apart_pairs_cost_no_located_evaluation() -> None:
+    setup = pass_through(0.01, offset=0.6)
+    res = setup.simulate()
+    assert res.status == "ok"
+    assert res.located_min is not None and np.all(np.isnan(res.located_min))
+
+
+def test_certificate_check_on_known_series() -> None:
+    t = np.arange(4.0)
+    V = np.array([10.0, 9.0, 9.5, 8.0])
+    rise, t_rise, tol = certificate_check(t, V, np.zeros(4), [], 1e-3)
+    assert (rise, t_rise, tol) == (0.5, 2.0, 1e-2)
+    rise, _, _ = certificate_check(t, V, np.zeros(4), [1.0], 1e-3)  # a goal switch at t1
+    assert rise == -1.5  # 8 - 9.5: only the step 2 -> 3 counts
+    rise, _, _ = certificate_check(t, V, np.full(4, 0.2), [], 1e-3)  # work admitted by Vdot
+    assert rise == pytest.approx(0.3)
+
+
+@pytest.fixture(scope="module")
+def paper() -> Setup:
+    return paper_example()
+
+
+@pytest.mark.parametrize(("dt", "expected"), [(0.0019, "uncertified"), (0.001, "ok")])
+def test_paper_certificate(paper: Setup, dt: float, expected: str) -> None:
+    # the rise at 1.9 ms happens at t = 0.09 s, in the first avoidance manoeuvre
+    res = simulate(paper.cell, paper.controller, paper.q0, paper.qd0, duration=0.3, dt=dt)
+    m = res.metrics()
+    assert res.status == expected
+    assert m["certificate_held"] is (expected == "ok")
+    fused = run_compiled(paper, duration=0.3, dt=dt)
+    assert fused["status"] == expected
+    assert fused["certificate_held"] is m["certificate_held"]
+    assert fused["certificate_tolerance"] == pytest.approx(m["certificate_tolerance"])
+    if expected == "uncertified":
+        assert m["certificate_violation"] > 10.0 > 1e3 * m["certificate_tolerance"]
+        assert fused["certificate_violation"] == pytest.approx(m["certificate_violation"],
+                                                               rel=1e-6)
+        assert "certificate broke" in res.message
+        level, headline, _ = run_status(m)
+        assert level == "fail" and "CERTIFICATE" in headline
+    else:
+        assert m["certificate_violation"] == 0.0
+
+
+def test_uncertified_is_a_status_and_campaigns_classify_it_by_what_it_reached() -> None:
+    assert "uncertified" in STATUSES
+    row = {"status": "uncertified", "collided": False, "converged": True}
+    assert classify(row) == "converged"
+    assert classify({**row, "status": "diverged"}) == "diverged"
+
+
+def test_mujoco_plant_locates_the_crossing_between_samples(event_time: float) -> None:
+    pytest.importorskip("mujoco")
+    from coavoid.plant.mujoco_sim import simulate_mujoco
+
+    s = pass_through(0.01)
+    res = simulate_mujoco(s.cell, s.controller, s.q0, s.qd0, duration=0.06, dt=0.01)
+    assert float(res.phi.min()) > R  # no sample inside r
+    assert res.status == "collision" and "between samples" in res.message
+    assert res.metrics()["collided"]
+    # MuJoCo's own RK4 under a torque held per step: the same crossing to 1e-4 s
+    assert abs(res.events[-1][0] - event_time) < 1e-4
