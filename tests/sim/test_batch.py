@@ -298,7 +298,8 @@ def test_refusals(reference) -> None:  # noqa: ANN001
 def test_collision_and_ok_statuses(reference) -> None:  # noqa: ANN001
     none = run_compiled(reference["paper-none"][0])
     assert none["status"] == "collision" and none["collided"] and not none["converged"]
-    assert none["message"].startswith("pair arm0-arm1 reached phi = ")
+    # the crossing lies between the 1 ms samples: located there, before the sample
+    assert none["message"].startswith("pair arm0-arm1 crossed phi = r = 0.1 m between samples")
     assert none["t_end"] < 0.2 and none["convergence_time"] is None
     coop = run_compiled(reference["paper-cooperative"][0])
     assert coop["status"] == "ok" and not coop["collided"] and coop["converged"]
