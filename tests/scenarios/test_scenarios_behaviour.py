@@ -57,14 +57,16 @@ def test_deadlock_stalls_without_perturbation(deadlock: Scenario) -> None:
     """The stall lasts beyond 8 s (it is a saddle: round-off asymmetry ends it after about
     22 s under 1 ms RK4 and about 10 s on the event-located solution, see the docs)."""
     m = compute_metrics(build(deadlock.replace(controller=dict(mu_eps=0.0))).simulate())
-    assert m["status"] == "ok" and not m["collided"]
+    # 1 ms RK4 lets V rise by 0.99 J at t = 1.62 s (a switch of W): uncertified
+    assert m["status"] == "uncertified" and not m["collided"]
     assert m["final_error"] > 0.3 and not m["converged"]
 
 
 def test_deadlock_removed_by_perturbation(deadlock: Scenario) -> None:
     res = build(deadlock).simulate()
     m = compute_metrics(res)
-    assert m["status"] == "ok" and not m["collided"]
+    # V rises by 0.98 J at t = 1.62 s under 1 ms RK4 (a switch of W): uncertified
+    assert m["status"] == "uncertified" and not m["collided"]
     assert m["converged"] and m["convergence_time"] < 4.0
     assert m["perturbation_active_fraction"] > 0
     power = np.abs(np.sum(res.qd * res.u_eps, axis=1))

@@ -188,7 +188,11 @@ def test_the_cases_cover_every_status_and_the_perturbation(reference) -> None:  
     assert statuses["paper-cooperative"] == statuses["three-arms-cooperative"] == "ok"
     assert statuses["paper-dt-too-large"] == "diverged"
     assert all(statuses[f"random-{s}-none"] == "collision" for s in (0, 1, 5))
-    assert all(statuses[f"random-{s}-cooperative"] == "ok" for s in (0, 1, 5))
+    # RK4 at 1 ms lets V rise by 3.2 J (seed 0) and 2.2 J (seed 5) above V(0) ~ 1e4 J
+    # at switches of W: beyond rtol V(0), so uncertified (issue 13, item 2)
+    assert [statuses[f"random-{s}-cooperative"] for s in (0, 1, 5)] == \
+        ["uncertified", "ok", "uncertified"]
+    assert statuses["mirror-stall"] == "uncertified"
     assert reference["mirror-stall"][1]["perturbation_active_fraction"] > 0
     assert reference["paper-cooperative"][1]["converged"]
 
@@ -326,7 +330,7 @@ def test_run_batch_threads_give_the_sequential_results(reference) -> None:  # no
     for a, b in zip(seq, par, strict=True):
         assert {k: v for k, v in a.items() if k not in volatile} == \
             {k: v for k, v in b.items() if k not in volatile}
-    assert [m["status"] for m in seq] == ["ok", "collision", "ok", "collision"]
+    assert [m["status"] for m in seq] == ["uncertified", "collision", "ok", "collision"]
     bad = build(_kind(load_scenario("mirror-deadlock"), "cooperative", detour_step=0.3))
     with pytest.raises(InputError, match="detour"):  # validated before any run starts
         run_batch([*setups, bad], duration=0.5)

@@ -22,6 +22,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from coavoid import ArmGains, Cell, CooperativeController, Pair, PlanarArm, simulate
+from coavoid.sim.metrics import certificate_check
+from coavoid.sim.result import FINISHED
 
 finite = dict(allow_nan=False, allow_infinity=False)
 R_COLL, R_DET = 0.1, 0.4
@@ -72,14 +74,16 @@ def _check_run(cell, ctrl, q0, qd0, duration):
     dt = DT
     for _attempt in range(3):
         res = simulate(cell, ctrl, q0, qd0, duration=duration, dt=dt)
-        assert res.status == "ok", res.message
+        # uncertified: V rose beyond rtol V(0); refined below like any rise
+        assert res.status in FINISHED, res.message
         assert np.all(res.phi > cell.r)
         assert np.all(np.isfinite(res.V))
         # the logged certificate agrees: Vdot <= 0 at every sample
         assert np.all(res.Vdot <= 0.0)
-        rise = float(np.max(np.diff(res.V)))
+        # the rise of V above its running minimum (Vdot <= 0: no work admitted)
+        rise, _, tol = certificate_check(res.t, res.V, res.Vdot, [], V_RISE_TOL)
         # (the 1e-12 only matters for a start at rest on the goal, where V(0) = 0)
-        if rise <= V_RISE_TOL * res.V[0] + 1e-12:
+        if rise <= tol + 1e-12:
             return res
         dt /= 2.0
     raise AssertionError(f"V rose by {rise:.3g} (V0 = {res.V[0]:.4g}) even at dt = {2 * dt:g}")

@@ -551,7 +551,8 @@ def simulate(
     keeps integrating after ``phi <= r``; the status is still ``collision``.  RK4 also
     looks for ``phi = r`` between samples (:func:`between_samples`).  A run that
     finished is ``uncertified`` instead of ``ok`` when V rose beyond the tolerance
-    between goal switches (:func:`certified`).
+    between goal switches (:func:`certified`; not with a held torque, for which the
+    continuous law's certificate is not a claim; its metrics still report the check).
 
     ``control_period`` (RK4 only; a multiple of ``dt``; 0: continuous) evaluates the
     controller only every ``control_period`` seconds and holds its torque (zero-order
@@ -615,7 +616,7 @@ def simulate(
                                                 wall_time_limit, rtol, atol, max_switch_events)
     wall = time.perf_counter() - start
     arrs = log.arrays()
-    if status == "ok":
+    if status == "ok" and not hold:  # the certificate is that of the continuous law
         status, message = certified(arrs["t"], arrs["V"], arrs["Vdot"], events, rtol)
     return SimulationResult(
         cell=cell, controller=controller, status=status, message=message,
