@@ -148,7 +148,9 @@ def test_four_arm_jam_is_resolved_by_yielding() -> None:
     s = load_scenario("four-planar-3link")
     assert s.controller.detour_mode == "yield"
     m = compute_metrics(build(s).simulate())
-    assert m["status"] == "ok" and not m["collided"] and m["min_distance"] > s.safety.r
+    # V rises beyond rtol V(0) under RK4: uncertified (issue 13, item 2)
+    assert m["status"] == "uncertified" and not m["collided"]
+    assert m["min_distance"] > s.safety.r
     assert m["converged"] and m["convergence_time"] < s.duration
     assert m["goal_switches"] > 0
     assert m["lyapunov_max_increase_between_switches"] <= 1e-4 * m["lyapunov_initial"]
@@ -165,7 +167,8 @@ def test_deadlock_study_writes_its_report(tmp_path: Path) -> None:
     assert [r["variant"] for r in rows] == list(VARIANTS)
     by = {r["variant"]: r for r in rows}
     assert by["none"]["status"] == "collision"
-    assert by["plain"]["status"] == "ok" and not by["plain"]["converged"]
+    # V rises beyond rtol V(0) under RK4: uncertified (issue 13, item 2)
+    assert by["plain"]["status"] == "uncertified" and not by["plain"]["converged"]
     # the perturbation ends the saddle deadlock within 3 s, and the escape is measured
     assert by["perturbation"]["converged"] and by["perturbation"]["escape_time"] > 0
 

@@ -57,7 +57,8 @@ def test_two_pandas_safe_and_certified(pandas: Scenario) -> None:
     RK4 error (relative 1e-6 of V(0))."""
     res = build(pandas.replace(controller=dict(mu_eps=0.0, detour_step=0.0))).simulate(duration=3.0)
     m = compute_metrics(res)
-    assert m["status"] == "ok" and not m["collided"]
+    # V rises beyond rtol V(0) under RK4: uncertified (issue 13, item 2)
+    assert m["status"] == "uncertified" and not m["collided"]
     assert m["min_distance"] > pandas.safety.r
     assert m["lyapunov_max_increase"] <= 1e-6 * m["lyapunov_initial"]
     assert m["final_error"] > 0.5  # stalled short of the goals
@@ -180,7 +181,8 @@ def test_multi_arm_cells_collide_without_avoidance_and_are_safe_with_it(name: st
     # 0.5 ms: at 1 ms the RK4 error where W switches lets V rise by 6e-6 V(0) in the
     # four-arm jam (measured); at 0.5 ms by 2e-7 V(0)
     coop = compute_metrics(build(s).simulate(duration=1.5, dt=5e-4))
-    assert coop["status"] == "ok" and not coop["collided"]
+    # V rises beyond rtol V(0) under RK4: uncertified (issue 13, item 2)
+    assert coop["status"] == "uncertified" and not coop["collided"]
     assert coop["min_distance"] > s.safety.r
     assert coop["lyapunov_max_increase_between_switches"] <= 1e-6 * coop["lyapunov_initial"]
 
@@ -278,5 +280,6 @@ def test_self_collision_pairs_keep_the_certificate() -> None:
         runs[kind] = compute_metrics(simulate(cell, ctrl, q0, duration=4.0, dt=1e-3))
     assert runs["none"]["status"] == "collision"
     coop = runs["cooperative"]
-    assert coop["status"] == "ok" and coop["min_distance"] > 0.01
+    # V rises beyond rtol V(0) under RK4: uncertified (issue 13, item 2)
+    assert coop["status"] == "uncertified" and coop["min_distance"] > 0.01
     assert coop["lyapunov_max_increase"] <= 1e-5 * coop["lyapunov_initial"]
