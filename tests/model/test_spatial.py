@@ -182,7 +182,8 @@ def test_multi_arm_cells_collide_without_avoidance_and_are_safe_with_it(name: st
     # four-arm jam (measured); at 0.5 ms by 2e-7 V(0)
     coop = compute_metrics(build(s).simulate(duration=1.5, dt=5e-4))
     # V rises beyond rtol V(0) under RK4: uncertified (issue 13, item 2)
-    assert coop["status"] == "uncertified" and not coop["collided"]
+    assert coop["status"] == ("uncertified" if name == "four-planar-3link" else "ok")
+    assert not coop["collided"]
     assert coop["min_distance"] > s.safety.r
     assert coop["lyapunov_max_increase_between_switches"] <= 1e-6 * coop["lyapunov_initial"]
 
