@@ -5,9 +5,9 @@
 
 * a run is *simulated* when it has a status other than those of
   :data:`coavoid.campaign.store.NOT_SIMULATED` (``ok``, ``collision``, ``diverged``,
-  ``timeout``, ``infeasible``, and any status a newer simulator adds); runs that do not
-  apply to a controller, that the build refused, or that raised or lost their worker are
-  counted apart and left out of every rate;
+  ``timeout``, ``infeasible``, ``uncertified`` (also counted on its own), and any status
+  a newer simulator adds); runs that do not apply to a controller, that the build refused,
+  or that raised or lost their worker are counted apart and left out of every rate;
 * rates are shares of the simulated runs: *collision* (any ``phi <= r``), *convergence*
   (``converged`` of ``docs/formats.md``), *deadlock* (:func:`coavoid.campaign.runner.classify`);
   each with its exact Clopper-Pearson 95 % interval, and the collision rate also with the
@@ -113,6 +113,7 @@ def _controller_stats(runs: _Runs, sel: np.ndarray) -> dict[str, Any]:
         "rows": int(sel.sum()), "simulated": n,
         "not_applicable": int((status == "not applicable").sum()),
         "refused": int((status == "refused").sum()), "error": int((status == "error").sum()),
+        "uncertified": int((status == "uncertified").sum()),
         "outcomes": {str(o): int((outcome == o).sum()) for o in sorted(set(outcome))},
         "collision": {**_rate(k_col, n),
                       "upper95": upper_bound(k_col, n, CONFIDENCE) if n else None},
@@ -641,8 +642,9 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
             lines.append("")
     lines += ["## Definitions", "",
               "- *simulated*: the run finished with a status (ok, collision, diverged, timeout, "
-              "infeasible, ...); not applicable, refused and error rows (an exception, or a "
-              "worker process that died) are left out of the rates.",
+              "infeasible, uncertified, ...; uncertified: its V rose beyond the integration "
+              "tolerance, and it is classified by what it reached); not applicable, refused and "
+              "error rows (an exception, or a worker process that died) are left out of the rates.",
               "- *collision*: some pair reached φ ≤ r. *convergence*: `converged` of "
               "docs/formats.md (‖q − q_goal‖ ≤ 1e-3 rad reached and kept to the end).",
               "- *deadlock*: finished `ok` without collision or convergence, still ≥ 0.05 rad "
