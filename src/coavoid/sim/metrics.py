@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from coavoid.sim.result import FINISHED
+from coavoid.sim.status import FINISHED
 
 if TYPE_CHECKING:
     from coavoid.sim.result import SimulationResult

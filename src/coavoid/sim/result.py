@@ -9,20 +9,9 @@ import numpy as np
 
 from coavoid.control.base import Controller
 from coavoid.model.cell import Cell
+from coavoid.sim.status import DEFAULT_RTOL, FINISHED, STATUSES
 
-STATUSES = ("ok", "collision", "diverged", "timeout", "infeasible", "uncertified")
-"""The run statuses: only ``ok`` is a success.
-
-``uncertified``: the run finished without collision, but its certificate ``V`` rose
-beyond the integration tolerance between goal switches
-(:func:`coavoid.sim.metrics.certificate_check`); every other failure takes precedence."""
-
-FINISHED = ("ok", "uncertified")
-"""The statuses of a run that reached its duration without collision or failure."""
-
-DEFAULT_RTOL = 1e-7
-"""Default relative integration tolerance of a run (the adaptive integrator's error
-control; the certificate check's tolerance for every integrator)."""
+__all__ = ["DEFAULT_RTOL", "FINISHED", "STATUSES", "SimulationResult"]
 
 
 @dataclass

@@ -1,0 +1,21 @@
+"""The statuses a run ends with, and the tolerance its certificate is checked to.
+
+A module of its own so that both the log (:mod:`coavoid.sim.result`) and the metrics
+(:mod:`coavoid.sim.metrics`) read them without importing each other.
+"""
+
+from __future__ import annotations
+
+STATUSES = ("ok", "collision", "diverged", "timeout", "infeasible", "uncertified")
+"""The run statuses: only ``ok`` is a success.
+
+``uncertified``: the run finished without collision, but its certificate ``V`` rose
+beyond the integration tolerance between goal switches
+(:func:`coavoid.sim.metrics.certificate_check`); every other failure takes precedence."""
+
+FINISHED = ("ok", "uncertified")
+"""The statuses of a run that reached its duration without collision or failure."""
+
+DEFAULT_RTOL = 1e-7
+"""Default relative integration tolerance of a run (the adaptive integrator's error
+control; the certificate check's tolerance for every integrator)."""
