@@ -191,3 +191,20 @@ def test_mujoco_plant_locates_the_crossing_between_samples() -> None:
     t_hit = res.events[-1][0]
     assert res.phi[-2, 0] > R >= res.phi[-1, 0]
     assert res.t[-2] < t_hit < res.t[-1]
+
+
+def test_only_the_closed_form_kinds_are_judged_by_their_certificate(paper: Setup) -> None:
+    from coavoid.control.cbf_qp.controller import CbfQpController
+    from coavoid.control.options import CLOSED_FORM_KINDS
+    from coavoid.control.registry import KINDS, has_certificate
+
+    assert {k for k, entry in KINDS.items() if entry.certificate} == set(CLOSED_FORM_KINDS)
+    assert has_certificate(paper.controller)
+    # a CBF-QP filter may raise the tracking task's V (two Pandas: by 3.9 J in 0.29 s),
+    # which breaks no promise of its own: its run is not uncertified, its keys are null
+    qp = CbfQpController(cell=paper.cell, q_goal=paper.q_goal, gains=paper.controller.gains)
+    assert not has_certificate(qp)
+    res = simulate(paper.cell, qp, paper.q0, paper.qd0, duration=0.05, dt=1e-3)
+    m = res.metrics()
+    assert res.status == "ok"
+    assert m["certificate_held"] is None and m["certificate_tolerance"] is None

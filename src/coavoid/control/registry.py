@@ -28,7 +28,7 @@ import numpy as np
 from coavoid.control import options as o
 from coavoid.errors import InputError
 
-__all__ = ["KINDS", "ControllerKind", "get", "kinds_with_option"]
+__all__ = ["KINDS", "ControllerKind", "get", "has_certificate", "kinds_with_option"]
 
 BASE_ARGUMENTS = ("cell", "q_goal", "gains", "kp_reading")
 """The arguments every builder takes (the kind's options come on top)."""
@@ -71,6 +71,11 @@ class ControllerKind:
             only.
         adapt: Turns the options of a scenario into the class's (e.g. one value per
             pair); ``None``: the options go as they are.
+        certificate: The kind's ``V`` is a Lyapunov certificate: it does not rise between
+            goal switches (the closed-form kinds, Theorem 1), so a run whose ``V`` rises
+            beyond the integration tolerance is ``uncertified``.  The optimisation-based
+            kinds report the tracking task's ``V`` with no such guarantee (a safety filter
+            may raise it), so their runs are not judged by it.
     """
 
     name: str
@@ -84,6 +89,7 @@ class ControllerKind:
     deadlock_handling: bool = True
     planar_end_effector_only: bool = False
     adapt: Callable[[Any, dict[str, Any]], dict[str, Any]] | None = None
+    certificate: bool = True
 
     def controller_class(self) -> type:
         """Return the controller's class (imports its module).
@@ -143,7 +149,7 @@ KINDS: Mapping[str, ControllerKind] = MappingProxyType({k.name: k for k in (
                                           "cbf_margin": "margin", "cbf_weight": "weight",
                                           "qp_solver": "qp_solver",
                                           "torque_limit": "torque_limit"}),
-                   per_joint_torque_limit=True, deadlock_handling=False),
+                   per_joint_torque_limit=True, deadlock_handling=False, certificate=False),
     ControllerKind(name=o.MPC_KIND, module="coavoid.control.mpc.controller",
                    cls="MpcController",
                    scenario_keys=_frozen({"mpc_horizon": "horizon",
@@ -152,7 +158,8 @@ KINDS: Mapping[str, ControllerKind] = MappingProxyType({k.name: k for k in (
                                           "torque_limit": "torque_limit"}),
                    scenario_top_keys=("control_period",),
                    required=_frozen({"control_period": "the period of its plan, s"}),
-                   deadlock_handling=False, planar_end_effector_only=True),
+                   deadlock_handling=False, planar_end_effector_only=True,
+                   certificate=False),
 )})
 """Every controller kind, in the order of :data:`~coavoid.control.options.CONTROLLER_KINDS`."""
 
@@ -186,3 +193,17 @@ def kinds_with_option(option: str) -> tuple[str, ...]:
         The names of those kinds, in the order of :data:`KINDS`.
     """
     return tuple(k.name for k in KINDS.values() if option in k.scenario_keys)
+
+
+def has_certificate(controller: Any) -> bool:
+    """Return whether a controller's ``V`` is a certificate its runs are judged by.
+
+    Args:
+        controller: A controller; its ``kind`` attribute names its registered kind.
+
+    Returns:
+        :attr:`ControllerKind.certificate` of its kind; True for a controller of no
+            registered kind (its ``V`` is checked rather than trusted).
+    """
+    entry = KINDS.get(getattr(controller, "kind", None))  # type: ignore[arg-type]
+    return True if entry is None else entry.certificate

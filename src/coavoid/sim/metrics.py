@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from coavoid.control.registry import has_certificate
 from coavoid.sim.status import FINISHED
 
 if TYPE_CHECKING:
@@ -298,8 +299,12 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
             else None
     else:
         m["lyapunov_max_increase_between_switches"] = m["lyapunov_max_increase"]
-    rise, t_rise, tol = certificate_check(t, res.V, res.Vdot, switch_t, res.rtol)
-    m.update(certificate_metrics(rise, t_rise, tol))
+    if has_certificate(res.controller):
+        rise, t_rise, tol = certificate_check(t, res.V, res.Vdot, switch_t, res.rtol)
+        m.update(certificate_metrics(rise, t_rise, tol))
+    else:  # an optimisation-based kind: its V is the task's, with no guarantee to check
+        m.update(dict.fromkeys(("certificate_held", "certificate_violation",
+                                "t_certificate_violation", "certificate_tolerance")))
     m["vdot_max"] = _f(np.max(res.Vdot)) if res.Vdot.size else None
     work_eps = np.abs(np.sum(res.qd * res.u_eps, axis=1))
     m["perturbation_active_fraction"] = float(np.mean(np.any(res.eps_amp > 0, axis=1))) \

@@ -37,6 +37,7 @@ from coavoid.control.cooperative.law import (
     control_law,
 )
 from coavoid.control.options import INTEGRATORS
+from coavoid.control.registry import has_certificate
 from coavoid.errors import InputError
 from coavoid.model.cell import Cell, State
 from coavoid.model.cell_kernels import planar_cell_state
@@ -619,7 +620,8 @@ def simulate(
                                                 wall_time_limit, rtol, atol, max_switch_events)
     wall = time.perf_counter() - start
     arrs = log.arrays()
-    if status == "ok" and not hold:  # the certificate is that of the continuous law
+    # the certificate is that of the continuous law, and only the closed-form kinds have one
+    if status == "ok" and not hold and has_certificate(controller):
         status, message = certified(arrs["t"], arrs["V"], arrs["Vdot"], events, rtol)
     return SimulationResult(
         cell=cell, controller=controller, status=status, message=message,
