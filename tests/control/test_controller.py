@@ -361,7 +361,8 @@ def test_logged_vdot_matches_derivative_of_logged_v(paper, kind):
 def test_perturbation_orthogonal_to_qd_on_mirror_deadlock(mirror):
     res = mirror.simulate()
     cell = mirror.cell
-    assert res.status == "ok"
+    # 1 ms RK4 lets V rise by 0.98 J at t = 1.62 s, a switch of W (issue 13, item 2)
+    assert res.status == "uncertified" and "certificate broke" in res.message
     assert np.any(res.eps_amp > 0), "the perturbation never engaged"
     engaged = 0
     for sl in cell.slices:
@@ -382,7 +383,8 @@ def test_mirror_deadlock_stalls_without_perturbation(mirror):
     ctrl = CooperativeController(cell=mirror.cell, kind="cooperative", q_goal=mirror.q_goal,
                                  gains=gains)
     res = simulate(mirror.cell, ctrl, mirror.q0, mirror.qd0, duration=3.0, dt=1e-3)
-    assert res.status == "ok"
+    # finished without collision; 1 ms RK4 lets V rise at the switch of W (issue 13, item 2)
+    assert res.status == "uncertified" and "certificate broke" in res.message
     assert np.linalg.norm(res.q[-1] - mirror.q_goal) > 0.3
     np.testing.assert_array_equal(res.u_eps, 0.0)
 

@@ -200,7 +200,7 @@ def test_fitted_capsules_contain_every_collision_vertex(robot: str) -> None:
     arm = UrdfArm(source=robot)
     spec = ArmSpec(model=f"urdf:{robot}", q0=(0.0,) * arm.n_dof, q_goal=(0.0,) * arm.n_dof)
     caps = {c.body: c for c in _capsules(arm, spec, SafetySpec(r=0.01, R=0.1,
-                                                               geometry="capsules"))}
+                                                               geometry="capsules"), 0)}
     checked = 0
     for body, verts, _name in arm.collision_vertices():
         cap = caps[int(body)]
