@@ -225,7 +225,8 @@ def claims(runs: list[_Run], scenarios: Sequence[str]) -> list[dict[str, Any]]:
     The claims are those of ``docs/reproduction/report.md`` (the paper's claims): 3, the
     cooperative law passes closer to r than distance-only; 4, it needs less control
     energy and is smoother; 5, it is cheaper per step than ``cbf-qp`` and ``mpc``.  A
-    scenario counts only where both controllers finished ``ok``.
+    scenario counts only where both controllers finished (``ok`` or ``uncertified``,
+    :data:`~coavoid.sim.status.FINISHED`).
 
     Args:
         runs: The runs of :func:`compare`.
@@ -361,7 +362,8 @@ def compare(scenarios: Sequence[Scenario], controllers: Sequence[str], out: Path
         lines += [""] + [f"- {n}" for n in notes] + ([""] if notes else [])
         lines += [f"![distance](distance_{s.name}.png)", ""]
     lines += ["## The paper's comparative claims, measured here", "",
-              "A scenario counts where both controllers finished `ok`.", "",
+              "A scenario counts where both controllers finished (`ok` or `uncertified`, "
+              "without collision or failure).", "",
               markdown_table([{**v, "verdict": f"**{v['verdict']}**",
                                "detail": "; ".join(v["detail"]) or "n/a"} for v in verdicts],
                              [("claim", "claim"), ("statement", "statement"),
