@@ -28,8 +28,14 @@ ROOT = Path(__file__).resolve().parents[1]
 
 HYPOTHESIS_DB = DirectoryBasedExampleDatabase(str(ROOT / ".hypothesis" / "examples"))
 HYPOTHESIS_SEED = int(os.environ.get("HYPOTHESIS_SEED", "13"))
-settings.register_profile("ci", deadline=None, print_blob=True, database=HYPOTHESIS_DB)
-settings.register_profile("dev", deadline=None, print_blob=True, database=HYPOTHESIS_DB)
+# Both profiles start from hypothesis's own "default" profile, not from whatever is loaded:
+# where hypothesis sees a CI server (the CI environment variable) it loads its built-in "ci"
+# profile, whose derandomize=True would otherwise be inherited and would ignore the seed.
+_DEFAULT = settings.get_profile("default")
+settings.register_profile("ci", parent=_DEFAULT, derandomize=False, deadline=None,
+                          print_blob=True, database=HYPOTHESIS_DB)
+settings.register_profile("dev", parent=_DEFAULT, derandomize=False, deadline=None,
+                          print_blob=True, database=HYPOTHESIS_DB)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 

@@ -24,7 +24,7 @@ def test_hypothesis_profile_is_reproducible_and_keeps_failures(request: pytest.F
         pytest.skip("another hypothesis profile was chosen")
     s = settings()
     assert settings.get_current_profile_name() == "ci"
-    assert s.deadline is None and s.print_blob
+    assert s.deadline is None and s.print_blob and not s.derandomize
     assert isinstance(s.database, DirectoryBasedExampleDatabase)
     assert Path(s.database.path) == ROOT / ".hypothesis" / "examples"
     if "--hypothesis-seed" not in " ".join(request.config.invocation_params.args):
