@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.database import DirectoryBasedExampleDatabase
 
-from conftest import HYPOTHESIS_SEED, ROOT
+from hypothesis_profiles import HYPOTHESIS_SEED, ROOT
 
 SEEN: list[list[int]] = []
 
@@ -47,7 +47,7 @@ def test_the_seed_fixes_the_examples(tmp_path: Path) -> None:
         env["HYPOTHESIS_PROFILE"] = profile
         proc = subprocess.run(
             [sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider",
-             "-p", "conftest", "--rootdir", str(tmp_path), str(script)],
+             "-p", "hypothesis_profiles", "--rootdir", str(tmp_path), str(script)],
             capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)
         assert proc.returncode == 0, proc.stdout + proc.stderr
         outs.append([line for line in proc.stdout.splitlines() if line.startswith("DRAW")])
