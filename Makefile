@@ -2,6 +2,7 @@
 #   make demo   create .venv, install coavoid, reproduce the paper's example into results/paper
 #   make test   create .venv if needed, install Chromium if missing, check the import layers
 #               (lint-imports, [tool.importlinter] in pyproject.toml), run the whole test suite
+#               on every core
 #   make docs   build the documentation site into site/ (strict: any warning fails)
 PYTHON ?= python3
 VENV   := .venv
@@ -26,9 +27,12 @@ browser:
 	command -v chromium >/dev/null || { S=$$([ "$$(id -u)" = 0 ] || echo sudo); \
 	  $$S apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$S apt-get install -y -qq chromium; }
 
+# the suite runs on every core (pytest-xdist; a test file stays on one worker, so its
+# module fixtures are built once); TEST_WORKERS=0 runs it in one process
+TEST_WORKERS ?= auto
 test: $(STAMP) browser
 	$(BIN)/lint-imports
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
