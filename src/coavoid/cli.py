@@ -122,7 +122,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = check_out_dir(args.out)
     scenario = _load(args.scenario, _sets(args))
     setup = build(scenario)
-    res = setup.run()
+    if scenario.plant.engine == "mujoco":
+        if args.engine == "compiled":
+            raise InputError("--engine compiled runs coavoid's own plant, not the MuJoCo plant "
+                             "(plant.engine = mujoco)")
+        res = setup.run()
+    else:
+        res = setup.run(engine=args.engine)
     m = write_run(res, out, scenario=scenario.to_dict(), figures=not args.no_figures,
                   label=scenario.name)
     md = m["min_distance"]
@@ -422,6 +428,12 @@ def make_parser() -> argparse.ArgumentParser:
             s.add_argument("--out", required=True, help="output directory (written beside "
                            "it and moved into place; an older run's files are replaced)")
             s.add_argument("--no-figures", action="store_true", help="skip the figures")
+            s.add_argument("--engine", choices=("auto", "reference", "compiled"),
+                           default="auto",
+                           help="auto: the compiled engine where it applies (RK4, the "
+                           "closed-form kinds, cells of compiled chains without meshes), the "
+                           "reference simulator otherwise (default); reference: always the "
+                           "reference simulator; compiled: the compiled engine or an error")
         s.set_defaults(func=func)
     s = sub.add_parser("reproduce", help="reproduce the paper's example with all controllers "
                        "(paper), or the deadlock study of the multi-arm cells (deadlocks)")

@@ -86,9 +86,10 @@ class Setup:
 
         Args:
             **overrides: Replace arguments of :func:`~coavoid.sim.simulate.simulate`
-                (e.g. ``dt``, ``integrator``); the defaults are the scenario's
+                (e.g. ``dt``, ``integrator``, ``engine``); the defaults are the scenario's
                 ``duration``, ``dt``, ``integrator``, ``rtol``, ``atol``,
-                ``wall_time_limit`` and ``control_period``.
+                ``wall_time_limit`` and ``control_period``, and ``engine = "auto"`` (the
+                compiled engine where it applies, :mod:`coavoid.sim.engine`).
 
         Returns:
             The run.

@@ -317,4 +317,5 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
     m["switch_events"] = sum(1 for _, e in res.events if e.startswith("switch"))
     m["wall_time_s"] = res.wall_time_s
     m["controller"] = res.controller.kind
+    m["simulator"] = res.simulator
     return m

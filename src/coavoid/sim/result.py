@@ -56,6 +56,9 @@ class SimulationResult:
             [m] and its time [s] (``nan``: none located; see ``docs/math.md``,
             Integration); ``None``: the simulator locates nothing between samples.
         rtol: The run's relative integration tolerance (that of the certificate check).
+        simulator: The engine that ran it: ``"reference"`` (the Python loop of
+            :func:`coavoid.sim.simulate.simulate`, or the MuJoCo plant) or ``"compiled"``
+            (:mod:`coavoid.sim.engine`).
     """
 
     cell: Cell
@@ -84,6 +87,7 @@ class SimulationResult:
     n_rhs: int = 0
     located_min: np.ndarray | None = None
     rtol: float = DEFAULT_RTOL
+    simulator: str = "reference"
 
     def metrics(self) -> dict[str, Any]:
         """Return the run's metrics, the contract keys of ``docs/formats.md`` first.

@@ -543,6 +543,7 @@ def simulate(
     max_switch_events: int = 5000,
     stop_on_collision: bool = True,
     control_period: float = 0.0,
+    engine: str = "auto",
 ) -> SimulationResult:
     """Simulate ``cell`` under ``controller`` from ``(q0, qd0)`` for ``duration`` seconds.
 
@@ -561,6 +562,12 @@ def simulate(
     output (torque, W, V of the last control instant) with the current state.  A
     controller that reports an infeasible problem ends the run with status
     ``infeasible``.
+
+    ``engine``: ``"auto"`` runs the compiled engine (:mod:`coavoid.sim.engine`: the same
+    RK4 run and log in one compiled loop) where it applies (RK4, ``control_period = 0``,
+    the closed-form law, cells of compiled chains without meshes; see
+    :func:`coavoid.sim.engine.refusal`), the reference loop here otherwise;
+    ``"compiled"`` insists on it; ``"reference"`` always runs the loop here.
 
     Between samples the plant of the module docstring is integrated under the controller's
     torque; every sample logs the state, the torques and the certificate ``V``, ``Vdot``
@@ -584,6 +591,7 @@ def simulate(
         stop_on_collision: ``False`` (RK4 only) keeps integrating after ``phi <= r``.
         control_period: Zero-order-hold period of the controller [s] (RK4 only; a
             multiple of ``dt``; 0: continuous).
+        engine: ``"auto"`` (default), ``"compiled"`` or ``"reference"`` (above).
 
     Returns:
         The run's log, status, message and events.
@@ -591,8 +599,13 @@ def simulate(
     Raises:
         InputError: On an unknown ``integrator``, bad ``dt``, ``duration``, ``q0`` or
             ``qd0``, a controller of another cell, or a ``control_period`` that is not a
-            positive multiple of ``dt`` or is combined with ``integrator = "adaptive"``.
+            positive multiple of ``dt`` or is combined with ``integrator = "adaptive"``,
+            an unknown ``engine``, or ``engine = "compiled"`` on a setup it cannot run.
     """
+    from coavoid.sim import engine as compiled  # here: the engine imports this module
+
+    if engine not in compiled.ENGINES:
+        raise InputError(f"unknown engine {engine!r}; valid: {', '.join(compiled.ENGINES)}")
     if integrator not in INTEGRATORS:
         raise InputError(f"unknown integrator {integrator!r}; valid: {', '.join(INTEGRATORS)}")
     q0, qd0 = check_run(cell, controller, q0, qd0, duration, dt)
@@ -605,6 +618,14 @@ def simulate(
     if integrator != "rk4" and getattr(controller, "phidot_form", "true") != "true":
         raise InputError("phidot_form 'paper' needs integrator = 'rk4' (the event-locating "
                          "integrator switches W on the true phidot)")
+    if engine != "reference":
+        why = compiled.refusal(cell, controller, integrator, control_period)
+        if why is None:
+            return compiled.simulate_compiled(
+                cell, controller, q0, qd0, duration=duration, dt=dt, rtol=rtol,
+                wall_time_limit=wall_time_limit, stop_on_collision=stop_on_collision)
+        if engine == "compiled":
+            raise InputError(f"engine 'compiled' cannot run this setup: {why}")
     x0 = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
     plant = _Plant(cell, controller)
     n_steps = int(round(duration / dt))

@@ -1,0 +1,440 @@
+"""The compiled simulation engine: the reference's RK4 run, with its log, in one compiled loop.
+
+What it runs.  The reference simulator's fixed-step RK4 path
+(:func:`coavoid.sim.simulate.simulate`, ``integrator = "rk4"``, ``control_period = 0``)
+for cells of compiled chains (every arm with a compiled kernel: planar arms, plain
+revolute URDF chains) whose pairs are capsule or end-effector pairs (no convex meshes),
+under :class:`~coavoid.control.cooperative.controller.CooperativeController` (kinds
+cooperative, none, distance-only, apf; both deadlock detectors; the perturbation; the
+detour supervisor in both modes).  :func:`refusal` says why a run is out of scope;
+:func:`~coavoid.sim.simulate.simulate` then uses the reference (``engine = "auto"``) or
+refuses (``engine = "compiled"``).
+
+How.  One compiled loop (:func:`_core`) evaluates the closed loop with the reference's
+own compiled kernels, in the reference's order: the State
+(:func:`~coavoid.model.cell_kernels.planar_cell_state` on planar end-effector cells, as
+the reference, else :func:`~coavoid.model.cell_kernels.chain_cell_state`), the law
+(:func:`~coavoid.control.cooperative.law.control_law`) and
+:func:`~coavoid.sim.simulate.block_solve`; RK4 with the same array expressions.  So the
+trajectory is the reference's to rounding (the same operations on the same numbers; the
+BLAS dot products may sum in another order on other memory alignments).  Every sample
+is logged into preallocated arrays (the fields of :class:`~coavoid.sim.simulate.RunLog`).
+The loop returns to Python only where Python code has to decide, and resumes where it
+stopped:
+
+* a pair that :func:`~coavoid.sim.simulate.suspect_pairs` picks between two samples (its
+  screen with a margin of ``1e-6`` of the step, a superset): Python runs the reference's
+  :func:`~coavoid.sim.simulate.between_samples` on the two logged samples' States;
+* a sample that ends the run (some ``phi <= r``, V beyond the divergence bound, a
+  non-finite state or torque): Python builds its message with the reference's
+  :func:`~coavoid.sim.simulate.check_step` (with ``stop_on_collision = False`` a
+  collision is recorded and the run goes on);
+* a sample where the detour supervisor may act
+  (:func:`~coavoid.control.cooperative.trigger.supervisor_may_act`): Python runs
+  :meth:`~coavoid.control.cooperative.controller.CooperativeController.supervise` as the
+  reference does (labels: new ``z``, events, V rebased, first stage re-evaluated);
+* every :data:`CHUNK` samples, for the wall-time limit.
+
+What differs from the reference.  ``step_times_us`` is empty (the reference times each
+controller evaluation in Python; the compiled loop does not), so the metrics'
+``step_time_us`` is ``None``; the wall-time limit is checked every :data:`CHUNK` samples
+(and at every return to Python) instead of every sample.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from coavoid.control.cooperative.controller import CooperativeController
+from coavoid.control.cooperative.law import BRANCH_NATURAL, LawState, control_law
+from coavoid.control.cooperative.trigger import MODE_OFF, supervisor_may_act
+from coavoid.control.registry import has_certificate
+from coavoid.errors import InputError
+from coavoid.model.cell import Cell
+from coavoid.model.cell_kernels import chain_cell_state, planar_cell_state
+from coavoid.sim.result import DEFAULT_RTOL, SimulationResult
+from coavoid.sim.simulate import (
+    DIVERGENCE_FACTOR,
+    between_message,
+    between_samples,
+    block_solve,
+    certified,
+    check_step,
+    suspect_pairs,
+)
+
+ENGINES = ("auto", "compiled", "reference")
+"""The values of ``engine`` of :func:`~coavoid.sim.simulate.simulate`."""
+
+CHUNK = 2000
+"""Samples between two returns of the compiled loop to Python (the wall-time check)."""
+
+GEOMETRY_PLANAR = 0
+"""The State kernel: :func:`~coavoid.model.cell_kernels.planar_cell_state` (``cell.fast``)."""
+GEOMETRY_CHAIN = 1
+"""The State kernel: :func:`~coavoid.model.cell_kernels.chain_cell_state`."""
+
+# where the compiled loop starts or resumes at sample i
+R_SAMPLE = 0  # evaluate and log sample i
+R_CHECKS = 1  # sample i logged and looked at between samples: its checks
+R_POST = 2  # sample i checked: the last sample?, the supervisor trigger, the chunk
+R_STEP = 3  # the RK4 step from sample i (its first stage in k1)
+R_RESTAGE = 4  # re-evaluate the first stage at x (z changed), then the step
+
+# why it returned
+C_DONE = 0  # the last sample is checked
+C_BETWEEN = 1  # suspects between samples i-1 and i
+C_BAD = 2  # sample i fails a check
+C_SUPERVISE = 3  # the supervisor may act at sample i
+C_PAUSE = 4  # CHUNK samples done (sample i checked)
+C_STEP_NAN = 5  # non-finite state after the step from sample i
+
+_SUSPECT_MARGIN = 1.0 + 1e-6
+
+# the log arrays, in the order of RunLog's fields
+LOG_FIELDS = ("t", "q", "qd", "u", "u_o", "u_a", "u_eps", "phi", "phidot", "W", "V", "Vdot",
+              "eps_amp")
+
+
+@njit(cache=True, nogil=True)
+def _evaluate(x, geometry, law, pargs, cargs, cull, no_d, natural, no_w
+              ):  # pragma: no cover - compiled
+    """Evaluate the closed loop at ``x = [q, qd, z]``, as the reference's ``_Plant.evaluate``.
+
+    Returns ``(xdot, phi, phidot, tangent, out)`` with ``out`` the outputs of
+    :func:`~coavoid.control.cooperative.law.control_law`.
+    """
+    offsets = law.offsets
+    n = offsets[-1]
+    q = x[:n].copy()
+    qd = x[n:2 * n].copy()
+    z = x[2 * n:].copy()
+    if geometry == GEOMETRY_PLANAR:
+        st = planar_cell_state(q, qd, pargs[0], pargs[1], pargs[2], pargs[3], pargs[4],
+                               pargs[5], pargs[6], pargs[7])
+        M, h, G, phi, grad, phidot, tangent = st[0], st[1], st[2], st[3], st[4], st[5], st[6]
+    else:
+        sc = chain_cell_state(q, qd, cargs[0], cargs[1], cargs[2], cargs[3], cargs[4],
+                              cargs[5], cargs[6], cargs[7], cargs[8], cargs[9], cargs[10],
+                              cull, False)
+        M, h, G, phi, grad, phidot, tangent = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5], sc[6]
+    out = control_law(law, LawState(q, qd, M, phi, grad, phidot, tangent), z, no_d, natural,
+                      no_w)
+    qdd = block_solve(M, out[0] + G - h - G, offsets)  # u* = u + G; M qdd = u* - h - G
+    xd = np.empty(x.shape[0])
+    xd[:n] = qd
+    xd[n:2 * n] = qdd
+    xd[2 * n:] = out[10]
+    return xd, phi, phidot, tangent, out
+
+
+@njit(cache=True, nogil=True)
+def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r, log, k1,
+          spd_prev, scal, chunk):  # pragma: no cover - compiled
+    """Run the reference's RK4 loop from sample ``i`` (entry ``resume``, ``R_*``).
+
+    ``x`` (the ODE state at sample ``i``) and ``k1`` (its first stage) are updated in
+    place, the log (a tuple of the :data:`LOG_FIELDS` arrays) row by row; ``spd_prev``
+    holds the pair speeds of the last sample, ``scal[0]`` the divergence reference V and
+    ``scal[1]`` the rebase flag (1: raise it to the next sample's V), ``scal[2]`` the
+    closed-loop evaluations so far.  Returns
+    ``(code, i)``: why it stopped (``C_*``) and at which sample.
+    """
+    n = law.offsets[-1]
+    nx = x.shape[0]
+    n_pairs = r.shape[0]
+    no_d = np.zeros(n)
+    natural = np.full(n_pairs, BRANCH_NATURAL, dtype=np.int64)
+    no_w = np.zeros(n_pairs)
+    t_log, q_log, qd_log, u_log, uo_log, ua_log, ue_log, phi_log, phidot_log, w_log, \
+        v_log, vdot_log, amp_log = log
+    spd = np.zeros(n_pairs)
+    mode = resume
+    done = 0
+    dt_screen = dt * _SUSPECT_MARGIN
+    while True:
+        t = i * dt
+        if mode == R_SAMPLE:
+            xd, phi, phidot, tangent, out = _evaluate(x, geometry, law, pargs, cargs, cull,
+                                                      no_d, natural, no_w)
+            k1[:] = xd
+            scal[2] += 1.0
+            t_log[i] = t
+            q_log[i] = x[:n]
+            qd_log[i] = x[n:2 * n]
+            u_log[i] = out[0]
+            uo_log[i] = out[1]
+            ua_log[i] = out[2]
+            ue_log[i] = out[4]
+            phi_log[i] = phi
+            phidot_log[i] = phidot
+            w_log[i] = out[5]
+            V = out[8]
+            v_log[i] = V
+            vdot_log[i] = out[9]
+            amp_log[i] = out[11]
+            if i == 0:
+                scal[0] = V
+            elif scal[1] != 0.0:  # right after a goal switch: max(v0, V) as Python's max
+                if V > scal[0]:
+                    scal[0] = V
+                scal[1] = 0.0
+            mode = R_CHECKS
+            if n_pairs:
+                w = tangent @ x[n:2 * n]
+                for k in range(n_pairs):
+                    spd[k] = np.hypot(phidot[k], w[k])
+                found = False
+                if i > 0:
+                    found = suspect_pairs(phi_log[i - 1], spd_prev, phi, spd, r,
+                                          dt_screen).shape[0] > 0
+                spd_prev[:] = spd
+                if found:
+                    return C_BETWEEN, i
+        if mode == R_CHECKS:
+            bad = False
+            for k in range(n_pairs):
+                if phi_log[i, k] <= r[k]:
+                    bad = True
+            v0 = scal[0]
+            if np.isfinite(v0) and v_log[i] > DIVERGENCE_FACTOR * (v0 + 1.0):
+                bad = True
+            for j in range(n):
+                if not (np.isfinite(x[j]) and np.isfinite(x[n + j])
+                        and np.isfinite(u_log[i, j])):
+                    bad = True
+            if bad:
+                return C_BAD, i
+            mode = R_POST
+        if mode == R_POST:
+            if i == n_steps:
+                return C_DONE, i
+            done += 1
+            if trig.mode != MODE_OFF and supervisor_may_act(trig, t, x[:n], phi_log[i],
+                                                            x[2 * n:]):
+                return C_SUPERVISE, i
+            if done >= chunk:
+                return C_PAUSE, i
+            mode = R_STEP
+        if mode == R_RESTAGE:
+            xd, _phi, _phidot, _tangent, _out = _evaluate(x, geometry, law, pargs, cargs,
+                                                          cull, no_d, natural, no_w)
+            k1[:] = xd
+            scal[2] += 1.0
+            mode = R_STEP
+        # --- stages 2 to 4 and the update, as the reference's _Plant.rk4_advance
+        k2 = _evaluate(x + 0.5 * dt * k1, geometry, law, pargs, cargs, cull, no_d, natural,
+                       no_w)[0]
+        k3 = _evaluate(x + 0.5 * dt * k2, geometry, law, pargs, cargs, cull, no_d, natural,
+                       no_w)[0]
+        k4 = _evaluate(x + dt * k3, geometry, law, pargs, cargs, cull, no_d, natural,
+                       no_w)[0]
+        scal[2] += 3.0
+        x_new = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        x[:] = x_new
+        for j in range(nx):
+            if not np.isfinite(x[j]):
+                return C_STEP_NAN, i
+        i += 1
+        mode = R_SAMPLE
+
+
+# --- Python ----------------------------------------------------------------------------
+
+
+def _geometry(cell: Cell) -> int | str:
+    """The State kernel of ``cell`` (``GEOMETRY_*``), or why it has none."""
+    if cell.fast:
+        return GEOMETRY_PLANAR
+    chain = getattr(cell, "_chain", None)
+    if chain is None:
+        return ("some arm has no compiled kernel (the compiled engine needs planar arms "
+                "or plain revolute URDF chains)")
+    if getattr(cell, "_mesh_k", np.zeros(0)).size:
+        return "the cell has convex-mesh pairs (the compiled engine runs capsule pairs only)"
+    return GEOMETRY_CHAIN
+
+
+def refusal(cell: Cell, controller: Any, integrator: str = "rk4",
+            control_period: float = 0.0) -> str | None:
+    """Return why the compiled engine cannot run this setup, or ``None`` when it can.
+
+    Args:
+        cell: The cell.
+        controller: Its controller.
+        integrator: The integrator asked for.
+        control_period: The zero-order-hold period asked for [s].
+
+    Returns:
+        A one-line reason, or ``None``.
+    """
+    if integrator != "rk4":
+        return f"it integrates with fixed-step RK4 only, not {integrator!r}"
+    if control_period:
+        return ("it evaluates the law at every RK4 stage (control_period = 0), not every "
+                f"{control_period!r} s")
+    if not isinstance(controller, CooperativeController) or any(
+            getattr(type(controller), name) is not getattr(CooperativeController, name)
+            for name in ("__call__", "supervise", "compiled_law", "initial_internal",
+                         "trigger_params")):
+        return ("it runs the closed-form law (CooperativeController: cooperative, none, "
+                f"distance-only, apf) only, not {type(controller).__name__}")
+    g = _geometry(cell)
+    return g if isinstance(g, str) else None
+
+
+_EMPTY_I = np.zeros(1, dtype=np.int64)
+_EMPTY_F = np.zeros(1)
+
+
+def _placeholder_planar() -> tuple:
+    """Arguments of the planar kernel's type for a chain cell (never read)."""
+    return (_EMPTY_I, _EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_F, np.zeros((1, 3)), np.zeros(2),
+            np.zeros((1, 2), dtype=np.int64))
+
+
+def _placeholder_chain() -> tuple:
+    """Arguments of the chain kernel's type for a planar cell (never read)."""
+    f, i = _EMPTY_F, _EMPTY_I
+    return (i, i, i, i, (f, f, f, f, np.zeros((1, 3)), np.zeros((1, 2))),
+            (np.zeros((1, 4, 4)), np.zeros((1, 3)), np.zeros((1, 4, 4)), f, np.zeros((1, 3)),
+             np.zeros((1, 3, 3)), np.zeros((1, 3))),
+            i, np.zeros((1, 3)), np.zeros((1, 3)), f, np.zeros((1, 2), dtype=np.int64))
+
+
+def simulate_compiled(cell: Cell, controller: CooperativeController, q0: np.ndarray,
+                      qd0: np.ndarray, *, duration: float, dt: float,
+                      rtol: float = DEFAULT_RTOL, wall_time_limit: float = 600.0,
+                      stop_on_collision: bool = True) -> SimulationResult:
+    """Run the reference's RK4 simulation in the compiled engine (see the module docstring).
+
+    The inputs are those of :func:`~coavoid.sim.simulate.simulate`, already checked
+    (:func:`~coavoid.sim.simulate.check_run`), with ``integrator = "rk4"`` and
+    ``control_period = 0``.
+
+    Args:
+        cell: The cell (in scope: :func:`refusal` is ``None``).
+        controller: Its controller.
+        q0: Initial stacked joint angles [rad], ``(n_dof,)``.
+        qd0: Initial stacked joint velocities [rad/s], ``(n_dof,)``.
+        duration: Simulated time [s].
+        dt: RK4 step and log interval [s].
+        rtol: Relative tolerance of the certificate check.
+        wall_time_limit: Wall time after which the run ends as ``timeout`` [s].
+        stop_on_collision: ``False`` keeps integrating after ``phi <= r``.
+
+    Returns:
+        The run, as :func:`~coavoid.sim.simulate.simulate` returns it (``step_times_us``
+            empty).
+
+    Raises:
+        InputError: If the setup is out of the engine's scope.
+    """
+    why = refusal(cell, controller)
+    if why is not None:
+        raise InputError(f"the compiled engine cannot run this setup: {why}")
+    geometry = _geometry(cell)
+    n = cell.n_dof
+    n_steps = int(round(duration / dt))
+    cap = n_steps + 1
+    p, a = cell.n_pairs, cell.n_arms
+    shapes = {"t": (cap,), "V": (cap,), "Vdot": (cap,), "phi": (cap, p), "phidot": (cap, p),
+              "W": (cap, p), "eps_amp": (cap, a)}
+    log = tuple(np.zeros(shapes.get(name, (cap, n))) for name in LOG_FIELDS)
+    if geometry == GEOMETRY_PLANAR:
+        pargs, cargs = cell.kernel_args(), _placeholder_chain()
+    else:
+        pargs, cargs = _placeholder_planar(), cell._chain
+    cull = np.ascontiguousarray(cell.R if cell.broad_phase else np.full(p, np.inf), dtype=float)
+    r = np.ascontiguousarray(cell.r, dtype=float)
+    law = controller.compiled_law()
+    trig = controller.trigger_params()
+    x = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
+    k1 = np.zeros(x.shape[0])
+    spd_prev = np.zeros(p)
+    scal = np.array([np.nan, 0.0, 0.0])
+    located = np.full((p, 2), np.nan)
+    events: list[tuple[float, str]] = []
+    first_hit: tuple[str, str] | None = None
+    status: str | None = None
+    message = ""
+    i, resume = 0, R_SAMPLE
+    last = -1  # the last sample logged
+    start = time.perf_counter()
+
+    def state_at(row: int) -> Any:
+        return cell.state(log[1][row], log[2][row])
+
+    with np.errstate(all="ignore"):
+        while status is None:
+            code, i = _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs,
+                            cull, r, log, k1, spd_prev, scal, CHUNK)
+            last = i
+            t = i * dt
+            if code == C_BETWEEN:
+                hit = between_samples(cell, state_at(i - 1), state_at(i), dt, t - dt, located)
+                resume = R_CHECKS
+                if hit is not None and first_hit is None:
+                    events.append((hit[0], "collision"))
+                    first_hit = ("collision", between_message(cell, hit, located))
+                    if stop_on_collision:
+                        status, message = first_hit
+                        break
+                    first_hit = (first_hit[0], first_hit[1] + " (run continued)")
+                continue
+            if code == C_BAD:
+                st = state_at(i)
+                out = controller(st, x[2 * n:])
+                bad = check_step(st, out, cell, float(scal[0]))
+                assert bad is not None  # the compiled checks are check_step's
+                resume = R_POST
+                if bad[0] != "collision" or stop_on_collision:
+                    events.append((t, bad[0]))
+                    status, message = bad[0], f"{bad[1]} at t = {t:.4f} s"
+                    break
+                if first_hit is None:
+                    events.append((t, bad[0]))
+                    first_hit = (bad[0], f"{bad[1]} at t = {t:.4f} s (run continued)")
+                continue
+            if code == C_STEP_NAN:
+                last = i
+                events.append(((i + 1) * dt, "diverged"))
+                status = "diverged"
+                message = (f"non-finite state at t = {(i + 1) * dt:.4f} s "
+                           f"(step {dt:g} s too large for this stiff loop?)")
+                break
+            if code == C_DONE:
+                break
+            # C_SUPERVISE or C_PAUSE: sample i is checked and not the last
+            if time.perf_counter() - start > wall_time_limit:
+                status = "timeout"
+                message = f"wall-time limit of {wall_time_limit:g} s reached at t = {t:.3f} s"
+                break
+            resume = R_STEP
+            if code == C_SUPERVISE:
+                st = state_at(i)
+                z = x[2 * n:].copy()
+                z_new, labels = controller.supervise(t, st, controller(st, z), z)
+                if labels:
+                    x[2 * n:] = z_new
+                    events.extend((t, lab) for lab in labels)
+                    scal[1] = 1.0  # a goal switch moves V by a finite jump
+                    resume = R_RESTAGE
+    wall = time.perf_counter() - start
+    k = last + 1
+    arrs = {name: arr[:k] for name, arr in zip(LOG_FIELDS, log, strict=True)}
+    if status is None:
+        if first_hit is not None:
+            status, message = first_hit
+        else:
+            status, message = "ok", "finished"
+            if has_certificate(controller):
+                status, message = certified(arrs["t"], arrs["V"], arrs["Vdot"], events, rtol)
+    return SimulationResult(
+        cell=cell, controller=controller, status=status, message=message, integrator="rk4",
+        dt=dt, duration=duration, step_times_us=np.zeros(0), wall_time_s=wall, events=events,
+        n_rhs=int(scal[2]), located_min=located, rtol=rtol, simulator="compiled", **arrs)
