@@ -551,7 +551,7 @@ def simulate_mujoco(
     if warned and status == "diverged":
         message = f"{message}: {warned[0]}"
     wall = time.perf_counter() - start
-    arrs = log.arrays()
+    arrs: dict[str, Any] = log.arrays()
     k = log.k
     gap = gap_log[:k]
     ncon = ncon_log[:k]

@@ -15,19 +15,19 @@ own compiled kernels, in the reference's order: the State
 (:func:`~coavoid.model.cell_kernels.planar_cell_state` on planar end-effector cells, as
 the reference, else :func:`~coavoid.model.cell_kernels.chain_cell_state`), the law
 (:func:`~coavoid.control.cooperative.law.control_law`) and
-:func:`~coavoid.sim.simulate.block_solve`; RK4 with the same array expressions.  So the
+:func:`~coavoid.sim.steps.block_solve`; RK4 with the same array expressions.  So the
 trajectory is the reference's to rounding (the same operations on the same numbers; the
 BLAS dot products may sum in another order on other memory alignments).  Every sample
 is logged into preallocated arrays (the fields of :class:`~coavoid.sim.simulate.RunLog`).
 The loop returns to Python only where Python code has to decide, and resumes where it
 stopped:
 
-* a pair that :func:`~coavoid.sim.simulate.suspect_pairs` picks between two samples (its
+* a pair that :func:`~coavoid.sim.steps.suspect_pairs` picks between two samples (its
   screen with a margin of ``1e-6`` of the step, a superset): Python runs the reference's
-  :func:`~coavoid.sim.simulate.between_samples` on the two logged samples' States;
+  :func:`~coavoid.sim.steps.between_samples` on the two logged samples' States;
 * a sample that ends the run (some ``phi <= r``, V beyond the divergence bound, a
   non-finite state or torque): Python builds its message with the reference's
-  :func:`~coavoid.sim.simulate.check_step` (with ``stop_on_collision = False`` a
+  :func:`~coavoid.sim.steps.check_step` (with ``stop_on_collision = False`` a
   collision is recorded and the run goes on);
 * a sample where the detour supervisor may act
   (:func:`~coavoid.control.cooperative.trigger.supervisor_may_act`): Python runs
@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from coavoid.control.base import Controller
 from coavoid.control.cooperative.controller import CooperativeController
 from coavoid.control.cooperative.law import BRANCH_NATURAL, LawState, control_law
 from coavoid.control.cooperative.trigger import MODE_OFF, supervisor_may_act
@@ -57,7 +58,7 @@ from coavoid.errors import InputError
 from coavoid.model.cell import Cell
 from coavoid.model.cell_kernels import chain_cell_state, planar_cell_state
 from coavoid.sim.result import DEFAULT_RTOL, SimulationResult
-from coavoid.sim.simulate import (
+from coavoid.sim.steps import (
     DIVERGENCE_FACTOR,
     between_message,
     between_samples,
@@ -306,7 +307,7 @@ def _placeholder_chain() -> tuple:
             i, np.zeros((1, 3)), np.zeros((1, 3)), f, np.zeros((1, 2), dtype=np.int64))
 
 
-def simulate_compiled(cell: Cell, controller: CooperativeController, q0: np.ndarray,
+def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
                       qd0: np.ndarray, *, duration: float, dt: float,
                       rtol: float = DEFAULT_RTOL, wall_time_limit: float = 600.0,
                       stop_on_collision: bool = True) -> SimulationResult:
@@ -335,7 +336,7 @@ def simulate_compiled(cell: Cell, controller: CooperativeController, q0: np.ndar
         InputError: If the setup is out of the engine's scope.
     """
     why = refusal(cell, controller)
-    if why is not None:
+    if why is not None or not isinstance(controller, CooperativeController):
         raise InputError(f"the compiled engine cannot run this setup: {why}")
     geometry = _geometry(cell)
     n = cell.n_dof
@@ -348,7 +349,7 @@ def simulate_compiled(cell: Cell, controller: CooperativeController, q0: np.ndar
     if geometry == GEOMETRY_PLANAR:
         pargs, cargs = cell.kernel_args(), _placeholder_chain()
     else:
-        pargs, cargs = _placeholder_planar(), cell._chain
+        pargs, cargs = _placeholder_planar(), cell._chain or ()
     cull = np.ascontiguousarray(cell.R if cell.broad_phase else np.full(p, np.inf), dtype=float)
     r = np.ascontiguousarray(cell.r, dtype=float)
     law = controller.compiled_law()

@@ -1,0 +1,143 @@
+"""The compiled engine against the reference simulator: the same runs, to rounding.
+
+The engine (:mod:`coavoid.sim.engine`) evaluates the reference's own compiled kernels in
+the reference's order, so the two agree to rounding (measured: bit for bit on every case
+here; the tolerance 1e-9 relative allows the BLAS dot products another summation order).
+Each case is one where the trajectories do not bifurcate: no symmetric saddle.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from coavoid.errors import InputError
+from coavoid.scenarios import load_scenario, loads_scenario
+from coavoid.scenarios.build import Setup, build
+from coavoid.sim.engine import LOG_FIELDS, refusal
+
+RTOL = 1e-9
+# wall times and the reference's timing of each controller evaluation differ by nature
+UNTIMED = {"wall_time_s", "step_time_us", "step_time_p95_us", "simulator"}
+
+
+def _close(a: Any, b: Any) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or abs(a - b) <= RTOL * max(abs(a), abs(b))
+    return bool(a == b)
+
+
+def agree(setup: Setup, **overrides: Any) -> tuple[Any, Any]:
+    """Run both engines; assert the same status, message, events, log and metrics."""
+    rc = setup.simulate(engine="compiled", **overrides)
+    rr = setup.simulate(engine="reference", **overrides)
+    assert (rc.simulator, rr.simulator) == ("compiled", "reference")
+    assert rc.status == rr.status and rc.message == rr.message
+    assert [e for _, e in rc.events] == [e for _, e in rr.events]
+    np.testing.assert_allclose([t for t, _ in rc.events], [t for t, _ in rr.events],
+                               rtol=RTOL, atol=0)
+    for name in LOG_FIELDS:
+        np.testing.assert_allclose(getattr(rc, name), getattr(rr, name), rtol=RTOL,
+                                   atol=1e-300, err_msg=name)
+    np.testing.assert_allclose(rc.located_min, rr.located_min, rtol=RTOL)
+    assert rc.n_rhs == rr.n_rhs
+    mc, mr = rc.metrics(), rr.metrics()
+    assert mc.keys() == mr.keys()
+    bad = {k: (mc[k], mr[k]) for k in mr if k not in UNTIMED and not _close(mc[k], mr[k])}
+    assert not bad
+    assert mc["simulator"] == "compiled" and mr["simulator"] == "reference"
+    return rc, rr
+
+
+def pass_through(dt: float, *, geometry: str = "end-effector", duration: float = 0.06,
+                 base: float = 1.5, a0: float = 0.2) -> Setup:
+    """Two mirrored 1-link arms meeting head on at 20 rad/s (as tests/sim/test_outcomes).
+
+    Bases ``base`` apart [m], arm 0 from angle ``a0`` [rad], arm 1 mirrored.
+    """
+    arm = ('model = "planar"\nlinks = [1.0]\nmasses = [1.0]\ncom = [0.5]\ninertias = [0.1]\n'
+           'link_radius = 0.01\n')
+    return build(loads_scenario(f"""
+name = "pass-through"
+duration = {duration}
+dt = {dt}
+[controller]
+kind = "none"
+kp = 1.0
+kv = 0.01
+mu_o = inf
+[safety]
+r = 0.1
+R = 0.3
+geometry = "{geometry}"
+[[arms]]
+{arm}base = [0.0, 0.0]
+q0 = [{a0}]
+qd0 = [20.0]
+q_goal = [1.5]
+[[arms]]
+{arm}base = [{base}, 0.0]
+q0 = [{math.pi - a0}]
+qd0 = [-20.0]
+q_goal = [{math.pi - 1.5}]
+"""))
+
+
+def test_the_paper_example() -> None:
+    rc, _ = agree(build(load_scenario("paper-dual-2dof")), duration=1.0)
+    assert rc.status == "ok"
+
+
+def test_two_pandas_crossing_shortened() -> None:
+    agree(build(load_scenario("two-pandas-crossing")), duration=0.15)
+
+
+def test_three_arms_mixed_shortened() -> None:
+    agree(build(load_scenario("three-arms-mixed")), duration=0.08)
+
+
+@pytest.mark.parametrize(("dt", "geometry"), [(1e-2, "end-effector"), (1e-3, "capsules")])
+def test_a_crossing_between_samples(dt: float, geometry: str) -> None:
+    """At 1 ms as at 10 ms the crossing lies between two samples (a sample inside ``r``
+    puts the crossing on the step before it); "capsules": link capsules, the chain kernel."""
+    setup = pass_through(dt, geometry=geometry) if geometry == "end-effector" \
+        else pass_through(dt, geometry=geometry, base=2.0, a0=-0.5)  # links apart at start
+    assert setup.cell.fast == (geometry == "end-effector")
+    rc, _ = agree(setup)
+    assert rc.status == "collision" and "between samples" in rc.message
+
+
+def test_a_run_continued_past_a_collision() -> None:
+    rc, _ = agree(pass_through(1e-3), stop_on_collision=False)
+    assert rc.status == "collision" and "(run continued)" in rc.message
+    assert rc.t[-1] == pytest.approx(0.06)
+
+
+def test_yield_detours() -> None:
+    rc, _ = agree(build(load_scenario("four-planar-3link")), duration=1.3)
+    labels = [e for _, e in rc.events]
+    assert "yield-start:arm1:to:arm0" in labels and "yield-step:arm3" in labels
+
+
+def test_an_uncertified_run() -> None:
+    rc, _ = agree(build(load_scenario("paper-dual-2dof")), dt=1.9e-3, duration=2.0)
+    assert rc.status == "uncertified"
+
+
+def test_auto_picks_the_engine_and_compiled_refuses_clearly() -> None:
+    setup = build(load_scenario("paper-dual-2dof"))
+    assert setup.simulate(duration=0.01).simulator == "compiled"
+    assert setup.simulate(duration=0.01, control_period=2e-3).simulator == "reference"
+    with pytest.raises(InputError, match="engine 'compiled' cannot run this setup: it "
+                       "integrates with fixed-step RK4 only"):
+        setup.simulate(duration=0.01, engine="compiled", integrator="adaptive")
+    with pytest.raises(InputError, match="control_period"):
+        setup.simulate(duration=0.01, engine="compiled", control_period=2e-3)
+    with pytest.raises(InputError, match="unknown engine"):
+        setup.simulate(duration=0.01, engine="fast")
+    assert refusal(setup.cell, setup.controller) is None
