@@ -51,6 +51,7 @@ def agree(setup: Setup, **overrides: Any) -> tuple[Any, Any]:
     bad = {k: (mc[k], mr[k]) for k in mr if k not in UNTIMED and not _close(mc[k], mr[k])}
     assert not bad
     assert mc["simulator"] == "compiled" and mr["simulator"] == "reference"
+    assert mc["step_time_us"] > 0  # timed where the compiled loop returns to Python
     return rc, rr
 
 

@@ -14,7 +14,8 @@ How.  One compiled loop (:func:`_core`) evaluates the closed loop with the refer
 own compiled kernels, in the reference's order: the State
 (:func:`~coavoid.model.cell_kernels.planar_cell_state` on planar end-effector cells, as
 the reference, else :func:`~coavoid.model.cell_kernels.chain_cell_state`), the law
-(:func:`~coavoid.control.cooperative.law.control_law`) and
+(:func:`~coavoid.control.cooperative.law.control_law`'s
+:func:`~coavoid.control.cooperative.law.law_into`, on a workspace allocated once) and
 :func:`~coavoid.sim.steps.block_solve`; RK4 with the same array expressions.  So the
 trajectory is the reference's to rounding (the same operations on the same numbers; the
 BLAS dot products may sum in another order on other memory alignments).  Every sample
@@ -35,10 +36,11 @@ stopped:
   reference does (labels: new ``z``, events, V rebased, first stage re-evaluated);
 * every :data:`CHUNK` samples, for the wall-time limit.
 
-What differs from the reference.  ``step_times_us`` is empty (the reference times each
-controller evaluation in Python; the compiled loop does not), so the metrics'
-``step_time_us`` is ``None``; the wall-time limit is checked every :data:`CHUNK` samples
-(and at every return to Python) instead of every sample.
+What differs from the reference.  ``step_times_us`` (the wall time of one controller
+evaluation, ``CooperativeController.__call__`` from Python, as the reference times it at
+every sample) is measured only at the samples where the loop returns to Python (every
+:data:`CHUNK` samples and at the end, at least one); the wall-time limit is checked
+every :data:`CHUNK` samples (and at every return to Python) instead of every sample.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ from numba import njit
 
 from coavoid.control.base import Controller
 from coavoid.control.cooperative.controller import CooperativeController
-from coavoid.control.cooperative.law import BRANCH_NATURAL, LawState, control_law
+from coavoid.control.cooperative.law import BRANCH_NATURAL, LawState, law_into, law_work
 from coavoid.control.cooperative.trigger import MODE_OFF, supervisor_may_act
 from coavoid.control.registry import has_certificate
 from coavoid.errors import InputError
@@ -102,12 +104,14 @@ LOG_FIELDS = ("t", "q", "qd", "u", "u_o", "u_a", "u_eps", "phi", "phidot", "W", 
 
 
 @njit(cache=True, nogil=True)
-def _evaluate(x, geometry, law, pargs, cargs, cull, no_d, natural, no_w
+def _evaluate(x, geometry, law, pargs, cargs, cull, no_d, natural, no_w, lw
               ):  # pragma: no cover - compiled
     """Evaluate the closed loop at ``x = [q, qd, z]``, as the reference's ``_Plant.evaluate``.
 
-    Returns ``(xdot, phi, phidot, tangent, out)`` with ``out`` the outputs of
-    :func:`~coavoid.control.cooperative.law.control_law`.
+    The law's outputs go to ``lw`` (a :class:`~coavoid.control.cooperative.law.LawWork`,
+    reused: :func:`~coavoid.control.cooperative.law.law_into` with the BLAS dot products,
+    which is :func:`~coavoid.control.cooperative.law.control_law` without its
+    allocation).  Returns ``(xdot, phi, phidot, tangent, V, Vdot)``.
     """
     offsets = law.offsets
     n = offsets[-1]
@@ -123,14 +127,14 @@ def _evaluate(x, geometry, law, pargs, cargs, cull, no_d, natural, no_w
                               cargs[5], cargs[6], cargs[7], cargs[8], cargs[9], cargs[10],
                               cull, False)
         M, h, G, phi, grad, phidot, tangent = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5], sc[6]
-    out = control_law(law, LawState(q, qd, M, phi, grad, phidot, tangent), z, no_d, natural,
-                      no_w)
-    qdd = block_solve(M, out[0] + G - h - G, offsets)  # u* = u + G; M qdd = u* - h - G
+    V, Vdot = law_into(law, LawState(q, qd, M, phi, grad, phidot, tangent), z, no_d, natural,
+                       no_w, True, lw)
+    qdd = block_solve(M, lw.u + G - h - G, offsets)  # u* = u + G; M qdd = u* - h - G
     xd = np.empty(x.shape[0])
     xd[:n] = qd
     xd[n:2 * n] = qdd
-    xd[2 * n:] = out[10]
-    return xd, phi, phidot, tangent, out
+    xd[2 * n:] = lw.zdot
+    return xd, phi, phidot, tangent, V, Vdot
 
 
 @njit(cache=True, nogil=True)
@@ -151,6 +155,7 @@ def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r,
     no_d = np.zeros(n)
     natural = np.full(n_pairs, BRANCH_NATURAL, dtype=np.int64)
     no_w = np.zeros(n_pairs)
+    lw = law_work(law.offsets, n_pairs, nx - 2 * n)
     t_log, q_log, qd_log, u_log, uo_log, ua_log, ue_log, phi_log, phidot_log, w_log, \
         v_log, vdot_log, amp_log = log
     spd = np.zeros(n_pairs)
@@ -160,24 +165,23 @@ def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r,
     while True:
         t = i * dt
         if mode == R_SAMPLE:
-            xd, phi, phidot, tangent, out = _evaluate(x, geometry, law, pargs, cargs, cull,
-                                                      no_d, natural, no_w)
+            xd, phi, phidot, tangent, V, Vdot = _evaluate(x, geometry, law, pargs, cargs,
+                                                          cull, no_d, natural, no_w, lw)
             k1[:] = xd
             scal[2] += 1.0
             t_log[i] = t
             q_log[i] = x[:n]
             qd_log[i] = x[n:2 * n]
-            u_log[i] = out[0]
-            uo_log[i] = out[1]
-            ua_log[i] = out[2]
-            ue_log[i] = out[4]
+            u_log[i] = lw.u
+            uo_log[i] = lw.u_o
+            ua_log[i] = lw.u_a
+            ue_log[i] = lw.u_eps
             phi_log[i] = phi
             phidot_log[i] = phidot
-            w_log[i] = out[5]
-            V = out[8]
+            w_log[i] = lw.W
             v_log[i] = V
-            vdot_log[i] = out[9]
-            amp_log[i] = out[11]
+            vdot_log[i] = Vdot
+            amp_log[i] = lw.eps_amp
             if i == 0:
                 scal[0] = V
             elif scal[1] != 0.0:  # right after a goal switch: max(v0, V) as Python's max
@@ -222,18 +226,17 @@ def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r,
                 return C_PAUSE, i
             mode = R_STEP
         if mode == R_RESTAGE:
-            xd, _phi, _phidot, _tangent, _out = _evaluate(x, geometry, law, pargs, cargs,
-                                                          cull, no_d, natural, no_w)
+            xd = _evaluate(x, geometry, law, pargs, cargs, cull, no_d, natural, no_w, lw)[0]
             k1[:] = xd
             scal[2] += 1.0
             mode = R_STEP
         # --- stages 2 to 4 and the update, as the reference's _Plant.rk4_advance
         k2 = _evaluate(x + 0.5 * dt * k1, geometry, law, pargs, cargs, cull, no_d, natural,
-                       no_w)[0]
+                       no_w, lw)[0]
         k3 = _evaluate(x + 0.5 * dt * k2, geometry, law, pargs, cargs, cull, no_d, natural,
-                       no_w)[0]
+                       no_w, lw)[0]
         k4 = _evaluate(x + dt * k3, geometry, law, pargs, cargs, cull, no_d, natural,
-                       no_w)[0]
+                       no_w, lw)[0]
         scal[2] += 3.0
         x_new = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         x[:] = x_new
@@ -330,7 +333,7 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
 
     Returns:
         The run, as :func:`~coavoid.sim.simulate.simulate` returns it (``step_times_us``
-            empty).
+            at fewer samples: see the module docstring).
 
     Raises:
         InputError: If the setup is out of the engine's scope.
@@ -360,6 +363,7 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
     scal = np.array([np.nan, 0.0, 0.0])
     located = np.full((p, 2), np.nan)
     events: list[tuple[float, str]] = []
+    step_times: list[float] = []
     first_hit: tuple[str, str] | None = None
     status: str | None = None
     message = ""
@@ -376,6 +380,12 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
                             cull, r, log, k1, spd_prev, scal, CHUNK)
             last = i
             t = i * dt
+            if code != C_STEP_NAN:  # x is sample i's: time one controller evaluation there
+                st_i = state_at(i)
+                z_i = x[2 * n:].copy()
+                t0 = time.perf_counter()
+                controller(st_i, z_i)
+                step_times.append(time.perf_counter() - t0)
             if code == C_BETWEEN:
                 hit = between_samples(cell, state_at(i - 1), state_at(i), dt, t - dt, located)
                 resume = R_CHECKS
@@ -437,5 +447,6 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
                 status, message = certified(arrs["t"], arrs["V"], arrs["Vdot"], events, rtol)
     return SimulationResult(
         cell=cell, controller=controller, status=status, message=message, integrator="rk4",
-        dt=dt, duration=duration, step_times_us=np.zeros(0), wall_time_s=wall, events=events,
-        n_rhs=int(scal[2]), located_min=located, rtol=rtol, simulator="compiled", **arrs)
+        dt=dt, duration=duration, step_times_us=np.asarray(step_times) * 1e6,
+        wall_time_s=wall, events=events, n_rhs=int(scal[2]), located_min=located, rtol=rtol,
+        simulator="compiled", **arrs)
