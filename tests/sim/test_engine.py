@@ -142,3 +142,20 @@ def test_auto_picks_the_engine_and_compiled_refuses_clearly() -> None:
     with pytest.raises(InputError, match="unknown engine"):
         setup.simulate(duration=0.01, engine="fast")
     assert refusal(setup.cell, setup.controller) is None
+
+
+def test_run_engine_option_is_recorded(tmp_path: Any, capsys: Any) -> None:
+    """``coavoid run --engine``: the engine used is the metrics' ``simulator``; compiled on
+    the MuJoCo plant is refused (exit 2, one line)."""
+    import json
+
+    from coavoid.cli import main
+
+    for engine, expect in (("auto", "compiled"), ("reference", "reference")):
+        out = tmp_path / engine
+        assert main(["run", "paper-dual-2dof", "--engine", engine, "--no-figures", "--set",
+                     "duration=0.02", "--out", str(out)]) == 0
+        assert json.loads((out / "metrics.json").read_text())["simulator"] == expect
+    assert main(["run", "paper-dual-2dof", "--engine", "compiled", "--plant", "mujoco",
+                 "--out", str(tmp_path / "m")]) == 2
+    assert "--engine compiled runs coavoid's own plant" in capsys.readouterr().err
