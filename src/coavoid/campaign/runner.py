@@ -150,12 +150,16 @@ def run_one(scenario: Scenario, controller: str, engine: str = "auto") -> dict[s
 
     This is the one place that turns a campaign run into numbers.  ``engine="auto"`` runs
     the closed-form kinds on planar end-effector cells (fixed-step RK4, no detours, no
-    held torque) in the compiled core, :func:`coavoid.sim.batch.run_compiled` (``engine``
-    ``"compiled"``), and everything else on the reference path, ``build(...).simulate()``
-    and :func:`coavoid.sim.metrics.compute_metrics` (``engine`` ``"reference"``).  The two
-    agree to the tolerance stated in ``docs/batch.md``; the compiled rows have no
-    ``step_time_us`` (that core does not time single controller evaluations).
-    ``engine="reference"`` uses the reference path for every run.
+    held torque) in the compiled campaign core, :func:`coavoid.sim.batch.run_compiled`
+    (``engine`` ``"compiled"``; no log, metrics on the fly), and everything else through
+    ``build(...).simulate(engine="auto")`` and
+    :func:`coavoid.sim.metrics.compute_metrics`: the compiled simulation engine
+    (:mod:`coavoid.sim.engine`, ``engine`` ``"compiled"``) where it applies (compiled
+    chains with capsule pairs under the closed-form law, detours included), else the
+    reference simulator (``engine`` ``"reference"``).  They agree to the tolerances stated
+    in ``docs/batch.md``; rows of the campaign core have no ``step_time_us`` (it does not
+    time single controller evaluations).  ``engine="reference"`` uses the reference
+    simulator for every run.
 
     Args:
         scenario: The generated scenario.
@@ -184,10 +188,10 @@ def run_one(scenario: Scenario, controller: str, engine: str = "auto") -> dict[s
         m = run_compiled(setup, drift_window=DRIFT_WINDOW)
         m["engine"] = "compiled"
         return m
-    res = setup.simulate()
+    res = setup.simulate(engine=engine)
     m = compute_metrics(res)
     m["final_drift"] = final_drift(res.q, res.t, variant.duration)
-    m["engine"] = "reference"
+    m["engine"] = res.simulator
     return m
 
 
