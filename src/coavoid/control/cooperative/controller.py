@@ -63,11 +63,14 @@ Detector ``paper``: the paper's test ``u_a != 0``, ``|u_o + u_a| <= k_eps``,
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from coavoid.control import options
 from coavoid.control.base import ControlOutput, check_fits
+from coavoid.control.cooperative.fast_step import FastStep
+from coavoid.control.cooperative.fast_step import supports as fast_step_supports
 from coavoid.control.cooperative.law import (
     ARM_GAINS,
     BRANCH_APPROACHING,
@@ -83,7 +86,7 @@ from coavoid.control.cooperative.law import (
 from coavoid.control.cooperative.supervisor import supervise_deflect, supervise_yield
 from coavoid.control.cooperative.terms import READING_EQ11, READING_SECTION5
 from coavoid.control.gains import ArmGains, check_gains, checked_number, joint_damping
-from coavoid.control.loop import StepLoop
+from coavoid.control.loop import StepLoop, StepResult
 from coavoid.control.options import CLOSED_FORM_KINDS, DEADLOCK_DETECTORS, DETOUR_MODES
 from coavoid.errors import InputError
 from coavoid.model.cell import Cell, State
@@ -133,6 +136,13 @@ class CooperativeController(StepLoop):
             :data:`~coavoid.control.options.PHIDOT_FORMS`: ``"true"`` (default) or
             ``"paper"``, the paper's own ``dphi/dq_i (qd_i - qd_j)`` (Correction 1
             undone, to measure it; arms of equal joint count, fixed-step RK4 only).
+        fast_step: Run :meth:`step` on its compiled path
+            (:mod:`coavoid.control.cooperative.fast_step`: one compiled call per step,
+            its result a :class:`~coavoid.control.cooperative.fast_step.LiveStepResult`
+            valid until the next step) where the cell allows it: every arm a compiled
+            chain, capsule and end-effector pairs, no meshes.  ``False``, or another
+            cell: the reference path of :class:`~coavoid.control.loop.StepLoop`.  Both
+            give the same numbers.
 
     Raises:
         InputError: On an unknown ``kind``, ``kp_reading``, ``detector`` or
@@ -156,7 +166,10 @@ class CooperativeController(StepLoop):
     detour_tol: float = options.DETOUR_TOL
     detour_mode: str = options.DETOUR_MODE
     phidot_form: str = options.PHIDOT_FORM
+    fast_step: bool = True
     _law: LawParams = field(init=False, repr=False)
+    _fast: FastStep | None = field(init=False, repr=False, default=None)
+    _loop_in_fast: bool = field(init=False, repr=False, default=False)
 
     def __post_init__(self) -> None:
         """Check the options and pack the compiled law's parameters once."""
@@ -212,6 +225,59 @@ class CooperativeController(StepLoop):
         self._natural = np.full(c.n_pairs, BRANCH_NATURAL, dtype=np.int64)
         self._zero_d = np.zeros(c.n_dof)
         self._zero_w = np.zeros(c.n_pairs)
+        self.fast_step = bool(self.fast_step)
+        # the compiled step's buffers, allocated once (the loop's state lives in them
+        # while the compiled path runs; see step)
+        self._fast = FastStep(self) if self.fast_step and fast_step_supports(c) else None
+        self._loop_in_fast = False
+
+    def step(self, q: Any, q_dot: Any, *, dt: float) -> StepResult:
+        """Run one control step: :meth:`StepLoop.step <coavoid.control.loop.StepLoop.step>`.
+
+        On the compiled path (``fast_step``, a cell it serves, and ``__call__`` not
+        overridden by a subclass) the result is a
+        :class:`~coavoid.control.cooperative.fast_step.LiveStepResult`: the same fields,
+        read from buffers that the next ``step`` overwrites (``res.copy()`` keeps one).
+        Otherwise the reference path runs.  The two share the loop's state, so a loop
+        may switch between them.
+
+        Args:
+            q: Joint angles [rad], stacked over the arms, ``(N,)``.
+            q_dot: Joint rates [rad/s], ``(N,)``.
+            dt: Time since the previous step [s], finite and > 0.
+
+        Returns:
+            The step's result.
+
+        Raises:
+            InputError: For wrong shapes, non-finite values or ``dt <= 0``.
+            CollisionSetError: If ``q`` is inside a pair's collision set.
+            NonFiniteTorqueError: If ``tau``, ``V`` or ``Vdot`` is not finite.
+        """
+        fast = self._fast
+        if fast is not None and type(self).__call__ is _CALL:
+            if not self._loop_in_fast:
+                fast.load(self._loop)
+                self._loop_in_fast = True
+            return fast.step(q, q_dot, dt)
+        if self._loop_in_fast:
+            assert fast is not None
+            self._loop = fast.export()
+            self._loop_in_fast = False
+        return StepLoop.step(self, q, q_dot, dt=dt)
+
+    def reset(self) -> None:
+        """Restart the loop (:meth:`StepLoop.reset <coavoid.control.loop.StepLoop.reset>`)."""
+        self._loop = None
+        self._loop_in_fast = False
+
+    @property
+    def internal(self) -> np.ndarray | None:
+        """The controller states ``z`` the loop holds (``None`` before the first step)."""
+        if self._loop_in_fast:
+            assert self._fast is not None
+            return self._fast.internal()
+        return StepLoop.internal.fget(self)  # type: ignore[attr-defined]
 
     @property
     def n_internal(self) -> int:
@@ -333,3 +399,7 @@ class CooperativeController(StepLoop):
             self._zero_w if w_given is None else w_given,
         )
         return ControlOutput(*out)
+
+
+_CALL = CooperativeController.__call__
+"""The law the compiled step evaluates (a subclass that overrides it gets the reference)."""
