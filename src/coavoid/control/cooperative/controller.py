@@ -85,6 +85,12 @@ from coavoid.control.cooperative.law import (
 )
 from coavoid.control.cooperative.supervisor import supervise_deflect, supervise_yield
 from coavoid.control.cooperative.terms import READING_EQ11, READING_SECTION5
+from coavoid.control.cooperative.trigger import (
+    MODE_DEFLECT,
+    MODE_OFF,
+    MODE_YIELD,
+    TriggerParams,
+)
 from coavoid.control.gains import ArmGains, check_gains, checked_number, joint_damping
 from coavoid.control.loop import StepLoop, StepResult
 from coavoid.control.options import CLOSED_FORM_KINDS, DEADLOCK_DETECTORS, DETOUR_MODES
@@ -351,6 +357,28 @@ class CooperativeController(StepLoop):
         if self.detour_mode == "yield":
             return supervise_yield(self, t, state, z)
         return supervise_deflect(self, t, state, out, z)
+
+    def trigger_params(self) -> TriggerParams:
+        """Return the constant arguments of the compiled supervisor trigger.
+
+        :func:`~coavoid.control.cooperative.trigger.supervisor_may_act` with them is False
+        only at samples where :meth:`supervise` returns no labels and leaves ``z`` as it is,
+        so a compiled loop calls :meth:`supervise` only where it is True.
+
+        Returns:
+            The :class:`~coavoid.control.cooperative.trigger.TriggerParams`.
+        """
+        c = self.cell
+        mode = MODE_OFF if self.detour_step <= 0.0 else (
+            MODE_YIELD if self.detour_mode == "yield" else MODE_DEFLECT)
+        return TriggerParams(
+            mode=mode, offsets=np.ascontiguousarray(c.offsets, dtype=np.int64),
+            pair_arms=np.ascontiguousarray(c.pair_arms, dtype=np.int64).reshape(c.n_pairs, 2),
+            R=np.ascontiguousarray(c.R, dtype=float),
+            q_goal=self.q_goal,
+            stall_dwell=np.array([float(g.stall_dwell) for g in self.gains]),
+            stall_error=np.array([float(g.stall_error) for g in self.gains]),
+            detour_tol=float(self.detour_tol), detour_timeout=float(self.detour_timeout))
 
     def compiled_law(self) -> LawParams:
         """Return the compiled law's parameters, for fused kernels.
