@@ -22,10 +22,12 @@ overhead.  :class:`FastStep` does the same step in one compiled call,
 6. on success the loop's new values are committed; on any failure nothing is.
 
 The detour supervisor stays the one Python implementation
-(:mod:`coavoid.control.cooperative.supervisor`): with ``detour_step > 0`` the kernel
-leaves the commit to Python, which runs ``supervise`` on a State and output made of
-views of the buffers and, when a goal switches, evaluates the law again
-(:func:`law_kernel`) before it commits (:func:`commit_kernel`).
+(:mod:`coavoid.control.cooperative.supervisor`): the kernel evaluates the compiled
+predicate :func:`~coavoid.control.cooperative.trigger.supervisor_may_act` (False only
+where ``supervise`` would do nothing) and, where it is True, leaves the commit to
+Python, which runs ``supervise`` on a State and output made of views of the buffers
+and, when a goal switches, evaluates the law again (:func:`law_kernel`) before it
+commits (:func:`commit_kernel`).
 
 Every array argument costs numba about 0.2 us to unbox (a tuple of arrays about 0.7 us
 per array), so everything (parameters, loop state, State, law workspace) lives in two
@@ -46,15 +48,19 @@ from numba import njit
 
 from coavoid.control.base import ControlOutput
 from coavoid.control.cooperative.law import (
+    ARM_SDWELL,
+    ARM_SERR,
     N_PAIR_ROWS,
     N_SCRATCH,
     PAIR_R,
+    PAIR_RMAX,
     LawParams,
     LawState,
     LawWork,
     law_into,
     z_base,
 )
+from coavoid.control.cooperative.trigger import TriggerParams, supervisor_may_act
 from coavoid.control.loop import VDOT_TOL, StepResult, _refuse_output, _refuse_state, _vector
 from coavoid.errors import InputError
 from coavoid.model.cell import State
@@ -78,6 +84,10 @@ COLLISION_SET = 3
 """Some pair has ``phi <= r`` (or a NaN distance); the law was not evaluated."""
 NON_FINITE = 4
 """``tau``, ``V`` or ``Vdot`` is not finite."""
+SUPERVISE = 8
+"""Added to :data:`OK` or :data:`NON_FINITE` when the detour supervisor may act
+(:func:`~coavoid.control.cooperative.trigger.supervisor_may_act`): nothing is committed,
+Python runs ``supervise`` first."""
 
 # --- float segments of F ------------------------------------------------------------------
 # (the first nine, up to F_EPSAMP, are the result block each step copies: see FastStep.step)
@@ -85,8 +95,8 @@ NON_FINITE = 4
  F_CLOCK, F_M, F_H, F_GRAD, F_PHIDOT, F_TANGENT, F_WITNESS, F_UO, F_UD, F_VA, F_DVA,
  F_COEF, F_ZDOTW, F_TMP, F_SCRATCH, F_QGOAL, F_KV, F_ARM, F_PAIR, F_D, F_WGIVEN,
  F_LEN, F_MASS, F_COM, F_INER, F_PBASES, F_PGRAV, F_PLACE, F_AXES, F_SBASES, F_SMASS,
- F_LEVERS, F_SINER, F_SGRAV, F_ALOC, F_BLOC, F_RAD, F_CULL) = range(52)
-N_F = 52
+ F_LEVERS, F_SINER, F_SGRAV, F_ALOC, F_BLOC, F_RAD, F_CULL, F_TRIG) = range(53)
+N_F = 53
 N_RESULT = F_EPSAMP + 1
 """The segments of the result block (``F_OUT`` to ``F_EPSAMP``, contiguous)."""
 # F_CLOCK: committed t, tc, started (0/1); F_OUT: this step's t, tc, V, Vdot, pair index
@@ -99,7 +109,7 @@ OUT_T, OUT_TC, OUT_V, OUT_VDOT, OUT_K = range(5)
 N_I = 9
 HEAD = 2 * (N_F + N_I)
 """Index of the header in ``I`` (after the table of ``(start, length)`` per segment)."""
-(H_MODE, H_KIND, H_READING, H_DETECTOR, H_N, H_P, H_A, H_K) = range(8)
+(H_MODE, H_KIND, H_READING, H_DETECTOR, H_N, H_P, H_A, H_TRIGGER) = range(8)
 N_H = 8
 MODE_PLANAR, MODE_CHAIN = 0, 1
 
@@ -220,8 +230,23 @@ def _state_into(F, I):  # pragma: no cover - compiled
     _f(F, I, F_WITNESS)[:] = witness.ravel()
 
 
+@njit(inline="always")
+def _may_supervise(F, I):  # pragma: no cover - compiled
+    """:func:`~coavoid.control.cooperative.trigger.supervisor_may_act` at this step."""
+    n_pairs = I[HEAD + H_P]
+    n_arms = I[HEAD + H_A]
+    arm = _f(F, I, F_ARM).reshape((10, n_arms))
+    trig = _f(F, I, F_TRIG)
+    p = TriggerParams(I[HEAD + H_TRIGGER], _i(I, I_OFFSETS),
+                      _i(I, I_PAIRARMS).reshape((n_pairs, 2)),
+                      _f(F, I, F_PAIR)[PAIR_RMAX * n_pairs:(PAIR_RMAX + 1) * n_pairs],
+                      _f(F, I, F_QGOAL), arm[ARM_SDWELL], arm[ARM_SERR], trig[0], trig[1])
+    return supervisor_may_act(p, _f(F, I, F_OUT)[OUT_T], _f(F, I, F_Q), _f(F, I, F_PHI),
+                              _f(F, I, F_ZW))
+
+
 @njit(cache=True)
-def step_kernel(q, qd, dt, F, I, commit):  # pragma: no cover - compiled
+def step_kernel(q, qd, dt, F, I):  # pragma: no cover - compiled
     """Run one control step on the buffers (module docstring, steps 1-6).
 
     Args:
@@ -230,12 +255,11 @@ def step_kernel(q, qd, dt, F, I, commit):  # pragma: no cover - compiled
         dt (float): Time since the previous step [s].
         F (ndarray): The float buffers (:class:`FastStep`).
         I (ndarray): The int buffers and the segment table.
-        commit (bool): Commit the loop's new values on success (False: the caller runs
-            the supervisor first, then :func:`commit_kernel`).
 
     Returns:
         code (int): :data:`OK`, :data:`BAD_INPUT`, :data:`BAD_DT`, :data:`COLLISION_SET`
-            or :data:`NON_FINITE`.
+            or :data:`NON_FINITE`, plus :data:`SUPERVISE` when the detour supervisor may
+            act (then nothing is committed: Python runs it, then :func:`commit_kernel`).
     """
     n = I[HEAD + H_N]
     if q.shape[0] != n or qd.shape[0] != n:
@@ -290,7 +314,9 @@ def step_kernel(q, qd, dt, F, I, commit):  # pragma: no cover - compiled
             return COLLISION_SET
     out[OUT_K] = k
     code = law_kernel(F, I)
-    if code == OK and commit:
+    if I[HEAD + H_TRIGGER] != 0 and _may_supervise(F, I):
+        return code + SUPERVISE
+    if code == OK:
         _commit(F, I)
     return code
 
@@ -401,12 +427,14 @@ class FastStep:
             f[F_CULL] = cell.R if cell.broad_phase else np.full(P, np.inf)
             ints[I_KINDS], ints[I_PRIM0], ints[I_BODY0] = kinds, prim0, body0
             ints[I_PRIMBODY], ints[I_PAIRPRIMS] = bodies, pair_prims
-        self.F, self.I = lay.build([mode, law.kind, law.reading, law.detector, n, P, A, -1])
+        trigger = ctrl.trigger_params()
+        f[F_TRIG] = np.array([trigger.detour_tol, trigger.detour_timeout])
+        self.F, self.I = lay.build([mode, law.kind, law.reading, law.detector, n, P, A,
+                                    trigger.mode])
         self.ctrl = ctrl
         self.n, self.n_pairs, self.chain = n, P, mode == MODE_CHAIN
         self.names = cell.pair_names()
         self.kind = ctrl.kind
-        self.detour = ctrl.detour_step > 0.0
         self.gen = 0
         """Incremented by every call that writes the buffers (results of older ones are
         stale)."""
@@ -505,10 +533,11 @@ class FastStep:
                 _vector("q_dot", q_dot, self.n)
                 raise InputError(f"dt: expected a number of seconds, got {dt!r}") from None
         self.gen += 1
-        code = step_kernel(q, q_dot, dt, self.F, self.I, not self.detour)
+        code = step_kernel(q, q_dot, dt, self.F, self.I)
         events: tuple[str, ...] = ()
-        if self.detour and (code == OK or code == NON_FINITE):  # as the reference: the
-            # supervisor runs before the torque's finiteness is judged
+        if code >= SUPERVISE:  # as the reference: the supervisor runs before the torque's
+            # finiteness is judged
+            code -= SUPERVISE
             events = self._supervise()
             code = law_kernel(self.F, self.I) if events else code
             if code == OK:
