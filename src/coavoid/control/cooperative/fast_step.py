@@ -10,9 +10,10 @@ overhead.  :class:`FastStep` does the same step in one compiled call,
    and Python raises the reference's :class:`~coavoid.errors.InputError`);
 2. ``z += dt zdot`` and the compensated clock (the first call after a reset starts
    them at ``initial_internal(q_dot)`` and 0);
-3. the State (:func:`~coavoid.model.cell_kernels.planar_cell_state` for a ``fast``
-   cell, :func:`~coavoid.model.cell_kernels.chain_cell_state` for other compiled
-   chains), copied into the buffers;
+3. the State, written into the buffers
+   (:func:`~coavoid.model.planar_state_into.planar_cell_state_into` for a ``fast``
+   cell, without allocation; :func:`~coavoid.model.cell_kernels.chain_cell_state`,
+   copied, for other compiled chains);
 4. the collision-set check (some ``phi_k <= r_k``, or a NaN distance: a code, and the
    reference's :class:`~coavoid.errors.CollisionSetError`);
 5. the law (:func:`~coavoid.control.cooperative.law.law_into` with the reference's BLAS
@@ -64,7 +65,8 @@ from coavoid.control.cooperative.trigger import TriggerParams, supervisor_may_ac
 from coavoid.control.loop import VDOT_TOL, StepResult, _refuse_output, _refuse_state, _vector
 from coavoid.errors import InputError
 from coavoid.model.cell import State
-from coavoid.model.cell_kernels import chain_cell_state, planar_cell_state
+from coavoid.model.cell_kernels import chain_cell_state
+from coavoid.model.planar_state_into import planar_cell_state_into, planar_work_size
 
 if TYPE_CHECKING:
     from coavoid.control.cooperative.controller import CooperativeController
@@ -95,8 +97,8 @@ Python runs ``supervise`` first."""
  F_CLOCK, F_M, F_H, F_GRAD, F_PHIDOT, F_TANGENT, F_WITNESS, F_UO, F_UD, F_VA, F_DVA,
  F_COEF, F_ZDOTW, F_TMP, F_SCRATCH, F_QGOAL, F_KV, F_ARM, F_PAIR, F_D, F_WGIVEN,
  F_LEN, F_MASS, F_COM, F_INER, F_PBASES, F_PGRAV, F_PLACE, F_AXES, F_SBASES, F_SMASS,
- F_LEVERS, F_SINER, F_SGRAV, F_ALOC, F_BLOC, F_RAD, F_CULL, F_TRIG) = range(53)
-N_F = 53
+ F_LEVERS, F_SINER, F_SGRAV, F_ALOC, F_BLOC, F_RAD, F_CULL, F_TRIG, F_PWORK) = range(54)
+N_F = 54
 N_RESULT = F_EPSAMP + 1
 """The segments of the result block (``F_OUT`` to ``F_EPSAMP``, contiguous)."""
 # F_CLOCK: committed t, tc, started (0/1); F_OUT: this step's t, tc, V, Vdot, pair index
@@ -191,18 +193,21 @@ def _commit(F, I):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _state_into(F, I):  # pragma: no cover - compiled
-    """Compute the State at ``(F_Q, F_QD)`` and copy it into its buffers."""
+    """Compute the State at ``(F_Q, F_QD)`` into its buffers."""
     n = I[HEAD + H_N]
     n_pairs = I[HEAD + H_P]
     n_arms = I[HEAD + H_A]
     q = _f(F, I, F_Q)
     qd = _f(F, I, F_QD)
     pair_arms = _i(I, I_PAIRARMS).reshape((n_pairs, 2))
-    if I[HEAD + H_MODE] == MODE_PLANAR:
-        M, h, G, phi, grad, phidot, tangent, witness = planar_cell_state(
+    if I[HEAD + H_MODE] == MODE_PLANAR:  # no allocation: straight into the buffers
+        planar_cell_state_into(
             q, qd, _i(I, I_OFFSETS), _f(F, I, F_LEN), _f(F, I, F_MASS), _f(F, I, F_COM),
             _f(F, I, F_INER), _f(F, I, F_PBASES).reshape((n_arms, 3)), _f(F, I, F_PGRAV),
-            pair_arms)
+            pair_arms, _f(F, I, F_M).reshape((n, n)), _f(F, I, F_H), _f(F, I, F_G),
+            _f(F, I, F_PHI), _f(F, I, F_GRAD).reshape((n_pairs, n)), _f(F, I, F_PHIDOT),
+            _f(F, I, F_TANGENT).reshape((n_pairs, n)),
+            _f(F, I, F_WITNESS).reshape((n_pairs, 2, 3)), _f(F, I, F_PWORK))
     else:
         c = _f(F, I, F_RAD).shape[0]
         planar = (_f(F, I, F_LEN), _f(F, I, F_MASS), _f(F, I, F_COM), _f(F, I, F_INER),
@@ -220,14 +225,14 @@ def _state_into(F, I):  # pragma: no cover - compiled
         nb = _i(I, I_NARROW)
         for k in range(n_pairs):
             nb[k] = 1 if narrow[k] else 0
-    _f(F, I, F_M)[:] = M.ravel()
-    _f(F, I, F_H)[:] = h
-    _f(F, I, F_G)[:] = G
-    _f(F, I, F_PHI)[:] = phi
-    _f(F, I, F_GRAD)[:] = grad.ravel()
-    _f(F, I, F_PHIDOT)[:] = phidot
-    _f(F, I, F_TANGENT)[:] = tangent.ravel()
-    _f(F, I, F_WITNESS)[:] = witness.ravel()
+        _f(F, I, F_M)[:] = M.ravel()
+        _f(F, I, F_H)[:] = h
+        _f(F, I, F_G)[:] = G
+        _f(F, I, F_PHI)[:] = phi
+        _f(F, I, F_GRAD)[:] = grad.ravel()
+        _f(F, I, F_PHIDOT)[:] = phidot
+        _f(F, I, F_TANGENT)[:] = tangent.ravel()
+        _f(F, I, F_WITNESS)[:] = witness.ravel()
 
 
 @njit(inline="always")
@@ -415,6 +420,7 @@ class FastStep:
             mode = MODE_PLANAR
             (_, f[F_LEN], f[F_MASS], f[F_COM], f[F_INER], f[F_PBASES], f[F_PGRAV],
              _) = cell.kernel_args()
+            f[F_PWORK] = np.zeros(planar_work_size(m_max, A, n))
         else:
             mode = MODE_CHAIN
             assert cell._chain is not None
