@@ -148,7 +148,7 @@ class CooperativeController(StepLoop):
             valid until the next step) where the cell allows it: every arm a compiled
             chain, capsule and end-effector pairs, no meshes.  ``False``, or another
             cell: the reference path of :class:`~coavoid.control.loop.StepLoop`.  Both
-            give the same numbers.
+            agree to rounding.
 
     Raises:
         InputError: On an unknown ``kind``, ``kp_reading``, ``detector`` or

@@ -17,7 +17,7 @@ overhead.  :class:`FastStep` does the same step in one compiled call,
 4. the collision-set check (some ``phi_k <= r_k``, or a NaN distance: a code, and the
    reference's :class:`~coavoid.errors.CollisionSetError`);
 5. the law (:func:`~coavoid.control.cooperative.law.law_into` with the reference's BLAS
-   dot products, so the numbers are the reference's), ``tau = u + G`` and the
+   dot products, so it gives the reference's numbers for the same State), ``tau = u + G`` and the
    finiteness of ``tau``, ``V`` and ``Vdot`` (a code, and
    :class:`~coavoid.errors.NonFiniteTorqueError`);
 6. on success the loop's new values are committed; on any failure nothing is.
@@ -525,37 +525,34 @@ class FastStep:
             CollisionSetError: As the reference.
             NonFiniteTorqueError: As the reference.
         """
-        # the kernel takes float64 vectors of unit stride (anything else is converted, or
-        # refused with the reference's message)
-        if q.__class__ is not _ND or q.dtype is not _F8 or q.strides != _S8:
-            q = _vector("q", q, self.n)
-        if q_dot.__class__ is not _ND or q_dot.dtype is not _F8 or q_dot.strides != _S8:
-            q_dot = _vector("q_dot", q_dot, self.n)
-        if dt.__class__ is not float:
-            try:
-                dt = float(dt)
-            except (TypeError, ValueError):
-                _vector("q", q, self.n)  # the reference's order: q, q_dot, then dt
-                _vector("q_dot", q_dot, self.n)
-                raise InputError(f"dt: expected a number of seconds, got {dt!r}") from None
         self.gen += 1
-        code = step_kernel(q, q_dot, dt, self.F, self.I)
+        try:  # the kernel takes float64 vectors of unit stride and a float dt, nothing else
+            code = _run(q, q_dot, dt, self.F, self.I)
+        except TypeError:  # anything else is converted, or refused as the reference does
+            q, q_dot, dt = self._canonical(q, q_dot, dt)
+            code = step_kernel(q, q_dot, dt, self.F, self.I)
         events: tuple[str, ...] = ()
-        if code >= SUPERVISE:  # as the reference: the supervisor runs before the torque's
-            # finiteness is judged
-            code -= SUPERVISE
-            events = self._supervise()
-            code = law_kernel(self.F, self.I) if events else code
-            if code == OK:
-                commit_kernel(self.F, self.I)
-        if code != OK:
-            self._refuse(code, q, q_dot, dt)
-        res = _new_live(_LIVE)
-        _set(res, "_src", self)
-        _set(res, "_gen", self.gen)
-        _set(res, "_events", events)
-        _set(res, "_block", self.block.copy())  # the result's own values
-        return res
+        if code:
+            if code >= SUPERVISE:  # as the reference: the supervisor runs before the
+                # torque's finiteness is judged
+                code -= SUPERVISE
+                events = self._supervise()
+                code = law_kernel(self.F, self.I) if events else code
+                if code == OK:
+                    commit_kernel(self.F, self.I)
+            if code != OK:
+                self._refuse(code, q, q_dot, dt)
+        return LiveStepResult(self, self.gen, events, self.block.copy())
+
+    def _canonical(self, q: Any, q_dot: Any, dt: Any) -> tuple[np.ndarray, np.ndarray, float]:
+        """Return the arguments as the kernel takes them, or raise the reference's error."""
+        q = np.array(_vector("q", q, self.n))  # (a copy: also of a read-only array)
+        q_dot = np.array(_vector("q_dot", q_dot, self.n))
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise InputError(f"dt: expected a number of seconds, got {dt!r}") from None
+        return q, q_dot, dt
 
     def _supervise(self) -> tuple[str, ...]:
         """Run the Python supervisor on views of the buffers; write a switched ``z``."""
@@ -604,9 +601,28 @@ class FastStep:
         return out
 
 
-_ND = np.ndarray
-_F8 = np.dtype(np.float64)
-_S8 = (8,)
+def _first_run(q: Any, q_dot: Any, dt: Any, F: np.ndarray, I: np.ndarray) -> int:
+    """The first kernel call of the process: with arguments of the kernel's own types.
+
+    Then compilation is switched off (:meth:`numba.core.dispatcher.Dispatcher.disable_compile`),
+    so that an argument of another type (a list, an int array, a strided view) raises
+    ``TypeError`` (which :meth:`FastStep.step` turns into a conversion) instead of
+    compiling the kernel again for it, and the kernel itself is called from then on.
+    """
+    global _run
+    try:
+        args = (np.array(q, dtype=float), np.array(q_dot, dtype=float), float(dt))
+    except (TypeError, ValueError):
+        raise TypeError("not numbers") from None
+    if not all(a.ndim == 1 for a in args[:2]):
+        raise TypeError("not vectors")
+    code = int(step_kernel(*args, F, I))
+    step_kernel.disable_compile()
+    _run = step_kernel
+    return code
+
+
+_run: Any = _first_run
 _set = object.__setattr__
 _RESULT_ARRAYS = {"tau": F_TAU, "u": F_U, "G": F_G, "phi": F_PHI, "W": F_W, "u_a": F_UA,
                   "u_eps": F_UEPS, "eps_amp": F_EPSAMP}
@@ -627,10 +643,19 @@ class LiveStepResult(StepResult):
     """
 
     __slots__ = ("_block", "_events", "_gen", "_src")
+    __setattr__ = object.__setattr__  # (its fields are read-only properties)
     _src: FastStep
     _gen: int
     _block: np.ndarray
     _events: tuple[str, ...]
+
+    def __init__(self, src: FastStep, gen: int, events: tuple[str, ...], block: np.ndarray
+                 ) -> None:
+        """Wrap step ``gen`` of ``src``: its ``events`` and its copy of the result block."""
+        self._src = src
+        self._gen = gen
+        self._events = events
+        self._block = block
 
     def _live(self) -> FastStep:
         src = self._src
@@ -702,5 +727,3 @@ def _install() -> None:
 
 
 _install()
-_LIVE = LiveStepResult
-_new_live = object.__new__
