@@ -11,8 +11,10 @@ error with the same message, and keep the same loop state.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
+import pickle
 from functools import cache
 from typing import Any
 
@@ -207,3 +209,19 @@ def test_the_reference_path_is_taken_where_the_compiled_one_does_not_apply() -> 
         ctrl.__class__ = base
     res = ctrl.step(setup.q0, setup.qd0, dt=1e-3)
     assert isinstance(res, LiveStepResult) and res.t == pytest.approx(2e-3)
+
+
+def test_a_copied_or_pickled_controller_has_buffers_of_its_own() -> None:
+    """Copies continue the loop where the original was, on buffers of their own."""
+    setup = setup_of("paper-dual-2dof")
+    ctrl = dataclasses.replace(setup.controller)
+    ctrl.reset()
+    ctrl.step(setup.q0, setup.qd0, dt=1e-3)
+    for other in (copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))):
+        assert other._fast is not ctrl._fast
+        a = other.step(setup.q0 + 0.01, setup.qd0, dt=1e-3)
+        assert a.t == pytest.approx(1e-3)
+        np.testing.assert_array_equal(a.state.q, setup.q0 + 0.01)
+    b = ctrl.step(setup.q0 + 0.01, setup.qd0, dt=1e-3)
+    np.testing.assert_array_equal(a.tau, b.tau)
+    np.testing.assert_array_equal(other.internal, ctrl.internal)

@@ -277,6 +277,31 @@ class CooperativeController(StepLoop):
         self._loop = None
         self._loop_in_fast = False
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Return the state to pickle or copy, without the compiled step's buffers.
+
+        Their views would no longer share memory after a copy; the loop's state is kept.
+
+        Returns:
+            The instance dictionary to restore with :meth:`__setstate__`.
+        """
+        state = self.__dict__.copy()
+        if self._loop_in_fast:
+            assert self._fast is not None
+            state["_loop"] = self._fast.export()
+        state["_fast"], state["_loop_in_fast"] = None, False
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore a pickled or copied controller and build its compiled step's buffers.
+
+        Args:
+            state: What :meth:`__getstate__` returned.
+        """
+        self.__dict__.update(state)
+        if self.fast_step and fast_step_supports(self.cell):
+            self._fast = FastStep(self)
+
     @property
     def internal(self) -> np.ndarray | None:
         """The controller states ``z`` the loop holds (``None`` before the first step)."""
