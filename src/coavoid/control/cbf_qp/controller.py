@@ -22,8 +22,10 @@ import numpy as np
 
 from coavoid.control import options
 from coavoid.control.base import ControlOutput, NoInternalStates, check_fits
+from coavoid.control.cbf_qp.curvature import chain_curvature
+from coavoid.control.cbf_qp.direct import CURV_CHAIN, CURV_GIVEN, CURV_PLANAR, assemble_into
 from coavoid.control.cbf_qp.filter import FD_STEP, QpProblem, filter_problem, planar_tip_curvature
-from coavoid.control.cbf_qp.solvers import QpResult, make_solver
+from coavoid.control.cbf_qp.solvers import DaqpSolver, QpResult, make_solver
 from coavoid.control.cooperative.controller import READINGS
 from coavoid.control.gains import ArmGains, check_gains, joint_damping
 from coavoid.control.loop import StepLoop
@@ -141,11 +143,30 @@ class CbfQpController(NoInternalStates, StepLoop):
             raise InputError("torque_limit must be > 0 (inf: none), scalar or one per joint")
         self._tau = tau
         self._box = bool(np.any(np.isfinite(tau)))
-        analytic_ok = c.fast
-        if self.curvature == "analytic" and not analytic_ok:
-            raise InputError("curvature 'analytic' needs planar arms with end-effector pairs "
-                             "only; use 'central'")
-        self._analytic = analytic_ok if self.curvature == "auto" else self.curvature == "analytic"
+        # exact curvature terms: planar end-effector pairs (in filter_problem) or capsule
+        # pairs on compiled chains without convex meshes (coavoid.control.cbf_qp.curvature)
+        chain = getattr(c, "_chain", None)
+        chain_ok = chain is not None and not getattr(c, "_mesh_k", np.zeros(0)).size
+        if self.curvature == "analytic" and not (c.fast or chain_ok):
+            raise InputError("curvature 'analytic' needs arms that are all compiled chains "
+                             "(planar, or revolute URDF chains) and no convex-mesh pairs; "
+                             "use 'central'")
+        exact = self.curvature in ("auto", "analytic")
+        self._analytic = c.fast and exact
+        self._chain_exact = chain_ok and exact and not c.fast
+        self._curv_mode = (CURV_PLANAR if self._analytic else
+                           CURV_CHAIN if self._chain_exact else CURV_GIVEN)
+        if chain is not None:
+            (_, kinds, prim0, _, planar, serial, bodies, a_loc, b_loc, _, pair_prims) = chain
+            self._geo = (kinds, prim0, serial[0], serial[1], serial[2], bodies, a_loc, b_loc,
+                         pair_prims)
+            self._chain_lengths, self._chain_bases = planar[0], planar[4]
+        else:  # unused placeholders of the compiled kernels' chain arguments
+            self._geo = (np.zeros(c.n_arms, dtype=np.int64), np.zeros(c.n_arms + 1, dtype=np.int64),
+                         np.zeros((c.n_dof, 4, 4)), np.zeros((c.n_dof, 3)),
+                         np.zeros((c.n_arms, 4, 4)), np.zeros(0, dtype=np.int64),
+                         np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 2), dtype=np.int64))
+            self._chain_lengths, self._chain_bases = np.zeros(c.n_dof), np.zeros((c.n_arms, 3))
         self._k_v = joint_damping(self.gains, c.arms)
         self._k_p = np.array([g.k_p for g in self.gains], dtype=float)
         self._mu_o = np.array([g.mu_o for g in self.gains], dtype=float)
@@ -158,11 +179,17 @@ class CbfQpController(NoInternalStates, StepLoop):
         self._planar = (c.offsets, lengths, bases, c.pair_arms)
         self._args = (c.offsets, self._k_p, self._mu_o, self._k_v, self._reading)
         self._no_rows = np.zeros(0)
+        self._out = np.zeros(2 * c.n_dof + c.n_pairs)
         # shared zero outputs, read-only so that no caller can change them for the next call
         self._zeros_n, self._zeros_p, self._zeros_a, self._zeros_z = (
             _frozen(np.zeros(m)) for m in (c.n_dof, c.n_pairs, c.n_arms, 0))
         self.backend = make_solver(self.qp_solver, n=c.n_dof, n_pairs=c.n_pairs, box=self._box,
                                    cell=c, weight=self.weight)
+        # DAQP on its fastest path: the problem assembled by one compiled call into DAQP's
+        # own arrays, DAQP's C entry called on them (coavoid.control.cbf_qp.direct)
+        self._direct = None
+        if isinstance(self.backend, DaqpSolver) and self.backend.direct.ok:
+            self._direct = self.backend.direct
         self.stats = {"calls": 0, "solves": 0, "skipped": 0, "failed": 0, "iterations": 0,
                       "psi1_negative": 0}
 
@@ -186,6 +213,11 @@ class CbfQpController(NoInternalStates, StepLoop):
             offsets, lengths, bases, pair_arms = self._planar
             return planar_tip_curvature(state.q, state.qd, offsets, lengths, bases, pair_arms,
                                         rows)
+        if self._chain_exact:
+            g = self._geo
+            return chain_curvature(state.q, state.qd, self.cell.offsets, g[0], g[1],
+                                   self._chain_lengths, self._chain_bases, g[2], g[3], g[4],
+                                   g[5], g[6], g[7], g[8], rows)
         qd = state.qd
         speed = float(np.sqrt(qd @ qd))
         if speed == 0.0:
@@ -267,6 +299,8 @@ class CbfQpController(NoInternalStates, StepLoop):
         check_fits(c, 0, state, z)
         st = self.stats
         st["calls"] += 1
+        if self._direct is not None:
+            return self._call_direct(state, d)
         p = self.problem(state, d)
         n_rows = p.rows.shape[0]
         neg = p.psi1_negative
@@ -307,4 +341,66 @@ class CbfQpController(NoInternalStates, StepLoop):
         return ControlOutput(
             u=u, u_o=p.u_o, u_a=u_a, u_d=self._zeros_n, u_eps=self._zeros_n, W=self._zeros_p,
             Va=p.h, dVa=state.phidot, V=p.V, Vdot=Vdot, zdot=self._zeros_z,
+            eps_amp=self._zeros_a, feasible=feasible, info=info)
+
+    def _call_direct(self, state: State, d: np.ndarray | None) -> ControlOutput:
+        """:meth:`__call__` with DAQP on its direct path (:mod:`.direct`); same results."""
+        c = self.cell
+        st = self.stats
+        dx = self._direct
+        assert dx is not None
+        n = c.n_dof
+        curv = self._no_rows
+        if self._curv_mode == CURV_GIVEN:
+            curv = self.curvature_terms(state, np.nonzero(state.phi < c.R)[0])
+        g = self._geo
+        offsets, lengths, bases = self._planar[0], self._planar[1], self._planar[2]
+        if self._curv_mode == CURV_CHAIN:
+            lengths, bases = self._chain_lengths, self._chain_bases
+        out = self._out
+        V, Vdot, n_rows, slack, finite, neg = assemble_into(
+            state.q, state.qd, state.M, state.h if d is None else state.h - d, state.grad,
+            state.phi, state.phidot, c.R, self.q_goal, self._r0, self._tau, offsets,
+            self._k_p, self._mu_o, self._k_v, self._reading, self.alpha1, self.alpha2,
+            self._curv_mode, self.weight == "identity", lengths, bases, c.pair_arms, *g, curv,
+            dx.H, dx.A, dx.bu, dx.bl, dx.sense, dx.prob32, out)
+        u_o = out[:n].copy()
+        u_nom = out[n:2 * n].copy()
+        h = out[2 * n:].copy()
+        feasible = True
+        u_a = self._zeros_n
+        if not finite:
+            u = np.full(n, np.nan)
+            if np.all(np.isfinite(state.q)) and np.all(np.isfinite(state.qd)):
+                feasible = False
+                info = (f"{self.qp_solver}: not solved, the problem data are not finite at "
+                        f"this finite state (V = {V:g})")
+            else:
+                info = "non-finite state"
+        elif slack:
+            u = u_nom
+            st["skipped"] += 1
+            info = f"{self.qp_solver}: skipped, {n_rows} rows slack"
+        else:
+            flag, iters = dx.solve()
+            st["solves"] += 1
+            st["iterations"] += iters
+            status = DaqpSolver.status(flag)
+            info = f"{self.qp_solver}: {status}, {iters} iterations, {n_rows} rows"
+            if flag == 1:
+                u_a = dx.x.copy()
+                u = u_nom + u_a
+                Vdot += float(state.qd @ u_a)
+            else:
+                st["failed"] += 1
+                feasible = False
+                u = u_nom
+        if neg:
+            st["psi1_negative"] += 1
+            info += f", {neg} rows with psi1 < 0"
+        if d is not None:
+            Vdot += float(state.qd @ d)
+        return ControlOutput(
+            u=u, u_o=u_o, u_a=u_a, u_d=self._zeros_n, u_eps=self._zeros_n, W=self._zeros_p,
+            Va=h, dVa=state.phidot, V=V, Vdot=Vdot, zdot=self._zeros_z,
             eps_amp=self._zeros_a, feasible=feasible, info=info)

@@ -89,12 +89,28 @@ class DaqpSolver:
     def __init__(self, n: int, **_: Any) -> None:
         import daqp
 
+        from coavoid.control.cbf_qp.direct import DaqpDirect
+
         self._daqp = daqp
         self._f = np.zeros(n)
+        #: DAQP's C entry on preallocated arrays, for the controller's compiled path
+        self.direct = DaqpDirect(n, int(_.get("n_pairs", 0)))
 
     _FLAGS = {1: "optimal", 2: "soft optimal", -1: "infeasible", -2: "cycling",
               -3: "unbounded", -4: "iteration limit", -5: "nonconvex",
               -6: "overdetermined initial active set", -7: "time limit", -8: "unsupported"}
+
+    @classmethod
+    def status(cls, flag: int) -> str:
+        """Return DAQP's exit flag ``flag`` in words.
+
+        Args:
+            flag: The exit flag.
+
+        Returns:
+            E.g. ``"optimal"``, ``"infeasible"``; ``"exitflag <flag>"`` if unknown.
+        """
+        return cls._FLAGS.get(flag, f"exitflag {flag}")
 
     def solve(self, p: QpProblem) -> QpResult:
         """Solve ``p`` from a cold start (the rows of ``p`` only).

@@ -76,8 +76,10 @@ from coavoid.control.cooperative.law import (
     BRANCH_RECEDING,
     KIND_COOPERATIVE_PAPER_RATE,
     LawParams,
-    LawState,
     control_law,
+    control_law_packed,
+    pack_law,
+    packed_sizes,
     z_base,
 )
 from coavoid.control.cooperative.supervisor import supervise_deflect, supervise_yield
@@ -212,6 +214,12 @@ class CooperativeController(StepLoop):
         self._natural = np.full(c.n_pairs, BRANCH_NATURAL, dtype=np.int64)
         self._zero_d = np.zeros(c.n_dof)
         self._zero_w = np.zeros(c.n_pairs)
+        # the same law, called with two packed arrays instead of two named tuples (whose
+        # unboxing dominated the call), into one output array cut into views
+        self._ints, self._floats = pack_law(self._law)
+        starts = packed_sizes(c.n_dof, c.n_pairs, self.n_internal, c.n_arms)
+        self._n_out = starts[-1]
+        self._cuts = tuple(slice(a, b) for a, b in zip(starts[:-1], starts[1:], strict=True))
 
     @property
     def n_internal(self) -> int:
@@ -325,11 +333,12 @@ class CooperativeController(StepLoop):
         """
         check_fits(self.cell, self.n_internal, state, z)
         z = np.zeros(self.n_internal) if z is None else z
-        out = control_law(
-            self._law,
-            LawState(state.q, state.qd, state.M, state.phi, state.grad, state.phidot,
-                     state.tangent),
-            z, self._zero_d if d is None else d, self._natural if branch is None else branch,
-            self._zero_w if w_given is None else w_given,
-        )
-        return ControlOutput(*out)
+        out = np.zeros(self._n_out)  # fresh per call: the outputs are views of it
+        V, Vdot = control_law_packed(
+            self._ints, self._floats, state.q, state.qd, state.M, state.phi, state.grad,
+            state.phidot, state.tangent, z, self._zero_d if d is None else d,
+            self._natural if branch is None else branch,
+            self._zero_w if w_given is None else w_given, out)
+        c = self._cuts
+        return ControlOutput(out[c[0]], out[c[1]], out[c[2]], out[c[3]], out[c[4]], out[c[5]],
+                             out[c[6]], out[c[7]], V, Vdot, out[c[8]], out[c[9]])

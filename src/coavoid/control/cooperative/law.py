@@ -469,3 +469,100 @@ def control_law(p, s, z, d, branch, w_given):  # pragma: no cover - compiled
     V, Vdot = law_into(p, s, z, d, branch, w_given, True, w)
     return (w.u, w.u_o, w.u_a, w.u_d, w.u_eps, w.W, w.Va, w.dVa, V, Vdot, w.zdot,
             w.eps_amp)
+
+
+# --- the packed entry point (one call from Python with few, plain arguments) ----------
+
+PACK_HEAD = 5
+"""Leading entries of :func:`pack_law`'s integer array: kind, reading, detector, A, P."""
+
+
+def pack_law(p: LawParams) -> tuple[np.ndarray, np.ndarray]:
+    """Pack ``p`` into one integer and one float array for :func:`control_law_packed`.
+
+    Numba unboxes a named tuple of arrays field by field in Python (tens of microseconds a
+    call); two plain arrays cost a fraction of one.
+
+    Args:
+        p: The law's parameters.
+
+    Returns:
+        ``(ints, floats)``: ``[kind, reading, detector, A, P, offsets (A + 1),
+            pair_arms (2 P)]`` (int64) and ``[q_goal (N), k_v (N), arm (10 A),
+            pair (6 P)]`` (float64).
+    """
+    n_arms = p.offsets.shape[0] - 1
+    n_pairs = p.pair_arms.shape[0]
+    ints = np.concatenate((np.array([p.kind, p.reading, p.detector, n_arms, n_pairs]),
+                           p.offsets, p.pair_arms.ravel())).astype(np.int64)
+    floats = np.concatenate((p.q_goal, p.k_v, p.arm.ravel(), p.pair.ravel())).astype(float)
+    return ints, floats
+
+
+def packed_sizes(n_dof: int, n_pairs: int, n_internal: int, n_arms: int) -> tuple[int, ...]:
+    """Return the layout of :func:`control_law_packed`'s output array.
+
+    Args:
+        n_dof: Joints N.
+        n_pairs: Pairs P.
+        n_internal: Controller states.
+        n_arms: Arms A.
+
+    Returns:
+        The starts of ``u, u_o, u_a, u_d, u_eps`` (N each), ``W, Va, dVa`` (P each),
+            ``zdot`` (``n_internal``), ``eps_amp`` (A), and the total length, in order.
+    """
+    starts = [0]
+    for m in (n_dof,) * 5 + (n_pairs,) * 3 + (n_internal, n_arms):
+        starts.append(starts[-1] + m)
+    return tuple(starts)
+
+
+@njit(cache=True)
+def control_law_packed(ints, floats, q, qd, M, phi, grad, phidot, tangent, z, d, branch,
+                       w_given, out):  # pragma: no cover - compiled
+    """Evaluate the law as :func:`control_law` does, from packed parameters, into ``out``.
+
+    The same arithmetic in the same order (:func:`law_into`, BLAS dot products), so the
+    same numbers to the last bit.
+
+    Args:
+        ints (ndarray): Integer parameters (:func:`pack_law`).
+        floats (ndarray): Float parameters (:func:`pack_law`).
+        q (ndarray): Joint angles [rad], ``(N,)``.
+        qd (ndarray): Joint velocities [rad/s], ``(N,)``.
+        M (ndarray): Inertia matrix [kg m^2], ``(N, N)``.
+        phi (ndarray): Pair distances [m], ``(P,)``.
+        grad (ndarray): Pair rows [m/rad], ``(P, N)``.
+        phidot (ndarray): Pair rates [m/s], ``(P,)``.
+        tangent (ndarray): Tie-break rows, ``(P, N)``.
+        z (ndarray): Controller states, ``(n_internal,)``.
+        d (ndarray): Disturbance [N m], ``(N,)``, for ``Vdot`` only.
+        branch (ndarray): Branch code ``BRANCH_*`` per pair (int64), ``(P,)``.
+        w_given (ndarray): Weights [m/s] of the pairs in ``BRANCH_GIVEN``, ``(P,)``.
+        out (ndarray): Output, ``(5 N + 3 P + n_internal + A,)`` in the layout of
+            :func:`packed_sizes`, overwritten.
+
+    Returns:
+        certificate (tuple): ``(V, Vdot)``.
+    """
+    n_arms, n_pairs = ints[3], ints[4]
+    n = q.shape[0]
+    o = PACK_HEAD + n_arms + 1
+    f_arm = 2 * n
+    f_pair = f_arm + len(ARM_GAINS) * n_arms
+    p = LawParams(ints[0], ints[1], ints[2], ints[PACK_HEAD:o],
+                  ints[o:o + 2 * n_pairs].reshape((n_pairs, 2)), floats[:n], floats[n:f_arm],
+                  floats[f_arm:f_pair].reshape((len(ARM_GAINS), n_arms)),
+                  floats[f_pair:f_pair + N_PAIR_ROWS * n_pairs].reshape((N_PAIR_ROWS, n_pairs)))
+    s = LawState(q, qd, M, phi, grad, phidot, tangent)
+    m_max = 0
+    for a in range(n_arms):
+        m_max = max(m_max, p.offsets[a + 1] - p.offsets[a])
+    nz = z.shape[0]
+    b = 5 * n + 3 * n_pairs
+    w = LawWork(out[:n], out[n:2 * n], out[2 * n:3 * n], out[3 * n:4 * n], out[4 * n:5 * n],
+                out[5 * n:5 * n + n_pairs], out[5 * n + n_pairs:5 * n + 2 * n_pairs],
+                out[5 * n + 2 * n_pairs:b], np.zeros(n_pairs), out[b + nz:b + nz + n_arms],
+                out[b:b + nz], np.zeros(n), np.zeros((N_SCRATCH, m_max)))
+    return law_into(p, s, z, d, branch, w_given, True, w)
