@@ -1,5 +1,15 @@
-"""Cost of one CBF-QP filter step against one step of the closed-form law (issue 4 targets:
-the closed form at least 10x cheaper on the paper example and 20x on two Pandas).
+"""Cost of one CBF-QP filter step against one step of the closed-form law (issue 14 target:
+the closed form at least 10x cheaper, law against filter, on the paper example and on two
+Pandas).
+
+Both ratios are measured in one run, median and p95 per call: ``law_against_filter`` (the
+closed-form controller's call against the DAQP filter's call, given the same precomputed
+State) and ``whole_step`` (State + law against State + filter).  The filter runs at its
+best: exact curvature terms, the problem assembled by one compiled call into DAQP's arrays,
+DAQP's C entry called directly (coavoid.control.cbf_qp.direct).  The breakdown times the
+parts alone: the State; the law's compiled kernel (``control_law_packed``) and the rest of
+its call (checks, output arrays, ``ControlOutput``); the filter's compiled assembly and
+DAQP's direct solve.
 
 Two engaged states, both taken from the filter's own trajectory (so that its rows are
 active and the QP is really solved there):
@@ -42,6 +52,8 @@ import proxsuite
 
 from _timing import machine, report, stats_ns, time_ns
 from coavoid.control.cbf_qp.controller import QP_SOLVERS, CbfQpController, QpProblem
+from coavoid.control.cbf_qp.direct import filter_packed
+from coavoid.control.cooperative.law import control_law_packed
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import Setup, build
 from coavoid.sim.simulate import simulate
@@ -118,7 +130,19 @@ def _case(setup: Setup, margin: float, duration: float, after: float | None, cal
         "cooperative.step_with_state": lambda: coop(cell.state(q, qd), z),
         "state": lambda: cell.state(q, qd),
     }
+    out0 = np.zeros(coop._n_out)
+    law_args = (coop._ints, coop._floats, st.q, st.qd, st.M, st.phi, st.grad, st.phidot,
+                st.tangent, z, coop._zero_d, coop._natural, coop._zero_w, out0)
+    fns["cooperative.kernel"] = lambda: control_law_packed(*law_args)
     ctrls = {solver: _filter(setup, solver, margin) for solver in QP_SOLVERS}
+    fd = ctrls["daqp"]
+    dx = fd._direct
+    assert dx is not None, "DAQP's direct entry failed its check"
+    asm_args = (st.q, st.qd, st.M, st.h, st.grad, st.phi, st.phidot, fd._no_rows,
+                *fd._packed, dx.wf, dx.wi)
+    filter_packed(*asm_args)
+    fns["daqp.assemble"] = lambda: filter_packed(*asm_args)
+    fns["daqp.solve_direct"] = lambda: (filter_packed(*asm_args), dx.solve())
     solvers: dict[str, Any] = {}
     for solver, ctrl in ctrls.items():
         p = ctrl.problem(st)
@@ -135,7 +159,32 @@ def _case(setup: Setup, margin: float, duration: float, after: float | None, cal
     timing = _interleaved(fns, calls, rounds)
     out["state"] = timing["state"]
     out["cooperative"] = {"law": timing["cooperative.law"],
-                          "step_with_state": timing["cooperative.step_with_state"]}
+                          "step_with_state": timing["cooperative.step_with_state"],
+                          "kernel": timing["cooperative.kernel"]}
+    law, filt = timing["cooperative.law"], timing["daqp.step"]
+    whole_law, whole_filt = timing["cooperative.step_with_state"], timing["daqp.step_with_state"]
+    asm, asm_solve = timing["daqp.assemble"], timing["daqp.solve_direct"]
+    out["ratios"] = {
+        "law_against_filter": {"median": filt["median_us"] / law["median_us"],
+                               "p95": filt["p95_us"] / law["p95_us"]},
+        "whole_step": {"median": whole_filt["median_us"] / whole_law["median_us"],
+                       "p95": whole_filt["p95_us"] / whole_law["p95_us"]},
+        "kernel_against_assembly_and_solve": {
+            "median": asm_solve["median_us"] / timing["cooperative.kernel"]["median_us"],
+            "p95": asm_solve["p95_us"] / timing["cooperative.kernel"]["p95_us"]},
+    }
+    out["breakdown_median_us"] = {
+        "state": timing["state"]["median_us"],
+        "law_call": law["median_us"],
+        "law_kernel (compiled law incl. dispatch)": timing["cooperative.kernel"]["median_us"],
+        "law_rest (checks, output arrays, ControlOutput)":
+            law["median_us"] - timing["cooperative.kernel"]["median_us"],
+        "filter_call": filt["median_us"],
+        "filter_assembly (compiled, incl. dispatch)": asm["median_us"],
+        "filter_daqp_direct_solve": asm_solve["median_us"] - asm["median_us"],
+        "filter_rest (checks, copies, info, ControlOutput)":
+            filt["median_us"] - asm_solve["median_us"],
+    }
     # warm-started sequences, interleaved by rounds as well
     problems = {s: [c.problem(x) for x in seq_states] for s, c in ctrls.items()}
     seq: dict[str, list[int]] = {s: [] for s in ctrls}
@@ -181,6 +230,13 @@ def main() -> None:
                                            args.window, args.rounds)
     p, w = results["paper_dual_2dof"], results["two_pandas_capsules"]
     best_p, best_w = p["fastest_solver_step"], w["fastest_solver_step"]
+    results["law_against_filter"] = {
+        "paper": p["ratios"]["law_against_filter"], "pandas": w["ratios"]["law_against_filter"]}
+    results["whole_step"] = {"paper": p["ratios"]["whole_step"],
+                             "pandas": w["ratios"]["whole_step"]}
+    results["target_10x_law_against_filter"] = {
+        "paper": p["ratios"]["law_against_filter"]["median"] >= 10.0,
+        "pandas": w["ratios"]["law_against_filter"]["median"] >= 10.0}
     results["targets"] = {
         "paper_ratio_step_with_state (fastest solver)":
             p["cbf_qp"][best_p]["ratio_step_with_state_to_cooperative"],

@@ -269,8 +269,11 @@ def test_controller_refuses_bad_input(paper: Setup, pandas: Setup) -> None:
             kwargs = {"cell": paper.cell, "q_goal": paper.q_goal,
                       "gains": paper.controller.gains, **kw}
             CbfQpController(**kwargs)  # type: ignore[arg-type]
-    with pytest.raises(InputError):
-        make(pandas, curvature="analytic")  # no analytic curvature for capsules
+    make(pandas, curvature="analytic")  # capsules on compiled chains: exact curvature
+    per_arm = Cell(pandas.cell.arms, pandas.cell.pairs, pandas.cell.capsules, compiled=False)
+    with pytest.raises(InputError, match="analytic"):  # no exact curvature off compiled chains
+        CbfQpController(cell=per_arm, q_goal=pandas.q_goal, gains=pandas.controller.gains,
+                        curvature="analytic")
     with pytest.raises(InputError):
         make(paper)(pandas.cell.state(pandas.q0, pandas.qd0))
 

@@ -23,7 +23,13 @@ import numpy as np
 from coavoid.control import options
 from coavoid.control.base import ControlOutput, NoInternalStates, check_fits
 from coavoid.control.cbf_qp.curvature import chain_curvature
-from coavoid.control.cbf_qp.direct import CURV_CHAIN, CURV_GIVEN, CURV_PLANAR, assemble_into
+from coavoid.control.cbf_qp.direct import (
+    CURV_CHAIN,
+    CURV_GIVEN,
+    CURV_PLANAR,
+    filter_packed,
+    pack_filter,
+)
 from coavoid.control.cbf_qp.filter import FD_STEP, QpProblem, filter_problem, planar_tip_curvature
 from coavoid.control.cbf_qp.solvers import DaqpSolver, QpResult, make_solver
 from coavoid.control.cooperative.controller import READINGS
@@ -179,7 +185,6 @@ class CbfQpController(NoInternalStates, StepLoop):
         self._planar = (c.offsets, lengths, bases, c.pair_arms)
         self._args = (c.offsets, self._k_p, self._mu_o, self._k_v, self._reading)
         self._no_rows = np.zeros(0)
-        self._out = np.zeros(2 * c.n_dof + c.n_pairs)
         # shared zero outputs, read-only so that no caller can change them for the next call
         self._zeros_n, self._zeros_p, self._zeros_a, self._zeros_z = (
             _frozen(np.zeros(m)) for m in (c.n_dof, c.n_pairs, c.n_arms, 0))
@@ -190,6 +195,14 @@ class CbfQpController(NoInternalStates, StepLoop):
         self._direct = None
         if isinstance(self.backend, DaqpSolver) and self.backend.direct.ok:
             self._direct = self.backend.direct
+            lengths, bases = ((self._chain_lengths, self._chain_bases)
+                              if self._curv_mode == CURV_CHAIN else self._planar[1:3])
+            g = self._geo
+            self._packed = pack_filter(
+                (c.offsets, c.pair_arms, g[0], g[1], g[5], g[8]),
+                (self.q_goal, self._r0, self._tau, self._k_p, self._mu_o, self._k_v,
+                 self.alpha1, self.alpha2, c.R, lengths, bases, g[2], g[3], g[4], g[6], g[7]),
+                (self._reading, self._curv_mode, int(self.weight == "identity")))
         self.stats = {"calls": 0, "solves": 0, "skipped": 0, "failed": 0, "iterations": 0,
                       "psi1_negative": 0}
 
@@ -353,20 +366,12 @@ class CbfQpController(NoInternalStates, StepLoop):
         curv = self._no_rows
         if self._curv_mode == CURV_GIVEN:
             curv = self.curvature_terms(state, np.nonzero(state.phi < c.R)[0])
-        g = self._geo
-        offsets, lengths, bases = self._planar[0], self._planar[1], self._planar[2]
-        if self._curv_mode == CURV_CHAIN:
-            lengths, bases = self._chain_lengths, self._chain_bases
-        out = self._out
-        V, Vdot, n_rows, slack, finite, neg = assemble_into(
+        pi, pf = self._packed
+        V, Vdot, n_rows, slack, finite, neg = filter_packed(
             state.q, state.qd, state.M, state.h if d is None else state.h - d, state.grad,
-            state.phi, state.phidot, c.R, self.q_goal, self._r0, self._tau, offsets,
-            self._k_p, self._mu_o, self._k_v, self._reading, self.alpha1, self.alpha2,
-            self._curv_mode, self.weight == "identity", lengths, bases, c.pair_arms, *g, curv,
-            dx.H, dx.A, dx.bu, dx.bl, dx.sense, dx.prob32, out)
-        u_o = out[:n].copy()
-        u_nom = out[n:2 * n].copy()
-        h = out[2 * n:].copy()
+            state.phi, state.phidot, curv, pi, pf, dx.wf, dx.wi)
+        out = dx.out.copy()
+        u_o, u_nom, h = out[:n], out[n:2 * n], out[2 * n:]
         feasible = True
         u_a = self._zeros_n
         if not finite:

@@ -34,7 +34,8 @@ from coavoid.control.cbf_qp.filter import (
     planar_tip_curvature,
 )
 
-__all__ = ["CURV_CHAIN", "CURV_GIVEN", "CURV_PLANAR", "DaqpDirect", "assemble_into"]
+__all__ = ["CURV_CHAIN", "CURV_GIVEN", "CURV_PLANAR", "DaqpDirect", "assemble_into",
+           "filter_packed", "pack_filter"]
 
 CURV_PLANAR = 0
 """Curvature terms of planar end-effector pairs, computed in the kernel."""
@@ -46,6 +47,11 @@ CURV_GIVEN = 2
 # word offsets (int32 units) of the fields of DAQP's structs that are written or read
 _P_N, _P_M, _P_MS = 0, 1, 2  # DAQPProblem: int n, m, ms, then 7 pointers, int nh, type
 _R_EXITFLAG, _R_ITER = 8, 9  # DAQPResult: 2 pointers, 2 doubles, int exitflag, iter
+_SENSE0 = 24  # int32 words of the DAQPProblem struct (80 bytes) and spare, before sense
+
+# the header of the packed integer parameters of :func:`filter_packed`
+_H_N, _H_A, _H_P, _H_C, _H_READING, _H_CURV, _H_IDENTITY = range(7)
+N_HEAD = 7
 
 
 @njit(cache=True)
@@ -172,6 +178,101 @@ def assemble_into(q, qd, M, bias, grad, phi, phidot, R, q_goal, r0, tau, offsets
     return V, Vdot, m, slack, finite, negative
 
 
+@njit(inline="always")
+def _take(a, start, m):  # pragma: no cover - compiled
+    """Return ``(a[start:start + m], start + m)``."""
+    return a[start:start + m], start + m
+
+
+def pack_filter(ints: tuple[Any, ...], floats: tuple[Any, ...], scalars: tuple[int, ...]
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Pack the constant arguments of :func:`assemble_into` for :func:`filter_packed`.
+
+    Args:
+        ints: ``(offsets, pair_arms, kinds, prim0, prim_body, pair_prims)``.
+        floats: ``(q_goal, r0, tau, k_p, mu_o, k_v, alpha1, alpha2, R, lengths, bases,
+            place, axes, s_bases, prim_a, prim_b)``.
+        scalars: ``(reading, curv_mode, identity)``.
+
+    Returns:
+        ``(pi, pf)``: ``[N, A, P, C, reading, curv_mode, identity]`` and the integer
+            arrays flattened in order (int64); the float arrays flattened in order.
+    """
+    offsets, pair_arms, _, _, prim_body, _ = ints
+    head = [int(offsets[-1]), offsets.shape[0] - 1, pair_arms.shape[0], prim_body.shape[0],
+            *scalars]
+    pi = np.concatenate([np.asarray(head, dtype=np.int64)]
+                        + [np.asarray(a, dtype=np.int64).ravel() for a in ints])
+    pf = np.concatenate([np.atleast_1d(np.asarray(a, dtype=float)).ravel() for a in floats])
+    return pi, pf
+
+
+@njit(cache=True)
+def filter_packed(q, qd, M, bias, grad, phi, phidot, curv_given, pi, pf, wf, wi
+                  ):  # pragma: no cover - compiled
+    """Run :func:`assemble_into` with packed constants and DAQP's arrays in two buffers.
+
+    The constants as :func:`pack_filter` packs them, DAQP's arrays in the two buffers of
+    :class:`DaqpDirect`: 12 arguments instead of 39 (numba's dispatch costs per argument).
+
+    Args:
+        q (ndarray): The State's ``q``, ``(N,)``; ``qd``, ``M``, ``grad``, ``phi`` and
+            ``phidot`` likewise, with ``bias = h - d`` (see :func:`assemble_into`).
+        qd (ndarray): ``(N,)``.
+        M (ndarray): ``(N, N)``.
+        bias (ndarray): ``(N,)``.
+        grad (ndarray): ``(P, N)``.
+        phi (ndarray): ``(P,)``.
+        phidot (ndarray): ``(P,)``.
+        curv_given (ndarray): Curvature terms of the rows (``CURV_GIVEN``) [m/s^2].
+        pi (ndarray): Packed integers (:func:`pack_filter`).
+        pf (ndarray): Packed floats (:func:`pack_filter`).
+        wf (ndarray): :attr:`DaqpDirect.wf`, written.
+        wi (ndarray): :attr:`DaqpDirect.wi`, written.
+
+    Returns:
+        summary (tuple): That of :func:`assemble_into`.
+    """
+    n, na, npr, nc = pi[_H_N], pi[_H_A], pi[_H_P], pi[_H_C]
+    offsets, o = _take(pi, N_HEAD, na + 1)
+    pair_arms, o = _take(pi, o, 2 * npr)
+    kinds, o = _take(pi, o, na)
+    prim0, o = _take(pi, o, na + 1)
+    prim_body, o = _take(pi, o, nc)
+    pair_prims, o = _take(pi, o, 2 * npr)
+    q_goal, f = _take(pf, 0, n)
+    r0, f = _take(pf, f, npr)
+    tau, f = _take(pf, f, n)
+    k_p, f = _take(pf, f, na)
+    mu_o, f = _take(pf, f, na)
+    k_v, f = _take(pf, f, n)
+    alphas, f = _take(pf, f, 2)
+    R, f = _take(pf, f, npr)
+    lengths, f = _take(pf, f, n)
+    bases, f = _take(pf, f, 3 * na)
+    place, f = _take(pf, f, 16 * n)
+    axes, f = _take(pf, f, 3 * n)
+    s_bases, f = _take(pf, f, 16 * na)
+    prim_a, f = _take(pf, f, 3 * nc)
+    prim_b, f = _take(pf, f, 3 * nc)
+    p1 = max(npr, 1)
+    m = n + p1
+    H, w = _take(wf, 0, n * n)
+    A, w = _take(wf, w, p1 * n)
+    bu, w = _take(wf, w, m)
+    bl, w = _take(wf, w, m)
+    out = wf[w + m + 2 * n:w + m + 2 * n + 2 * n + npr]  # after f, x, lam
+    return assemble_into(q, qd, M, bias, grad, phi, phidot, R, q_goal, r0, tau, offsets, k_p,
+                         mu_o, k_v, pi[_H_READING], alphas[0], alphas[1], pi[_H_CURV],
+                         pi[_H_IDENTITY] != 0, lengths, bases.reshape((na, 3)),
+                         pair_arms.reshape((npr, 2)), kinds, prim0, place.reshape((n, 4, 4)),
+                         axes.reshape((n, 3)), s_bases.reshape((na, 4, 4)), prim_body,
+                         prim_a.reshape((nc, 3)), prim_b.reshape((nc, 3)),
+                         pair_prims.reshape((npr, 2)), curv_given, H.reshape((n, n)),
+                         A.reshape((p1, n)), bu, bl, wi[_SENSE0:], wi[:_SENSE0], out)
+
+
+
 class DaqpDirect:
     """DAQP's C entry ``daqp_quadprog`` on preallocated arrays (see the module text).
 
@@ -190,16 +291,21 @@ class DaqpDirect:
         self._quadprog = lib.daqp_quadprog
         self._quadprog.argtypes = [ctypes.c_void_p] * 3
         self._quadprog.restype = None
-        m = n + max(n_pairs, 1)
-        self.H = np.zeros((n, n))
-        self.A = np.zeros((max(n_pairs, 1), n))
-        self.bu = np.zeros(m)
-        self.bl = np.zeros(m)
-        self.f = np.zeros(n)
-        self.x = np.zeros(n)
-        self.lam = np.zeros(m)
-        self.sense = np.zeros(m, dtype=np.int32)
-        self._prob = np.zeros(12, dtype=np.int64)  # DAQPProblem (80 bytes) and spare
+        p1 = max(n_pairs, 1)
+        m = n + p1
+        # one float buffer (H, rows, bounds, f, x, lam, then the kernel's outputs) and one
+        # int32 buffer (the DAQPProblem struct, then sense): two arguments for the kernel
+        sizes = (n * n, p1 * n, m, m, n, n, m, 2 * n + n_pairs)
+        cuts = np.cumsum((0,) + sizes)
+        self.wf = np.zeros(int(cuts[-1]))
+        self.H, self.A, self.bu, self.bl, self.f, self.x, self.lam, self.out = (
+            self.wf[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True))
+        self.H = self.H.reshape(n, n)
+        self.A = self.A.reshape(p1, n)
+        self.wi = np.zeros(_SENSE0 + m, dtype=np.int32)
+        self.prob32 = self.wi[:_SENSE0]
+        self.sense = self.wi[_SENSE0:]
+        self._prob = self.prob32.view(np.int64)  # DAQPProblem (80 bytes) and spare
         self._res = np.zeros(12, dtype=np.int64)  # DAQPResult (64 bytes) and spare
         self._settings = np.zeros(32, dtype=np.int64)  # DAQPSettings (<= 136 bytes)
         lib.daqp_default_settings.argtypes = [ctypes.c_void_p]
@@ -208,7 +314,6 @@ class DaqpDirect:
         ptr = [a.ctypes.data for a in (self.H, self.f, self.A, self.bu, self.bl, self.sense)]
         self._prob[2:8] = ptr
         self._res[0], self._res[1] = self.x.ctypes.data, self.lam.ctypes.data
-        self.prob32 = self._prob.view(np.int32)
         self.prob32[_P_N] = n
         self._res32 = self._res.view(np.int32)
         self._args = tuple(ctypes.c_void_p(a.ctypes.data)

@@ -220,6 +220,7 @@ class CooperativeController(StepLoop):
         starts = packed_sizes(c.n_dof, c.n_pairs, self.n_internal, c.n_arms)
         self._n_out = starts[-1]
         self._cuts = tuple(slice(a, b) for a, b in zip(starts[:-1], starts[1:], strict=True))
+        self._shapes = ((c.n_dof,), (c.n_pairs,), (self.n_internal,))  # what check_fits checks
 
     @property
     def n_internal(self) -> int:
@@ -331,7 +332,9 @@ class CooperativeController(StepLoop):
         Raises:
             InputError: If ``state`` or ``z`` do not fit this controller's cell.
         """
-        check_fits(self.cell, self.n_internal, state, z)
+        if not (state.q.shape == self._shapes[0] and state.phi.shape == self._shapes[1]
+                and (z is None or getattr(z, "shape", None) == self._shapes[2])):
+            check_fits(self.cell, self.n_internal, state, z)  # raises, and says why
         z = np.zeros(self.n_internal) if z is None else z
         out = np.zeros(self._n_out)  # fresh per call: the outputs are views of it
         V, Vdot = control_law_packed(
