@@ -138,11 +138,16 @@ def _case(setup: Setup, margin: float, duration: float, after: float | None, cal
     fd = ctrls["daqp"]
     dx = fd._direct
     assert dx is not None, "DAQP's direct entry failed its check"
-    asm_args = (st.q, st.qd, st.M, st.h, st.grad, st.phi, st.phidot, fd._no_rows,
-                *fd._packed, dx.wf, dx.wi)
+    pi, pf = fd._packed
+    no_solve = pi.copy()
+    no_solve[7] = 0  # header entry 7, the solver's address: 0 times the assembly alone
+    asm_args = (st.q, st.qd, st.M, st.h, st.grad, st.phi, st.phidot, fd._no_rows, no_solve,
+                pf, dx.wf, dx.wi)
+    both_args = (*asm_args[:8], pi, *asm_args[9:])
     filter_packed(*asm_args)
+    filter_packed(*both_args)
     fns["daqp.assemble"] = lambda: filter_packed(*asm_args)
-    fns["daqp.solve_direct"] = lambda: (filter_packed(*asm_args), dx.solve())
+    fns["daqp.solve_direct"] = lambda: filter_packed(*both_args)
     solvers: dict[str, Any] = {}
     for solver, ctrl in ctrls.items():
         p = ctrl.problem(st)
@@ -181,8 +186,8 @@ def _case(setup: Setup, margin: float, duration: float, after: float | None, cal
             law["median_us"] - timing["cooperative.kernel"]["median_us"],
         "filter_call": filt["median_us"],
         "filter_assembly (compiled, incl. dispatch)": asm["median_us"],
-        "filter_daqp_direct_solve": asm_solve["median_us"] - asm["median_us"],
-        "filter_rest (checks, copies, info, ControlOutput)":
+        "filter_daqp_direct_solve (in the kernel)": asm_solve["median_us"] - asm["median_us"],
+        "filter_rest (checks, copy, info, ControlOutput)":
             filt["median_us"] - asm_solve["median_us"],
     }
     # warm-started sequences, interleaved by rounds as well

@@ -67,8 +67,8 @@ CBF_WEIGHTS: tuple[str, ...] = ("identity", "inverse-inertia")
 
 CBF_CURVATURES: tuple[str, ...] = ("auto", "central", "analytic")
 """How the CBF-QP filter gets the curvature term of ``phi``-double-dot: ``"analytic"``
-(closed form, end-effector points), ``"central"`` (a central difference of ``phidot``) or
-``"auto"`` (analytic where it exists)."""
+(closed form: planar end-effector points, or capsules on compiled chains), ``"central"``
+(a central difference of ``phidot``) or ``"auto"`` (analytic where it exists)."""
 
 GEOMETRIES: tuple[str, ...] = ("end-effector", "capsules", "meshes")
 """Collision geometries: end-effector points (the paper), link capsules, or the convex

@@ -77,7 +77,8 @@ class CbfQpController(NoInternalStates, StepLoop):
         kp_reading: The reading of ``k_p``, ``"eq11"`` or ``"section5"`` (see
             ``docs/math.md``, The law).
         weight: The QP's metric, one of :data:`WEIGHTS`.
-        curvature: How ``gdot qd`` is computed, one of :data:`CURVATURES`.
+        curvature: How ``gdot qd`` is computed, one of :data:`CURVATURES` (``"auto"``:
+            exact where it exists, see :mod:`coavoid.control.cbf_qp.filter`).
         fd_step: Joint-space length of the central difference [rad], finite and > 0.
         kind: ``"cbf-qp"`` (not an argument).
         detour_step: 0: the filter has no detours (not an argument).
@@ -92,8 +93,8 @@ class CbfQpController(NoInternalStates, StepLoop):
             has not one entry per arm or a pair value of the cell is out of range
             (:func:`~coavoid.control.gains.check_gains`), ``q_goal`` or ``torque_limit``
             has the wrong shape, ``q_goal`` is not finite, a torque limit is not > 0, or
-            ``curvature = "analytic"`` is asked for a cell that is not planar with
-            end-effector pairs only.
+            ``curvature = "analytic"`` is asked for a cell without an exact curvature term
+            (arms that are not all compiled chains, or convex-mesh pairs).
     """
 
     cell: Cell
@@ -202,7 +203,8 @@ class CbfQpController(NoInternalStates, StepLoop):
                 (c.offsets, c.pair_arms, g[0], g[1], g[5], g[8]),
                 (self.q_goal, self._r0, self._tau, self._k_p, self._mu_o, self._k_v,
                  self.alpha1, self.alpha2, c.R, lengths, bases, g[2], g[3], g[4], g[6], g[7]),
-                (self._reading, self._curv_mode, int(self.weight == "identity")))
+                (self._reading, self._curv_mode, int(self.weight == "identity"),
+                 self._direct.address))
         self.stats = {"calls": 0, "solves": 0, "skipped": 0, "failed": 0, "iterations": 0,
                       "psi1_negative": 0}
 
@@ -367,11 +369,12 @@ class CbfQpController(NoInternalStates, StepLoop):
         if self._curv_mode == CURV_GIVEN:
             curv = self.curvature_terms(state, np.nonzero(state.phi < c.R)[0])
         pi, pf = self._packed
-        V, Vdot, n_rows, slack, finite, neg = filter_packed(
+        V, Vdot, n_rows, slack, finite, neg, flag, iters = filter_packed(
             state.q, state.qd, state.M, state.h if d is None else state.h - d, state.grad,
             state.phi, state.phidot, curv, pi, pf, dx.wf, dx.wi)
-        out = dx.out.copy()
-        u_o, u_nom, h = out[:n], out[n:2 * n], out[2 * n:]
+        out = dx.out.copy()  # u_o, u_nom, h, then u and delta when solved
+        p = c.n_pairs
+        u_o, u_nom, h = out[:n], out[n:2 * n], out[2 * n:2 * n + p]
         feasible = True
         u_a = self._zeros_n
         if not finite:
@@ -386,16 +389,13 @@ class CbfQpController(NoInternalStates, StepLoop):
             u = u_nom
             st["skipped"] += 1
             info = f"{self.qp_solver}: skipped, {n_rows} rows slack"
-        else:
-            flag, iters = dx.solve()
+        else:  # solved in the kernel (Vdot includes qd^T delta when optimal)
             st["solves"] += 1
             st["iterations"] += iters
-            status = DaqpSolver.status(flag)
-            info = f"{self.qp_solver}: {status}, {iters} iterations, {n_rows} rows"
+            info = (f"{self.qp_solver}: {DaqpSolver.status(flag)}, {iters} iterations, "
+                    f"{n_rows} rows")
             if flag == 1:
-                u_a = dx.x.copy()
-                u = u_nom + u_a
-                Vdot += float(state.qd @ u_a)
+                u, u_a = out[2 * n + p:3 * n + p], out[3 * n + p:]
             else:
                 st["failed"] += 1
                 feasible = False

@@ -23,7 +23,9 @@ import ctypes
 from typing import Any
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core.extending import intrinsic
 
 from coavoid.control.cbf_qp.curvature import chain_curvature
 from coavoid.control.cbf_qp.filter import (
@@ -47,11 +49,13 @@ CURV_GIVEN = 2
 # word offsets (int32 units) of the fields of DAQP's structs that are written or read
 _P_N, _P_M, _P_MS = 0, 1, 2  # DAQPProblem: int n, m, ms, then 7 pointers, int nh, type
 _R_EXITFLAG, _R_ITER = 8, 9  # DAQPResult: 2 pointers, 2 doubles, int exitflag, iter
-_SENSE0 = 24  # int32 words of the DAQPProblem struct (80 bytes) and spare, before sense
+# DaqpDirect.wi (int32 words): DAQPProblem (80 bytes) | DAQPResult (64 bytes) |
+# DAQPSettings (<= 136 bytes) | sense, each with spare room
+_RES0, _SET0, _SENSE0 = 24, 48, 112
 
 # the header of the packed integer parameters of :func:`filter_packed`
-_H_N, _H_A, _H_P, _H_C, _H_READING, _H_CURV, _H_IDENTITY = range(7)
-N_HEAD = 7
+_H_N, _H_A, _H_P, _H_C, _H_READING, _H_CURV, _H_IDENTITY, _H_SOLVER = range(8)
+N_HEAD = 8
 
 
 @njit(cache=True)
@@ -178,6 +182,27 @@ def assemble_into(q, qd, M, bias, grad, phi, phidot, R, q_goal, r0, tau, offsets
     return V, Vdot, m, slack, finite, negative
 
 
+@intrinsic
+def _call_c3(typingctx, address, a, b, c):  # pragma: no cover - compiled
+    """Call the C function ``void f(void*, void*, void*)`` at ``address`` (int64).
+
+    The address is data, not a constant of the compiled code, so the kernel that calls
+    it stays cacheable (a ``ctypes`` function object would be frozen into it).
+    """
+    if not all(isinstance(t, types.Integer) for t in (address, a, b, c)):
+        return None
+    sig = types.void(address, a, b, c)
+
+    def codegen(context, builder, signature, args):
+        voidp = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [voidp, voidp, voidp])
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(fn, [builder.inttoptr(x, voidp) for x in args[1:]])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @njit(inline="always")
 def _take(a, start, m):  # pragma: no cover - compiled
     """Return ``(a[start:start + m], start + m)``."""
@@ -192,10 +217,11 @@ def pack_filter(ints: tuple[Any, ...], floats: tuple[Any, ...], scalars: tuple[i
         ints: ``(offsets, pair_arms, kinds, prim0, prim_body, pair_prims)``.
         floats: ``(q_goal, r0, tau, k_p, mu_o, k_v, alpha1, alpha2, R, lengths, bases,
             place, axes, s_bases, prim_a, prim_b)``.
-        scalars: ``(reading, curv_mode, identity)``.
+        scalars: ``(reading, curv_mode, identity, solver)``: ``solver`` the address of
+            DAQP's ``daqp_quadprog`` (:attr:`DaqpDirect.address`).
 
     Returns:
-        ``(pi, pf)``: ``[N, A, P, C, reading, curv_mode, identity]`` and the integer
+        ``(pi, pf)``: ``[N, A, P, C, reading, curv_mode, identity, solver]`` and the integer
             arrays flattened in order (int64); the float arrays flattened in order.
     """
     offsets, pair_arms, _, _, prim_body, _ = ints
@@ -231,7 +257,11 @@ def filter_packed(q, qd, M, bias, grad, phi, phidot, curv_given, pi, pf, wf, wi
         wi (ndarray): :attr:`DaqpDirect.wi`, written.
 
     Returns:
-        summary (tuple): That of :func:`assemble_into`.
+        summary (tuple): That of :func:`assemble_into`, then DAQP's exit flag and
+            iterations (0, 0: not solved: slack, not finite, or the solver's address 0,
+            which benchmarks use to time the assembly alone); with flag 1 the torque
+            ``u = u_nom + delta`` and ``delta`` follow ``h`` in ``out`` and ``Vdot``
+            includes ``qd^T delta``.
     """
     n, na, npr, nc = pi[_H_N], pi[_H_A], pi[_H_P], pi[_H_C]
     offsets, o = _take(pi, N_HEAD, na + 1)
@@ -261,16 +291,29 @@ def filter_packed(q, qd, M, bias, grad, phi, phidot, curv_given, pi, pf, wf, wi
     A, w = _take(wf, w, p1 * n)
     bu, w = _take(wf, w, m)
     bl, w = _take(wf, w, m)
-    out = wf[w + m + 2 * n:w + m + 2 * n + 2 * n + npr]  # after f, x, lam
-    return assemble_into(q, qd, M, bias, grad, phi, phidot, R, q_goal, r0, tau, offsets, k_p,
-                         mu_o, k_v, pi[_H_READING], alphas[0], alphas[1], pi[_H_CURV],
-                         pi[_H_IDENTITY] != 0, lengths, bases.reshape((na, 3)),
-                         pair_arms.reshape((npr, 2)), kinds, prim0, place.reshape((n, 4, 4)),
-                         axes.reshape((n, 3)), s_bases.reshape((na, 4, 4)), prim_body,
-                         prim_a.reshape((nc, 3)), prim_b.reshape((nc, 3)),
-                         pair_prims.reshape((npr, 2)), curv_given, H.reshape((n, n)),
-                         A.reshape((p1, n)), bu, bl, wi[_SENSE0:], wi[:_SENSE0], out)
-
+    out = wf[w + m + 2 * n:w + m + 2 * n + 4 * n + npr]  # after f, x, lam
+    V, Vdot, n_rows, slack, finite, negative = assemble_into(
+        q, qd, M, bias, grad, phi, phidot, R, q_goal, r0, tau, offsets, k_p, mu_o, k_v,
+        pi[_H_READING], alphas[0], alphas[1], pi[_H_CURV], pi[_H_IDENTITY] != 0, lengths,
+        bases.reshape((na, 3)), pair_arms.reshape((npr, 2)), kinds, prim0,
+        place.reshape((n, 4, 4)), axes.reshape((n, 3)), s_bases.reshape((na, 4, 4)), prim_body,
+        prim_a.reshape((nc, 3)), prim_b.reshape((nc, 3)), pair_prims.reshape((npr, 2)),
+        curv_given, H.reshape((n, n)), A.reshape((p1, n)), bu, bl, wi[_SENSE0:],
+        wi[:_RES0], out)
+    flag = 0
+    iters = 0
+    if finite and not slack and pi[_H_SOLVER] != 0:  # DAQP's C entry, on the arrays
+        _call_c3(pi[_H_SOLVER], wi[_RES0:].ctypes.data, wi.ctypes.data,  # type: ignore[call-arg]
+                 wi[_SET0:].ctypes.data)
+        flag = wi[_RES0 + _R_EXITFLAG]
+        iters = wi[_RES0 + _R_ITER]
+        if flag == 1:  # u = u_nom + delta, and delta's share of Vdot
+            x = wf[w + n:w + 2 * n]  # after f
+            for j in range(n):
+                out[2 * n + npr + j] = out[n + j] + x[j]
+                out[3 * n + npr + j] = x[j]
+                Vdot += qd[j] * x[j]
+    return V, Vdot, n_rows, slack, finite, negative, flag, iters
 
 
 class DaqpDirect:
@@ -295,7 +338,7 @@ class DaqpDirect:
         m = n + p1
         # one float buffer (H, rows, bounds, f, x, lam, then the kernel's outputs) and one
         # int32 buffer (the DAQPProblem struct, then sense): two arguments for the kernel
-        sizes = (n * n, p1 * n, m, m, n, n, m, 2 * n + n_pairs)
+        sizes = (n * n, p1 * n, m, m, n, n, m, 4 * n + n_pairs)
         cuts = np.cumsum((0,) + sizes)
         self.wf = np.zeros(int(cuts[-1]))
         self.H, self.A, self.bu, self.bl, self.f, self.x, self.lam, self.out = (
@@ -303,11 +346,11 @@ class DaqpDirect:
         self.H = self.H.reshape(n, n)
         self.A = self.A.reshape(p1, n)
         self.wi = np.zeros(_SENSE0 + m, dtype=np.int32)
-        self.prob32 = self.wi[:_SENSE0]
+        self.prob32 = self.wi[:_RES0]
         self.sense = self.wi[_SENSE0:]
-        self._prob = self.prob32.view(np.int64)  # DAQPProblem (80 bytes) and spare
-        self._res = np.zeros(12, dtype=np.int64)  # DAQPResult (64 bytes) and spare
-        self._settings = np.zeros(32, dtype=np.int64)  # DAQPSettings (<= 136 bytes)
+        self._prob = self.prob32.view(np.int64)
+        self._res = self.wi[_RES0:_SET0].view(np.int64)
+        self._settings = self.wi[_SET0:_SENSE0]
         lib.daqp_default_settings.argtypes = [ctypes.c_void_p]
         lib.daqp_default_settings.restype = None
         lib.daqp_default_settings(self._settings.ctypes.data)
@@ -315,9 +358,11 @@ class DaqpDirect:
         self._prob[2:8] = ptr
         self._res[0], self._res[1] = self.x.ctypes.data, self.lam.ctypes.data
         self.prob32[_P_N] = n
-        self._res32 = self._res.view(np.int32)
+        self._res32 = self.wi[_RES0:_SET0]
         self._args = tuple(ctypes.c_void_p(a.ctypes.data)
                            for a in (self._res, self._prob, self._settings))
+        #: the address of ``daqp_quadprog``, for :func:`filter_packed`
+        self.address = int(ctypes.cast(self._quadprog, ctypes.c_void_p).value or 0)
         self.ok = self._check(daqp, n)
 
     def solve(self) -> tuple[int, int]:

@@ -38,8 +38,13 @@ curvature term ``gdot_k qd = qd^T (d^2 phi_k/dq^2) qd`` is
   ``gdot qd = n^T (Jdot_j qd_j - Jdot_i qd_i) + (|ddot|^2 - (n^T ddot)^2) / phi``, where
   ``Jdot qd = -sum_l l_l w_l^2 (cos th_l, sin th_l)`` (``w_l`` the absolute angular rate of
   link ``l``) and ``ddot = J_j qd_j - J_i qd_i``;
+* exact for capsule and end-effector pairs on compiled chains (planar arms or revolute
+  URDF chains, no convex meshes; ``curvature = "analytic"``, e.g. two Pandas with
+  capsules): the witness points' material accelerations at ``qdd = 0`` and the sliding of
+  the witnesses along their segments (envelope theorem), in
+  :mod:`coavoid.control.cbf_qp.curvature`;
 * a central difference of ``phidot`` along ``qd`` for every other geometry
-  (``curvature = "central"``; capsules, meshes, URDF arms)::
+  (``curvature = "central"``; convex meshes, arms without a compiled chain)::
 
       gdot qd ~ (phidot(q + e qd, qd) - phidot(q - e qd, qd)) / (2 e),   e = s/|qd|
 
@@ -55,8 +60,8 @@ curvature term ``gdot_k qd = qd^T (d^2 phi_k/dq^2) qd`` is
   (parallel faces) even ``phidot`` may jump, and the difference quotient is then
   meaningless for that one step.
 
-``auto`` picks ``analytic`` where it exists (planar cells with end-effector pairs only),
-else ``central``.
+``auto`` picks ``analytic`` where it exists (planar cells with end-effector pairs, or
+compiled chains without convex meshes), else ``central``.
 
 Safety of the rows.  If ``psi2_k >= 0`` holds from a state with ``h_k > 0`` and
 ``psi1_k >= 0``, then ``psi1_k`` and ``h_k`` stay non-negative (each is a first-order
