@@ -11,15 +11,16 @@ builds (``H``, ``f = 0``, the rows, ``[box; rows]`` bounds, all constraints ineq
 DAQP's default settings), so the answers are the same.
 
 The C structs (``DAQPProblem``, ``DAQPResult``, ``DAQPSettings`` of DAQP's
-``include/types.h`` and ``include/api.h``) are laid out by hand; :class:`DaqpDirect`
-checks the layout on construction against ``daqp.solve`` and reports itself unusable
-(:attr:`DaqpDirect.ok`) on any difference, in which case the controller keeps the
-Python API.
+``include/types.h`` and ``include/api.h``) are laid out by hand for the DAQP versions in
+:data:`KNOWN_VERSIONS`; :class:`DaqpDirect` checks the layout on construction against
+``daqp.solve`` and reports itself unusable (:attr:`DaqpDirect.ok`) on another version or
+any difference, in which case the controller keeps the Python API.
 """
 
 from __future__ import annotations
 
 import ctypes
+import importlib.metadata
 from typing import Any
 
 import numpy as np
@@ -36,9 +37,11 @@ from coavoid.control.cbf_qp.filter import (
     planar_tip_curvature,
 )
 
-__all__ = ["CURV_CHAIN", "CURV_GIVEN", "CURV_PLANAR", "DaqpDirect", "assemble_into",
-           "filter_packed", "pack_filter"]
+__all__ = ["CURV_CHAIN", "CURV_GIVEN", "CURV_PLANAR", "KNOWN_VERSIONS", "DaqpDirect",
+           "assemble_into", "filter_packed", "pack_filter"]
 
+KNOWN_VERSIONS = ("0.11.",)
+"""DAQP versions (prefixes) whose struct layout the direct path was written for."""
 CURV_PLANAR = 0
 """Curvature terms of planar end-effector pairs, computed in the kernel."""
 CURV_CHAIN = 1
@@ -363,7 +366,8 @@ class DaqpDirect:
                            for a in (self._res, self._prob, self._settings))
         #: the address of ``daqp_quadprog``, for :func:`filter_packed`
         self.address = int(ctypes.cast(self._quadprog, ctypes.c_void_p).value or 0)
-        self.ok = self._check(daqp, n)
+        known = importlib.metadata.version("daqp").startswith(KNOWN_VERSIONS)
+        self.ok = known and self._check(daqp, n)
 
     def solve(self) -> tuple[int, int]:
         """Solve the problem in the arrays (``n``, ``m``, ``ms`` set in :attr:`prob32`).

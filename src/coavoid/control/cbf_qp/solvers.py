@@ -11,12 +11,15 @@ structure is fixed; ``update`` and warm start from the previous solution between
 and ``"osqp"`` (sparse ADMM with polishing, one row per pair on a fixed sparsity pattern:
 the columns of the pair's two arms; matrices and bounds updated in place, warm started).
 The default, DAQP, is the fastest of the three as measured by ``benchmarks/bench_qp.py``
-(``benchmarks/results/qp.json``, ``docs/baselines.md``).  Medians of one filter step
-with the State given, at engaged states (paper example: 1 row; two Pandas with capsules:
-30 rows, 8 active): DAQP 36 / 95 us, ProxQP 45 / 143 us, OSQP 79 / 227 us, against 15 /
-11 us for the closed-form law on the same states (ratios 2.4 and 8.7; 1.7 and 2.4
-including the State).  On two Pandas the two central-difference evaluations take about
-50 us of DAQP's 95.  A failed or infeasible solve gives
+(``benchmarks/results/qp.json``, ``docs/baselines.md``).  The controller calls DAQP on its
+fastest path, :mod:`coavoid.control.cbf_qp.direct` (the problem assembled by one compiled
+call into DAQP's own arrays, DAQP's C entry called from that kernel); :class:`DaqpSolver`
+serves :meth:`~coavoid.control.cbf_qp.controller.CbfQpController.solve` and the fallback.
+Medians of one filter step with the State given, at engaged states on a loaded 2-core
+machine (paper example: 1 row; two Pandas with capsules: 30 rows, 8 active): DAQP 34 /
+75 us, ProxQP 165 / 267 us, OSQP 249 / 459 us, against 13 / 16 us for the closed-form law
+on the same states (ratios 2.6 and 4.8; 1.7 and 1.8 including the State).
+A failed or infeasible solve gives
 ``feasible = False`` (the simulator then ends the run with status ``infeasible``) and the
 solver's status in ``info``; the controller never raises on one
 (:meth:`~coavoid.control.cbf_qp.controller.CbfQpController.solve`).
