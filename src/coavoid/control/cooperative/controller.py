@@ -79,8 +79,10 @@ from coavoid.control.cooperative.law import (
     BRANCH_RECEDING,
     KIND_COOPERATIVE_PAPER_RATE,
     LawParams,
-    LawState,
     control_law,
+    control_law_packed,
+    pack_law,
+    packed_sizes,
     z_base,
 )
 from coavoid.control.cooperative.supervisor import supervise_deflect, supervise_yield
@@ -231,6 +233,13 @@ class CooperativeController(StepLoop):
         self._natural = np.full(c.n_pairs, BRANCH_NATURAL, dtype=np.int64)
         self._zero_d = np.zeros(c.n_dof)
         self._zero_w = np.zeros(c.n_pairs)
+        # the same law, called with two packed arrays instead of two named tuples (whose
+        # unboxing dominated the call), into one output array cut into views
+        self._ints, self._floats = pack_law(self._law)
+        starts = packed_sizes(c.n_dof, c.n_pairs, self.n_internal, c.n_arms)
+        self._n_out = starts[-1]
+        self._cuts = tuple(slice(a, b) for a, b in zip(starts[:-1], starts[1:], strict=True))
+        self._shapes = ((c.n_dof,), (c.n_pairs,), (self.n_internal,))  # what check_fits checks
         self.fast_step = bool(self.fast_step)
         # the compiled step's buffers, allocated once (the loop's state lives in them
         # while the compiled path runs; see step)
@@ -442,16 +451,19 @@ class CooperativeController(StepLoop):
         Raises:
             InputError: If ``state`` or ``z`` do not fit this controller's cell.
         """
-        check_fits(self.cell, self.n_internal, state, z)
+        if not (state.q.shape == self._shapes[0] and state.phi.shape == self._shapes[1]
+                and (z is None or getattr(z, "shape", None) == self._shapes[2])):
+            check_fits(self.cell, self.n_internal, state, z)  # raises, and says why
         z = np.zeros(self.n_internal) if z is None else z
-        out = control_law(
-            self._law,
-            LawState(state.q, state.qd, state.M, state.phi, state.grad, state.phidot,
-                     state.tangent),
-            z, self._zero_d if d is None else d, self._natural if branch is None else branch,
-            self._zero_w if w_given is None else w_given,
-        )
-        return ControlOutput(*out)
+        out = np.zeros(self._n_out)  # fresh per call: the outputs are views of it
+        V, Vdot = control_law_packed(
+            self._ints, self._floats, state.q, state.qd, state.M, state.phi, state.grad,
+            state.phidot, state.tangent, z, self._zero_d if d is None else d,
+            self._natural if branch is None else branch,
+            self._zero_w if w_given is None else w_given, out)
+        c = self._cuts
+        return ControlOutput(out[c[0]], out[c[1]], out[c[2]], out[c[3]], out[c[4]], out[c[5]],
+                             out[c[6]], out[c[7]], V, Vdot, out[c[8]], out[c[9]])
 
 
 _CALL = CooperativeController.__call__
