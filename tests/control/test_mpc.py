@@ -501,7 +501,7 @@ def test_compiled_library_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch)
     cc = mpc_blocks.compiler()
     assert cc is not None
     lib, spent = mpc_blocks._build_library((f,), "coavoid_test", cc)
-    assert spent > 0 and lib.parent == tmp_path / "cache" and lib.is_file()
+    assert spent > 0 and lib.parent == tmp_path / "cache" / "casadi" and lib.is_file()
     assert ca.CasadiMeta.version().replace(".", "_") in lib.name
     again, spent2 = mpc_blocks._build_library((f,), "coavoid_test", cc)
     assert again == lib and spent2 == 0.0

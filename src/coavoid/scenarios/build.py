@@ -197,7 +197,8 @@ def arm_capsules(arm: Any, *, given: Sequence[Capsule] | None = None,
     """Return the arm's capsules, each inflated by ``margin``.
 
     The capsules are ``given`` explicitly, else along planar links, else fitted to each
-    body's URDF collision geometry (one capsule enclosing every vertex of the body).
+    body's URDF collision geometry (one capsule enclosing every vertex of the body; the
+    fits are kept in the cache folder, see :mod:`coavoid.model.geometry.capsule_cache`).
 
     Args:
         arm: A planar or URDF arm.
@@ -214,11 +215,10 @@ def arm_capsules(arm: Any, *, given: Sequence[Capsule] | None = None,
     if arm.planar:
         return [Capsule(body=b, a=tuple(a), b=tuple(e), radius=rad + margin,
                         name=f"link{b}") for b, a, e, rad in arm.link_capsules(link_radius)]
-    from coavoid.model.geometry.capsules import fit_capsule
+    from coavoid.model.geometry.capsule_cache import fit_capsules
 
     caps = []
-    for body, verts in _body_vertices(arm).items():
-        a, b, radius = fit_capsule(verts)
+    for body, (a, b, radius) in fit_capsules(_body_vertices(arm)).items():
         caps.append(Capsule(body=body, a=tuple(map(float, a)), b=tuple(map(float, b)),
                             radius=float(radius) + margin, name=arm.body_name(body)))
     return caps

@@ -15,7 +15,8 @@ to 37,000 operations.
 
 With a C compiler, the three functions are generated with CasADi's code generator and
 compiled once per machine into a shared library kept in the cache directory
-(``$COAVOID_CACHE_DIR``, else ``~/.cache/coavoid/casadi``), named by the structure, the
+(the ``casadi`` subfolder of ``$COAVOID_CACHE_DIR``, else of ``~/.cache/coavoid``: see
+:mod:`coavoid.model.cache`), named by the structure, the
 casadi version and a hash of the generated code: a changed model gives a new file, never
 a stale one.  A library is built under a temporary name and renamed into place, so two
 processes building at once both end with a complete file.  Without a compiler (or when
@@ -40,6 +41,10 @@ import casadi as ca
 import numpy as np
 
 from coavoid.model.arms import planar_symbolic as sym
+from coavoid.model.cache import cache_dir as shared_cache_dir
+
+CACHE_KIND = "casadi"
+"""The subfolder of coavoid's cache folder that holds the compiled libraries."""
 
 #: Flags of the build.  -O1 runs the generated code about 16 times faster than CasADi's
 #: virtual machine; -O0 only 2.4 times; -O2 compiles twice as long for no measurable gain.
@@ -89,10 +94,11 @@ def cache_dir() -> Path:
     """Return the cache folder of the compiled libraries.
 
     Returns:
-        ``$COAVOID_CACHE_DIR``, else ``~/.cache/coavoid/casadi``.
+        The ``casadi`` subfolder of coavoid's cache folder
+            (:func:`coavoid.model.cache.cache_root`: ``$COAVOID_CACHE_DIR``, else
+            ``~/.cache/coavoid``).
     """
-    env = os.environ.get("COAVOID_CACHE_DIR")
-    return Path(env) if env else Path.home() / ".cache" / "coavoid" / "casadi"
+    return shared_cache_dir(CACHE_KIND)
 
 
 def compile_allowed(mode: str) -> bool:

@@ -252,7 +252,10 @@ class UrdfArm:
         _check_urdf_text(urdf_path)
         with _quiet_stderr() as noise:
             try:
-                full, geom, _visual = pin.buildModelsFromUrdf(str(urdf_path), package_dirs=dirs)
+                # collision geometry only: the visual meshes took 1-1.5 s per arm to load
+                full, geom = pin.buildModelsFromUrdf(
+                    str(urdf_path), package_dirs=dirs,
+                    geometry_types=pin.GeometryType.COLLISION)
                 failure = None
             except Exception as exc:  # Pinocchio raises ValueError/RuntimeError on bad files
                 failure = " ".join(str(exc).split())
