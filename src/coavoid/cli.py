@@ -185,8 +185,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     out = check_out_dir(args.out)
     with staged_output(out, _owned(*_STUDY_FILES), marker="report.md") as tmp:
         if args.what == "paper":
+            from coavoid.studies.pool import default_workers
+
+            workers = args.workers if args.workers is not None else default_workers()
             report = reproduce_paper(tmp, quick=args.quick, progress=not args.quiet,
-                                     trajectories=not args.no_trajectories)
+                                     trajectories=not args.no_trajectories, workers=workers)
         else:
             from coavoid.studies.deadlocks import reproduce_deadlocks
 
@@ -432,6 +435,9 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress lines")
     s.add_argument("--no-trajectories", action="store_true",
                    help="write only the report, figures and summary.json (no runs/)")
+    s.add_argument("--workers", type=_positive_int, default=None,
+                   help="worker processes for the runs of 'paper' (default: 2, at most the "
+                   "CPUs; 1 runs them in this process); the report does not depend on it")
     s.set_defaults(func=cmd_reproduce)
     s = sub.add_parser("robustness", help="the MuJoCo plant with model errors, disturbances, "
                        "torque limits, noise and delays: where safety and convergence stop "
@@ -508,6 +514,11 @@ def make_parser() -> argparse.ArgumentParser:
     return p
 
 
+_KERNEL_COMMANDS = frozenset({"run", "validate", "reproduce", "compare", "robustness",
+                              "campaign", "animate"})
+"""The commands that call numba kernels (the others never compile any)."""
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line.
 
@@ -526,6 +537,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    if args.command in _KERNEL_COMMANDS:
+        from coavoid.model.compile_notice import announce_compiles
+
+        announce_compiles()  # one line on the terminal when numba starts compiling
     try:
         return int(args.func(args))
     except ScenarioError as exc:
