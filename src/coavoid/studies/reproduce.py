@@ -28,6 +28,7 @@ from coavoid.scenarios.build import Setup, build
 from coavoid.sim.metrics import CONVERGENCE_TOL, compute_metrics, end_effector_paths
 from coavoid.sim.result import FINISHED
 from coavoid.sim.simulate import SimulationResult
+from coavoid.studies.pool import map_jobs
 
 BASELINES = ("none", "distance-only", "apf", "cooperative")
 OPTIMISATION_BASELINES = OPTIMISATION_KINDS
@@ -48,30 +49,103 @@ SWEEP_DT, SWEEP_DURATION = 5e-4, 1.5
 ones to 3e-4 m) and duration [s] (the closest approach is at about 0.1 s)."""
 
 
+@dataclasses.dataclass(frozen=True)
+class _Job:
+    """One run of the reproduction: a scenario and how to run and keep it.
+
+    Attributes:
+        label: The run's name (its directory under ``runs/``; its key).
+        scenario: The scenario.
+        overrides: Passed on to :meth:`~coavoid.scenarios.build.Setup.simulate`.
+        phidot_form: Replace the cooperative controller's ``phidot_form`` (the paper's
+            own distance rate); ``None``: as built.
+        write: Write the run's directory when the study writes trajectories
+            (``False``: only its metrics, as :func:`compute_metrics` gives them).
+        keep: Return the run's log (``False``: only its metrics).
+    """
+
+    label: str
+    scenario: Scenario
+    overrides: tuple[tuple[str, Any], ...] = ()
+    phidot_form: str | None = None
+    write: bool = True
+    keep: bool = True
+
+    @property
+    def cost(self) -> float:
+        """The number of fixed steps the run takes at most (the pool's order)."""
+        return self.scenario.duration / self.scenario.dt
+
+
+def _job(label: str, scenario: Scenario, **overrides: Any) -> _Job:
+    return _Job(label=label, scenario=scenario, overrides=tuple(overrides.items()))
+
+
+def _execute(job: _Job, out: Path, trajectories: bool
+             ) -> tuple[SimulationResult | None, dict[str, Any]]:
+    """Run one job (in a worker or here) and return its log (if kept) and metrics."""
+    setup = build(job.scenario)
+    if job.phidot_form is not None:
+        ctrl: Any = setup.controller  # a CooperativeController (a dataclass)
+        setup = dataclasses.replace(setup, controller=dataclasses.replace(
+            ctrl, phidot_form=job.phidot_form))
+    res = setup.simulate(**dict(job.overrides))
+    if trajectories and job.write:
+        m = write_run(res, out / "runs" / job.label, scenario=job.scenario.to_dict(),
+                      figures=False)
+    else:
+        m = compute_metrics(res)
+    if job.write:
+        m["label"] = job.label
+    return (res if job.keep else None), m
+
+
+@dataclasses.dataclass(frozen=True)
+class _Task:
+    """:func:`_execute` with the study's output settings, picklable for the pool."""
+
+    out: Path
+    trajectories: bool
+
+    def __call__(self, job: _Job) -> tuple[SimulationResult | None, dict[str, Any]]:
+        return _execute(job, self.out, self.trajectories)
+
+
 class _Runner:
-    def __init__(self, out: Path, progress: bool, trajectories: bool) -> None:
+    def __init__(self, out: Path, progress: bool, trajectories: bool, workers: int) -> None:
         self.out = out
         self.progress = progress
         self.trajectories = trajectories
+        self.workers = workers
         self.t0 = time.perf_counter()
 
     def say(self, msg: str) -> None:
         if self.progress:
             print(f"[{time.perf_counter() - self.t0:7.1f} s] {msg}", file=sys.stderr, flush=True)
 
-    def run(self, scenario: Scenario, label: str, **overrides: Any
-            ) -> tuple[Setup, SimulationResult, dict[str, Any]]:
-        setup = build(scenario)
-        res = setup.simulate(**overrides)
-        if self.trajectories:
-            m = write_run(res, self.out / "runs" / label, scenario=scenario.to_dict(),
-                          figures=False)
-        else:
-            m = compute_metrics(res)
-        m["label"] = label
-        self.say(f"{label}: {m['status']}, min distance {_fmt(m['min_distance'])} m, "
-                 f"final error {_fmt(m['final_error'])} rad")
-        return setup, res, m
+    def _done(self, job: _Job, result: tuple[SimulationResult | None, dict[str, Any]]
+              ) -> None:
+        m = result[1]
+        if job.write:
+            self.say(f"{job.label}: {m['status']}, min distance {_fmt(m['min_distance'])} m, "
+                     f"final error {_fmt(m['final_error'])} rad")
+
+    def run_all(self, jobs: list[_Job]
+                ) -> dict[str, tuple[SimulationResult | None, dict[str, Any]]]:
+        """Run every job (on the pool when ``workers > 1``), keyed by label."""
+        labels = [job.label for job in jobs]
+        assert len(set(labels)) == len(labels), "job labels must be unique"
+        if self.workers > 1:
+            from coavoid.model.compile_notice import say_if_cold
+
+            # the workers compile in silence: the parent, which sees the same numba
+            # cache, says so before they start
+            say_if_cold(m for name, m in list(sys.modules.items())
+                        if name.startswith("coavoid.") and m is not None)
+            self.say(f"{len(jobs)} runs on {self.workers} worker processes")
+        results = map_jobs(_Task(self.out, self.trajectories), jobs, workers=self.workers,
+                           cost=lambda job: job.cost, done=self._done)
+        return dict(zip(labels, results, strict=True))
 
 
 def _stall_balance(setup: Setup, res: SimulationResult) -> dict[str, float]:
@@ -103,13 +177,93 @@ def _stall_balance(setup: Setup, res: SimulationResult) -> dict[str, float]:
     return out
 
 
+def _jobs(paper: Scenario, dead: Scenario, rem: Scenario, rem_app: Scenario, quick: bool
+          ) -> list[_Job]:
+    """Every run of the reproduction, in the order of the report's sections."""
+    from coavoid.scenarios.variants import controller_variant
+
+    jobs = [_job(f"paper-{kind}", paper.replace(controller={"kind": kind}))
+            for kind in BASELINES]
+    jobs.append(_job("paper-none-continued", paper.replace(controller={"kind": "none"}),
+                     stop_on_collision=False))
+    jobs += [_job(f"paper-{kind}-adaptive",
+                  paper.replace(controller={"kind": kind}, integrator="adaptive"))
+             for kind in BASELINES[1:]]
+    jobs.append(_job("paper-cooperative-adaptive-0.5ms",
+                     paper.replace(integrator="adaptive", dt=5e-4)))
+    # 2. step-size study
+    for kind in ("cooperative", "distance-only"):
+        jobs += [_job(f"step-{kind}-{dt:g}", paper.replace(controller={"kind": kind}, dt=dt))
+                 for dt in (STEPS_QUICK if quick else STEPS_FULL)]
+        jobs.append(dataclasses.replace(_job(
+            f"step-{kind}-adaptive", paper.replace(controller={"kind": kind},
+                                                   integrator="adaptive")), keep=False))
+    # 3. both readings of k_p, the time scale, the paper's own rate in W
+    jobs += [_job(f"reading-{reading}-{kind}",
+                  paper.replace(controller={"kind": kind, "kp_reading": reading}),
+                  stop_on_collision=False)
+             for reading in ("eq11", "section5") for kind in ("none", "cooperative")]
+    jobs += [_job(f"timescale-section5-{kind}",
+                  paper.replace(controller={"kind": kind, "kp_reading": "section5"},
+                                duration=40.0), stop_on_collision=False)
+             for kind in ("none", "cooperative")]
+    jobs += [_Job(label=f"phidot-{form}-{dt:g}", scenario=paper.replace(dt=dt),
+                  phidot_form=form, write=False)
+             for dt in (1e-3, 5e-4) for form in ("true", "paper")]
+    # 4. deadlock
+    jobs += [_job(f"deadlock-{label.replace(' ', '-').replace(',', '')}", scn)
+             for label, scn in _deadlock_cases(dead, quick)]
+    jobs.append(dataclasses.replace(_job("deadlock-none", dead.replace(
+        controller={"kind": "none"})), keep=False))
+    # 5. Remark 1
+    jobs += [_job(f"remark1-{case.split()[0]}-{kind}", scn.replace(controller={"kind": kind}))
+             for case, scn in (("receding to the goals", rem),
+                               ("approaching the goals", rem_app))
+             for kind in ("cooperative", "distance-only")]
+    # 6. optimisation-based baselines
+    for kind in OPTIMISATION_BASELINES:
+        if kind not in CONTROLLER_KINDS:
+            continue
+        variant = controller_variant(paper, kind)
+        assert not isinstance(variant, str)
+        jobs.append(dataclasses.replace(_job(f"paper-{kind}", variant), keep=False))
+    # 7. claim 3: the sweep of k_a and delta
+    jobs += [_Job(label=f"sweep-{kind}-{k_a:g}-{delta:g}", write=False, keep=False,
+                  scenario=paper.replace(controller={"kind": kind, "ka": k_a, "delta": delta},
+                                         dt=SWEEP_DT, duration=SWEEP_DURATION))
+             for k_a in SWEEP_KA for delta in SWEEP_DELTA
+             for kind in ("cooperative", "distance-only")]
+    return jobs
+
+
+def _deadlock_cases(dead: Scenario, quick: bool) -> list[tuple[str, Scenario]]:
+    """The deadlock study's runs of the mirror swap: label and scenario."""
+    dl_dur = 20.0 if quick else 40.0
+    dl_ad = 15.0 if quick else 20.0
+    return [
+        ("no perturbation", dead.replace(controller={"mu_eps": 0.0}, duration=dl_dur)),
+        ("paper detector", dead.replace(controller={"deadlock_detector": "paper",
+                                                   "k_eps": 100.0}, duration=dl_dur)),
+        ("stall detector", dead.replace(duration=dl_dur)),
+        ("no perturbation, adaptive", dead.replace(controller={"mu_eps": 0.0},
+                                             integrator="adaptive", duration=dl_ad)),
+        ("paper detector, adaptive", dead.replace(controller={"deadlock_detector": "paper",
+                                                             "k_eps": 100.0},
+                                            integrator="adaptive", duration=dl_ad)),
+        ("stall detector, adaptive", dead.replace(integrator="adaptive", duration=dl_ad)),
+    ]
+
+
 def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
-                    trajectories: bool = True) -> Path:
+                    trajectories: bool = True, workers: int = 1) -> Path:
     """Run the whole reproduction and write ``out/report.md``.
 
     Beside the report: ``figures/``, ``summary.json`` and, with ``trajectories``, one run
     directory per run under ``runs/`` (as ``coavoid run --out`` writes them; see
-    ``docs/formats.md``).
+    ``docs/formats.md``).  The runs are independent of each other; with ``workers > 1``
+    they go through a process pool (:func:`~coavoid.studies.pool.map_jobs`) and the
+    report holds the same numbers (except wall times), since every run computes the same
+    numbers wherever it runs.
 
     Args:
         out: The output directory (created if missing).
@@ -118,6 +272,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
         progress: Print one line per run to stderr.
         trajectories: Write every run's directory under ``out/runs``; ``False``: compute
             the metrics only.
+        workers: Worker processes for the runs; ``1``: every run in this process.
 
     Returns:
         The path of ``report.md``.
@@ -127,27 +282,33 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     out.mkdir(parents=True, exist_ok=True)
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
-    R = _Runner(out, progress, trajectories)
+    R = _Runner(out, progress, trajectories, workers)
     paper = load_scenario("paper-dual-2dof")
+    dead = load_scenario("mirror-deadlock")
+    rem = load_scenario("remark1-goals-inside")
+    approach_q0 = ((1.5707963267948966, 1.5707963267948966),
+                   (0.9491818804748702, 2.0042416468647826))
+    rem_app = dataclasses.replace(rem, arms=tuple(
+        dataclasses.replace(a, q0=q) for a, q in zip(rem.arms, approach_q0, strict=True)))
     summary: dict[str, Any] = {"coavoid": __version__, "python": platform.python_version(),
                                "machine": platform.machine(), "quick": quick}
+    done = R.run_all(_jobs(paper, dead, rem, rem_app, quick))
+
+    def got(label: str) -> tuple[SimulationResult, dict[str, Any]]:
+        res, m = done[label]
+        assert res is not None, label
+        return res, m
 
     # 1. the paper example under every controller (1 ms RK4) -------------------------------
     runs: dict[str, SimulationResult] = {}
     main: dict[str, dict[str, Any]] = {}
     for kind in BASELINES:
-        _, res, m = R.run(paper.replace(controller={"kind": kind}), f"paper-{kind}")
-        runs[kind] = res
-        main[kind] = m
-    _, free, m_free = R.run(paper.replace(controller={"kind": "none"}), "paper-none-continued",
-                            stop_on_collision=False)
+        runs[kind], main[kind] = got(f"paper-{kind}")
+    free, m_free = got("paper-none-continued")
     adaptive: dict[str, dict[str, Any]] = {}
     adaptive_runs: dict[str, SimulationResult] = {}
     for kind in BASELINES[1:]:
-        _, res, m = R.run(paper.replace(controller={"kind": kind}, integrator="adaptive"),
-                          f"paper-{kind}-adaptive")
-        adaptive[kind] = m
-        adaptive_runs[kind] = res
+        adaptive_runs[kind], adaptive[kind] = got(f"paper-{kind}-adaptive")
     # claim 4: every controller applies the same torques until avoidance first acts; the
     # energy and the torque rate are compared after that start-up window
     t_window = min(_avoidance_start(runs[k]) for k in BASELINES[1:])
@@ -155,8 +316,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     for kind in BASELINES[1:]:
         for rows, res_k in ((main, runs[kind]), (adaptive, adaptive_runs[kind])):
             rows[kind].update(_task_measures(res_k, t_window, free_paths))
-    _, res_half, m_half = R.run(paper.replace(integrator="adaptive", dt=5e-4),
-                                "paper-cooperative-adaptive-0.5ms")
+    res_half, m_half = got("paper-cooperative-adaptive-0.5ms")
     m_half.update(_task_measures(res_half, t_window, None))
     summary["paper"] = main
     summary["paper_adaptive"] = adaptive
@@ -181,13 +341,11 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     study: list[dict[str, Any]] = []
     for kind in ("cooperative", "distance-only"):
         for dt in steps:
-            _, res, m = R.run(paper.replace(controller={"kind": kind}, dt=dt),
-                              f"step-{kind}-{dt:g}")
+            res, m = got(f"step-{kind}-{dt:g}")
             if m["status"] == "ok":
                 m.update(_task_measures(res, t_window, None))
             study.append({"controller": kind, "integrator": "rk4", **m})
-        _, _, m = R.run(paper.replace(controller={"kind": kind}, integrator="adaptive"),
-                        f"step-{kind}-adaptive")
+        m = done[f"step-{kind}-adaptive"][1]
         study.append({"controller": kind, "integrator": "adaptive", **m})
     summary["step_study"] = study
     plots.step_study(study, figs / "step_study.png")
@@ -196,8 +354,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     readings: list[dict[str, Any]] = []
     for reading in ("eq11", "section5"):
         for kind in ("none", "cooperative"):
-            _, res, m = R.run(paper.replace(controller={"kind": kind, "kp_reading": reading}),
-                              f"reading-{reading}-{kind}", stop_on_collision=False)
+            res, m = got(f"reading-{reading}-{kind}")
             readings.append({"reading": reading, "controller": kind, **m,
                              **_time_scale(res)})
     summary["kp_readings"] = readings
@@ -205,9 +362,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     # (the eq. 11 rows are the 8 s runs above: that reading converges long before 8 s)
     scale = [m for m in readings if m["reading"] == "eq11"]
     for kind in ("none", "cooperative"):
-        _, res, m = R.run(paper.replace(controller={"kind": kind, "kp_reading": "section5"},
-                                        duration=40.0),
-                          f"timescale-section5-{kind}", stop_on_collision=False)
+        res, m = got(f"timescale-section5-{kind}")
         scale.append({"reading": "section5", "controller": kind, **m, **_time_scale(res)})
     summary["time_scale"] = scale
 
@@ -215,12 +370,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     literal: list[dict[str, Any]] = []
     for dt in (1e-3, 5e-4):
         for form in ("true", "paper"):
-            setup = build(paper.replace(dt=dt))
-            ctrl: Any = setup.controller  # a CooperativeController (a dataclass)
-            setup = dataclasses.replace(setup, controller=dataclasses.replace(
-                ctrl, phidot_form=form))
-            res = setup.simulate()
-            m = compute_metrics(res)
+            res, m = got(f"phidot-{form}-{dt:g}")
             m.update(form=form, dt=dt, **_rate_disagreement(res))
             R.say(f"phidot {form} at dt {dt:g}: {m['status']}, min distance "
                   f"{_fmt(m['min_distance'])} m")
@@ -228,49 +378,29 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     summary["phidot_forms"] = literal
 
     # 4. deadlock -------------------------------------------------------------------------
-    dead = load_scenario("mirror-deadlock")
-    dl_dur = 20.0 if quick else 40.0
-    dl_ad = 15.0 if quick else 20.0
     dl_rows: list[dict[str, Any]] = []
     dl_runs: dict[str, SimulationResult] = {}
-    cases: list[tuple[str, Scenario, dict[str, Any]]] = [
-        ("no perturbation", dead.replace(controller={"mu_eps": 0.0}, duration=dl_dur), {}),
-        ("paper detector", dead.replace(controller={"deadlock_detector": "paper",
-                                                   "k_eps": 100.0}, duration=dl_dur), {}),
-        ("stall detector", dead.replace(duration=dl_dur), {}),
-        ("no perturbation, adaptive", dead.replace(controller={"mu_eps": 0.0},
-                                             integrator="adaptive", duration=dl_ad), {}),
-        ("paper detector, adaptive", dead.replace(controller={"deadlock_detector": "paper",
-                                                             "k_eps": 100.0},
-                                            integrator="adaptive", duration=dl_ad), {}),
-        ("stall detector, adaptive", dead.replace(integrator="adaptive", duration=dl_ad), {}),
-    ]
     balance: dict[str, dict[str, float]] = {}
-    for label, scn, kw in cases:
-        setup, res, m = R.run(scn, f"deadlock-{label.replace(' ', '-').replace(',', '')}", **kw)
+    for label, scn in _deadlock_cases(dead, quick):
+        res, m = got(f"deadlock-{label.replace(' ', '-').replace(',', '')}")
         m["case"] = label
         dl_rows.append(m)
         dl_runs[label] = res
         if label.startswith("no perturbation"):
-            balance["adaptive" if "adaptive" in label else "rk4"] = _stall_balance(setup, res)
-    _, none_dl, m_none_dl = R.run(dead.replace(controller={"kind": "none"}), "deadlock-none")
+            balance["adaptive" if "adaptive" in label else "rk4"] = _stall_balance(
+                build(scn), res)
+    m_none_dl = done["deadlock-none"][1]
     summary["deadlock"] = {"runs": dl_rows, "none": m_none_dl, "stall_balance": balance}
     _deadlock_figure(dl_runs, figs / "deadlock.png")
     plots.end_effector_paths_plot(dl_runs["stall detector"], figs / "deadlock_paths.png",
                                   "Mirror swap, perturbation on")
 
     # 5. Remark 1 --------------------------------------------------------------------------
-    rem = load_scenario("remark1-goals-inside")
-    approach_q0 = ((1.5707963267948966, 1.5707963267948966),
-                   (0.9491818804748702, 2.0042416468647826))
-    rem_app = dataclasses.replace(rem, arms=tuple(
-        dataclasses.replace(a, q0=q) for a, q in zip(rem.arms, approach_q0, strict=True)))
     rem_rows: list[dict[str, Any]] = []
     rem_runs: dict[str, SimulationResult] = {}
-    for case, scn in (("receding to the goals", rem), ("approaching the goals", rem_app)):
+    for case in ("receding to the goals", "approaching the goals"):
         for kind in ("cooperative", "distance-only"):
-            _, res, m = R.run(scn.replace(controller={"kind": kind}),
-                              f"remark1-{case.split()[0]}-{kind}")
+            res, m = got(f"remark1-{case.split()[0]}-{kind}")
             m.update(case=case, controller=kind, W_final=float(np.max(res.W[-1])))
             rem_rows.append(m)
             rem_runs[f"{kind}, {case.split()[0]}"] = res
@@ -279,16 +409,11 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
                               "Remark 1: goals 0.4 m apart, inside R", t_max=2.0)
 
     # 6. optimisation-based baselines on the paper example (claim 5) ---------------------
-    from coavoid.scenarios.variants import controller_variant
-
     optim: dict[str, dict[str, Any]] = {}
     for kind in OPTIMISATION_BASELINES:
         if kind not in CONTROLLER_KINDS:
             continue
-        variant = controller_variant(paper, kind)
-        assert not isinstance(variant, str)
-        _, _, m = R.run(variant, f"paper-{kind}")
-        optim[kind] = m
+        optim[kind] = done[f"paper-{kind}"][1]
     summary["paper_optimisation"] = optim
     timing = _interleaved_timing(paper, runs["cooperative"], rounds=3 if quick else 7)
     summary["timing"] = timing
@@ -299,9 +424,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
         for delta in SWEEP_DELTA:
             row: dict[str, Any] = {"k_a": k_a, "delta": delta}
             for kind in ("cooperative", "distance-only"):
-                scn = paper.replace(controller={"kind": kind, "ka": k_a, "delta": delta},
-                                    dt=SWEEP_DT, duration=SWEEP_DURATION)
-                m = compute_metrics(build(scn).simulate())
+                m = done[f"sweep-{kind}-{k_a:g}-{delta:g}"][1]
                 row[kind] = {key: m[key] for key in ("status", "collided", "min_distance",
                                                      "avoidance_active_fraction")}
             sweep.append(row)
