@@ -67,7 +67,7 @@ def _without_timings(report: str) -> list[str]:
     masked: set[int] = set()
     for line in report.splitlines():
         if line.startswith("|"):
-            cells = line.split("|")
+            cells = re.split(r"(?<!\\)\|", line)
             if any(c.strip() in ("step [us]", "wall [s]") for c in cells):
                 masked = {i for i, c in enumerate(cells) if c.strip() in ("step [us]",
                                                                          "wall [s]")}
@@ -75,9 +75,14 @@ def _without_timings(report: str) -> list[str]:
             line = "|".join(cells)
         else:
             masked = set()
-        line = re.sub(r"[\d.e+-]+ us\b", "T us", line)
-        out.append(re.sub(r"[\d.]+ times the cooperative law's", "N times", line))
+        out.append(_mask(line))
     return out
+
+
+def _mask(text: str) -> str:
+    """A text with its timed numbers (microseconds, their ratios) replaced."""
+    text = re.sub(r"[\d.e+-]+ us\b", "T us", text)
+    return re.sub(r"[\d.]+ times the cooperative law's", "N times", text)
 
 
 @pytest.mark.slow
@@ -96,7 +101,7 @@ def test_pooled_quick_reproduction_gives_the_serial_report(tmp_path: Path) -> No
                     if k not in TIMING_KEYS and k != "timing"}
         if isinstance(x, list):
             return [strip(v) for v in x]
-        return x
+        return _mask(x) if isinstance(x, str) else x
 
     assert strip(s) == strip(p)
     rs = _without_timings((tmp_path / "serial" / "report.md").read_text())

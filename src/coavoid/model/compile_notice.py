@@ -23,13 +23,14 @@ from collections.abc import Iterable
 from types import ModuleType
 from typing import IO, Any
 
-MESSAGE = ("coavoid: compiling kernels, first run only (up to about {seconds} s on 2 cores; "
-           "later runs load them from numba's cache)")
+MESSAGE = ("coavoid: compiling kernels, first run only (about {seconds} s on an idle "
+           "2-core machine; later runs load them from numba's cache)")
 """The line written to stderr; ``{seconds}`` is :data:`COMPILE_ESTIMATE_S`."""
 
-COMPILE_ESTIMATE_S = 90
-"""Seconds to compile every kernel of ``coavoid reproduce paper`` once on a loaded 2-core
-machine (measured; a single command compiles fewer)."""
+COMPILE_ESTIMATE_S = 60
+"""CPU seconds to compile the kernels of the paper example's runs (measured: 48 s for the
+cooperative law's RK4 path, 5 s more for the adaptive integrator, 9 s for the CBF-QP
+filter; a single command compiles some of them, a loaded machine takes longer)."""
 
 _state: dict[str, Any] = {"installed": False, "said": False, "stream": None}
 
