@@ -37,6 +37,12 @@ def _load(name_or_path: str, sets: list[str] | None = None):  # noqa: ANN202
     return load_with_overrides(name_or_path, sets)
 
 
+_STUDY_ENGINE_HELP = ("auto: every run on the compiled engine where it applies (RK4, the "
+                      "closed-form kinds, cells of compiled chains without meshes), on the "
+                      "reference simulator otherwise (default); reference: every run on the "
+                      "reference simulator")
+
+
 def cmd_scenarios(_args: argparse.Namespace) -> int:
     """Print the built-in scenarios, one line each: name and description.
 
@@ -195,11 +201,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
             workers = args.workers if args.workers is not None else default_workers()
             report = reproduce_paper(tmp, quick=args.quick, progress=not args.quiet,
-                                     trajectories=not args.no_trajectories, workers=workers)
+                                     trajectories=not args.no_trajectories, workers=workers,
+                                     engine=args.engine)
         else:
             from coavoid.studies.deadlocks import reproduce_deadlocks
 
-            report = reproduce_deadlocks(tmp, quick=args.quick, progress=not args.quiet)
+            report = reproduce_deadlocks(tmp, quick=args.quick, progress=not args.quiet,
+                                         engine=args.engine)
     print(f"wrote {out / report.relative_to(tmp)}")
     if args.what == "paper":
         _html_report(out)
@@ -271,7 +279,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     with staged_output(out, _owned(*_STUDY_FILES, "comparison.md", "comparison.csv"),
                        marker="comparison.md") as tmp:
         report = compare(scenarios, kinds, tmp, duration=args.duration,
-                         progress=not args.quiet)
+                         progress=not args.quiet, engine=args.engine)
     print(f"wrote {out / report.relative_to(tmp)} ({len(scenarios)} scenarios x "
           f"{len(kinds)} controllers)")
     _html_report(out)
@@ -450,6 +458,8 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=_positive_int, default=None,
                    help="worker processes for the runs of 'paper' (default: 2, at most the "
                    "CPUs; 1 runs them in this process); the report does not depend on it")
+    s.add_argument("--engine", choices=("auto", "reference"), default="auto",
+                   help=_STUDY_ENGINE_HELP)
     s.set_defaults(func=cmd_reproduce)
     s = sub.add_parser("robustness", help="the MuJoCo plant with model errors, disturbances, "
                        "torque limits, noise and delays: where safety and convergence stop "
@@ -469,6 +479,8 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--duration", type=float, help="cap every run at this many seconds")
     s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.add_argument("--engine", choices=("auto", "reference"), default="auto",
+                   help=_STUDY_ENGINE_HELP)
     s.set_defaults(func=cmd_compare)
     s = sub.add_parser("campaign", help="run a campaign of randomized scenarios under several "
                        "controllers (resumable; Parquet rows in DIR/runs)")

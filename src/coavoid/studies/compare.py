@@ -276,7 +276,8 @@ def claims(runs: list[_Run], scenarios: Sequence[str]) -> list[dict[str, Any]]:
 
 
 def compare(scenarios: Sequence[Scenario], controllers: Sequence[str], out: Path, *,
-            duration: float | None = None, progress: bool = True) -> Path:
+            duration: float | None = None, progress: bool = True,
+            engine: str = "auto") -> Path:
     """Run every controller on every scenario and write the comparison into ``out``.
 
     Writes ``comparison.md``, ``comparison.csv``, ``summary.json`` and figures.  A
@@ -289,6 +290,9 @@ def compare(scenarios: Sequence[Scenario], controllers: Sequence[str], out: Path
         out: The output directory (created if missing).
         duration: Cap on each scenario's duration [s]; ``None``: as written.
         progress: Print one line per run to stderr.
+        engine: The simulation engine of every run (``"auto"``: the compiled engine where
+            it applies; ``"reference"``: the reference simulator; see
+            :func:`~coavoid.sim.simulate.simulate`).
 
     Returns:
         The path of ``comparison.md``.
@@ -306,7 +310,7 @@ def compare(scenarios: Sequence[Scenario], controllers: Sequence[str], out: Path
                                                 "message": variant}, None))
                 continue
             try:
-                res = build(variant).simulate()
+                res = build(variant).simulate(engine=engine)
             except ScenarioError as exc:  # e.g. a start the baseline's model refuses
                 runs.append(_Run(s.name, kind, {"status": "refused", "message": str(exc)},
                                  None))

@@ -132,7 +132,7 @@ def _figure(runs: dict[str, dict[str, SimulationResult]], path: Path) -> Path:
 
 
 def reproduce_deadlocks(out: Path, *, quick: bool = False, progress: bool = True,
-                        scenarios: tuple[str, ...] = SCENARIOS) -> Path:
+                        scenarios: tuple[str, ...] = SCENARIOS, engine: str = "auto") -> Path:
     """Run every scenario under every variant and write the report.
 
     The files written into ``out`` are ``report.md``, ``summary.json`` (one row per run)
@@ -144,6 +144,8 @@ def reproduce_deadlocks(out: Path, *, quick: bool = False, progress: bool = True
             scenario runs for its :data:`DURATION`.
         progress: Print one line per run on stderr.
         scenarios: The built-in scenarios to run.
+        engine: The simulation engine of every run (``"auto"`` or ``"reference"``; see
+            :func:`~coavoid.sim.simulate.simulate`).
 
     Returns:
         The path of ``report.md``.
@@ -158,7 +160,7 @@ def reproduce_deadlocks(out: Path, *, quick: bool = False, progress: bool = True
         runs[name] = {}
         for v in VARIANTS:
             s = dataclasses.replace(variant(base, v), duration=duration)
-            res = build(s).simulate()
+            res = build(s).simulate(engine=engine)
             m = compute_metrics(res)
             rows.append(_row(name, v, res, m))
             runs[name][v] = res

@@ -112,8 +112,10 @@ class _Task:
 
 
 class _Runner:
-    def __init__(self, out: Path, progress: bool, trajectories: bool, workers: int) -> None:
+    def __init__(self, out: Path, progress: bool, trajectories: bool, workers: int,
+                 engine: str = "auto") -> None:
         self.out = out
+        self.engine = engine
         self.progress = progress
         self.trajectories = trajectories
         self.workers = workers
@@ -135,6 +137,8 @@ class _Runner:
         """Run every job (on the pool when ``workers > 1``), keyed by label."""
         labels = [job.label for job in jobs]
         assert len(set(labels)) == len(labels), "job labels must be unique"
+        jobs = [dataclasses.replace(job, overrides=(*job.overrides, ("engine", self.engine)))
+                for job in jobs]
         if self.workers > 1:
             from coavoid.model.compile_notice import say_if_cold
 
@@ -255,7 +259,8 @@ def _deadlock_cases(dead: Scenario, quick: bool) -> list[tuple[str, Scenario]]:
 
 
 def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
-                    trajectories: bool = True, workers: int = 1) -> Path:
+                    trajectories: bool = True, workers: int = 1, engine: str = "auto"
+                    ) -> Path:
     """Run the whole reproduction and write ``out/report.md``.
 
     Beside the report: ``figures/``, ``summary.json`` and, with ``trajectories``, one run
@@ -273,6 +278,10 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
         trajectories: Write every run's directory under ``out/runs``; ``False``: compute
             the metrics only.
         workers: Worker processes for the runs; ``1``: every run in this process.
+        engine: The simulation engine of every run (``"auto"``: the compiled engine where
+            it applies, the reference simulator for the rest, e.g. the adaptive
+            integrator and the optimisation baselines; ``"reference"``: the reference
+            simulator for all; see :func:`~coavoid.sim.simulate.simulate`).
 
     Returns:
         The path of ``report.md``.
@@ -282,7 +291,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     out.mkdir(parents=True, exist_ok=True)
     figs = out / "figures"
     figs.mkdir(exist_ok=True)
-    R = _Runner(out, progress, trajectories, workers)
+    R = _Runner(out, progress, trajectories, workers, engine)
     paper = load_scenario("paper-dual-2dof")
     dead = load_scenario("mirror-deadlock")
     rem = load_scenario("remark1-goals-inside")
