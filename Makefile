@@ -27,11 +27,15 @@ browser:
 	command -v chromium >/dev/null || { S=$$([ "$$(id -u)" = 0 ] || echo sudo); \
 	  $$S apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$S apt-get install -y -qq chromium; }
 
-# the suite runs on every core (pytest-xdist; a test file stays on one worker, so its
-# module fixtures are built once); TEST_WORKERS=0 runs it in one process
+# the numba kernels are compiled once first, in two processes (tools/warm_kernels.py; else
+# every test worker and pool worker compiles the same ones at once), then the suite runs on
+# every core (pytest-xdist; a test file stays on one worker, so its module fixtures are
+# built once); TEST_WORKERS=0 runs it in one process
 TEST_WORKERS ?= auto
 test: $(STAMP) browser
 	$(BIN)/lint-imports
+	$(BIN)/python tools/warm_kernels.py planar & p=$$!; \
+	  $(BIN)/python tools/warm_kernels.py chain && wait $$p
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-slow: $(STAMP)
