@@ -30,7 +30,8 @@ diverged), with ``f`` the closed loop of ``docs/math.md`` (Plant, The law) on
 
 Between samples, as the reference (:func:`~coavoid.sim.simulate.between_samples`): the
 pairs that :func:`~coavoid.sim.simulate.suspect_pairs` picks are evaluated on the step's
-cubic Hermite interpolant (:func:`_locate`, the reference's ``locate_between``); a
+cubic Hermite interpolant (:func:`coavoid.sim.locate.locate`, the reference's
+``locate_between`` compiled); a
 crossing of ``r`` ends the run as ``collision`` at the located time (before the checks of
 the sample that follows it), and the located minima enter ``min_distance``.  A run that
 finished is ``uncertified`` when its V rose beyond the tolerance
@@ -86,16 +87,14 @@ from coavoid.errors import InputError
 from coavoid.model.arms.planar import point_kinematics
 from coavoid.model.cell import Cell
 from coavoid.model.cell_kernels import planar_cell_state
+from coavoid.sim.locate import PHI_PLANAR, PHI_PLANAR_SUMS, chain_placeholder, locate
 from coavoid.sim.metrics import CONVERGENCE_TOL, certificate_metrics, final_drift
 from coavoid.sim.result import DEFAULT_RTOL, FINISHED
 from coavoid.sim.simulate import (
-    BETWEEN_S_TOL,
-    BETWEEN_SUBSAMPLES,
     DIVERGENCE_FACTOR,
     _rk4_advance,
     block_solve,
     check_run,
-    hermite_state,
     suspect_pairs,
     uncertified_message,
 )
@@ -444,101 +443,9 @@ def _nanmax(m, v):  # pragma: no cover - compiled
     return v if v > m else m
 
 
-@njit(cache=True)
-def _pair_phi(q, k, law, jp, ap, exact, cell_args):  # pragma: no cover - compiled
-    """``phi`` of pair ``k`` at the configuration ``q`` (end-effector points, planar)."""
-    if exact:
-        return planar_cell_state(q, np.zeros(q.shape[0]), cell_args[0], cell_args[1],
-                                 cell_args[2], cell_args[3], cell_args[4], cell_args[5],
-                                 cell_args[6], cell_args[7])[3][k]
-    offsets = law.offsets
-    ex = np.zeros(2)
-    ey = np.zeros(2)
-    for side in range(2):
-        a = law.pair_arms[k, side]
-        th = ap[AP_YAW, a]
-        px = ap[AP_BX, a]
-        py = ap[AP_BY, a]
-        for j in range(offsets[a], offsets[a + 1]):
-            th += q[j]
-            px += jp[JP_L, j] * np.cos(th)
-            py += jp[JP_L, j] * np.sin(th)
-        ex[side] = px
-        ey[side] = py
-    return np.sqrt((ex[1] - ex[0]) ** 2 + (ey[1] - ey[0]) ** 2)
-
-
-@njit(cache=True)
-def _phi_at(s, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args
-            ):  # pragma: no cover - compiled
-    """``phi`` of pair ``k`` at the fraction ``s`` of a step, on its Hermite interpolant."""
-    q, _ = hermite_state(q0, qd0, q1, qd1, dt, s)
-    return _pair_phi(q, k, law, jp, ap, exact, cell_args)
-
-
-@njit(cache=True)
-def _locate(k, phi0, phi1, r, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args
-            ):  # pragma: no cover - compiled
-    """:func:`coavoid.sim.simulate.locate_between` of pair ``k``, compiled.
-
-    Returns ``(s_min, phi_min, s_hit)``, operation for operation as the reference.
-    """
-    n = BETWEEN_SUBSAMPLES
-    ss = np.empty(n + 1)
-    ph = np.empty(n + 1)
-    for j in range(n + 1):
-        ss[j] = j / n
-    ph[0] = phi0
-    ph[n] = phi1
-    for j in range(1, n):
-        ph[j] = _phi_at(ss[j], k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args)
-    j_best = int(np.argmin(ph))
-    s_min, phi_min = ss[j_best], ph[j_best]
-    lo, hi = ss[max(j_best - 1, 0)], ss[min(j_best + 1, n)]
-    g = 0.5 * (np.sqrt(5.0) - 1.0)
-    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
-    fa = _phi_at(a, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args)
-    fb = _phi_at(b, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args)
-    while hi - lo > 1e-4:
-        if fa < fb:
-            hi, b, fb = b, a, fa
-            a = hi - g * (hi - lo)
-            fa = _phi_at(a, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args)
-        else:
-            lo, a, fa = a, b, fb
-            b = lo + g * (hi - lo)
-            fb = _phi_at(b, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args)
-    if fa < phi_min:
-        s_min, phi_min = a, fa
-    if fb < phi_min:
-        s_min, phi_min = b, fb
-    first = -1
-    for j in range(1, n + 1):
-        if ph[j] <= r:
-            first = j
-            break
-    if first >= 0 and ss[first] <= s_min:
-        lo, hi = ss[first - 1], ss[first]
-    elif phi_min <= r:
-        lo = 0.0
-        for j in range(n + 1):
-            if ss[j] < s_min and ph[j] > r:
-                lo = ss[j]
-        hi = s_min
-    else:
-        return s_min, phi_min, np.nan
-    while hi - lo > BETWEEN_S_TOL:
-        mid = 0.5 * (lo + hi)
-        if _phi_at(mid, k, q0, qd0, q1, qd1, dt, law, jp, ap, exact, cell_args) <= r:
-            hi = mid
-        else:
-            lo = mid
-    return s_min, phi_min, hi
-
-
 @njit(cache=True, nogil=True)
-def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min, path, ring
-                   ):  # pragma: no cover - compiled
+def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min, path, ring,
+                   no_chain):  # pragma: no cover - compiled
     """Run ``n_steps`` RK4 steps from ``x0``, the results into the output arrays.
 
     Scalar results into ``acc`` (slots ``A_*``), the per-pair minimum distance into
@@ -546,7 +453,8 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
     of sample ``i`` into row ``i % len(ring)`` of ``ring`` (the last samples, for the final
     drift).  ``law``: the controller's compiled law (``LawParams``), ``jp``, ``ap``: the
     cell tables of :func:`_pack`; ``exact``: the reference's own kernels (then
-    ``cell_args``, the cell's ``kernel_args()``, is used).
+    ``cell_args``, the cell's ``kernel_args()``, is used; it gives the pair distances
+    between samples in both); ``no_chain``: :func:`~coavoid.sim.locate.chain_placeholder`.
     """
     offsets = law.offsets
     pair_arms = law.pair_arms
@@ -661,9 +569,10 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
             if i > 0:
                 t_hit = np.inf
                 for k in suspect_pairs(phi_prev, spd_prev, ls.phi, spd, r_pair, dt):
-                    s_min, phi_min, s_hit = _locate(
-                        k, phi_prev[k], ls.phi[k], r_pair[k], q_prev, qd_prev, x[:n],
-                        x[n:2 * n], dt, law, jp, ap, exact, cell_args)
+                    s_min, phi_min, s_hit = locate(
+                        PHI_PLANAR if exact else PHI_PLANAR_SUMS, cell_args, no_chain, k,
+                        phi_prev[k], ls.phi[k], r_pair[k], q_prev, qd_prev, x[:n],
+                        x[n:2 * n], dt)
                     if not phi_min >= pair_min[k]:
                         pair_min[k] = phi_min
                     if not phi_min >= best:
@@ -983,7 +892,7 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
     jp, ap = _pack(cell)
     t0 = time.perf_counter()
     _simulate_core(x0, n_steps, dt, law, jp, ap, kernels == "reference", cell.kernel_args(),
-                   acc, pair_min, path, ring)
+                   acc, pair_min, path, ring, chain_placeholder())
     wall = time.perf_counter() - t0
     rtol = float(getattr(getattr(setup, "scenario", None), "rtol", DEFAULT_RTOL))
     m = _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels, rtol)

@@ -23,13 +23,16 @@ is logged into preallocated arrays (the fields of :class:`~coavoid.sim.simulate.
 The loop returns to Python only where Python code has to decide, and resumes where it
 stopped:
 
-* a pair that :func:`~coavoid.sim.steps.suspect_pairs` picks between two samples (its
-  screen with a margin of ``1e-6`` of the step, a superset): Python runs the reference's
-  :func:`~coavoid.sim.steps.between_samples` on the two logged samples' States;
+* the run's first crossing of ``r`` between two samples: the pairs that
+  :func:`~coavoid.sim.steps.suspect_pairs` picks are located in the loop
+  (:func:`~coavoid.sim.locate.between`, the reference's
+  :func:`~coavoid.sim.steps.between_samples` compiled, which updates the located
+  minima); Python builds the message;
 * a sample that ends the run (some ``phi <= r``, V beyond the divergence bound, a
   non-finite state or torque): Python builds its message with the reference's
-  :func:`~coavoid.sim.steps.check_step` (with ``stop_on_collision = False`` a
-  collision is recorded and the run goes on);
+  :func:`~coavoid.sim.steps.check_step` (with ``stop_on_collision = False`` the first
+  collision is recorded and the run goes on; later samples with some ``phi <= r``, for
+  which ``check_step`` says only "collision", do not return);
 * a sample where the detour supervisor may act
   (:func:`~coavoid.control.cooperative.trigger.supervisor_may_act`): Python runs
   :meth:`~coavoid.control.cooperative.controller.CooperativeController.supervise` as the
@@ -38,8 +41,8 @@ stopped:
 
 What differs from the reference.  ``step_times_us`` (the wall time of one controller
 evaluation, ``CooperativeController.__call__`` from Python, as the reference times it at
-every sample) is measured only at the samples where the loop returns to Python (every
-:data:`CHUNK` samples and at the end, at least one); the wall-time limit is checked
+every sample) is measured only every :data:`CHUNK` samples, at the last sample and at
+the first return to Python (at least one sample); the wall-time limit is checked
 every :data:`CHUNK` samples (and at every return to Python) instead of every sample.
 """
 
@@ -59,15 +62,20 @@ from coavoid.control.registry import has_certificate
 from coavoid.errors import InputError
 from coavoid.model.cell import Cell
 from coavoid.model.cell_kernels import chain_cell_state, planar_cell_state
+from coavoid.sim.locate import (
+    PHI_CHAIN,
+    PHI_PLANAR,
+    between,
+    chain_placeholder,
+    planar_placeholder,
+)
 from coavoid.sim.result import DEFAULT_RTOL, SimulationResult
 from coavoid.sim.steps import (
     DIVERGENCE_FACTOR,
     between_message,
-    between_samples,
     block_solve,
     certified,
     check_step,
-    suspect_pairs,
 )
 
 ENGINES = ("auto", "compiled", "reference")
@@ -96,7 +104,15 @@ C_SUPERVISE = 3  # the supervisor may act at sample i
 C_PAUSE = 4  # CHUNK samples done (sample i checked)
 C_STEP_NAN = 5  # non-finite state after the step from sample i
 
-_SUSPECT_MARGIN = 1.0 + 1e-6
+# slots of the compiled loop's scalars (``scal``)
+S_V_REF = 0  # the divergence reference V
+S_REBASE = 1  # 1: raise S_V_REF to the next sample's V (after a goal switch)
+S_N_RHS = 2  # closed-loop evaluations so far
+S_HIT = 3  # 1: the run's first collision is recorded (at a sample or between samples)
+S_GO_ON = 4  # 1: stop_on_collision is False (later collisions are not returned)
+S_HIT_T = 5  # the time of a crossing of r between samples (C_BETWEEN) [s]
+S_HIT_PAIR = 6  # its pair
+N_SCAL = 7
 
 # the log arrays, in the order of RunLog's fields
 LOG_FIELDS = ("t", "q", "qd", "u", "u_o", "u_a", "u_eps", "phi", "phidot", "W", "V", "Vdot",
@@ -139,14 +155,16 @@ def _evaluate(x, geometry, law, pargs, cargs, cull, no_d, natural, no_w, lw
 
 @njit(cache=True, nogil=True)
 def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r, log, k1,
-          spd_prev, scal, chunk):  # pragma: no cover - compiled
+          spd_prev, scal, chunk, located):  # pragma: no cover - compiled
     """Run the reference's RK4 loop from sample ``i`` (entry ``resume``, ``R_*``).
 
     ``x`` (the ODE state at sample ``i``) and ``k1`` (its first stage) are updated in
     place, the log (a tuple of the :data:`LOG_FIELDS` arrays) row by row; ``spd_prev``
     holds the pair speeds of the last sample, ``scal[0]`` the divergence reference V and
     ``scal[1]`` the rebase flag (1: raise it to the next sample's V), ``scal[2]`` the
-    closed-loop evaluations so far.  Returns
+    closed-loop evaluations so far, the other ``S_*`` slots the first collision; the
+    pairs located between samples update ``located`` (``(P, 2)``, as the reference's
+    ``between_samples``).  Returns
     ``(code, i)``: why it stopped (``C_*``) and at which sample.
     """
     n = law.offsets[-1]
@@ -161,7 +179,6 @@ def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r,
     spd = np.zeros(n_pairs)
     mode = resume
     done = 0
-    dt_screen = dt * _SUSPECT_MARGIN
     while True:
         t = i * dt
         if mode == R_SAMPLE:
@@ -193,18 +210,25 @@ def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r,
                 w = tangent @ x[n:2 * n]
                 for k in range(n_pairs):
                     spd[k] = np.hypot(phidot[k], w[k])
-                found = False
-                if i > 0:
-                    found = suspect_pairs(phi_log[i - 1], spd_prev, phi, spd, r,
-                                          dt_screen).shape[0] > 0
+                if i > 0:  # between samples, as the reference's between_samples
+                    kind = PHI_PLANAR if geometry == GEOMETRY_PLANAR else PHI_CHAIN
+                    t_hit, k_hit = between(kind, pargs, cargs, phi_log[i - 1], spd_prev, phi,
+                                           spd, r, q_log[i - 1], qd_log[i - 1], q_log[i],
+                                           qd_log[i], dt, t - dt, located)
+                    if k_hit >= 0 and scal[S_HIT] == 0.0:  # the run's first hit
+                        scal[S_HIT] = 1.0
+                        scal[S_HIT_T] = t_hit
+                        scal[S_HIT_PAIR] = k_hit
+                        spd_prev[:] = spd
+                        return C_BETWEEN, i
                 spd_prev[:] = spd
-                if found:
-                    return C_BETWEEN, i
         if mode == R_CHECKS:
             bad = False
             for k in range(n_pairs):
                 if phi_log[i, k] <= r[k]:
                     bad = True
+            if bad and scal[S_HIT] != 0.0 and scal[S_GO_ON] != 0.0:
+                mode = R_POST  # a collision after the first hit: check_step says only that
             v0 = scal[0]
             if np.isfinite(v0) and v_log[i] > DIVERGENCE_FACTOR * (v0 + 1.0):
                 bad = True
@@ -212,7 +236,7 @@ def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r,
                 if not (np.isfinite(x[j]) and np.isfinite(x[n + j])
                         and np.isfinite(u_log[i, j])):
                     bad = True
-            if bad:
+            if mode == R_CHECKS and bad:
                 return C_BAD, i
             mode = R_POST
         if mode == R_POST:
@@ -291,25 +315,6 @@ def refusal(cell: Cell, controller: Any, integrator: str = "rk4",
     return g if isinstance(g, str) else None
 
 
-_EMPTY_I = np.zeros(1, dtype=np.int64)
-_EMPTY_F = np.zeros(1)
-
-
-def _placeholder_planar() -> tuple:
-    """Arguments of the planar kernel's type for a chain cell (never read)."""
-    return (_EMPTY_I, _EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_F, np.zeros((1, 3)), np.zeros(2),
-            np.zeros((1, 2), dtype=np.int64))
-
-
-def _placeholder_chain() -> tuple:
-    """Arguments of the chain kernel's type for a planar cell (never read)."""
-    f, i = _EMPTY_F, _EMPTY_I
-    return (i, i, i, i, (f, f, f, f, np.zeros((1, 3)), np.zeros((1, 2))),
-            (np.zeros((1, 4, 4)), np.zeros((1, 3)), np.zeros((1, 4, 4)), f, np.zeros((1, 3)),
-             np.zeros((1, 3, 3)), np.zeros((1, 3))),
-            i, np.zeros((1, 3)), np.zeros((1, 3)), f, np.zeros((1, 2), dtype=np.int64))
-
-
 def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
                       qd0: np.ndarray, *, duration: float, dt: float,
                       rtol: float = DEFAULT_RTOL, wall_time_limit: float = 600.0,
@@ -350,9 +355,9 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
               "W": (cap, p), "eps_amp": (cap, a)}
     log = tuple(np.zeros(shapes.get(name, (cap, n))) for name in LOG_FIELDS)
     if geometry == GEOMETRY_PLANAR:
-        pargs, cargs = cell.kernel_args(), _placeholder_chain()
+        pargs, cargs = cell.kernel_args(), chain_placeholder()
     else:
-        pargs, cargs = _placeholder_planar(), cell._chain or ()
+        pargs, cargs = planar_placeholder(), cell._chain or ()
     cull = np.ascontiguousarray(cell.R if cell.broad_phase else np.full(p, np.inf), dtype=float)
     r = np.ascontiguousarray(cell.r, dtype=float)
     law = controller.compiled_law()
@@ -360,7 +365,9 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
     x = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
     k1 = np.zeros(x.shape[0])
     spd_prev = np.zeros(p)
-    scal = np.array([np.nan, 0.0, 0.0])
+    scal = np.zeros(N_SCAL)
+    scal[S_V_REF] = np.nan
+    scal[S_GO_ON] = 0.0 if stop_on_collision else 1.0
     located = np.full((p, 2), np.nan)
     events: list[tuple[float, str]] = []
     step_times: list[float] = []
@@ -377,19 +384,20 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
     with np.errstate(all="ignore"):
         while status is None:
             code, i = _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs,
-                            cull, r, log, k1, spd_prev, scal, CHUNK)
+                            cull, r, log, k1, spd_prev, scal, CHUNK, located)
             last = i
             t = i * dt
-            if code != C_STEP_NAN:  # x is sample i's: time one controller evaluation there
+            if code in (C_PAUSE, C_DONE) or not step_times and code != C_STEP_NAN:
+                # x is sample i's: time one controller evaluation there
                 st_i = state_at(i)
                 z_i = x[2 * n:].copy()
                 t0 = time.perf_counter()
                 controller(st_i, z_i)
                 step_times.append(time.perf_counter() - t0)
-            if code == C_BETWEEN:
-                hit = between_samples(cell, state_at(i - 1), state_at(i), dt, t - dt, located)
+            if code == C_BETWEEN:  # the run's first hit, located between samples
+                hit = (float(scal[S_HIT_T]), int(scal[S_HIT_PAIR]))
                 resume = R_CHECKS
-                if hit is not None and first_hit is None:
+                if first_hit is None:
                     events.append((hit[0], "collision"))
                     first_hit = ("collision", between_message(cell, hit, located))
                     if stop_on_collision:
@@ -410,6 +418,7 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
                 if first_hit is None:
                     events.append((t, bad[0]))
                     first_hit = (bad[0], f"{bad[1]} at t = {t:.4f} s (run continued)")
+                    scal[S_HIT] = 1.0  # later collisions need no Python
                 continue
             if code == C_STEP_NAN:
                 last = i
