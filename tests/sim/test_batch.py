@@ -26,6 +26,7 @@ from coavoid.scenarios.build import build
 from coavoid.scenarios.random import random_planar_swap
 from coavoid.sim import batch
 from coavoid.sim.batch import run_batch, run_compiled
+from coavoid.sim.engine import simulate_compiled
 from coavoid.sim.metrics import compute_metrics
 from coavoid.sim.simulate import block_solve, simulate
 
@@ -136,11 +137,19 @@ CLOSE = ("min_distance", "final_error", "control_energy", "avoidance_energy", "m
 
 @pytest.fixture(scope="module")
 def reference() -> dict[str, tuple[object, dict]]:
-    """Setup and reference metrics of every case, computed once."""
+    """Setup and reference metrics of every case, computed once.
+
+    The reference's run by the compiled engine with the reference's own kernels (bit for
+    bit the reference simulator's, and fast; its default fused kernels are not).
+    """
     out = {}
     for name, sc in CASES.items():
         setup = build(sc)
-        out[name] = (setup, compute_metrics(setup.simulate()))
+        s = setup.scenario
+        run = simulate_compiled(setup.cell, setup.controller, setup.q0, setup.qd0,
+                                duration=s.duration, dt=s.dt, rtol=s.rtol,
+                                kernels="reference")
+        out[name] = (setup, compute_metrics(run))
     return out
 
 

@@ -1,9 +1,14 @@
 """The compiled engine against the reference simulator: the same runs, to rounding.
 
-The engine (:mod:`coavoid.sim.engine`) evaluates the reference's own compiled kernels in
-the reference's order, so the two agree to rounding (measured: bit for bit on every case
-here; the tolerance 1e-9 relative allows the BLAS dot products another summation order).
-Each case is one where the trajectories do not bifurcate: no symmetric saddle.
+The engine's fast kernels (:mod:`coavoid.sim.engine`, ``kernels="fast"``: fused, plain
+sums and LU) compute the reference's quantities in another summation order, so the two
+runs have the same statuses, messages and events, metrics equal to 1e-9 relative (1e-12
+absolute for those that are rounding noise, zero in exact arithmetic), and
+logs close (:data:`LOG_RTOL` relative to each field's scale; measured: below 1e-10 on
+every case here).  With ``kernels="reference"`` the engine runs the reference's own
+kernels and agrees to rounding (measured: bit for bit; 1e-9 allows the BLAS dot products
+another order).  Each case is one where the trajectories do not bifurcate: no symmetric
+saddle.
 """
 
 from __future__ import annotations
@@ -17,9 +22,11 @@ import pytest
 from coavoid.errors import InputError
 from coavoid.scenarios import load_scenario, loads_scenario
 from coavoid.scenarios.build import Setup, build
-from coavoid.sim.engine import LOG_FIELDS, refusal
+from coavoid.sim.engine import LOG_FIELDS, refusal, simulate_compiled
 
 RTOL = 1e-9
+LOG_RTOL = 1e-8
+METRIC_ATOL = 1e-12  # a metric that is rounding noise (e.g. a power of 1e-15 W) is zero
 # wall times and the reference's timing of each controller evaluation differ by nature
 UNTIMED = {"wall_time_s", "step_time_us", "step_time_p95_us", "simulator"}
 
@@ -28,22 +35,39 @@ def _close(a: Any, b: Any) -> bool:
     if isinstance(a, dict) and isinstance(b, dict):
         return a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
     if isinstance(a, float) and isinstance(b, float):
-        return a == b or abs(a - b) <= RTOL * max(abs(a), abs(b))
+        return a == b or abs(a - b) <= RTOL * max(abs(a), abs(b)) + METRIC_ATOL
     return bool(a == b)
 
 
-def agree(setup: Setup, **overrides: Any) -> tuple[Any, Any]:
-    """Run both engines; assert the same status, message, events, log and metrics."""
-    rc = setup.simulate(engine="compiled", **overrides)
+def agree(setup: Setup, kernels: str = "fast", **overrides: Any) -> tuple[Any, Any]:
+    """Run both engines; assert the same status, message, events, log and metrics.
+
+    The log to :data:`LOG_RTOL` of each field's largest magnitude with the fast kernels,
+    to :data:`RTOL` elementwise with the reference's.
+    """
     rr = setup.simulate(engine="reference", **overrides)
+    if kernels == "fast":
+        rc = setup.simulate(engine="compiled", **overrides)
+    else:
+        sc = setup.scenario
+        rc = simulate_compiled(setup.cell, setup.controller, rr.q[0], rr.qd[0],
+                               duration=overrides.get("duration", sc.duration),
+                               dt=overrides.get("dt", sc.dt), rtol=rr.rtol,
+                               stop_on_collision=overrides.get("stop_on_collision", True),
+                               kernels=kernels)
     assert (rc.simulator, rr.simulator) == ("compiled", "reference")
     assert rc.status == rr.status and rc.message == rr.message
     assert [e for _, e in rc.events] == [e for _, e in rr.events]
     np.testing.assert_allclose([t for t, _ in rc.events], [t for t, _ in rr.events],
                                rtol=RTOL, atol=0)
     for name in LOG_FIELDS:
-        np.testing.assert_allclose(getattr(rc, name), getattr(rr, name), rtol=RTOL,
-                                   atol=1e-300, err_msg=name)
+        a, b = getattr(rc, name), getattr(rr, name)
+        if kernels == "fast":
+            scale = float(np.max(np.abs(b), initial=0.0))
+            np.testing.assert_allclose(a, b, rtol=0, atol=LOG_RTOL * scale + 1e-300,
+                                       err_msg=name)
+        else:
+            np.testing.assert_allclose(a, b, rtol=RTOL, atol=1e-300, err_msg=name)
     np.testing.assert_allclose(rc.located_min, rr.located_min, rtol=RTOL)
     assert rc.n_rhs == rr.n_rhs
     mc, mr = rc.metrics(), rr.metrics()
@@ -92,6 +116,19 @@ q_goal = [{math.pi - 1.5}]
 def test_the_paper_example() -> None:
     rc, _ = agree(build(load_scenario("paper-dual-2dof")), duration=1.0)
     assert rc.status == "ok"
+
+
+@pytest.mark.parametrize("name", ["paper-dual-2dof", "two-pandas-crossing"])
+def test_the_reference_kernels(name: str) -> None:
+    """``kernels="reference"``: the reference's own kernels in the compiled loop."""
+    agree(build(load_scenario(name)), kernels="reference", duration=0.1)
+
+
+def test_an_unknown_kernel_is_refused() -> None:
+    setup = build(load_scenario("paper-dual-2dof"))
+    with pytest.raises(InputError, match="unknown kernels 'exact'"):
+        simulate_compiled(setup.cell, setup.controller, np.zeros(4), np.zeros(4),
+                          duration=0.01, dt=1e-3, kernels="exact")
 
 
 def test_two_pandas_crossing_shortened() -> None:

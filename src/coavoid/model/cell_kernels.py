@@ -19,12 +19,17 @@ import numpy as np
 from numba import njit
 
 from coavoid.model.arms.planar import dynamics_terms, link_frames_kernel, point_kinematics
-from coavoid.model.arms.serial_kernels import serial_dynamics_from_frames, serial_frames
-from coavoid.model.geometry.capsules import segment_segment
+from coavoid.model.arms.serial_kernels import (
+    dynamics_rows,
+    serial_dynamics_into,
+    serial_frames_into,
+)
+from coavoid.model.geometry.capsules import segment_params, segment_segment
 from coavoid.model.geometry.meshes import separation_normal
-from coavoid.model.geometry.points import point_pair, right_of
+from coavoid.model.geometry.points import point_pair, right_of, right_xyz
 
-__all__ = ["capsule_pairs", "capsule_rates", "chain_cell_state", "mesh_rows", "place_capsules",
+__all__ = ["capsule_pairs", "capsule_pairs_into", "capsule_rates", "chain_cell_state",
+           "chain_state_into", "chain_work", "mesh_rows", "place_capsules", "place_capsules_into",
            "place_rates", "planar_cell_state"]
 
 
@@ -130,54 +135,135 @@ def chain_cell_state(q, qd, offsets, kinds, prim0, body0, planar, serial, prim_b
             linear and angular Jacobians ``(B, 3, m_max)`` (``B = 0`` without
             ``want_frames``).
     """
-    n = q.shape[0]
-    n_arms = offsets.shape[0] - 1
-    M = np.zeros((n, n))
-    h = np.zeros(n)
-    G = np.zeros(n)
-    n_prim = prim_body.shape[0]
-    p0 = np.zeros((n_prim, 3))
-    p1 = np.zeros((n_prim, 3))
-    J0 = np.zeros((n_prim, 3, n))
-    J1 = np.zeros((n_prim, 3, n))
+    ws = chain_work(q.shape[0], offsets, prim0, body0, pair_prims)
+    chain_state_into(q, qd, offsets, kinds, prim0, body0, planar, serial, prim_body, prim_a,
+                     prim_b, rad, pair_prims, cull, ws)
+    st, fr, pr = ws
     n_bodies = body0[-1] if want_frames else 0
+    return (st[0], st[1], st[2], pr[0], pr[1], pr[2], pr[3], pr[4], pr[5],
+            fr[0][:n_bodies], fr[1][:n_bodies], fr[2][:n_bodies], fr[3][:n_bodies])
+
+
+@njit(cache=True)
+def chain_work(n, offsets, prim0, body0, pair_prims):  # pragma: no cover - compiled
+    """Return the workspace of :func:`chain_state_into` for a cell (allocated once).
+
+    ``(state, frames, pairs)``: ``state = (M, h, G, p0, p1, J0, J1)``, ``frames = (FR,
+    FO, FJv, FJw, w, sc, dw, cols)`` and ``pairs = (phi, grad, phidot, tangent, witness,
+    narrow, rows, tspeed, need, vel)``, zeroed (with the shapes of
+    :func:`chain_cell_state`'s results; ``w``, ``sc`` and ``dw`` the serial kernels'
+    scratch; ``cols`` the column ranges of each pair's two arms and ``rows``, ``tspeed``,
+    ``need`` (all ``inf``: every narrow pair gets its rows) and ``vel`` (the end points'
+    velocities ``(2, C, 3)``) those of :func:`capsule_pairs_into`).
+
+    Args:
+        n: Stacked joints N.
+        offsets: Column offsets of the arms ``(A + 1,)``.
+        prim0: First primitive of each arm ``(A + 1,)``.
+        body0: First stacked body of each arm ``(A + 1,)``.
+        pair_prims: The two primitives of each pair ``(P, 2)``.
+
+    Returns:
+        The workspace.
+    """
+    n_arms = offsets.shape[0] - 1
     m_max = 0
     for a in range(n_arms):
         m_max = max(m_max, offsets[a + 1] - offsets[a])
-    FR = np.zeros((n_bodies, 3, 3))
-    FO = np.zeros((n_bodies, 3))
-    FJv = np.zeros((n_bodies, 3, m_max))
-    FJw = np.zeros((n_bodies, 3, m_max))
+    n_prim = prim0[-1]
+    n_bodies = body0[-1]
+    n_pairs = pair_prims.shape[0]
+    cols = np.zeros((n_pairs, 4), dtype=np.int64)
+    for k in range(n_pairs):
+        ai = 0
+        aj = 0
+        for a in range(n_arms):
+            if prim0[a] <= pair_prims[k, 0] < prim0[a + 1]:
+                ai = a
+            if prim0[a] <= pair_prims[k, 1] < prim0[a + 1]:
+                aj = a
+        lo, hi = min(ai, aj), max(ai, aj)
+        cols[k, 0], cols[k, 1] = offsets[lo], offsets[lo + 1]
+        if hi != lo:
+            cols[k, 2], cols[k, 3] = offsets[hi], offsets[hi + 1]
+    state = (np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros((n_prim, 3)),
+             np.zeros((n_prim, 3)), np.zeros((n_prim, 3, n)), np.zeros((n_prim, 3, n)))
+    frames = (np.zeros((n_bodies, 3, 3)), np.zeros((n_bodies, 3)),
+              np.zeros((n_bodies, 3, m_max)), np.zeros((n_bodies, 3, m_max)),
+              np.zeros((n, 3)), np.zeros((4, 3, 3)), np.zeros((dynamics_rows(m_max), 3)), cols)
+    pairs = (np.zeros(n_pairs), np.zeros((n_pairs, n)), np.zeros(n_pairs),
+             np.zeros((n_pairs, n)), np.zeros((n_pairs, 2, 3)),
+             np.zeros(n_pairs, dtype=np.bool_), np.zeros(n_pairs, dtype=np.bool_),
+             np.zeros(n_pairs), np.full(n_pairs, np.inf), np.zeros((2, n_prim, 3)))
+    return state, frames, pairs
+
+
+@njit(cache=True)
+def chain_state_into(q, qd, offsets, kinds, prim0, body0, planar, serial, prim_body, prim_a,
+                     prim_b, rad, pair_prims, cull, ws):  # pragma: no cover - compiled
+    """Write :func:`chain_cell_state` into the workspace ``ws`` (:func:`chain_work`).
+
+    The serial chains allocate nothing; the planar arms' kernels return fresh arrays,
+    copied.  The pairs by :func:`capsule_pairs_into` (with the workspace's ``need``: all
+    ``inf`` gives :func:`chain_cell_state`'s rows).
+
+    Args:
+        q: Stacked joint angles ``(N,)`` [rad].
+        qd: Stacked joint velocities ``(N,)`` [rad/s].
+        offsets: See :func:`chain_cell_state` (the same arguments, ``want_frames`` aside).
+        kinds: Idem.
+        prim0: Idem.
+        body0: Idem.
+        planar: Idem.
+        serial: Idem.
+        prim_body: Idem.
+        prim_a: Idem.
+        prim_b: Idem.
+        rad: Idem.
+        pair_prims: Idem.
+        cull: Idem.
+        ws: The workspace, written.
+    """
+    n_arms = offsets.shape[0] - 1
+    st, fr, pr = ws
+    M, h, G, p0, p1, J0, J1 = st
+    FR, FO, FJv, FJw, wax, sc, dw, cols = fr
     lengths, masses, com, inertias, p_bases, p_gravity = planar
     place, axes, s_bases, s_masses, levers, s_inertias, s_gravity = serial
     for a in range(n_arms):
         s, e = offsets[a], offsets[a + 1]
-        qa = q[s:e]
-        qda = qd[s:e]
+        b0 = body0[a]
         if kinds[a] == 0:
+            qa = q[s:e]
             Rm, o, Jv, Jw = link_frames_kernel(qa, lengths[s:e], p_bases[a])
-            Ma, ha, Ga = dynamics_terms(qa, qda, lengths[s:e], masses[s:e], com[s:e],
+            Ma, ha, Ga = dynamics_terms(qa, qd[s:e], lengths[s:e], masses[s:e], com[s:e],
                                         inertias[s:e], p_bases[a], p_gravity[a])
-        else:
-            Rm, o, Jv, Jw = serial_frames(qa, place[s:e], axes[s:e], s_bases[a])
-            Ma, ha, Ga = serial_dynamics_from_frames(qda, Rm, o, Jv, Jw, s_masses[s:e],
-                                                     levers[s:e], s_inertias[s:e], s_gravity[a])
-        M[s:e, s:e] = Ma
-        h[s:e] = ha
-        G[s:e] = Ga
-        i0, i1 = prim0[a], prim0[a + 1]
-        place_capsules(Rm, o, Jv, Jw, prim_body[i0:i1], prim_a[i0:i1], prim_b[i0:i1], s, i0,
-                        p0, p1, J0, J1)
-        if want_frames:
-            b0 = body0[a]
+            M[s:e, s:e] = Ma
+            h[s:e] = ha
+            G[s:e] = Ga
             for b in range(e - s + 1):
                 FR[b0 + b] = Rm[b]
                 FO[b0 + b] = o[b]
                 FJv[b0 + b, :, :e - s] = Jv[b]
                 FJw[b0 + b, :, :e - s] = Jw[b]
-    phi, grad, phidot, tangent, witness, narrow = capsule_pairs(p0, p1, rad, J0, J1,
-                                                                 pair_prims, cull, qd)
-    return M, h, G, phi, grad, phidot, tangent, witness, narrow, FR, FO, FJv, FJw
+        else:
+            serial_frames_into(q, s, e, place, axes, s_bases[a], b0, FR, FO, FJv, FJw, wax, sc)
+            serial_dynamics_into(qd, s, e, b0, FR, FO, FJv, FJw, s_masses, levers, s_inertias,
+                                 s_gravity[a], M, h, G, dw)
+        place_capsules_into(FR, FO, FJv, FJw, b0, prim_body, prim_a, prim_b, prim0[a],
+                            prim0[a + 1], prim0[a], s, e - s, p0, p1, J0, J1)
+        vel = pr[9]
+        for c in range(prim0[a], prim0[a + 1]):  # end-point velocities J qd
+            for i in range(3):
+                v0 = 0.0
+                v1 = 0.0
+                for j in range(s, e):
+                    v0 += J0[c, i, j] * qd[j]
+                    v1 += J1[c, i, j] * qd[j]
+                vel[0, c, i] = v0
+                vel[1, c, i] = v1
+    capsule_pairs_into(p0, p1, rad, J0, J1, pair_prims, cull, qd, cols, pr[0], pr[1], pr[2],
+                       pr[3], pr[4], pr[5], pr[6], pr[7], pr[8], pr[9])
 
 
 @njit(cache=True)
@@ -204,10 +290,40 @@ def place_capsules(Rm, o, Jv, Jw, bodies, a_loc, b_loc, col0, row0, p0, p1, J0, 
         J0: Their Jacobians ``(C, 3, N)`` [m/rad], written.
         J1: Their Jacobians ``(C, 3, N)`` [m/rad], written.
     """
-    n = Jv.shape[2]
-    for c in range(bodies.shape[0]):
-        b = bodies[c]
-        row = row0 + c
+    place_capsules_into(Rm, o, Jv, Jw, 0, bodies, a_loc, b_loc, 0, bodies.shape[0], row0, col0,
+                        Jv.shape[2], p0, p1, J0, J1)
+
+
+@njit(cache=True)
+def place_capsules_into(Rm, o, Jv, Jw, b0, bodies, a_loc, b_loc, c0, c1, row0, col0, ncols, p0,
+                        p1, J0, J1):  # pragma: no cover - compiled
+    """Write capsules ``c0:c1`` of a table into rows ``row0:`` (:func:`place_capsules`).
+
+    Capsule ``c`` is on body ``b0 + bodies[c]`` of the frames; its rows are
+    ``row0 + c - c0``, its Jacobian columns ``col0:col0 + ncols``.
+
+    Args:
+        Rm: Body rotations ``(B, 3, 3)``.
+        o: Body origins ``(B, 3)`` [m].
+        Jv: Linear Jacobians of the origins ``(B, 3, m)`` [m/rad], ``m >= ncols``.
+        Jw: Angular Jacobians ``(B, 3, m)``.
+        b0: The row of the arm's body 0 in the frames.
+        bodies: Body of each capsule in its arm ``(c,)``.
+        a_loc: First end of each capsule in its body's frame ``(c, 3)`` [m].
+        b_loc: Second end ``(c, 3)`` [m].
+        c0: First capsule placed.
+        c1: One past the last.
+        row0: The cell row of capsule ``c0``.
+        col0: First column of the arm's joints.
+        ncols: The arm's joints.
+        p0: Cell array of first end points ``(C, 3)`` [m], written.
+        p1: Cell array of second end points ``(C, 3)`` [m], written.
+        J0: Their Jacobians ``(C, 3, N)`` [m/rad], written.
+        J1: Their Jacobians ``(C, 3, N)`` [m/rad], written.
+    """
+    for c in range(c0, c1):
+        b = b0 + bodies[c]
+        row = row0 + c - c0
         for side in range(2):
             loc = a_loc[c] if side == 0 else b_loc[c]
             P = p0 if side == 0 else p1
@@ -216,7 +332,7 @@ def place_capsules(Rm, o, Jv, Jw, bodies, a_loc, b_loc, col0, row0, p0, p1, J0, 
                 P[row, i] = o[b, i] + Rm[b, i, 0] * loc[0] + Rm[b, i, 1] * loc[1] \
                     + Rm[b, i, 2] * loc[2]
             d0, d1, d2 = P[row, 0] - o[b, 0], P[row, 1] - o[b, 1], P[row, 2] - o[b, 2]
-            for j in range(n):  # v = Jv + Jw x d
+            for j in range(ncols):  # v = Jv + Jw x d
                 wx, wy, wz = Jw[b, 0, j], Jw[b, 1, j], Jw[b, 2, j]
                 J[row, 0, col0 + j] = Jv[b, 0, j] + wy * d2 - wz * d1
                 J[row, 1, col0 + j] = Jv[b, 1, j] + wz * d0 - wx * d2
@@ -341,12 +457,86 @@ def capsule_pairs(p0, p1, rad, J0, J1, pair_prims, R, qd):  # pragma: no cover -
     """
     n_pairs = pair_prims.shape[0]
     n = qd.shape[0]
-    phi = np.zeros(n_pairs)
-    phidot = np.zeros(n_pairs)
-    grad = np.zeros((n_pairs, n))
-    tangent = np.zeros((n_pairs, n))
-    witness = np.zeros((n_pairs, 2, 3))
-    narrow = np.zeros(n_pairs, dtype=np.bool_)
+    cols = np.zeros((n_pairs, 4), dtype=np.int64)
+    cols[:, 1] = n
+    out = (np.zeros(n_pairs), np.zeros((n_pairs, n)), np.zeros(n_pairs),
+           np.zeros((n_pairs, n)), np.zeros((n_pairs, 2, 3)), np.zeros(n_pairs, dtype=np.bool_))
+    capsule_pairs_into(p0, p1, rad, J0, J1, pair_prims, R, qd, cols, out[0], out[1], out[2],
+                       out[3], out[4], out[5], np.zeros(n_pairs, dtype=np.bool_),
+                       np.zeros(n_pairs), np.full(n_pairs, np.inf), np.zeros((2, 1, 3)))
+    return out
+
+
+@njit(inline="always")
+def _clear_rows(k, cols, grad, tangent):  # pragma: no cover - compiled
+    """Zero pair ``k``'s rows in its column ranges."""
+    for r in range(2):
+        for j in range(cols[k, 2 * r], cols[k, 2 * r + 1]):
+            grad[k, j] = 0.0
+            tangent[k, j] = 0.0
+
+
+@njit(inline="always")
+def _pair_rows(k, a, b, s, t, n0, n1, n2, rt0, rt1, rt2, J0, J1, qd, cols, grad, tangent
+               ):  # pragma: no cover - compiled
+    """Write pair ``k``'s rows; return ``(grad qd, tangent qd)``."""
+    acc = 0.0
+    tacc = 0.0
+    for r in range(2):  # rows n^T (J(c_q) - J(c_p)) and right^T (J(c_p) - J(c_q))
+        for j in range(cols[k, 2 * r], cols[k, 2 * r + 1]):
+            ja0 = (1.0 - s) * J0[a, 0, j] + s * J1[a, 0, j]
+            ja1 = (1.0 - s) * J0[a, 1, j] + s * J1[a, 1, j]
+            ja2 = (1.0 - s) * J0[a, 2, j] + s * J1[a, 2, j]
+            jb0 = (1.0 - t) * J0[b, 0, j] + t * J1[b, 0, j]
+            jb1 = (1.0 - t) * J0[b, 1, j] + t * J1[b, 1, j]
+            jb2 = (1.0 - t) * J0[b, 2, j] + t * J1[b, 2, j]
+            g = n0 * (jb0 - ja0) + n1 * (jb1 - ja1) + n2 * (jb2 - ja2)
+            tg = rt0 * (ja0 - jb0) + rt1 * (ja1 - jb1) + rt2 * (ja2 - jb2)
+            grad[k, j] = g
+            tangent[k, j] = tg
+            acc += g * qd[j]
+            tacc += tg * qd[j]
+    return acc, tacc
+
+
+@njit(cache=True)
+def capsule_pairs_into(p0, p1, rad, J0, J1, pair_prims, R, qd, cols, phi, grad, phidot,
+                       tangent, witness, narrow, rows, tspeed, need, vel
+                       ):  # pragma: no cover - compiled
+    """Write :func:`capsule_pairs` into arrays, the rows where needed and in given columns.
+
+    A narrow pair ``k`` with ``phi < need[k]`` gets its rows, in columns
+    ``cols[k, 0]:cols[k, 1]`` and then ``cols[k, 2]:cols[k, 3]`` (its arms' joints; the
+    Jacobians are zero elsewhere and the other columns are left as they are, zero), and
+    ``phidot = grad qd``.  Every other pair gets zero rows (only those of a pair with
+    ``rows[k]`` set, rows at the last call, are cleared: the others are zero already); a
+    narrow one among them gets ``phidot`` from the end points' velocities ``vel`` instead
+    (the same quantity, another rounding).  ``need = inf`` gives :func:`capsule_pairs`.
+    ``tspeed`` is ``tangent qd`` of every pair (the suspect screen's tangential speed).
+
+    Args:
+        p0: See :func:`capsule_pairs`.
+        p1: Idem.
+        rad: Idem.
+        J0: Idem.
+        J1: Idem.
+        pair_prims: Idem.
+        R: Idem.
+        qd: Idem.
+        cols: Column ranges of each pair ``(P, 4)``.
+        phi: ``(P,)`` [m], written.
+        grad: ``(P, N)`` [m/rad], written in the ranges.
+        phidot: ``(P,)`` [m/s], written.
+        tangent: ``(P, N)`` [m/rad], written in the ranges.
+        witness: ``(P, 2, 3)`` [m], written.
+        narrow: ``(P,)``, written.
+        rows: ``(P,)``: the pairs with rows, read and written.
+        tspeed: ``(P,)`` [m/s], written.
+        need: ``(P,)`` [m]: the distance below which a pair gets rows.
+        vel: The end points' velocities ``(2, C, 3)`` [m/s] (read only for narrow pairs
+            without rows).
+    """
+    n_pairs = pair_prims.shape[0]
     for k in range(n_pairs):
         a, b = pair_prims[k, 0], pair_prims[k, 1]
         la2 = 0.0
@@ -359,39 +549,60 @@ def capsule_pairs(p0, p1, rad, J0, J1, pair_prims, R, qd):  # pragma: no cover -
         bound = np.sqrt(dc2) - 0.5 * np.sqrt(la2) - rad[a] - 0.5 * np.sqrt(lb2) - rad[b]
         if bound > R[k]:
             phi[k] = bound
+            phidot[k] = 0.0
+            tspeed[k] = 0.0
+            narrow[k] = False
+            if rows[k]:
+                _clear_rows(k, cols, grad, tangent)
+                rows[k] = False
             for i in range(3):
                 witness[k, 0, i] = 0.5 * (p0[a, i] + p1[a, i])
                 witness[k, 1, i] = 0.5 * (p0[b, i] + p1[b, i])
             continue
         narrow[k] = True
-        dist, s, t, c_p, c_q = segment_segment(p0[a], p1[a], p0[b], p1[b])
+        s, t = segment_params(p0[a, 0], p0[a, 1], p0[a, 2], p1[a, 0], p1[a, 1], p1[a, 2],
+                              p0[b, 0], p0[b, 1], p0[b, 2], p1[b, 0], p1[b, 1], p1[b, 2])
+        cp0 = (1.0 - s) * p0[a, 0] + s * p1[a, 0]  # as segment_segment's c_p, c_q
+        cp1 = (1.0 - s) * p0[a, 1] + s * p1[a, 1]
+        cp2 = (1.0 - s) * p0[a, 2] + s * p1[a, 2]
+        cq0 = (1.0 - t) * p0[b, 0] + t * p1[b, 0]
+        cq1 = (1.0 - t) * p0[b, 1] + t * p1[b, 1]
+        cq2 = (1.0 - t) * p0[b, 2] + t * p1[b, 2]
+        e0, e1, e2 = cq0 - cp0, cq1 - cp1, cq2 - cp2
+        acc = 0.0
+        acc += e0 * e0
+        acc += e1 * e1
+        acc += e2 * e2
+        dist = np.sqrt(acc)
         if dist > 1e-12:
-            n0, n1, n2 = (c_q[0] - c_p[0]) / dist, (c_q[1] - c_p[1]) / dist, \
-                (c_q[2] - c_p[2]) / dist
+            n0, n1, n2 = (cq0 - cp0) / dist, (cq1 - cp1) / dist, (cq2 - cp2) / dist
         else:  # intersecting axes: deterministic fallback, phi <= 0 is a collision anyway
             n0, n1, n2 = 1.0, 0.0, 0.0
         phi[k] = dist - rad[a] - rad[b]
-        rt = right_of(np.array([n0, n1, n2]))
-        acc = 0.0
-        for j in range(n):  # rows n^T (J(c_q) - J(c_p)) and right^T (J(c_p) - J(c_q))
-            ja0 = (1.0 - s) * J0[a, 0, j] + s * J1[a, 0, j]
-            ja1 = (1.0 - s) * J0[a, 1, j] + s * J1[a, 1, j]
-            ja2 = (1.0 - s) * J0[a, 2, j] + s * J1[a, 2, j]
-            jb0 = (1.0 - t) * J0[b, 0, j] + t * J1[b, 0, j]
-            jb1 = (1.0 - t) * J0[b, 1, j] + t * J1[b, 1, j]
-            jb2 = (1.0 - t) * J0[b, 2, j] + t * J1[b, 2, j]
-            g = n0 * (jb0 - ja0) + n1 * (jb1 - ja1) + n2 * (jb2 - ja2)
-            grad[k, j] = g
-            tangent[k, j] = rt[0] * (ja0 - jb0) + rt[1] * (ja1 - jb1) + rt[2] * (ja2 - jb2)
-            acc += g * qd[j]
-        phidot[k] = acc
-        witness[k, 0, 0] = c_p[0] + rad[a] * n0
-        witness[k, 0, 1] = c_p[1] + rad[a] * n1
-        witness[k, 0, 2] = c_p[2] + rad[a] * n2
-        witness[k, 1, 0] = c_q[0] - rad[b] * n0
-        witness[k, 1, 1] = c_q[1] - rad[b] * n1
-        witness[k, 1, 2] = c_q[2] - rad[b] * n2
-    return phi, grad, phidot, tangent, witness, narrow
+        rt0, rt1, rt2 = right_xyz(n0, n1, n2)
+        if not phi[k] < need[k]:  # no rows: the rates from the end points' velocities
+            if rows[k]:
+                _clear_rows(k, cols, grad, tangent)
+                rows[k] = False
+            acc = 0.0
+            tacc = 0.0
+            for i in range(3):
+                va = (1.0 - s) * vel[0, a, i] + s * vel[1, a, i]
+                vb = (1.0 - t) * vel[0, b, i] + t * vel[1, b, i]
+                acc += (n0 if i == 0 else n1 if i == 1 else n2) * (vb - va)
+                tacc += (rt0 if i == 0 else rt1 if i == 1 else rt2) * (va - vb)
+            phidot[k] = acc
+            tspeed[k] = tacc
+        else:
+            rows[k] = True
+            phidot[k], tspeed[k] = _pair_rows(k, a, b, s, t, n0, n1, n2, rt0, rt1, rt2, J0, J1,
+                                              qd, cols, grad, tangent)
+        witness[k, 0, 0] = cp0 + rad[a] * n0
+        witness[k, 0, 1] = cp1 + rad[a] * n1
+        witness[k, 0, 2] = cp2 + rad[a] * n2
+        witness[k, 1, 0] = cq0 - rad[b] * n0
+        witness[k, 1, 1] = cq1 - rad[b] * n1
+        witness[k, 1, 2] = cq2 - rad[b] * n2
 
 
 @njit(cache=True)

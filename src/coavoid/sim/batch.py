@@ -75,17 +75,21 @@ from numba import njit
 
 from coavoid.control.cooperative.controller import CooperativeController
 from coavoid.control.cooperative.law import (
-    BRANCH_NATURAL,
     PAIR_R,
     LawState,
     control_law,
-    law_into,
-    law_work,
 )
 from coavoid.errors import InputError
 from coavoid.model.arms.planar import point_kinematics
 from coavoid.model.cell import Cell
 from coavoid.model.cell_kernels import planar_cell_state
+from coavoid.sim.fused import AP_BX, AP_BY, AP_YAW, JP_L, WA_EEX, WA_EEY
+from coavoid.sim.fused import (  # the fused planar kernel (re-exported for the tests)
+    _closed_loop as _closed_loop,
+)
+from coavoid.sim.fused import _closed_loop_once as _closed_loop_once
+from coavoid.sim.fused import _pack as _pack
+from coavoid.sim.fused import _workspace as _workspace
 from coavoid.sim.metrics import CONVERGENCE_TOL, certificate_metrics, final_drift
 from coavoid.sim.result import DEFAULT_RTOL, FINISHED
 from coavoid.sim.simulate import (
@@ -117,17 +121,6 @@ STATUS_COLLISION_BETWEEN = 5
 """Status code: ``phi = r`` crossed between two samples (``collision``)."""
 _STATUS_NAMES = ("ok", "collision", "diverged", "diverged", "diverged", "collision")
 
-# Packed cell parameters (built once per run by _pack): rows of per-joint and per-arm
-# tables, so that the closed loop takes few arrays (the law's own are the controller's
-# compiled_law(), coavoid.control.cooperative.law.LawParams).
-JP_L, JP_MASS, JP_COM, JP_INERTIA = range(4)
-AP_BX, AP_BY, AP_YAW, AP_GX, AP_GY = range(5)
-
-# Workspace rows: per joint (wj), per arm (wa), square scratch (sq).
-WJ_TH, WJ_C, WJ_S, WJ_H, WJ_G, WJ_B = range(6)
-WA_EEX, WA_EEY = range(2)
-SQ_CD, SQ_SD, SQ_C, SQ_LU = range(4)
-
 # slots of the compiled core's scalar results
 A_STATUS = 0
 A_SAMPLES = 1  # logged samples (the reference's log length)
@@ -158,268 +151,6 @@ A_CERT_RISE = 25  # metrics.certificate_check: the largest rise of V above its a
 A_CERT_T = 26  # its time
 A_CERT_REF = 27  # |V(0)|, the scale of its tolerance
 N_ACC = 28
-
-
-def _pack(cell: Cell) -> tuple[np.ndarray, np.ndarray]:
-    """The per-joint and per-arm cell tables of the fast kernel (rows ``JP_*``, ``AP_*``)."""
-    _offsets, lengths, masses, com, inertias, bases, gravity, _pairs = cell.kernel_args()
-    jp = np.ascontiguousarray(np.vstack([lengths, masses, com, inertias]))
-    grav = np.broadcast_to(gravity[:, None], (2, cell.n_arms))
-    ap = np.ascontiguousarray(np.vstack([bases.T, grav]))
-    return jp, ap
-
-
-@njit(cache=True)
-def _workspace(law, n_internal):  # pragma: no cover - compiled
-    """Return the fast kernel's workspace for the law ``law``.
-
-    The cell rows, the law's :class:`~coavoid.control.cooperative.law.LawWork` and its
-    fixed inputs (no disturbance, natural branch).
-    """
-    offsets = law.offsets
-    n = offsets[-1]
-    n_arms = offsets.shape[0] - 1
-    n_pairs = law.pair_arms.shape[0]
-    m_max = 0
-    for a in range(n_arms):
-        m_max = max(m_max, offsets[a + 1] - offsets[a])
-    lw = law_work(offsets, n_pairs, n_internal)
-    # fixed inputs of the law (no disturbance, natural branch) and its state arrays
-    # (d, branch, w_given, z), each array once: the fused core pays per array and call
-    fixed = (np.zeros(n), np.full(n_pairs, BRANCH_NATURAL, dtype=np.int64), np.zeros(n_pairs),
-             np.zeros(n_internal))
-    ls = LawState(np.zeros(n), np.zeros(n), np.zeros((n, n)), np.zeros(n_pairs),
-                  np.zeros((n_pairs, n)), np.zeros(n_pairs), np.zeros((n_pairs, n)))
-    return (np.zeros((6, n)), ls, np.zeros((n + n_arms, 2)), np.zeros((2, n_arms)),
-            np.zeros((n_arms, 2, m_max)), np.zeros(m_max),
-            np.zeros((4, m_max, m_max)), np.zeros((m_max, m_max, m_max)), lw, fixed)
-
-
-@njit(cache=True)
-def _closed_loop(x, xd, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM, lw, fixed
-                 ):  # pragma: no cover - compiled
-    """Compute the closed loop's ``xdot`` at ``x = [q, qd, z]`` into ``xd``.
-
-    Returns ``(V, Vdot)``.
-
-    The State stays in the workspace (``wj``, ``wa``: rows ``WJ_*``, ``WA_*``; ``ls``: the
-    law's ``LawState``), the law's outputs in ``lw`` (a ``LawWork``).  Each
-    block below follows the reference function named in its comment, operation for
-    operation; the law is the reference's own :func:`law_into`, inlined.
-    """
-    offsets = law.offsets
-    n = offsets[-1]
-    n_arms = offsets.shape[0] - 1
-    n_pairs = law.pair_arms.shape[0]
-    gx = ap[AP_GX, 0]
-    gy = ap[AP_GY, 0]
-    cd = sq[SQ_CD]
-    sd = sq[SQ_SD]
-    C = sq[SQ_C]
-    lu = sq[SQ_LU]
-    M = ls.M
-    # === State (cell_kernels.planar_cell_state) ==================================================
-    for a in range(n_arms):
-        s = offsets[a]
-        m = offsets[a + 1] - s
-        p0 = s + a  # this arm's joint points are rows p0 .. p0 + m of pts
-        # --- planar.mass_matrix, mass_matrix_derivative (yaw-free angle differences)
-        acc = 0.0
-        for k in range(m):
-            acc += x[s + k]
-            wj[WJ_TH, s + k] = acc
-        for i in range(m):  # cos is even and sin odd: half of the table is a mirror image
-            z0 = wj[WJ_TH, s + i] - wj[WJ_TH, s + i]  # 0, or NaN: cos(0) = 1, sin(0) = 0
-            cd[i, i] = 1.0 + z0
-            sd[i, i] = z0
-            for j in range(i + 1, m):
-                dth = wj[WJ_TH, s + i] - wj[WJ_TH, s + j]
-                cd[i, j] = np.cos(dth)
-                sd[i, j] = np.sin(dth)
-                cd[j, i] = cd[i, j]
-                sd[j, i] = -sd[i, j]
-        for i in range(m):
-            for j in range(m):
-                M[s + i, s + j] = 0.0
-                for k in range(m):
-                    dM[i, j, k] = 0.0
-        for link in range(m):
-            mass = jp[JP_MASS, s + link]
-            cl = jp[JP_COM, s + link]
-            for i in range(link + 1):
-                for j in range(i, link + 1):
-                    acc = 0.0
-                    for ss in range(i, link + 1):
-                        a_s = jp[JP_L, s + ss] if ss < link else cl
-                        for t in range(j, link + 1):
-                            a_t = jp[JP_L, s + t] if t < link else cl
-                            acc += a_s * a_t * cd[ss, t]
-                    M[s + i, s + j] += mass * acc + jp[JP_INERTIA, s + link]
-            for i in range(link + 1):
-                for j in range(link + 1):
-                    for ss in range(i, link + 1):
-                        a_s = jp[JP_L, s + ss] if ss < link else cl
-                        for t in range(j, link + 1):
-                            a_t = jp[JP_L, s + t] if t < link else cl
-                            w = -mass * a_s * a_t * sd[ss, t]
-                            if w == 0.0:
-                                continue
-                            # d(theta_s - theta_t)/dq_k = [k <= s] - [k <= t]
-                            lo = min(ss, t)
-                            hi = max(ss, t)
-                            sign = 1.0 if ss > t else -1.0
-                            for k in range(lo + 1, hi + 1):
-                                dM[i, j, k] += w * sign
-        for i in range(m):
-            for j in range(i):
-                M[s + i, s + j] = M[s + j, s + i]
-        # --- planar.coriolis_matrix and h = C qd
-        for i in range(m):
-            for j in range(m):
-                acc = 0.0
-                for k in range(m):
-                    acc += 0.5 * (dM[i, j, k] + dM[i, k, j] - dM[j, k, i]) * x[n + s + k]
-                C[i, j] = acc
-        for i in range(m):
-            acc = 0.0
-            for j in range(m):
-                acc += C[i, j] * x[n + s + j]
-            wj[WJ_H, s + i] = acc
-        # --- planar._joint_points, gravity_vector, point_kinematics (absolute angles)
-        acc = ap[AP_YAW, a]
-        for k in range(m):
-            acc += x[s + k]
-            wj[WJ_TH, s + k] = acc
-            wj[WJ_C, s + k] = np.cos(acc)
-            wj[WJ_S, s + k] = np.sin(acc)
-        pts[p0, 0] = ap[AP_BX, a]
-        pts[p0, 1] = ap[AP_BY, a]
-        for k in range(m):
-            pts[p0 + k + 1, 0] = pts[p0 + k, 0] + jp[JP_L, s + k] * wj[WJ_C, s + k]
-            pts[p0 + k + 1, 1] = pts[p0 + k, 1] + jp[JP_L, s + k] * wj[WJ_S, s + k]
-        for i in range(m):
-            wj[WJ_G, s + i] = 0.0
-        for link in range(m):
-            cx = pts[p0 + link, 0] + jp[JP_COM, s + link] * wj[WJ_C, s + link]
-            cy = pts[p0 + link, 1] + jp[JP_COM, s + link] * wj[WJ_S, s + link]
-            for i in range(link + 1):
-                dx = -(cy - pts[p0 + i, 1])
-                dy = cx - pts[p0 + i, 0]
-                wj[WJ_G, s + i] -= jp[JP_MASS, s + link] * (gx * dx + gy * dy)
-        last = m - 1
-        px = pts[p0 + last, 0] + jp[JP_L, s + last] * wj[WJ_C, s + last]
-        py = pts[p0 + last, 1] + jp[JP_L, s + last] * wj[WJ_S, s + last]
-        wa[WA_EEX, a] = px
-        wa[WA_EEY, a] = py
-        for k in range(m):
-            eeJ[a, 0, k] = -(py - pts[p0 + k, 1])
-            eeJ[a, 1, k] = px - pts[p0 + k, 0]
-    # --- points.point_pair (planar: z = 0, right(n) = (n_y, -n_x))
-    for k in range(n_pairs):
-        i, j = law.pair_arms[k, 0], law.pair_arms[k, 1]
-        d0 = wa[WA_EEX, j] - wa[WA_EEX, i]
-        d1 = wa[WA_EEY, j] - wa[WA_EEY, i]
-        f = np.sqrt(d0 * d0 + d1 * d1)
-        if f > 1e-12:
-            n0, n1 = d0 / f, d1 / f
-        else:
-            n0, n1 = 1.0, 0.0
-        ls.phi[k] = f
-        for col in range(n):
-            ls.grad[k, col] = 0.0
-            ls.tangent[k, col] = 0.0
-        si, sj = offsets[i], offsets[j]
-        acc = 0.0
-        for col in range(offsets[i + 1] - si):  # g_i = -n^T J_i, t_i = right(n)^T J_i
-            jx, jy = eeJ[i, 0, col], eeJ[i, 1, col]
-            g = -(n0 * jx + n1 * jy)
-            ls.grad[k, si + col] = g
-            ls.tangent[k, si + col] = n1 * jx - n0 * jy
-            acc += g * x[n + si + col]
-        for col in range(offsets[j + 1] - sj):  # g_j = n^T J_j, t_j = -right(n)^T J_j
-            jx, jy = eeJ[j, 0, col], eeJ[j, 1, col]
-            g = n0 * jx + n1 * jy
-            ls.grad[k, sj + col] = g
-            ls.tangent[k, sj + col] = -(n1 * jx - n0 * jy)
-            acc += g * x[n + sj + col]
-        ls.phidot[k] = acc
-    # === the law (law.law_into, the dot products as plain sums) ===========================
-    # The law's inputs are copies (no array views).  law, ls, fixed and lw are last used
-    # at the call (only the two outputs read after it are named): numba then pairs the
-    # reference counts of their arrays with those of law_into's inlined parameters and
-    # prunes them, instead of paying one increment and decrement per array and call.
-    for j in range(n):
-        ls.q[j] = x[j]
-        ls.qd[j] = x[n + j]
-    for j in range(fixed[3].shape[0]):
-        fixed[3][j] = x[2 * n + j]
-    u, zdot = lw.u, lw.zdot
-    V, Vdot = law_into(law, ls, fixed[3], fixed[0], fixed[1], fixed[2], False, lw)
-    for j in range(2 * n, x.shape[0]):
-        xd[j] = zdot[j - 2 * n]
-    for j in range(n):
-        # plant: u* = u + G (exact compensation), M qdd = u* - h - G, as the reference
-        wj[WJ_B, j] = u[j] + wj[WJ_G, j] - wj[WJ_H, j] - wj[WJ_G, j]
-        xd[j] = x[n + j]
-    # === simulate.block_solve (LU with partial pivoting per arm block) =====================
-    finite = True
-    for i in range(n):
-        if not np.isfinite(wj[WJ_B, i]):
-            finite = False
-        for j in range(n):
-            if not np.isfinite(M[i, j]):
-                finite = False
-    if not finite:
-        for i in range(n):
-            xd[n + i] = np.nan
-        return V, Vdot
-    for a in range(n_arms):
-        s = offsets[a]
-        m = offsets[a + 1] - s
-        for i in range(m):
-            y[i] = wj[WJ_B, s + i]
-            for j in range(m):
-                lu[i, j] = M[s + i, s + j]
-        for col in range(m):
-            piv = col
-            big = abs(lu[col, col])
-            for i in range(col + 1, m):
-                if abs(lu[i, col]) > big:
-                    big = abs(lu[i, col])
-                    piv = i
-            if piv != col:
-                for j in range(m):
-                    tmp = lu[col, j]
-                    lu[col, j] = lu[piv, j]
-                    lu[piv, j] = tmp
-                tmp = y[col]
-                y[col] = y[piv]
-                y[piv] = tmp
-            for i in range(col + 1, m):
-                f = lu[i, col] / lu[col, col]
-                for j in range(col + 1, m):
-                    lu[i, j] -= f * lu[col, j]
-                y[i] -= f * y[col]
-        for i in range(m - 1, -1, -1):
-            acc = y[i]
-            for j in range(i + 1, m):
-                acc -= lu[i, j] * xd[n + s + j]
-            xd[n + s + i] = acc / lu[i, i]
-    return V, Vdot
-
-
-@njit(cache=True)
-def _closed_loop_once(x, law, jp, ap):  # pragma: no cover - compiled
-    """Evaluate the fast closed loop once with fresh workspace, for tests.
-
-    Returns ``(xdot, V, Vdot, the law's LawWork, its LawState)``.
-    """
-    n = law.offsets[-1]
-    wj, ls, pts, wa, eeJ, y, sq, dM, lw, fixed = _workspace(law, x.shape[0] - 2 * n)
-    xd = np.zeros(x.shape[0])
-    V, Vdot = _closed_loop(x, xd, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM, lw,
-                           fixed)
-    return xd, V, Vdot, lw, ls
 
 
 # --- the run ---------------------------------------------------------------------------

@@ -10,16 +10,29 @@ detour supervisor in both modes).  :func:`refusal` says why a run is out of scop
 :func:`~coavoid.sim.simulate.simulate` then uses the reference (``engine = "auto"``) or
 refuses (``engine = "compiled"``).
 
-How.  One compiled loop (:func:`_core`) evaluates the closed loop with the reference's
-own compiled kernels, in the reference's order: the State
-(:func:`~coavoid.model.cell_kernels.planar_cell_state` on planar end-effector cells, as
-the reference, else :func:`~coavoid.model.cell_kernels.chain_cell_state`), the law
-(:func:`~coavoid.control.cooperative.law.control_law`'s
-:func:`~coavoid.control.cooperative.law.law_into`, on a workspace allocated once) and
-:func:`~coavoid.sim.steps.block_solve`; RK4 with the same array expressions.  So the
-trajectory is the reference's to rounding (the same operations on the same numbers; the
-BLAS dot products may sum in another order on other memory alignments).  Every sample
-is logged into preallocated arrays (the fields of :class:`~coavoid.sim.simulate.RunLog`).
+How.  One compiled loop (:func:`_core`) runs the reference's RK4 (the same stages and
+the same elementwise update) and logs every sample into preallocated arrays (the fields
+of :class:`~coavoid.sim.simulate.RunLog`).  It evaluates the closed loop with one of two
+kernel sets (``kernels`` of :func:`simulate_compiled`):
+
+* ``"fast"`` (the default): fused, allocation-free closed loops of
+  :mod:`coavoid.sim.fused` on workspaces allocated once per run -- batch's planar kernel
+  ``_closed_loop`` on planar end-effector cells (``cell.fast``), and
+  :func:`~coavoid.sim.fused.chain_closed_loop` on cells of compiled chains (the State
+  written in place, pair rows only where the law reads them, the law
+  :func:`~coavoid.control.cooperative.law.law_into` with plain sums, a plain LU per arm
+  block).  The operations are the reference's but for the order of the sums and the
+  solve, so the run is the reference's to rounding as far as the closed loop keeps
+  rounding small: ``tests/sim/test_engine.py`` asserts the same statuses, messages and
+  events, metrics (:func:`~coavoid.sim.metrics.compute_metrics`) equal to 1e-9 relative
+  and logs within 1e-8 of each field's scale on runs without a symmetric saddle
+  (measured: within 1e-10);
+* ``"reference"``: the reference's own compiled kernels in its order
+  (:func:`~coavoid.model.cell_kernels.planar_cell_state` or
+  :func:`~coavoid.model.cell_kernels.chain_cell_state`, ``law_into`` with BLAS dot
+  products, :func:`~coavoid.sim.steps.block_solve`): the reference's trajectory bit for
+  bit (the BLAS dot products may sum in another order on other memory alignments).
+
 The loop returns to Python only where Python code has to decide, and resumes where it
 stopped:
 
@@ -59,6 +72,7 @@ from coavoid.control.registry import has_certificate
 from coavoid.errors import InputError
 from coavoid.model.cell import Cell
 from coavoid.model.cell_kernels import chain_cell_state, planar_cell_state
+from coavoid.sim.fused import _closed_loop, _pack, _workspace, chain_closed_loop, chain_loop_work
 from coavoid.sim.result import DEFAULT_RTOL, SimulationResult
 from coavoid.sim.steps import (
     DIVERGENCE_FACTOR,
@@ -81,12 +95,20 @@ GEOMETRY_PLANAR = 0
 GEOMETRY_CHAIN = 1
 """The State kernel: :func:`~coavoid.model.cell_kernels.chain_cell_state`."""
 
+KERNELS = ("fast", "reference")
+"""The values of ``kernels`` of :func:`simulate_compiled` (see the module docstring)."""
+K_FAST = 0
+K_REFERENCE = 1
+
 # where the compiled loop starts or resumes at sample i
 R_SAMPLE = 0  # evaluate and log sample i
 R_CHECKS = 1  # sample i logged and looked at between samples: its checks
 R_POST = 2  # sample i checked: the last sample?, the supervisor trigger, the chunk
 R_STEP = 3  # the RK4 step from sample i (its first stage in k1)
 R_RESTAGE = 4  # re-evaluate the first stage at x (z changed), then the step
+R_K2 = 5  # (inside the loop) the second stage at xs, then the third, the fourth
+R_K3 = 6
+R_K4 = 7
 
 # why it returned
 C_DONE = 0  # the last sample is checked
@@ -104,14 +126,13 @@ LOG_FIELDS = ("t", "q", "qd", "u", "u_o", "u_a", "u_eps", "phi", "phidot", "W", 
 
 
 @njit(cache=True, nogil=True)
-def _evaluate(x, geometry, law, pargs, cargs, cull, no_d, natural, no_w, lw
-              ):  # pragma: no cover - compiled
-    """Evaluate the closed loop at ``x = [q, qd, z]``, as the reference's ``_Plant.evaluate``.
+def _evaluate_reference(x, xd, geometry, law, pargs, cargs, cull, lw, ls, no_d, natural, no_w
+                        ):  # pragma: no cover - compiled
+    """The reference's ``_Plant.evaluate`` at ``x``: ``xdot`` into ``xd``.
 
-    The law's outputs go to ``lw`` (a :class:`~coavoid.control.cooperative.law.LawWork`,
-    reused: :func:`~coavoid.control.cooperative.law.law_into` with the BLAS dot products,
-    which is :func:`~coavoid.control.cooperative.law.control_law` without its
-    allocation).  Returns ``(xdot, phi, phidot, tangent, V, Vdot)``.
+    Its kernels (allocating), the law by
+    :func:`~coavoid.control.cooperative.law.law_into` with BLAS dot products into ``lw``;
+    ``phi``, ``phidot`` and ``tangent`` copied into ``ls``.  Returns ``(V, Vdot)``.
     """
     offsets = law.offsets
     n = offsets[-1]
@@ -130,24 +151,27 @@ def _evaluate(x, geometry, law, pargs, cargs, cull, no_d, natural, no_w, lw
     V, Vdot = law_into(law, LawState(q, qd, M, phi, grad, phidot, tangent), z, no_d, natural,
                        no_w, True, lw)
     qdd = block_solve(M, lw.u + G - h - G, offsets)  # u* = u + G; M qdd = u* - h - G
-    xd = np.empty(x.shape[0])
     xd[:n] = qd
     xd[n:2 * n] = qdd
     xd[2 * n:] = lw.zdot
-    return xd, phi, phidot, tangent, V, Vdot
+    ls.phi[:] = phi
+    ls.phidot[:] = phidot
+    ls.tangent[:] = tangent
+    return V, Vdot
 
 
 @njit(cache=True, nogil=True)
-def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r, log, k1,
-          spd_prev, scal, chunk):  # pragma: no cover - compiled
+def _core(x, i, resume, n_steps, dt, kmode, geometry, law, trig, pargs, cargs, cull, r, fp, fw,
+          cw, log, k1, spd_prev, scal, chunk):  # pragma: no cover - compiled
     """Run the reference's RK4 loop from sample ``i`` (entry ``resume``, ``R_*``).
 
     ``x`` (the ODE state at sample ``i``) and ``k1`` (its first stage) are updated in
     place, the log (a tuple of the :data:`LOG_FIELDS` arrays) row by row; ``spd_prev``
     holds the pair speeds of the last sample, ``scal[0]`` the divergence reference V and
     ``scal[1]`` the rebase flag (1: raise it to the next sample's V), ``scal[2]`` the
-    closed-loop evaluations so far.  Returns
-    ``(code, i)``: why it stopped (``C_*``) and at which sample.
+    closed-loop evaluations so far.  ``kmode``, ``fp``, ``fw``, ``cw``: the kernels and
+    their workspaces (see :func:`simulate_compiled`).  Returns ``(code, i)``: why it stopped
+    (``C_*``) and at which sample.
     """
     n = law.offsets[-1]
     nx = x.shape[0]
@@ -155,33 +179,94 @@ def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r,
     no_d = np.zeros(n)
     natural = np.full(n_pairs, BRANCH_NATURAL, dtype=np.int64)
     no_w = np.zeros(n_pairs)
-    lw = law_work(law.offsets, n_pairs, nx - 2 * n)
+    if kmode == K_FAST and geometry == GEOMETRY_PLANAR:
+        lw = fw[8]
+        ls = fw[1]
+    elif kmode == K_FAST:
+        lw = cw[2]
+        ls = cw[1]
+    else:
+        lw = law_work(law.offsets, n_pairs, nx - 2 * n)
+        ls = LawState(np.zeros(n), np.zeros(n), np.zeros((n, n)), np.zeros(n_pairs),
+                      np.zeros((n_pairs, n)), np.zeros(n_pairs), np.zeros((n_pairs, n)))
     t_log, q_log, qd_log, u_log, uo_log, ua_log, ue_log, phi_log, phidot_log, w_log, \
         v_log, vdot_log, amp_log = log
+    # the outputs read at every sample, bound once (a field read in a loop costs a
+    # reference-count increment and decrement per read)
+    l_u, l_uo, l_ua, l_ue, l_w, l_amp = lw.u, lw.u_o, lw.u_a, lw.u_eps, lw.W, lw.eps_amp
+    l_phi, l_phidot, l_tan = ls.phi, ls.phidot, ls.tangent
+    chain_fast = kmode == K_FAST and geometry == GEOMETRY_CHAIN
+    l_tsp = cw[0][2][7]  # the fused chain State's tangential speeds (rows may be absent)
     spd = np.zeros(n_pairs)
+    xs = np.zeros(nx)
+    kk = np.zeros((4, nx))  # the stages k1 (a copy of the caller's k1) to k4
+    kk[0] = k1
+    # the workspaces' arrays, bound once: a call passes only its own kernel's arrays
+    jp, ap = fp
+    f_wj, f_ls, f_pts, f_wa, f_eeJ, f_y, f_sq, f_dM, f_lw, f_fixed = fw
+    c_ws, c_ls, c_lw, c_fixed, c_lus = cw
+    planar_fast = kmode == K_FAST and geometry == GEOMETRY_PLANAR
     mode = resume
     done = 0
     dt_screen = dt * _SUSPECT_MARGIN
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    V = 0.0
+    Vdot = 0.0
     while True:
         t = i * dt
-        if mode == R_SAMPLE:
-            xd, phi, phidot, tangent, V, Vdot = _evaluate(x, geometry, law, pargs, cargs,
-                                                          cull, no_d, natural, no_w, lw)
-            k1[:] = xd
+        if mode == R_SAMPLE or mode == R_RESTAGE or mode >= R_K2:
+            # --- the one evaluation site: the first stage at x, or stage 2-4 at xs
+            stage = mode - R_K2 + 1 if mode >= R_K2 else 0
+            src = xs if mode >= R_K2 else x
+            dst = kk[stage]
+            if planar_fast:
+                V, Vdot = _closed_loop(src, dst, law, jp, ap, f_wj, f_ls, f_pts, f_wa, f_eeJ,
+                                       f_y, f_sq, f_dM, f_lw, f_fixed)
+            elif chain_fast:
+                V, Vdot = chain_closed_loop(src, dst, law, cargs, cull, c_ws, c_ls, c_lw,
+                                            c_fixed, c_lus)
+            else:
+                V, Vdot = _evaluate_reference(src, dst, geometry, law, pargs, cargs, cull, lw,
+                                              ls, no_d, natural, no_w)
             scal[2] += 1.0
+            if mode == R_K2 or mode == R_K3:  # as the reference's _Plant.rk4_advance: the
+                c = half if mode == R_K2 else dt  # same elementwise expressions
+                for j in range(nx):
+                    xs[j] = x[j] + c * kk[stage, j]
+                mode += 1
+                continue
+            if mode == R_K4:
+                for j in range(nx):
+                    x[j] = x[j] + sixth * (kk[0, j] + 2.0 * kk[1, j] + 2.0 * kk[2, j]
+                                           + kk[3, j])
+                for j in range(nx):
+                    if not np.isfinite(x[j]):
+                        k1[:] = kk[0]
+                        return C_STEP_NAN, i
+                i += 1
+                mode = R_SAMPLE
+                continue
+            k1[:] = kk[0]
+        if mode == R_RESTAGE:
+            mode = R_STEP
+        if mode == R_SAMPLE:
             t_log[i] = t
-            q_log[i] = x[:n]
-            qd_log[i] = x[n:2 * n]
-            u_log[i] = lw.u
-            uo_log[i] = lw.u_o
-            ua_log[i] = lw.u_a
-            ue_log[i] = lw.u_eps
-            phi_log[i] = phi
-            phidot_log[i] = phidot
-            w_log[i] = lw.W
+            for j in range(n):
+                q_log[i, j] = x[j]
+                qd_log[i, j] = x[n + j]
+                u_log[i, j] = l_u[j]
+                uo_log[i, j] = l_uo[j]
+                ua_log[i, j] = l_ua[j]
+                ue_log[i, j] = l_ue[j]
+            for k in range(n_pairs):
+                phi_log[i, k] = l_phi[k]
+                phidot_log[i, k] = l_phidot[k]
+                w_log[i, k] = l_w[k]
+            for a in range(amp_log.shape[1]):
+                amp_log[i, a] = l_amp[a]
             v_log[i] = V
             vdot_log[i] = Vdot
-            amp_log[i] = lw.eps_amp
             if i == 0:
                 scal[0] = V
             elif scal[1] != 0.0:  # right after a goal switch: max(v0, V) as Python's max
@@ -190,12 +275,17 @@ def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r,
                 scal[1] = 0.0
             mode = R_CHECKS
             if n_pairs:
-                w = tangent @ x[n:2 * n]
                 for k in range(n_pairs):
-                    spd[k] = np.hypot(phidot[k], w[k])
+                    acc = 0.0  # the tangential speed tangent_k . qd
+                    if chain_fast:
+                        acc = l_tsp[k]
+                    else:
+                        for j in range(n):
+                            acc += l_tan[k, j] * x[n + j]
+                    spd[k] = np.hypot(l_phidot[k], acc)
                 found = False
                 if i > 0:
-                    found = suspect_pairs(phi_log[i - 1], spd_prev, phi, spd, r,
+                    found = suspect_pairs(phi_log[i - 1], spd_prev, phi_log[i], spd, r,
                                           dt_screen).shape[0] > 0
                 spd_prev[:] = spd
                 if found:
@@ -225,26 +315,10 @@ def _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs, cull, r,
             if done >= chunk:
                 return C_PAUSE, i
             mode = R_STEP
-        if mode == R_RESTAGE:
-            xd = _evaluate(x, geometry, law, pargs, cargs, cull, no_d, natural, no_w, lw)[0]
-            k1[:] = xd
-            scal[2] += 1.0
-            mode = R_STEP
-        # --- stages 2 to 4 and the update, as the reference's _Plant.rk4_advance
-        k2 = _evaluate(x + 0.5 * dt * k1, geometry, law, pargs, cargs, cull, no_d, natural,
-                       no_w, lw)[0]
-        k3 = _evaluate(x + 0.5 * dt * k2, geometry, law, pargs, cargs, cull, no_d, natural,
-                       no_w, lw)[0]
-        k4 = _evaluate(x + dt * k3, geometry, law, pargs, cargs, cull, no_d, natural,
-                       no_w, lw)[0]
-        scal[2] += 3.0
-        x_new = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        x[:] = x_new
-        for j in range(nx):
-            if not np.isfinite(x[j]):
-                return C_STEP_NAN, i
-        i += 1
-        mode = R_SAMPLE
+        if mode == R_STEP:  # stages 2 to 4 (the loop's head) and the update
+            for j in range(nx):
+                xs[j] = x[j] + half * kk[0, j]
+            mode = R_K2
 
 
 # --- Python ----------------------------------------------------------------------------
@@ -313,7 +387,8 @@ def _placeholder_chain() -> tuple:
 def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
                       qd0: np.ndarray, *, duration: float, dt: float,
                       rtol: float = DEFAULT_RTOL, wall_time_limit: float = 600.0,
-                      stop_on_collision: bool = True) -> SimulationResult:
+                      stop_on_collision: bool = True, kernels: str = "fast"
+                      ) -> SimulationResult:
     """Run the reference's RK4 simulation in the compiled engine (see the module docstring).
 
     The inputs are those of :func:`~coavoid.sim.simulate.simulate`, already checked
@@ -330,14 +405,18 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
         rtol: Relative tolerance of the certificate check.
         wall_time_limit: Wall time after which the run ends as ``timeout`` [s].
         stop_on_collision: ``False`` keeps integrating after ``phi <= r``.
+        kernels: ``"fast"`` (the fused kernels) or ``"reference"`` (the reference's own,
+            bit for bit); see the module docstring.
 
     Returns:
         The run, as :func:`~coavoid.sim.simulate.simulate` returns it (``step_times_us``
             at fewer samples: see the module docstring).
 
     Raises:
-        InputError: If the setup is out of the engine's scope.
+        InputError: If the setup is out of the engine's scope or ``kernels`` unknown.
     """
+    if kernels not in KERNELS:
+        raise InputError(f"unknown kernels {kernels!r}; valid: {', '.join(KERNELS)}")
     why = refusal(cell, controller)
     if why is not None or not isinstance(controller, CooperativeController):
         raise InputError(f"the compiled engine cannot run this setup: {why}")
@@ -358,6 +437,17 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
     law = controller.compiled_law()
     trig = controller.trigger_params()
     x = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
+    n_int = x.shape[0] - 2 * n
+    kmode = K_FAST if kernels == "fast" else K_REFERENCE
+    fw = _workspace(law, n_int)  # small; the unused kernel's workspace is never read
+    if geometry == GEOMETRY_PLANAR:
+        fp = _pack(cell)
+        no_prims = np.zeros(a + 1, dtype=np.int64)
+        cw = chain_loop_work(law, (*cargs[:2], no_prims, no_prims, *cargs[4:10],
+                                   np.zeros((0, 2), dtype=np.int64)), n_int)
+    else:
+        fp = (np.zeros((4, n)), np.zeros((5, a)))
+        cw = chain_loop_work(law, cargs, n_int)
     k1 = np.zeros(x.shape[0])
     spd_prev = np.zeros(p)
     scal = np.array([np.nan, 0.0, 0.0])
@@ -376,8 +466,8 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
 
     with np.errstate(all="ignore"):
         while status is None:
-            code, i = _core(x, i, resume, n_steps, dt, geometry, law, trig, pargs, cargs,
-                            cull, r, log, k1, spd_prev, scal, CHUNK)
+            code, i = _core(x, i, resume, n_steps, dt, kmode, geometry, law, trig, pargs,
+                            cargs, cull, r, fp, fw, cw, log, k1, spd_prev, scal, CHUNK)
             last = i
             t = i * dt
             if code != C_STEP_NAN:  # x is sample i's: time one controller evaluation there

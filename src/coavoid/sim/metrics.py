@@ -10,6 +10,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numba import njit
 
 from coavoid.control.registry import has_certificate
 from coavoid.sim.status import FINISHED
@@ -77,23 +78,49 @@ def certificate_check(t: np.ndarray, V: np.ndarray, Vdot: np.ndarray,
             tolerance [J].
     """
     sw = set(np.round(np.asarray(switch_times, dtype=float), 9).tolist())
-    level = float(V[0]) if V.size else 0.0
+    t = np.ascontiguousarray(t, dtype=float)
+    skip = np.zeros(t.shape[0], dtype=np.bool_)  # the samples of a switch (the step after)
+    for ts in sw:  # a switch's samples are those within rounding of its time
+        for k in np.flatnonzero(np.abs(t - ts) < 1e-6):
+            skip[k] = round(float(t[k]), 9) in sw
+    rise, k_rise, v_ref = _certificate_scan(t, np.ascontiguousarray(V, dtype=float),
+                                            np.ascontiguousarray(Vdot, dtype=float), skip)
+    return rise, (float(t[k_rise]) if k_rise >= 0 else None), rtol * v_ref
+
+
+@njit(cache=True)
+def _certificate_scan(t, V, Vdot, skip):  # pragma: no cover - compiled
+    """The loop of :func:`certificate_check` (``skip``: the switch samples).
+
+    Python's ``max``/``min`` semantics, NaN included.  Returns ``(rise, k, v_ref)``: the
+    largest rise, its sample (-1: none) and the largest ``|V|`` at a segment's start.
+    """
+    level = V[0] if V.shape[0] else 0.0
     v_ref = abs(level)
-    rise, t_rise = -math.inf, None
+    rise = -np.inf
+    k_rise = -1
     for k in range(V.shape[0] - 1):
-        v1 = float(V[k + 1])
-        if round(float(t[k]), 9) in sw:
+        v1 = V[k + 1]
+        if skip[k]:
             level = v1
-            v_ref = max(v_ref, abs(v1))
+            if abs(v1) > v_ref:
+                v_ref = abs(v1)
             continue
-        allow = (t[k + 1] - t[k]) * max(0.0, float(Vdot[k]), float(Vdot[k + 1]))
+        m = 0.0
+        if Vdot[k] > m:
+            m = Vdot[k]
+        if Vdot[k + 1] > m:
+            m = Vdot[k + 1]
+        allow = (t[k + 1] - t[k]) * m
         up = v1 - (level + allow)
         if not up <= rise:  # larger, or NaN
-            rise, t_rise = up, float(t[k + 1])
-            if math.isnan(up):
+            rise = up
+            k_rise = k + 1
+            if np.isnan(up):
                 break
-        level = min(level + allow, v1)
-    return rise, t_rise, rtol * v_ref
+        nxt = level + allow
+        level = v1 if v1 < nxt else nxt
+    return rise, k_rise, v_ref
 
 
 def certificate_metrics(rise: float, t_rise: float | None, tol: float) -> dict[str, Any]:

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-__all__ = ["SerialChain", "serial_dynamics", "serial_dynamics_from_frames", "serial_frames",
+__all__ = ["SerialChain", "dynamics_rows", "serial_dynamics", "serial_dynamics_from_frames",
+           "serial_dynamics_into", "serial_frames", "serial_frames_into",
            "serial_point"]
 
 
@@ -58,7 +59,7 @@ def serial_frames(q, placements, axes, base):  # pragma: no cover - compiled
 
         Jw_b[:, j] = w_j,   Jv_b[:, j] = w_j \times (o_b - o_{j+1})
 
-    and 0 for ``j >= b``.
+    and 0 for ``j >= b``.  :func:`serial_frames_into` without allocation.
 
     Args:
         q: Joint angles, shape ``(n,)`` [rad].
@@ -74,29 +75,65 @@ def serial_frames(q, placements, axes, base):  # pragma: no cover - compiled
     n = q.shape[0]
     R = np.zeros((n + 1, 3, 3))
     o = np.zeros((n + 1, 3))
-    w = np.zeros((n, 3))
+    Jv = np.zeros((n + 1, 3, n))
+    Jw = np.zeros((n + 1, 3, n))
+    serial_frames_into(q, 0, n, placements, axes, base, 0, R, o, Jv, Jw, np.zeros((n, 3)),
+                       np.zeros((4, 3, 3)))
+    return R, o, Jv, Jw
+
+
+@njit(cache=True)
+def serial_frames_into(q, s, e, placements, axes, base, b0, R, o, Jv, Jw, w, sc
+                       ):  # pragma: no cover - compiled
+    """Write the frames of :func:`serial_frames` for joints ``s:e`` of stacked arrays.
+
+    The chain's joints are ``q[s:e]`` (rows ``s:e`` of ``placements``, ``axes`` and of
+    the world axes ``w``); its bodies are rows ``b0:b0 + e - s + 1`` of ``R``, ``o``,
+    ``Jv`` and ``Jw`` (columns ``0:e - s`` of the Jacobians).  The Jacobian entries of
+    columns ``j >= b`` are not written (they stay zero).
+
+    Args:
+        q: Stacked joint angles ``(N,)`` [rad].
+        s: The chain's first joint.
+        e: One past its last joint.
+        placements: Stacked joint placements ``(N, 4, 4)``.
+        axes: Stacked joint axes ``(N, 3)``.
+        base: The chain's base placement ``(4, 4)``.
+        b0: The row of its body 0.
+        R: Body rotations ``(B, 3, 3)``, written.
+        o: Body origins ``(B, 3)`` [m], written.
+        Jv: Linear Jacobians ``(B, 3, m)`` [m/rad], written.
+        Jw: Angular Jacobians ``(B, 3, m)``, written.
+        w: Stacked world joint axes ``(N, 3)``, written.
+        sc: Scratch ``(4, 3, 3)``.
+    """
+    n = e - s
     for i in range(3):
-        o[0, i] = base[i, 3]
+        o[b0, i] = base[i, 3]
         for j in range(3):
-            R[0, i, j] = base[i, j]
-    Rp = np.eye(3)
-    pp = np.zeros(3)
-    Rj = np.zeros((3, 3))
-    rot = np.zeros((3, 3))
+            R[b0, i, j] = base[i, j]
+    Rp = sc[0]
+    Rj = sc[1]
+    rot = sc[2]
+    pp = sc[3, 0]
+    for i in range(3):
+        pp[i] = 0.0
+        for j in range(3):
+            Rp[i, j] = 1.0 if i == j else 0.0
     for k in range(n):
-        P = placements[k]
+        P = placements[s + k]
         for i in range(3):  # Rj = Rp P_R, pj = Rp P_p + pp
             acc = pp[i]
             for m in range(3):
                 acc += Rp[i, m] * P[m, 3]
-            o[k + 1, i] = acc
+            o[b0 + k + 1, i] = acc
             for j in range(3):
                 acc = 0.0
                 for m in range(3):
                     acc += Rp[i, m] * P[m, j]
                 Rj[i, j] = acc
-        ax, ay, az = axes[k, 0], axes[k, 1], axes[k, 2]
-        c, sn = np.cos(q[k]), np.sin(q[k])
+        ax, ay, az = axes[s + k, 0], axes[s + k, 1], axes[s + k, 2]
+        c, sn = np.cos(q[s + k]), np.sin(q[s + k])
         t = 1.0 - c  # Rodrigues: c I + s [a]x + (1 - c) a a^T
         rot[0, 0] = c + t * ax * ax
         rot[0, 1] = t * ax * ay - sn * az
@@ -108,23 +145,24 @@ def serial_frames(q, placements, axes, base):  # pragma: no cover - compiled
         rot[2, 1] = t * az * ay + sn * ax
         rot[2, 2] = c + t * az * az
         for i in range(3):
-            w[k, i] = Rj[i, 0] * ax + Rj[i, 1] * ay + Rj[i, 2] * az
+            w[s + k, i] = Rj[i, 0] * ax + Rj[i, 1] * ay + Rj[i, 2] * az
             for j in range(3):
-                R[k + 1, i, j] = Rj[i, 0] * rot[0, j] + Rj[i, 1] * rot[1, j] + Rj[i, 2] * rot[2, j]
+                R[b0 + k + 1, i, j] = Rj[i, 0] * rot[0, j] + Rj[i, 1] * rot[1, j] \
+                    + Rj[i, 2] * rot[2, j]
         for i in range(3):
-            pp[i] = o[k + 1, i]
+            pp[i] = o[b0 + k + 1, i]
             for j in range(3):
-                Rp[i, j] = R[k + 1, i, j]
-    Jv = np.zeros((n + 1, 3, n))
-    Jw = np.zeros((n + 1, 3, n))
+                Rp[i, j] = R[b0 + k + 1, i, j]
     for b in range(1, n + 1):
         for j in range(b):
-            d0, d1, d2 = o[b, 0] - o[j + 1, 0], o[b, 1] - o[j + 1, 1], o[b, 2] - o[j + 1, 2]
-            Jw[b, 0, j], Jw[b, 1, j], Jw[b, 2, j] = w[j, 0], w[j, 1], w[j, 2]
-            Jv[b, 0, j] = w[j, 1] * d2 - w[j, 2] * d1
-            Jv[b, 1, j] = w[j, 2] * d0 - w[j, 0] * d2
-            Jv[b, 2, j] = w[j, 0] * d1 - w[j, 1] * d0
-    return R, o, Jv, Jw
+            d0 = o[b0 + b, 0] - o[b0 + j + 1, 0]
+            d1 = o[b0 + b, 1] - o[b0 + j + 1, 1]
+            d2 = o[b0 + b, 2] - o[b0 + j + 1, 2]
+            w0, w1, w2 = w[s + j, 0], w[s + j, 1], w[s + j, 2]
+            Jw[b0 + b, 0, j], Jw[b0 + b, 1, j], Jw[b0 + b, 2, j] = w0, w1, w2
+            Jv[b0 + b, 0, j] = w1 * d2 - w2 * d1
+            Jv[b0 + b, 1, j] = w2 * d0 - w0 * d2
+            Jv[b0 + b, 2, j] = w0 * d1 - w1 * d0
 
 
 @njit(cache=True)
@@ -234,89 +272,151 @@ def serial_dynamics_from_frames(qd, R, o, Jv, Jw, masses, levers, inertias, grav
     M = np.zeros((n, n))
     h = np.zeros(n)
     G = np.zeros(n)
-    w = np.zeros((n, 3))  # world axes
-    om = np.zeros((n + 1, 3))  # body angular velocities
-    vo = np.zeros((n + 1, 3))  # velocities of the body origins
+    serial_dynamics_into(qd, 0, n, 0, R, o, Jv, Jw, masses, levers, inertias, gravity, M, h,
+                         G, np.zeros((dynamics_rows(n), 3)))
+    return M, h, G
+
+
+@njit(cache=True)
+def dynamics_rows(m):  # pragma: no cover - compiled
+    """Return the rows of the scratch of :func:`serial_dynamics_into` for ``m`` joints.
+
+    Args:
+        m: The largest chain's joints.
+
+    Returns:
+        The rows (the scratch is ``(rows, 3)``).
+    """
+    return 4 * m + 12
+
+
+@njit(cache=True)
+def serial_dynamics_into(qd, s, e, b0, R, o, Jv, Jw, masses, levers, inertias, gravity, M, h,
+                         G, dw):  # pragma: no cover - compiled
+    """Write :func:`serial_dynamics_from_frames` of joints ``s:e`` into stacked arrays.
+
+    The chain's bodies are rows ``b0:b0 + e - s + 1`` of the frames (as
+    :func:`serial_frames_into` writes them), its joints rows and columns ``s:e`` of
+    ``qd``, ``masses``, ``levers``, ``inertias``, ``M``, ``h`` and ``G`` (the block of
+    ``M`` and the rows of ``h``, ``G`` are overwritten).
+
+    Args:
+        qd: Stacked joint velocities ``(N,)`` [rad/s].
+        s: The chain's first joint.
+        e: One past its last joint.
+        b0: The row of its body 0.
+        R: Body rotations ``(B, 3, 3)``.
+        o: Body origins ``(B, 3)`` [m].
+        Jv: Linear Jacobians of the origins ``(B, 3, m)`` [m/rad].
+        Jw: Angular Jacobians ``(B, 3, m)``.
+        masses: Stacked body masses ``(N,)`` [kg].
+        levers: Stacked centres of mass ``(N, 3)`` [m].
+        inertias: Stacked rotational inertias ``(N, 3, 3)`` [kg m^2].
+        gravity: Gravity in the world ``(3,)`` [m/s^2].
+        M: Inertia matrix ``(N, N)`` [kg m^2], block written.
+        h: Coriolis and centrifugal torques ``(N,)`` [N m], rows written.
+        G: Gravity torques ``(N,)`` [N m], rows written.
+        dw: Scratch ``(dynamics_rows(m), 3)``, ``m >= e - s``.
+    """
+    n = e - s
+    mw = (dw.shape[0] - 12) // 4
+    OM = mw  # rows of dw: world axes, body angular velocities, origin velocities, Jc^T
+    VO = 2 * mw + 1
+    JC = 3 * mw + 2
+    IW = 4 * mw + 2
+    TMP = IW + 3
+    CC, VC, AA, AL = TMP + 3, TMP + 4, TMP + 5, TMP + 6
+    for i in range(n):
+        h[s + i] = 0.0
+        G[s + i] = 0.0
+        for j in range(n):
+            M[s + i, s + j] = 0.0
+    for i in range(3):
+        dw[OM, i] = 0.0
+        dw[VO, i] = 0.0
     for b in range(1, n + 1):
         for i in range(3):
-            w[b - 1, i] = Jw[b, i, b - 1]
+            dw[b - 1, i] = Jw[b0 + b, i, b - 1]
             acc_w = 0.0
             acc_v = 0.0
             for j in range(b):
-                acc_w += Jw[b, i, j] * qd[j]
-                acc_v += Jv[b, i, j] * qd[j]
-            om[b, i] = acc_w
-            vo[b, i] = acc_v
-    Jc = np.zeros((3, n))
-    Iw = np.zeros((3, 3))
-    tmp = np.zeros((3, 3))
-    c = np.zeros(3)
-    vc = np.zeros(3)
-    a = np.zeros(3)
-    al = np.zeros(3)
+                acc_w += Jw[b0 + b, i, j] * qd[s + j]
+                acc_v += Jv[b0 + b, i, j] * qd[s + j]
+            dw[OM + b, i] = acc_w
+            dw[VO + b, i] = acc_v
     for b in range(1, n + 1):
-        mb = masses[b - 1]
+        mb = masses[s + b - 1]
+        rb = b0 + b
         for i in range(3):
-            c[i] = o[b, i] + R[b, i, 0] * levers[b - 1, 0] + R[b, i, 1] * levers[b - 1, 1] \
-                + R[b, i, 2] * levers[b - 1, 2]
+            dw[CC, i] = o[rb, i] + R[rb, i, 0] * levers[s + b - 1, 0] \
+                + R[rb, i, 1] * levers[s + b - 1, 1] + R[rb, i, 2] * levers[s + b - 1, 2]
         for i in range(3):  # Iw = R I R^T
             for j in range(3):
                 acc = 0.0
                 for k in range(3):
-                    acc += R[b, i, k] * inertias[b - 1, k, j]
-                tmp[i, j] = acc
+                    acc += R[rb, i, k] * inertias[s + b - 1, k, j]
+                dw[TMP + i, j] = acc
         for i in range(3):
             for j in range(3):
                 acc = 0.0
                 for k in range(3):
-                    acc += tmp[i, k] * R[b, j, k]
-                Iw[i, j] = acc
-        Jc[:, :] = 0.0
+                    acc += dw[TMP + i, k] * R[rb, j, k]
+                dw[IW + i, j] = acc
+        c0, c1, c2 = dw[CC, 0], dw[CC, 1], dw[CC, 2]
         for j in range(b):
-            d0, d1, d2 = c[0] - o[j + 1, 0], c[1] - o[j + 1, 1], c[2] - o[j + 1, 2]
-            Jc[0, j] = w[j, 1] * d2 - w[j, 2] * d1
-            Jc[1, j] = w[j, 2] * d0 - w[j, 0] * d2
-            Jc[2, j] = w[j, 0] * d1 - w[j, 1] * d0
+            d0, d1, d2 = c0 - o[b0 + j + 1, 0], c1 - o[b0 + j + 1, 1], c2 - o[b0 + j + 1, 2]
+            dw[JC + j, 0] = dw[j, 1] * d2 - dw[j, 2] * d1
+            dw[JC + j, 1] = dw[j, 2] * d0 - dw[j, 0] * d2
+            dw[JC + j, 2] = dw[j, 0] * d1 - dw[j, 1] * d0
         for i in range(3):
             acc = 0.0
             for j in range(b):
-                acc += Jc[i, j] * qd[j]
-            vc[i] = acc
-        a[:] = 0.0
-        al[:] = 0.0
+                acc += dw[JC + j, i] * qd[s + j]
+            dw[VC, i] = acc
+        for i in range(3):
+            dw[AA, i] = 0.0
+            dw[AL, i] = 0.0
         for j in range(b):
-            if qd[j] == 0.0:
+            qj = qd[s + j]
+            if qj == 0.0:
                 continue
-            o1 = om[j + 1]  # d w_j / dt = omega_{j+1} x w_j
-            e0 = o1[1] * w[j, 2] - o1[2] * w[j, 1]
-            e1 = o1[2] * w[j, 0] - o1[0] * w[j, 2]
-            e2 = o1[0] * w[j, 1] - o1[1] * w[j, 0]
-            al[0] += e0 * qd[j]
-            al[1] += e1 * qd[j]
-            al[2] += e2 * qd[j]
-            d0, d1, d2 = c[0] - o[j + 1, 0], c[1] - o[j + 1, 1], c[2] - o[j + 1, 2]
-            u0, u1, u2 = vc[0] - vo[j + 1, 0], vc[1] - vo[j + 1, 1], vc[2] - vo[j + 1, 2]
-            a[0] += qd[j] * (e1 * d2 - e2 * d1 + w[j, 1] * u2 - w[j, 2] * u1)
-            a[1] += qd[j] * (e2 * d0 - e0 * d2 + w[j, 2] * u0 - w[j, 0] * u2)
-            a[2] += qd[j] * (e0 * d1 - e1 * d0 + w[j, 0] * u1 - w[j, 1] * u0)
-        ob = om[b]
-        Io0 = Iw[0, 0] * ob[0] + Iw[0, 1] * ob[1] + Iw[0, 2] * ob[2]
-        Io1 = Iw[1, 0] * ob[0] + Iw[1, 1] * ob[1] + Iw[1, 2] * ob[2]
-        Io2 = Iw[2, 0] * ob[0] + Iw[2, 1] * ob[1] + Iw[2, 2] * ob[2]
-        tq0 = Iw[0, 0] * al[0] + Iw[0, 1] * al[1] + Iw[0, 2] * al[2] + ob[1] * Io2 - ob[2] * Io1
-        tq1 = Iw[1, 0] * al[0] + Iw[1, 1] * al[1] + Iw[1, 2] * al[2] + ob[2] * Io0 - ob[0] * Io2
-        tq2 = Iw[2, 0] * al[0] + Iw[2, 1] * al[1] + Iw[2, 2] * al[2] + ob[0] * Io1 - ob[1] * Io0
+            o10, o11, o12 = dw[OM + j + 1, 0], dw[OM + j + 1, 1], dw[OM + j + 1, 2]
+            w0, w1, w2 = dw[j, 0], dw[j, 1], dw[j, 2]
+            e0 = o11 * w2 - o12 * w1  # d w_j / dt = omega_{j+1} x w_j
+            e1 = o12 * w0 - o10 * w2
+            e2 = o10 * w1 - o11 * w0
+            dw[AL, 0] += e0 * qj
+            dw[AL, 1] += e1 * qj
+            dw[AL, 2] += e2 * qj
+            d0, d1, d2 = c0 - o[b0 + j + 1, 0], c1 - o[b0 + j + 1, 1], c2 - o[b0 + j + 1, 2]
+            u0 = dw[VC, 0] - dw[VO + j + 1, 0]
+            u1 = dw[VC, 1] - dw[VO + j + 1, 1]
+            u2 = dw[VC, 2] - dw[VO + j + 1, 2]
+            dw[AA, 0] += qj * (e1 * d2 - e2 * d1 + w1 * u2 - w2 * u1)
+            dw[AA, 1] += qj * (e2 * d0 - e0 * d2 + w2 * u0 - w0 * u2)
+            dw[AA, 2] += qj * (e0 * d1 - e1 * d0 + w0 * u1 - w1 * u0)
+        ob0, ob1, ob2 = dw[OM + b, 0], dw[OM + b, 1], dw[OM + b, 2]
+        al0, al1, al2 = dw[AL, 0], dw[AL, 1], dw[AL, 2]
+        Io0 = dw[IW, 0] * ob0 + dw[IW, 1] * ob1 + dw[IW, 2] * ob2
+        Io1 = dw[IW + 1, 0] * ob0 + dw[IW + 1, 1] * ob1 + dw[IW + 1, 2] * ob2
+        Io2 = dw[IW + 2, 0] * ob0 + dw[IW + 2, 1] * ob1 + dw[IW + 2, 2] * ob2
+        tq0 = dw[IW, 0] * al0 + dw[IW, 1] * al1 + dw[IW, 2] * al2 + ob1 * Io2 - ob2 * Io1
+        tq1 = dw[IW + 1, 0] * al0 + dw[IW + 1, 1] * al1 + dw[IW + 1, 2] * al2 + ob2 * Io0 \
+            - ob0 * Io2
+        tq2 = dw[IW + 2, 0] * al0 + dw[IW + 2, 1] * al1 + dw[IW + 2, 2] * al2 + ob0 * Io1 \
+            - ob1 * Io0
+        a0, a1, a2 = dw[AA, 0], dw[AA, 1], dw[AA, 2]
         for i in range(b):
-            h[i] += mb * (Jc[0, i] * a[0] + Jc[1, i] * a[1] + Jc[2, i] * a[2]) \
-                + w[i, 0] * tq0 + w[i, 1] * tq1 + w[i, 2] * tq2
-            G[i] -= mb * (Jc[0, i] * gravity[0] + Jc[1, i] * gravity[1] + Jc[2, i] * gravity[2])
+            ji0, ji1, ji2 = dw[JC + i, 0], dw[JC + i, 1], dw[JC + i, 2]
+            h[s + i] += mb * (ji0 * a0 + ji1 * a1 + ji2 * a2) \
+                + dw[i, 0] * tq0 + dw[i, 1] * tq1 + dw[i, 2] * tq2
+            G[s + i] -= mb * (ji0 * gravity[0] + ji1 * gravity[1] + ji2 * gravity[2])
             for j in range(i, b):
-                acc = mb * (Jc[0, i] * Jc[0, j] + Jc[1, i] * Jc[1, j] + Jc[2, i] * Jc[2, j])
+                acc = mb * (ji0 * dw[JC + j, 0] + ji1 * dw[JC + j, 1] + ji2 * dw[JC + j, 2])
                 for k in range(3):
-                    acc += w[i, k] * (Iw[k, 0] * w[j, 0] + Iw[k, 1] * w[j, 1]
-                                      + Iw[k, 2] * w[j, 2])
-                M[i, j] += acc
+                    acc += dw[i, k] * (dw[IW + k, 0] * dw[j, 0] + dw[IW + k, 1] * dw[j, 1]
+                                       + dw[IW + k, 2] * dw[j, 2])
+                M[s + i, s + j] += acc
     for i in range(n):
         for j in range(i):
-            M[i, j] = M[j, i]
-    return M, h, G
+            M[s + i, s + j] = M[s + j, s + i]

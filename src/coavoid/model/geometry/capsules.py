@@ -44,6 +44,7 @@ __all__ = [
     "capsule_distance",
     "capsule_pair_gradients",
     "fit_capsule",
+    "segment_params",
     "segment_segment",
 ]
 
@@ -119,53 +120,113 @@ def segment_segment(
             ``c_q = (1-t) q0 + t q1`` (each ``(3,)`` [m]), ``s, t`` in [0, 1] and
             ``dist = |c_q - c_p|`` [m].
     """
-    d1 = p1 - p0
-    d2 = q1 - q0
-    w = q0 - p0
-    best = np.inf
-    bs = 0.0
-    bt = 0.0
-    # 1. interior stationary point
-    m0 = d1[1] * d2[2] - d1[2] * d2[1]
-    m1 = d1[2] * d2[0] - d1[0] * d2[2]
-    m2 = d1[0] * d2[1] - d1[1] * d2[0]
-    mm = m0 * m0 + m1 * m1 + m2 * m2
-    if mm > 0.0:
-        # (w x d2) . m
-        u0 = w[1] * d2[2] - w[2] * d2[1]
-        u1 = w[2] * d2[0] - w[0] * d2[2]
-        u2 = w[0] * d2[1] - w[1] * d2[0]
-        v0 = w[1] * d1[2] - w[2] * d1[1]
-        v1 = w[2] * d1[0] - w[0] * d1[2]
-        v2 = w[0] * d1[1] - w[1] * d1[0]
-        s = (u0 * m0 + u1 * m1 + u2 * m2) / mm
-        t = (v0 * m0 + v1 * m1 + v2 * m2) / mm
-        if 0.0 <= s <= 1.0 and 0.0 <= t <= 1.0:
-            best = _gap2(p0, p1, s, q0, q1, t)
-            bs = s
-            bt = t
-    # 2. the four edges of the parameter square
-    t = _project01(p0, q0, q1)
-    g = _gap2(p0, p1, 0.0, q0, q1, t)
-    if g < best:
-        best, bs, bt = g, 0.0, t
-    t = _project01(p1, q0, q1)
-    g = _gap2(p0, p1, 1.0, q0, q1, t)
-    if g < best:
-        best, bs, bt = g, 1.0, t
-    s = _project01(q0, p0, p1)
-    g = _gap2(p0, p1, s, q0, q1, 0.0)
-    if g < best:
-        best, bs, bt = g, s, 0.0
-    s = _project01(q1, p0, p1)
-    g = _gap2(p0, p1, s, q0, q1, 1.0)
-    if g < best:
-        best, bs, bt = g, s, 1.0
+    bs, bt = segment_params(p0[0], p0[1], p0[2], p1[0], p1[1], p1[2], q0[0], q0[1], q0[2],
+                            q1[0], q1[1], q1[2])
     c_p = (1.0 - bs) * p0 + bs * p1
     c_q = (1.0 - bt) * q0 + bt * q1
     e = c_q - c_p
     dist = np.sqrt(np.sum(e * e))
     return dist, bs, bt, c_p, c_q
+
+
+@njit(cache=True)
+def _project01_s(p0, p1, p2, a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
+    """:func:`_project01` of the point ``p`` on the segment ``[a, b]``, on scalars."""
+    d0, d1, d2 = b0 - a0, b1 - a1, b2 - a2
+    num = 0.0
+    den = 0.0
+    num += (p0 - a0) * d0
+    den += d0 * d0
+    num += (p1 - a1) * d1
+    den += d1 * d1
+    num += (p2 - a2) * d2
+    den += d2 * d2
+    if not den > 0.0:
+        return 0.0
+    return _clamp01(num / den)
+
+
+@njit(cache=True)
+def _gap2_s(a0, a1, a2, b0, b1, b2, s, c0, c1, c2, e0, e1, e2, t):  # pragma: no cover
+    """:func:`_gap2` of ``[a, b]`` at ``s`` and ``[c, e]`` at ``t``, on scalars."""
+    acc = 0.0
+    g = ((1.0 - t) * c0 + t * e0) - ((1.0 - s) * a0 + s * b0)
+    acc += g * g
+    g = ((1.0 - t) * c1 + t * e1) - ((1.0 - s) * a1 + s * b1)
+    acc += g * g
+    g = ((1.0 - t) * c2 + t * e2) - ((1.0 - s) * a2 + s * b2)
+    acc += g * g
+    return acc
+
+
+@njit(cache=True)
+def segment_params(p00, p01, p02, p10, p11, p12, q00, q01, q02, q10, q11, q12
+                   ):  # pragma: no cover - compiled
+    """Return the parameters ``(s, t)`` of :func:`segment_segment`'s closest points.
+
+    On the twelve coordinates of ``p0, p1, q0, q1`` (no arrays: the compiled State
+    calls it per pair without allocation); the method is :func:`segment_segment`'s.
+
+    Args:
+        p00: ``p0[0]`` [m] (then ``p0[1]``, ``p0[2]``, ``p1``, ``q0``, ``q1`` likewise).
+        p01: ``p0[1]``.
+        p02: ``p0[2]``.
+        p10: ``p1[0]``.
+        p11: ``p1[1]``.
+        p12: ``p1[2]``.
+        q00: ``q0[0]``.
+        q01: ``q0[1]``.
+        q02: ``q0[2]``.
+        q10: ``q1[0]``.
+        q11: ``q1[1]``.
+        q12: ``q1[2]``.
+
+    Returns:
+        ``(s, t)``, each in [0, 1].
+    """
+    d10, d11, d12 = p10 - p00, p11 - p01, p12 - p02
+    d20, d21, d22 = q10 - q00, q11 - q01, q12 - q02
+    w0, w1, w2 = q00 - p00, q01 - p01, q02 - p02
+    best = np.inf
+    bs = 0.0
+    bt = 0.0
+    # 1. interior stationary point
+    m0 = d11 * d22 - d12 * d21
+    m1 = d12 * d20 - d10 * d22
+    m2 = d10 * d21 - d11 * d20
+    mm = m0 * m0 + m1 * m1 + m2 * m2
+    if mm > 0.0:
+        # (w x d2) . m
+        u0 = w1 * d22 - w2 * d21
+        u1 = w2 * d20 - w0 * d22
+        u2 = w0 * d21 - w1 * d20
+        v0 = w1 * d12 - w2 * d11
+        v1 = w2 * d10 - w0 * d12
+        v2 = w0 * d11 - w1 * d10
+        s = (u0 * m0 + u1 * m1 + u2 * m2) / mm
+        t = (v0 * m0 + v1 * m1 + v2 * m2) / mm
+        if 0.0 <= s <= 1.0 and 0.0 <= t <= 1.0:
+            best = _gap2_s(p00, p01, p02, p10, p11, p12, s, q00, q01, q02, q10, q11, q12, t)
+            bs = s
+            bt = t
+    # 2. the four edges of the parameter square
+    t = _project01_s(p00, p01, p02, q00, q01, q02, q10, q11, q12)
+    g = _gap2_s(p00, p01, p02, p10, p11, p12, 0.0, q00, q01, q02, q10, q11, q12, t)
+    if g < best:
+        best, bs, bt = g, 0.0, t
+    t = _project01_s(p10, p11, p12, q00, q01, q02, q10, q11, q12)
+    g = _gap2_s(p00, p01, p02, p10, p11, p12, 1.0, q00, q01, q02, q10, q11, q12, t)
+    if g < best:
+        best, bs, bt = g, 1.0, t
+    s = _project01_s(q00, q01, q02, p00, p01, p02, p10, p11, p12)
+    g = _gap2_s(p00, p01, p02, p10, p11, p12, s, q00, q01, q02, q10, q11, q12, 0.0)
+    if g < best:
+        best, bs, bt = g, s, 0.0
+    s = _project01_s(q10, q11, q12, p00, p01, p02, p10, p11, p12)
+    g = _gap2_s(p00, p01, p02, p10, p11, p12, s, q00, q01, q02, q10, q11, q12, 1.0)
+    if g < best:
+        best, bs, bt = g, s, 1.0
+    return bs, bt
 
 
 @njit(cache=True)

@@ -36,19 +36,37 @@ def right_of(n: np.ndarray) -> np.ndarray:
         The unit right-hand direction, shape ``(3,)``.
     """
     out = np.zeros(3)
-    if abs(n[2]) < 1e-12:
-        out[0] = n[1]
-        out[1] = -n[0]
-        return out
+    out[0], out[1], out[2] = right_xyz(n[0], n[1], n[2])
+    return out
+
+
+@njit(cache=True)
+def right_xyz(n0, n1, n2):  # pragma: no cover - compiled
+    """Return :func:`right_of` of ``n = (n0, n1, n2)`` as three scalars (no allocation).
+
+    Args:
+        n0: ``n[0]``.
+        n1: ``n[1]``.
+        n2: ``n[2]``.
+
+    Returns:
+        ``(r0, r1, r2)``: the unit right-hand direction.
+    """
+    if abs(n2) < 1e-12:
+        return n1, -n0, 0.0
     # spatial: n x z, with x as fallback up-vector when n is (nearly) vertical
-    up = np.array([0.0, 0.0, 1.0])
-    if abs(n[2]) > 0.99:
-        up = np.array([1.0, 0.0, 0.0])
-    out[0] = n[1] * up[2] - n[2] * up[1]
-    out[1] = n[2] * up[0] - n[0] * up[2]
-    out[2] = n[0] * up[1] - n[1] * up[0]
-    nr = np.sqrt(np.sum(out * out))
-    return out / nr
+    u0, u1, u2 = 0.0, 0.0, 1.0
+    if abs(n2) > 0.99:
+        u0, u1, u2 = 1.0, 0.0, 0.0
+    o0 = n1 * u2 - n2 * u1
+    o1 = n2 * u0 - n0 * u2
+    o2 = n0 * u1 - n1 * u0
+    acc = 0.0
+    acc += o0 * o0
+    acc += o1 * o1
+    acc += o2 * o2
+    nr = np.sqrt(acc)
+    return o0 / nr, o1 / nr, o2 / nr
 
 
 @njit(cache=True)
