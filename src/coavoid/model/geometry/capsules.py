@@ -49,7 +49,7 @@ __all__ = [
 ]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _clamp01(x: float) -> float:
     if not x > 0.0:  # also maps NaN to 0
         return 0.0
@@ -129,7 +129,7 @@ def segment_segment(
     return dist, bs, bt, c_p, c_q
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _project01_s(p0, p1, p2, a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
     """:func:`_project01` of the point ``p`` on the segment ``[a, b]``, on scalars."""
     d0, d1, d2 = b0 - a0, b1 - a1, b2 - a2
@@ -146,7 +146,7 @@ def _project01_s(p0, p1, p2, a0, a1, a2, b0, b1, b2):  # pragma: no cover - comp
     return _clamp01(num / den)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _gap2_s(a0, a1, a2, b0, b1, b2, s, c0, c1, c2, e0, e1, e2, t):  # pragma: no cover
     """:func:`_gap2` of ``[a, b]`` at ``s`` and ``[c, e]`` at ``t``, on scalars."""
     acc = 0.0
@@ -159,7 +159,7 @@ def _gap2_s(a0, a1, a2, b0, b1, b2, s, c0, c1, c2, e0, e1, e2, t):  # pragma: no
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def segment_params(p00, p01, p02, p10, p11, p12, q00, q01, q02, q10, q11, q12
                    ):  # pragma: no cover - compiled
     """Return the parameters ``(s, t)`` of :func:`segment_segment`'s closest points.

@@ -40,7 +40,7 @@ def right_of(n: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def right_xyz(n0, n1, n2):  # pragma: no cover - compiled
     """Return :func:`right_of` of ``n = (n0, n1, n2)`` as three scalars (no allocation).
 
