@@ -26,7 +26,7 @@ kernel sets (``kernels`` of :func:`simulate_compiled`):
   rounding small: ``tests/sim/test_engine.py`` asserts the same statuses, messages and
   events, metrics (:func:`~coavoid.sim.metrics.compute_metrics`) equal to 1e-9 relative
   and logs within 1e-8 of each field's scale on runs without a symmetric saddle
-  (measured: within 1e-10);
+  (measured on its paper, two-Panda, three-arm and four-arm cases: within 1.1e-13);
 * ``"reference"``: the reference's own compiled kernels in its order
   (:func:`~coavoid.model.cell_kernels.planar_cell_state` or
   :func:`~coavoid.model.cell_kernels.chain_cell_state`, ``law_into`` with BLAS dot
