@@ -7,8 +7,8 @@ absolute for those that are rounding noise, zero in exact arithmetic), and
 logs close (:data:`LOG_RTOL` relative to each field's scale; measured on the paper,
 two-Panda, three-arm and four-arm cases: within 1.1e-13).  With
 ``kernels="reference"`` the engine runs the reference's own kernels and agrees to
-rounding (measured: bit for bit; 1e-9 allows the BLAS dot products another order).  Each case is one where the trajectories do not bifurcate: no symmetric
-saddle.
+rounding (measured: bit for bit; 1e-9 allows the BLAS dot products another order).
+Each case is one where the trajectories do not bifurcate: no symmetric saddle.
 """
 
 from __future__ import annotations
