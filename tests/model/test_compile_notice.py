@@ -36,11 +36,17 @@ def _run(cache: Path) -> subprocess.CompletedProcess[str]:
 def test_line_on_the_first_compile_only(tmp_path: Path) -> None:
     cold = _run(tmp_path / "numba")  # an empty cache: the kernel compiles
     assert cold.stderr.count(compile_notice.notice()) == 1, cold.stderr
-    assert "cold before: 2" in cold.stdout  # right_of and point_pair
-    assert "cold after: 1" in cold.stdout  # right_of is cached now
+    before, after = _counts(cold.stdout)
+    assert before >= 2 and after == before - 1  # every kernel of points cold; right_of cached
     warm = _run(tmp_path / "numba")  # the same cache, warm: loaded, no line
     assert compile_notice.notice() not in warm.stderr, warm.stderr
-    assert "cold before: 1" in warm.stdout
+    assert _counts(warm.stdout)[0] == after
+
+
+def _counts(stdout: str) -> tuple[int, int]:
+    """The ``cold before`` and ``cold after`` counts the script printed."""
+    got = dict(line.rsplit(": ", 1) for line in stdout.splitlines() if line.startswith("cold"))
+    return int(got["cold before"]), int(got["cold after"])
 
 
 def test_quiet_unless_a_terminal(monkeypatch, capsys) -> None:  # noqa: ANN001

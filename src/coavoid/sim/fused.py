@@ -28,6 +28,8 @@ agreement is in :mod:`coavoid.sim.engine`).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -278,7 +280,8 @@ def _closed_loop_once(x, law, jp, ap):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def chain_loop_work(law, cargs, n_internal):  # pragma: no cover - compiled
+def chain_loop_work(law: Any, cargs: tuple, n_internal: int
+                    ) -> tuple:  # pragma: no cover - compiled
     """Return the workspace of :func:`chain_closed_loop` (allocated once per run).
 
     Args:
@@ -312,7 +315,9 @@ def chain_loop_work(law, cargs, n_internal):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def block_lu_into(M, b, offsets, lu, y, out, out0):  # pragma: no cover - compiled
+def block_lu_into(M: np.ndarray, b: np.ndarray, offsets: np.ndarray, lu: np.ndarray,
+                  y: np.ndarray, out: np.ndarray, out0: int
+                  ) -> None:  # pragma: no cover - compiled
     """Solve ``M x = b`` per arm block by LU with partial pivoting, into ``out[out0:]``.
 
     The plain-loop counterpart of :func:`~coavoid.sim.steps.block_solve` (LAPACK's
@@ -377,8 +382,9 @@ def block_lu_into(M, b, offsets, lu, y, out, out0):  # pragma: no cover - compil
 
 
 @njit(cache=True)
-def chain_closed_loop(x, xd, law, cargs, cull, ws, ls, lw, fixed, lus
-                      ):  # pragma: no cover - compiled
+def chain_closed_loop(x: np.ndarray, xd: np.ndarray, law: Any, cargs: tuple, cull: np.ndarray,
+                      ws: tuple, ls: Any, lw: Any, fixed: tuple, lus: tuple
+                      ) -> tuple[float, float]:  # pragma: no cover - compiled
     """Compute the closed loop's ``xdot`` at ``x = [q, qd, z]`` into ``xd``.
 
     The State stays in ``ws`` and ``ls``, the law's outputs in ``lw`` (the workspace of

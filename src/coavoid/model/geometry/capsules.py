@@ -160,8 +160,9 @@ def _gap2_s(a0, a1, a2, b0, b1, b2, s, c0, c1, c2, e0, e1, e2, t):  # pragma: no
 
 
 @njit(cache=True, inline="always")
-def segment_params(p00, p01, p02, p10, p11, p12, q00, q01, q02, q10, q11, q12
-                   ):  # pragma: no cover - compiled
+def segment_params(p00: float, p01: float, p02: float, p10: float, p11: float, p12: float,
+                   q00: float, q01: float, q02: float, q10: float, q11: float, q12: float
+                   ) -> tuple[float, float]:  # pragma: no cover - compiled
     """Return the parameters ``(s, t)`` of :func:`segment_segment`'s closest points.
 
     On the twelve coordinates of ``p0, p1, q0, q1`` (no arrays: the compiled State

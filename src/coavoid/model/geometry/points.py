@@ -41,7 +41,8 @@ def right_of(n: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def right_xyz(n0, n1, n2):  # pragma: no cover - compiled
+def right_xyz(n0: float, n1: float, n2: float
+              ) -> tuple[float, float, float]:  # pragma: no cover - compiled
     """Return :func:`right_of` of ``n = (n0, n1, n2)`` as three scalars (no allocation).
 
     Args:
