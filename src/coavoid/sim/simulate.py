@@ -20,6 +20,7 @@ certificate V rose beyond the integration tolerance between goal switches, else 
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any
 
@@ -166,6 +167,21 @@ class RunLog:
         self.Vdot[k] = out.Vdot
         self.eps_amp[k] = out.eps_amp
         self.k = k + 1
+
+    def extend(self, t: np.ndarray, fields: dict[str, np.ndarray]) -> None:
+        """Append ``t.shape[0]`` samples at once.
+
+        Args:
+            t: Sample times [s], ``(m,)``.
+            fields: Every other array attribute by name, ``(m, ...)`` each.
+        """
+        k, m = self.k, t.shape[0]
+        while k + m > self.t.shape[0]:
+            self._grow()
+        self.t[k:k + m] = t
+        for name, arr in fields.items():
+            getattr(self, name)[k:k + m] = arr
+        self.k = k + m
 
     def _grow(self) -> None:
         for name, arr in list(vars(self).items()):
@@ -421,7 +437,8 @@ def simulate(
                                            wall_time_limit, stop_on_collision, hold, located)
     else:
         status, message, events = _run_adaptive(plant, x0, dt, duration, log, step_times, start,
-                                                wall_time_limit, rtol, atol, max_switch_events)
+                                                wall_time_limit, rtol, atol, max_switch_events,
+                                                compiled_rhs=engine != "reference")
     wall = time.perf_counter() - start
     arrs: dict[str, Any] = log.arrays()
     # the certificate is that of the continuous law, and only the closed-form kinds have one
@@ -599,11 +616,27 @@ class _Filippov:
         return MODE_SLIDE
 
 
+@functools.cache
+def _compiled_filippov_class() -> type:
+    """``_Filippov`` with :class:`~coavoid.sim.adaptive_compiled.CompiledFilippov`."""
+    from coavoid.sim.adaptive_compiled import CompiledFilippov  # here: only this path
+
+    class CompiledFil(CompiledFilippov, _Filippov):
+        """``_Filippov`` with the compiled right-hand side and weights."""
+
+    return CompiledFil
+
+
 def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log: RunLog,
                   step_times: list[float], start: float, wall_limit: float, rtol: float,
-                  atol: float, max_switch_events: int
+                  atol: float, max_switch_events: int, compiled_rhs: bool = False
                   ) -> tuple[str, str, list[tuple[float, str]]]:
     """Event-driven integration with a stiff method (Radau) between events.
+
+    With ``compiled_rhs`` (``engine`` other than ``"reference"``), where it applies
+    (:func:`coavoid.sim.adaptive_compiled.applies`), the right-hand side and the sliding
+    weights are evaluated by one compiled call each (vectorised for Radau's Jacobian):
+    the same arithmetic as the reference's Python evaluation.
 
     Within a segment the branch of ``W`` of every pair inside its detection radius is
     fixed, so the right-hand side is smooth.  A segment ends at ``phi_k = r_k``
@@ -617,6 +650,14 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
     n = plant.n
     cooperative = plant.ctrl.kind == "cooperative"
     fil = _Filippov(plant, tau=dt)
+    vectorized = False
+    if compiled_rhs:
+        from coavoid.sim import adaptive_compiled  # here: it imports this module
+
+        if adaptive_compiled.applies(cell, plant.ctrl):
+            fil = _compiled_filippov_class()(plant, tau=dt)
+            fil.setup()
+            vectorized = True
     events: list[tuple[float, str]] = []
     grid = np.arange(0.0, duration + 0.5 * dt, dt)
     next_log = 0
@@ -697,8 +738,19 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
             t_stop = duration if plant.ctrl.detour_step <= 0.0 else min(duration, t + 0.05)
             sol = solve_ivp(lambda _t, y: fil.rhs(y), (t, t_stop), x, method="Radau",
                             rtol=rtol, atol=atol, events=ev_funcs or None, dense_output=True,
-                            max_step=max(50 * dt, 1e-3))
+                            max_step=max(50 * dt, 1e-3), vectorized=vectorized)
         t_seg_end = float(sol.t[-1])
+        if vectorized:  # the segment's samples in one compiled call (the same numbers)
+            stop = next_log
+            while stop < grid.shape[0] and grid[stop] <= t_seg_end + 1e-12:
+                stop += 1
+            if stop > next_log:
+                ended, v_ref, rebase = _log_segment(fil, sol, grid[next_log:stop], t, x, log,
+                                                    step_times, v_ref, rebase)
+                if ended is not None:
+                    events.append((ended[2], ended[0]))
+                    return ended[0], f"{ended[1]} at t = {ended[2]:.4f} s", events
+                next_log = stop
         while next_log < grid.shape[0] and grid[next_log] <= t_seg_end + 1e-12:
             tg = float(grid[next_log])
             y = sol.sol(tg) if tg > t else x
@@ -751,3 +803,39 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
         x = x_new
         t = t_seg_end
     return "ok", "finished", events
+
+
+def _log_segment(fil: Any, sol: Any, ts: np.ndarray, t: float, x: np.ndarray, log: RunLog,
+                 step_times: list[float], v_ref: float, rebase: bool
+                 ) -> tuple[tuple[str, str, float] | None, float, bool]:
+    """Log a segment's samples ``ts`` as the reference's loop does, in one compiled call.
+
+    The states are the dense output's at each sample (``x`` at ``t`` itself); the fields
+    are :func:`~coavoid.sim.adaptive_compiled.log_batch`'s.  The first sample's controller
+    evaluation is also timed through Python (``step_times``); a sample that may fail
+    :func:`check_step` is checked by it, and the log stops there.
+
+    Returns:
+        ``((status, message, time) or None, v_ref, rebase)``.
+    """
+    from coavoid.sim import adaptive_compiled
+
+    Y = np.empty((x.shape[0], ts.shape[0]))
+    for j, tg in enumerate(ts):
+        Y[:, j] = sol.sol(float(tg)) if tg > t else x
+    fields = adaptive_compiled.log_batch(fil, Y)
+    n_rhs = fil.plant.n_rhs
+    fil.full(Y[:, 0], step_times)  # the wall time of one evaluation, as the reference times it
+    fil.plant.n_rhs = n_rhs
+    if rebase:
+        v_ref = max(v_ref, float(fields["V"][0]))
+        rebase = False
+    for i in adaptive_compiled.first_bad(fields, fil.cell.r, v_ref):
+        _, st, out = fil.full(Y[:, i])
+        failed = check_step(st, out, fil.cell, v_ref)
+        fil.plant.n_rhs = n_rhs  # the samples are counted once, by log_batch
+        if failed is not None:
+            log.extend(ts[:i + 1], {k: v[:i + 1] for k, v in fields.items()})
+            return (failed[0], failed[1], float(ts[i])), v_ref, rebase
+    log.extend(ts, fields)
+    return None, v_ref, rebase
