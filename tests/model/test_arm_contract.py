@@ -225,3 +225,27 @@ def test_refuses_bad_input(arm: Arm) -> None:
     for local in ([0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [np.nan, 0.0, 0.0]):
         with pytest.raises(InputError):
             arm.point(good_q, 1, local)
+
+
+def test_end_effector_path_is_the_end_effector_at_every_sample(arm: Arm) -> None:
+    rng = np.random.default_rng(5)
+    lo = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    path = rng.uniform(lo, hi, size=(40, arm.n_dof))
+    got = arm.end_effector_path(path)
+    want = np.array([arm.end_effector(q)[0] for q in path])
+    assert got.shape == (40, 3)
+    np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12)
+    assert arm.end_effector_path(path[:0]).shape == (0, 3)
+
+
+@pytest.mark.parametrize("bad, words", [
+    (np.zeros(3), "expected rows of"), (np.zeros((4, 9)), "expected rows of"),
+    (np.full((2, 0), 0.0), "expected rows of"), (None, "must be finite")])
+def test_end_effector_path_refuses_bad_paths(arm: Arm, bad: np.ndarray | None,
+                                             words: str) -> None:
+    if bad is None:
+        bad = np.zeros((3, arm.n_dof))
+        bad[1, 0] = np.nan
+    with pytest.raises(InputError, match=words):
+        arm.end_effector_path(bad)

@@ -39,6 +39,7 @@ from matplotlib.patches import Circle, Polygon
 
 from coavoid.errors import InputError, ScenarioError
 from coavoid.model.cell import Cell
+from coavoid.output.series import thin
 from coavoid.sim.simulate import SimulationResult
 
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
@@ -363,8 +364,7 @@ class _Scene:
                        for arm, sl in zip(cell.arms, cell.slices, strict=True)]
         self.ee = np.empty((n_f, A, 3))
         for a, (arm, sl) in enumerate(zip(cell.arms, cell.slices, strict=True)):
-            for f, i in enumerate(self.idx):
-                self.ee[f, a] = arm.end_effector(track.q[i, sl])[0]
+            self.ee[:, a] = arm.end_effector_path(track.q[self.idx, sl])
         self.goal = None
         if track.q_goal is not None:
             self.goal = np.array([arm.end_effector(track.q_goal[sl])[0]
@@ -495,7 +495,7 @@ class _Scene:
                          else f"{cell.labels[i]}-{cell.labels[j]}")
                 y = tr.phi[:, ks].min(axis=1)
                 c = PAIR_COLORS[g % len(PAIR_COLORS)] if len(self.groups) > 1 else "k"
-                ax.plot(tr.t, y, color=c, lw=1.2, label=label)
+                ax.plot(*thin(tr.t, y), color=c, lw=1.2, label=label)
                 (mark,) = ax.plot([], [], "o", color=c, ms=5)
                 self.dist_marks.append((mark, ks))
             r, R = float(cell.r.min()), float(cell.R.max())

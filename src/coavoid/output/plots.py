@@ -8,6 +8,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from coavoid.output.series import thin, thin_indices
 from coavoid.sim.metrics import end_effector_paths
 from coavoid.sim.simulate import SimulationResult
 
@@ -40,7 +41,8 @@ def joint_angles(res: SimulationResult, path: Path, title: str = "Joint angles")
     for arm, sl in zip(cell.arms, cell.slices, strict=True):
         for j in range(sl.start, sl.stop):
             c = COLORS[col % len(COLORS)]
-            ax.plot(res.t, res.q[:, j], color=c, label=f"{arm.name} q{j - sl.start + 1}")
+            ax.plot(*thin(res.t, res.q[:, j]), color=c,
+                    label=f"{arm.name} q{j - sl.start + 1}")
             ax.axhline(goal[j], color=c, ls="--", lw=0.8)
             col += 1
     ax.set_xlabel("t [s]")
@@ -70,7 +72,8 @@ def end_effector_paths_plot(res: SimulationResult, path: Path, title: str) -> Pa
     goal = res.controller.q_goal
     for a, (arm, sl) in enumerate(zip(cell.arms, cell.slices, strict=True)):
         c = COLORS[a % len(COLORS)]
-        ax.plot(paths[:, a, 0], paths[:, a, 1], color=c, label=arm.name)
+        keep = thin_indices(paths[:, a, 0], paths[:, a, 1])
+        ax.plot(paths[keep, a, 0], paths[keep, a, 1], color=c, label=arm.name)
         ax.plot(*paths[0, a, :2], "o", color=c)
         gp = arm.end_effector(goal[sl])[0]
         ax.plot(gp[0], gp[1], "x", color=c, ms=9)
@@ -112,8 +115,8 @@ def distance_comparison(
     for i, (name, res) in enumerate(runs.items()):
         for k in range(res.cell.n_pairs):
             label = name if res.cell.n_pairs == 1 else f"{name} {res.cell.pair_names()[k]}"
-            ax.plot(res.t, res.phi[:, k], STYLES.get(name, "-"), color=COLORS[i % len(COLORS)],
-                    label=label)
+            ax.plot(*thin(res.t, res.phi[:, k]), STYLES.get(name, "-"),
+                    color=COLORS[i % len(COLORS)], label=label)
         r, R = float(res.cell.r.min()), float(res.cell.R.max())
     if r is not None and R is not None:
         ax.axhline(r, color="red", lw=1.0, label=f"r = {r:g} m")
@@ -143,10 +146,10 @@ def relative_velocity(res: SimulationResult, path: Path, t_max: float | None = N
     if res.t.size > 1:
         vel = np.gradient(paths, res.t, axis=0)
         for a, arm in enumerate(res.cell.arms):
-            ax.plot(res.t, np.linalg.norm(vel[:, a], axis=1), color=COLORS[a % len(COLORS)],
+            ax.plot(*thin(res.t, np.linalg.norm(vel[:, a], axis=1)), color=COLORS[a % len(COLORS)],
                     label=f"|v| {arm.name}")
     for k, name in enumerate(res.cell.pair_names()):
-        ax.plot(res.t, res.phidot[:, k], color="k", lw=1.0, label=f"phidot {name}")
+        ax.plot(*thin(res.t, res.phidot[:, k]), color="k", lw=1.0, label=f"phidot {name}")
     ax.axhline(0.0, color="gray", lw=0.5)
     if t_max is not None:
         ax.set_xlim(0, t_max)
@@ -170,7 +173,8 @@ def lyapunov(runs: Mapping[str, SimulationResult], path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     for i, (name, res) in enumerate(runs.items()):
         v = np.where(res.V > 0, res.V, np.nan)
-        ax.semilogy(res.t, v, STYLES.get(name, "-"), color=COLORS[i % len(COLORS)], label=name)
+        ax.semilogy(*thin(res.t, v), STYLES.get(name, "-"), color=COLORS[i % len(COLORS)],
+                    label=name)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("V")
     ax.set_title("Lyapunov function V(t) (never increases)")
@@ -191,10 +195,10 @@ def weight(res: SimulationResult, path: Path, t_max: float | None = None) -> Pat
     """
     fig, ax = plt.subplots(figsize=(6.4, 3.4))
     for k, name in enumerate(res.cell.pair_names()):
-        ax.plot(res.t, res.W[:, k], label=f"W {name}")
+        ax.plot(*thin(res.t, res.W[:, k]), label=f"W {name}")
         ax.axhline(res.cell.delta[k], color="gray", ls="--", lw=0.8, label="delta")
     ax2 = ax.twinx()
-    ax2.plot(res.t, np.linalg.norm(res.u_a, axis=1), color="tab:red", lw=0.8, alpha=0.7)
+    ax2.plot(*thin(res.t, np.linalg.norm(res.u_a, axis=1)), color="tab:red", lw=0.8, alpha=0.7)
     ax2.set_ylabel("|u_a| [N m]", color="tab:red")
     if t_max is not None:
         ax.set_xlim(0, t_max)
@@ -295,7 +299,9 @@ def end_effector_paths_3d(res: SimulationResult, path: Path, title: str) -> Path
     paths = end_effector_paths(res)
     for a, label in enumerate(res.cell.labels):
         c = COLORS[a % len(COLORS)]
-        ax.plot(paths[:, a, 0], paths[:, a, 1], paths[:, a, 2], color=c, label=label)
+        keep = thin_indices(paths[:, a])
+        ax.plot(paths[keep, a, 0], paths[keep, a, 1], paths[keep, a, 2], color=c,
+                label=label)
         ax.scatter(*paths[0, a], color=c, marker="o")
         ax.scatter(*paths[-1, a], color=c, marker="x")
     ax.set_xlabel("x [m]")
@@ -324,7 +330,8 @@ def arm_pair_distances(res: SimulationResult, path: Path, title: str = "Distance
         groups.setdefault((p.arm_i, p.arm_j), []).append(k)
     for g, ((i, j), ks) in enumerate(groups.items()):
         label = (f"{cell.labels[i]} self" if i == j else f"{cell.labels[i]}-{cell.labels[j]}")
-        ax.plot(res.t, res.phi[:, ks].min(axis=1), color=COLORS[g % len(COLORS)], label=label)
+        ax.plot(*thin(res.t, res.phi[:, ks].min(axis=1)), color=COLORS[g % len(COLORS)],
+                label=label)
     ax.axhline(float(cell.r.min()), color="red", lw=1.0, label=f"r = {cell.r.min():g} m")
     ax.axhline(float(cell.R.max()), color="gray", lw=0.8, ls="--", label=f"R = {cell.R.max():g} m")
     ax.set_ylim(bottom=0.0, top=max(3 * float(cell.R.max()), 0.1))

@@ -191,8 +191,7 @@ def end_effector_paths(res: SimulationResult) -> np.ndarray:
     cell = res.cell
     out = np.empty((res.t.shape[0], cell.n_arms, 3))
     for a, (arm, sl) in enumerate(zip(cell.arms, cell.slices, strict=True)):
-        for k in range(res.t.shape[0]):
-            out[k, a] = arm.end_effector(res.q[k, sl])[0]
+        out[:, a] = arm.end_effector_path(res.q[:, sl])
     return out
 
 

@@ -44,6 +44,7 @@ from coavoid.errors import InputError, ScenarioError
 from coavoid.output.files import write_json
 from coavoid.output.format import format_value as _fmt
 from coavoid.output.format import markdown_table
+from coavoid.output.series import thin
 from coavoid.scenarios import Scenario, load_scenario
 from coavoid.scenarios.build import build
 from coavoid.scenarios.random import is_random_swap, random_planar_swap
@@ -143,7 +144,8 @@ def _distance_figure(runs: list[_Run], r: float, R: float, path: Path, title: st
         res = run.result
         if res is None or res.phi.size == 0:
             continue
-        ax.plot(res.t, res.phi.min(axis=1), label=f"{run.controller} ({run.metrics['status']})")
+        ax.plot(*thin(res.t, res.phi.min(axis=1)),
+                label=f"{run.controller} ({run.metrics['status']})")
     ax.axhline(r, color="k", ls="--", lw=1, label="r")
     ax.axhline(R, color="0.5", ls=":", lw=1, label="R")
     ax.set_ylim(0.0, 3.0 * R)

@@ -157,6 +157,20 @@ class Arm(Protocol):
         """
         ...
 
+    def end_effector_path(self, q_path: np.ndarray) -> np.ndarray:
+        """Return the end-effector position at every sample of a joint path.
+
+        The positions of :meth:`end_effector` for each row, computed at once
+        (:mod:`coavoid.model.arms.paths`).
+
+        Args:
+            q_path: Joint angles, shape ``(T, n)`` [rad].
+
+        Returns:
+            The positions, shape ``(T, 3)`` [m].
+        """
+        ...
+
     def joint_positions(self, q: np.ndarray) -> np.ndarray:
         """Return the world positions of the joints and, last, the end effector.
 
@@ -288,4 +302,27 @@ def joint_vector(q: object, n_dof: int, arm_name: str, name: str = "q") -> np.nd
     # iff an entry is (or on overflow, which the full test then clears)
     if not math.isfinite(arr.dot(arr)) and not np.all(np.isfinite(arr)):
         raise InputError(f"{name}: joint values of arm {arm_name!r} must be finite")
+    return arr
+
+
+def joint_path(q_path: object, n_dof: int, arm_name: str) -> np.ndarray:
+    """Return a joint path as a float array of ``T`` rows of ``n_dof`` finite values.
+
+    Args:
+        q_path: The joint values at each sample [rad].
+        n_dof: The arm's number of joints.
+        arm_name: The arm's name, for the message.
+
+    Returns:
+        The path, shape ``(T, n_dof)``.
+
+    Raises:
+        InputError: ``q_path`` has another shape or a non-finite entry.
+    """
+    arr = np.asarray(q_path, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != n_dof:
+        raise InputError(f"q_path: expected rows of {n_dof} joint values for arm "
+                         f"{arm_name!r}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"q_path: joint values of arm {arm_name!r} must be finite")
     return arr

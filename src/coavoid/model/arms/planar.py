@@ -57,7 +57,8 @@ import numpy as np
 from numba import njit
 
 from coavoid.errors import InputError
-from coavoid.model.arms.base import Kernel, joint_vector
+from coavoid.model.arms.base import Kernel, joint_path, joint_vector
+from coavoid.model.arms.paths import planar_tip_path
 
 FloatArray = np.ndarray
 
@@ -603,6 +604,21 @@ class PlanarArm:
         """
         last = self.n_dof - 1
         return self.link_point(q, last, float(self.lengths[last]))
+
+    def end_effector_path(self, q_path: FloatArray) -> FloatArray:
+        """Return the end-effector position at every sample of a joint path.
+
+        Args:
+            q_path: Joint angles [rad], shape ``(T, n_dof)``.
+
+        Returns:
+            The positions of :meth:`end_effector`, ``(T, 3)`` [m]
+                (:func:`~coavoid.model.arms.paths.planar_tip_path`).
+
+        Raises:
+            InputError: ``q_path`` has the wrong shape.
+        """
+        return planar_tip_path(joint_path(q_path, self.n_dof, self.name), self.lengths, self.base)
 
     # --- dynamics -------------------------------------------------------------------
     def mass_matrix(self, q: FloatArray) -> FloatArray:

@@ -53,7 +53,8 @@ import numpy as np
 import pinocchio as pin
 
 from coavoid.errors import InputError
-from coavoid.model.arms.base import Kernel, joint_vector
+from coavoid.model.arms.base import Kernel, joint_path, joint_vector
+from coavoid.model.arms.paths import serial_point_path
 from coavoid.model.arms.robots import ROBOTS, RobotEntry, robot_names, robots_folder, share_folder
 from coavoid.model.arms.serial_kernels import SerialChain, serial_frames, serial_point
 from coavoid.model.geometry.shapes import shape_vertices
@@ -582,6 +583,32 @@ class UrdfArm:
         J = pin.getFrameJacobian(self.model, self.data, self._ee,
                                  pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         return self.data.oMf[self._ee].translation.copy(), np.array(J[:3])
+
+    def end_effector_path(self, q_path: FloatArray) -> FloatArray:
+        """Return the end-effector position at every sample of a joint path.
+
+        Vectorised over the samples for a plain revolute chain
+        (:func:`~coavoid.model.arms.paths.serial_point_path`); one Pinocchio forward
+        kinematics per sample otherwise.
+
+        Args:
+            q_path: Joint angles [rad], shape ``(T, n)``.
+
+        Returns:
+            The positions of :meth:`end_effector`, ``(T, 3)`` [m].
+
+        Raises:
+            InputError: If ``q_path`` has the wrong shape.
+        """
+        qs = joint_path(q_path, self.n_dof, self.name)
+        ch = self.serial_chain
+        if ch is not None:
+            return serial_point_path(qs, ch.placements, ch.axes, ch.base, self.ee_body,
+                                     self.ee_local)
+        out = np.empty((qs.shape[0], 3))
+        for k in range(qs.shape[0]):
+            out[k] = self.end_effector(qs[k])[0]
+        return out
 
     def joint_positions(self, q: FloatArray) -> FloatArray:
         """Return the world origins of the kept joints and, last, the end effector.
