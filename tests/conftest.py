@@ -8,11 +8,15 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 
 from coavoid.scenarios import builtin_scenarios
+
+if TYPE_CHECKING:
+    from coavoid.scenarios.build import Setup
 
 pytest_plugins = ["hypothesis_profiles"]
 
@@ -62,3 +66,40 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
     if np.linalg.det(Q) < 0:
         Q[:, 0] = -Q[:, 0]
     return Q
+
+
+def one_link_pair(*, name: str, dt: float, duration: float, q0: tuple[float, float],
+                  qd0: tuple[float, float], q_goal: tuple[float, float],
+                  base1: tuple[float, float], geometry: str = "end-effector",
+                  integrator: str = "rk4", r: float = 0.1,
+                  link_radius: float | None = 0.01) -> Setup:
+    """Two 1-link planar arms (1 m, 1 kg) without avoidance (``kind = "none"``), arm 0 at
+    the origin and arm 1 at ``base1``: the cells of the between-samples tests.  Each pair
+    of values is (arm 0, arm 1)."""
+    from coavoid.scenarios import loads_scenario
+    from coavoid.scenarios.build import build
+
+    arm = 'model = "planar"\nlinks = [1.0]\nmasses = [1.0]\ncom = [0.5]\ninertias = [0.1]\n'
+    if link_radius is not None:
+        arm += f"link_radius = {link_radius}\n"
+    arms = "".join(f"""[[arms]]
+{arm}base = [{b[0]}, {b[1]}]
+q0 = [{q}]
+qd0 = [{v}]
+q_goal = [{g}]
+""" for b, q, v, g in zip(((0.0, 0.0), base1), q0, qd0, q_goal, strict=True))
+    return build(loads_scenario(f"""
+name = "{name}"
+duration = {duration}
+dt = {dt}
+integrator = "{integrator}"
+[controller]
+kind = "none"
+kp = 1.0
+kv = 0.01
+mu_o = inf
+[safety]
+r = {r}
+R = 0.3
+geometry = "{geometry}"
+{arms}"""))

@@ -20,9 +20,10 @@ import numpy as np
 import pytest
 
 from coavoid.errors import InputError
-from coavoid.scenarios import load_scenario, loads_scenario
+from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import Setup, build
 from coavoid.sim.engine import LOG_FIELDS, refusal, simulate_compiled
+from conftest import one_link_pair
 
 RTOL = 1e-9
 LOG_RTOL = 1e-8
@@ -85,32 +86,9 @@ def pass_through(dt: float, *, geometry: str = "end-effector", duration: float =
 
     Bases ``base`` apart [m], arm 0 from angle ``a0`` [rad], arm 1 mirrored.
     """
-    arm = ('model = "planar"\nlinks = [1.0]\nmasses = [1.0]\ncom = [0.5]\ninertias = [0.1]\n'
-           'link_radius = 0.01\n')
-    return build(loads_scenario(f"""
-name = "pass-through"
-duration = {duration}
-dt = {dt}
-[controller]
-kind = "none"
-kp = 1.0
-kv = 0.01
-mu_o = inf
-[safety]
-r = 0.1
-R = 0.3
-geometry = "{geometry}"
-[[arms]]
-{arm}base = [0.0, 0.0]
-q0 = [{a0}]
-qd0 = [20.0]
-q_goal = [1.5]
-[[arms]]
-{arm}base = [{base}, 0.0]
-q0 = [{math.pi - a0}]
-qd0 = [-20.0]
-q_goal = [{math.pi - 1.5}]
-"""))
+    return one_link_pair(name="pass-through", dt=dt, duration=duration,
+                         q0=(a0, math.pi - a0), qd0=(20.0, -20.0),
+                         q_goal=(1.5, math.pi - 1.5), base1=(base, 0.0), geometry=geometry)
 
 
 def test_the_paper_example() -> None:

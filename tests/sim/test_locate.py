@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from coavoid.scenarios import load_scenario, loads_scenario
+from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import Setup, build
 from coavoid.sim.engine import LOG_FIELDS
 from coavoid.sim.locate import (
@@ -27,6 +27,7 @@ from coavoid.sim.locate import (
 )
 from coavoid.sim.metrics import compute_metrics
 from coavoid.sim.steps import hermite_state, locate_between, suspect_pairs
+from conftest import one_link_pair
 
 RTOL = 1e-12
 UNTIMED = {"wall_time_s", "step_time_us", "step_time_p95_us", "simulator"}
@@ -122,32 +123,9 @@ def grazing(gap: float, dt: float = 1e-3) -> Setup:
     directions along nearly parallel lines, so the distance stays within the screen's
     reach of ``r`` (the tangential speed) for some 30 samples at 1 ms.
     """
-    arm = ('model = "planar"\nlinks = [1.0]\nmasses = [1.0]\ncom = [0.5]\ninertias = [0.1]\n'
-           'link_radius = 0.01\n')
-    return build(loads_scenario(f"""
-name = "grazing"
-duration = 0.1
-dt = {dt}
-[controller]
-kind = "none"
-kp = 1.0
-kv = 0.01
-mu_o = inf
-[safety]
-r = 0.1
-R = 0.3
-geometry = "end-effector"
-[[arms]]
-{arm}base = [0.0, 0.0]
-q0 = [-0.05]
-qd0 = [1.0]
-q_goal = [0.05]
-[[arms]]
-{arm}base = [{2.1 + gap}, 0.0]
-q0 = [{math.pi - 0.05}]
-qd0 = [1.0]
-q_goal = [{math.pi + 0.05}]
-"""))
+    return one_link_pair(name="grazing", dt=dt, duration=0.1, q0=(-0.05, math.pi - 0.05),
+                         qd0=(1.0, 1.0), q_goal=(0.05, math.pi + 0.05),
+                         base1=(2.1 + gap, 0.0))
 
 
 def _suspect_samples(setup: Setup, res: Any) -> int:

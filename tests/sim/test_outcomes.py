@@ -18,12 +18,12 @@ import pytest
 from coavoid.api import paper_example
 from coavoid.campaign.runner import classify
 from coavoid.output.html import run_status
-from coavoid.scenarios import loads_scenario
-from coavoid.scenarios.build import Setup, build
+from coavoid.scenarios.build import Setup
 from coavoid.sim.batch import run_compiled
 from coavoid.sim.metrics import certificate_check
 from coavoid.sim.result import STATUSES
 from coavoid.sim.simulate import hermite_state, simulate
+from conftest import one_link_pair
 
 R = 0.1
 OMEGA = 20.0  # rad/s of each arm
@@ -32,32 +32,9 @@ A0 = 0.2  # rad, start angle of arm 0 (arm 1 mirrored)
 
 def pass_through(dt: float, offset: float = 0.0, integrator: str = "rk4") -> Setup:
     """Two mirrored 1-link arms, bases 1.5 m apart; ``offset`` lifts arm 1's base [m]."""
-    arm = 'model = "planar"\nlinks = [1.0]\nmasses = [1.0]\ncom = [0.5]\ninertias = [0.1]\n'
-    return build(loads_scenario(f"""
-name = "pass-through"
-duration = 0.06
-dt = {dt}
-integrator = "{integrator}"
-[controller]
-kind = "none"
-kp = 1.0
-kv = 0.01
-mu_o = inf
-[safety]
-r = {R}
-R = 0.3
-geometry = "end-effector"
-[[arms]]
-{arm}base = [0.0, 0.0]
-q0 = [{A0}]
-qd0 = [{OMEGA}]
-q_goal = [1.5]
-[[arms]]
-{arm}base = [1.5, {offset}]
-q0 = [{math.pi - A0}]
-qd0 = [{-OMEGA}]
-q_goal = [{math.pi - 1.5}]
-"""))
+    return one_link_pair(name="pass-through", dt=dt, duration=0.06, q0=(A0, math.pi - A0),
+                         qd0=(OMEGA, -OMEGA), q_goal=(1.5, math.pi - 1.5),
+                         base1=(1.5, offset), integrator=integrator, r=R, link_radius=None)
 
 
 @pytest.fixture(scope="module")

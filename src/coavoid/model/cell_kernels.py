@@ -28,9 +28,10 @@ from coavoid.model.geometry.capsules import segment_params, segment_segment
 from coavoid.model.geometry.meshes import separation_normal
 from coavoid.model.geometry.points import point_pair, right_of, right_xyz
 
-__all__ = ["capsule_pairs", "capsule_pairs_into", "capsule_rates", "chain_cell_state",
-           "chain_state_into", "chain_work", "mesh_rows", "place_capsules", "place_capsules_into",
-           "place_rates", "planar_cell_state"]
+__all__ = ["capsule_jacobian_into", "capsule_pairs", "capsule_pairs_geometry",
+           "capsule_pairs_into", "capsule_pairs_rates", "capsule_rates", "chain_cell_state",
+           "chain_state_into", "chain_work", "max_block", "mesh_rows", "place_capsules",
+           "place_capsules_into", "place_rates", "planar_cell_state"]
 
 
 @njit(cache=True)
@@ -144,17 +145,34 @@ def chain_cell_state(q, qd, offsets, kinds, prim0, body0, planar, serial, prim_b
             fr[0][:n_bodies], fr[1][:n_bodies], fr[2][:n_bodies], fr[3][:n_bodies])
 
 
+@njit(inline="always")
+def max_block(offsets: np.ndarray) -> int:  # pragma: no cover - compiled
+    """Return the largest arm block ``max_a (offsets[a + 1] - offsets[a])`` (0 without arms).
+
+    Args:
+        offsets: Joint offsets of the arms ``(A + 1,)``.
+
+    Returns:
+        The most joints of one arm.
+    """
+    m_max = 0
+    for a in range(offsets.shape[0] - 1):
+        m_max = max(m_max, offsets[a + 1] - offsets[a])
+    return m_max
+
+
 @njit(cache=True)
 def chain_work(n, offsets, prim0, body0, pair_prims):  # pragma: no cover - compiled
     """Return the workspace of :func:`chain_state_into` for a cell (allocated once).
 
     ``(state, frames, pairs)``: ``state = (M, h, G, p0, p1, J0, J1)``, ``frames = (FR,
     FO, FJv, FJw, w, sc, dw, cols)`` and ``pairs = (phi, grad, phidot, tangent, witness,
-    narrow, rows, tspeed, need, vel)``, zeroed (with the shapes of
+    narrow, rows, tspeed, need, vel, geo, hl, used)``, zeroed (with the shapes of
     :func:`chain_cell_state`'s results; ``w``, ``sc`` and ``dw`` the serial kernels'
     scratch; ``cols`` the column ranges of each pair's two arms and ``rows``, ``tspeed``,
-    ``need`` (all ``inf``: every narrow pair gets its rows) and ``vel`` (the end points'
-    velocities ``(2, C, 3)``) those of :func:`capsule_pairs_into`).
+    ``need`` (all ``inf``: every narrow pair gets its rows), ``vel`` (the end points'
+    velocities ``(2, C, 3)``), ``geo`` ``(P, 8)`` and ``hl`` ``(C,)`` those of
+    :func:`capsule_pairs_into`; ``used`` ``(C,)`` marks the primitives of narrow pairs).
 
     Args:
         n: Stacked joints N.
@@ -167,9 +185,7 @@ def chain_work(n, offsets, prim0, body0, pair_prims):  # pragma: no cover - comp
         The workspace.
     """
     n_arms = offsets.shape[0] - 1
-    m_max = 0
-    for a in range(n_arms):
-        m_max = max(m_max, offsets[a + 1] - offsets[a])
+    m_max = max_block(offsets)
     n_prim = prim0[-1]
     n_bodies = body0[-1]
     n_pairs = pair_prims.shape[0]
@@ -194,7 +210,8 @@ def chain_work(n, offsets, prim0, body0, pair_prims):  # pragma: no cover - comp
     pairs = (np.zeros(n_pairs), np.zeros((n_pairs, n)), np.zeros(n_pairs),
              np.zeros((n_pairs, n)), np.zeros((n_pairs, 2, 3)),
              np.zeros(n_pairs, dtype=np.bool_), np.zeros(n_pairs, dtype=np.bool_),
-             np.zeros(n_pairs), np.full(n_pairs, np.inf), np.zeros((2, n_prim, 3)))
+             np.zeros(n_pairs), np.full(n_pairs, np.inf), np.zeros((2, n_prim, 3)),
+             np.zeros((n_pairs, 8)), np.zeros(n_prim), np.zeros(n_prim, dtype=np.bool_))
     return state, frames, pairs
 
 
@@ -204,8 +221,10 @@ def chain_state_into(q, qd, offsets, kinds, prim0, body0, planar, serial, prim_b
     """Write :func:`chain_cell_state` into the workspace ``ws`` (:func:`chain_work`).
 
     The serial chains allocate nothing; the planar arms' kernels return fresh arrays,
-    copied.  The pairs by :func:`capsule_pairs_into` (with the workspace's ``need``: all
-    ``inf`` gives :func:`chain_cell_state`'s rows).
+    copied.  The pairs as :func:`capsule_pairs_into` (with the workspace's ``need``: all
+    ``inf`` gives :func:`chain_cell_state`'s rows), in its two passes: between them the
+    end points' Jacobians and velocities only of the primitives of narrow pairs (the
+    only ones the second pass reads; the others' stay as they were).
 
     Args:
         q: Stacked joint angles ``(N,)`` [rad].
@@ -251,9 +270,23 @@ def chain_state_into(q, qd, offsets, kinds, prim0, body0, planar, serial, prim_b
             serial_dynamics_into(qd, s, e, b0, FR, FO, FJv, FJw, s_masses, levers, s_inertias,
                                  s_gravity[a], M, h, G, dw)
         place_capsules_into(FR, FO, FJv, FJw, b0, prim_body, prim_a, prim_b, prim0[a],
-                            prim0[a + 1], prim0[a], s, e - s, p0, p1, J0, J1)
-        vel = pr[9]
-        for c in range(prim0[a], prim0[a + 1]):  # end-point velocities J qd
+                            prim0[a + 1], prim0[a], s, e - s, p0, p1, J0, J1, False)
+    narrow, vel, used = pr[5], pr[9], pr[12]
+    capsule_pairs_geometry(p0, p1, rad, pair_prims, cull, cols, pr[0], pr[1], pr[2], pr[3],
+                           pr[4], narrow, pr[6], pr[7], pr[8], pr[10], pr[11])
+    for c in range(used.shape[0]):
+        used[c] = False
+    for k in range(pair_prims.shape[0]):
+        if narrow[k]:
+            used[pair_prims[k, 0]] = True
+            used[pair_prims[k, 1]] = True
+    for a in range(n_arms):  # the Jacobians and velocities J qd the second pass reads
+        s, e = offsets[a], offsets[a + 1]
+        for c in range(prim0[a], prim0[a + 1]):
+            if not used[c]:
+                continue
+            capsule_jacobian_into(FO, FJv, FJw, body0[a] + prim_body[c], c, s, e - s, p0, p1,
+                                  J0, J1)
             for i in range(3):
                 v0 = 0.0
                 v1 = 0.0
@@ -262,8 +295,8 @@ def chain_state_into(q, qd, offsets, kinds, prim0, body0, planar, serial, prim_b
                     v1 += J1[c, i, j] * qd[j]
                 vel[0, c, i] = v0
                 vel[1, c, i] = v1
-    capsule_pairs_into(p0, p1, rad, J0, J1, pair_prims, cull, qd, cols, pr[0], pr[1], pr[2],
-                       pr[3], pr[4], pr[5], pr[6], pr[7], pr[8], pr[9])
+    capsule_pairs_rates(J0, J1, pair_prims, qd, cols, pr[1], pr[2], pr[3], narrow, pr[6],
+                        pr[7], vel, pr[10])
 
 
 @njit(cache=True)
@@ -291,16 +324,17 @@ def place_capsules(Rm, o, Jv, Jw, bodies, a_loc, b_loc, col0, row0, p0, p1, J0, 
         J1: Their Jacobians ``(C, 3, N)`` [m/rad], written.
     """
     place_capsules_into(Rm, o, Jv, Jw, 0, bodies, a_loc, b_loc, 0, bodies.shape[0], row0, col0,
-                        Jv.shape[2], p0, p1, J0, J1)
+                        Jv.shape[2], p0, p1, J0, J1, True)
 
 
 @njit(cache=True)
 def place_capsules_into(Rm, o, Jv, Jw, b0, bodies, a_loc, b_loc, c0, c1, row0, col0, ncols, p0,
-                        p1, J0, J1):  # pragma: no cover - compiled
+                        p1, J0, J1, jac):  # pragma: no cover - compiled
     """Write capsules ``c0:c1`` of a table into rows ``row0:`` (:func:`place_capsules`).
 
     Capsule ``c`` is on body ``b0 + bodies[c]`` of the frames; its rows are
-    ``row0 + c - c0``, its Jacobian columns ``col0:col0 + ncols``.
+    ``row0 + c - c0``, its Jacobian columns ``col0:col0 + ncols`` (only with ``jac``:
+    else :func:`capsule_jacobian_into` writes them later, where they are read).
 
     Args:
         Rm: Body rotations ``(B, 3, 3)``.
@@ -320,6 +354,7 @@ def place_capsules_into(Rm, o, Jv, Jw, b0, bodies, a_loc, b_loc, c0, c1, row0, c
         p1: Cell array of second end points ``(C, 3)`` [m], written.
         J0: Their Jacobians ``(C, 3, N)`` [m/rad], written.
         J1: Their Jacobians ``(C, 3, N)`` [m/rad], written.
+        jac: Also write the Jacobians.
     """
     for c in range(c0, c1):
         b = b0 + bodies[c]
@@ -327,16 +362,43 @@ def place_capsules_into(Rm, o, Jv, Jw, b0, bodies, a_loc, b_loc, c0, c1, row0, c
         for side in range(2):
             loc = a_loc[c] if side == 0 else b_loc[c]
             P = p0 if side == 0 else p1
-            J = J0 if side == 0 else J1
             for i in range(3):
                 P[row, i] = o[b, i] + Rm[b, i, 0] * loc[0] + Rm[b, i, 1] * loc[1] \
                     + Rm[b, i, 2] * loc[2]
-            d0, d1, d2 = P[row, 0] - o[b, 0], P[row, 1] - o[b, 1], P[row, 2] - o[b, 2]
-            for j in range(ncols):  # v = Jv + Jw x d
-                wx, wy, wz = Jw[b, 0, j], Jw[b, 1, j], Jw[b, 2, j]
-                J[row, 0, col0 + j] = Jv[b, 0, j] + wy * d2 - wz * d1
-                J[row, 1, col0 + j] = Jv[b, 1, j] + wz * d0 - wx * d2
-                J[row, 2, col0 + j] = Jv[b, 2, j] + wx * d1 - wy * d0
+        if jac:
+            capsule_jacobian_into(o, Jv, Jw, b, row, col0, ncols, p0, p1, J0, J1)
+
+
+@njit(cache=True)
+def capsule_jacobian_into(o, Jv, Jw, b, row, col0, ncols, p0, p1, J0, J1
+                          ):  # pragma: no cover - compiled
+    """Write the Jacobians of the end points of the capsule in row ``row``, on body ``b``.
+
+    ``J = Jv_b + Jw_b x (p - o_b)`` at its placed end points ``p0[row]``, ``p1[row]``
+    (:func:`place_capsules_into`), in columns ``col0:col0 + ncols``.
+
+    Args:
+        o: Body origins ``(B, 3)`` [m].
+        Jv: Linear Jacobians of the origins ``(B, 3, m)`` [m/rad], ``m >= ncols``.
+        Jw: Angular Jacobians ``(B, 3, m)``.
+        b: The capsule's body row in the frames.
+        row: Its row in the cell arrays.
+        col0: First column of its arm's joints.
+        ncols: Its arm's joints.
+        p0: Cell array of first end points ``(C, 3)`` [m].
+        p1: Cell array of second end points ``(C, 3)`` [m].
+        J0: Their Jacobians ``(C, 3, N)`` [m/rad], written.
+        J1: Their Jacobians ``(C, 3, N)`` [m/rad], written.
+    """
+    for side in range(2):
+        P = p0 if side == 0 else p1
+        J = J0 if side == 0 else J1
+        d0, d1, d2 = P[row, 0] - o[b, 0], P[row, 1] - o[b, 1], P[row, 2] - o[b, 2]
+        for j in range(ncols):  # v = Jv + Jw x d
+            wx, wy, wz = Jw[b, 0, j], Jw[b, 1, j], Jw[b, 2, j]
+            J[row, 0, col0 + j] = Jv[b, 0, j] + wy * d2 - wz * d1
+            J[row, 1, col0 + j] = Jv[b, 1, j] + wz * d0 - wx * d2
+            J[row, 2, col0 + j] = Jv[b, 2, j] + wx * d1 - wy * d0
 
 
 @njit(cache=True)
@@ -463,7 +525,8 @@ def capsule_pairs(p0, p1, rad, J0, J1, pair_prims, R, qd):  # pragma: no cover -
            np.zeros((n_pairs, n)), np.zeros((n_pairs, 2, 3)), np.zeros(n_pairs, dtype=np.bool_))
     capsule_pairs_into(p0, p1, rad, J0, J1, pair_prims, R, qd, cols, out[0], out[1], out[2],
                        out[3], out[4], out[5], np.zeros(n_pairs, dtype=np.bool_),
-                       np.zeros(n_pairs), np.full(n_pairs, np.inf), np.zeros((2, 1, 3)))
+                       np.zeros(n_pairs), np.full(n_pairs, np.inf), np.zeros((2, 1, 3)),
+                       np.zeros((n_pairs, 8)), np.zeros(p0.shape[0]))
     return out
 
 
@@ -501,7 +564,7 @@ def _pair_rows(k, a, b, s, t, n0, n1, n2, rt0, rt1, rt2, J0, J1, qd, cols, grad,
 
 @njit(cache=True)
 def capsule_pairs_into(p0, p1, rad, J0, J1, pair_prims, R, qd, cols, phi, grad, phidot,
-                       tangent, witness, narrow, rows, tspeed, need, vel
+                       tangent, witness, narrow, rows, tspeed, need, vel, geo, hl
                        ):  # pragma: no cover - compiled
     """Write :func:`capsule_pairs` into arrays, the rows where needed and in given columns.
 
@@ -513,6 +576,8 @@ def capsule_pairs_into(p0, p1, rad, J0, J1, pair_prims, R, qd, cols, phi, grad, 
     narrow one among them gets ``phidot`` from the end points' velocities ``vel`` instead
     (the same quantity, another rounding).  ``need = inf`` gives :func:`capsule_pairs`.
     ``tspeed`` is ``tangent qd`` of every pair (the suspect screen's tangential speed).
+    In two passes, :func:`capsule_pairs_geometry` then :func:`capsule_pairs_rates` (the
+    State calls them apart, placing between them only the Jacobians they read).
 
     Args:
         p0: See :func:`capsule_pairs`.
@@ -535,18 +600,58 @@ def capsule_pairs_into(p0, p1, rad, J0, J1, pair_prims, R, qd, cols, phi, grad, 
         need: ``(P,)`` [m]: the distance below which a pair gets rows.
         vel: The end points' velocities ``(2, C, 3)`` [m/s] (read only for narrow pairs
             without rows).
+        geo: Scratch ``(P, 8)``.
+        hl: Scratch ``(C,)``.
     """
+    capsule_pairs_geometry(p0, p1, rad, pair_prims, R, cols, phi, grad, phidot, tangent,
+                           witness, narrow, rows, tspeed, need, geo, hl)
+    capsule_pairs_rates(J0, J1, pair_prims, qd, cols, grad, phidot, tangent, narrow, rows,
+                        tspeed, vel, geo)
+
+
+@njit(cache=True)
+def capsule_pairs_geometry(p0, p1, rad, pair_prims, R, cols, phi, grad, phidot, tangent,
+                           witness, narrow, rows, tspeed, need, geo, hl
+                           ):  # pragma: no cover - compiled
+    """The first pass of :func:`capsule_pairs_into`: all but the rows and the rates.
+
+    Every pair's ``phi``, ``witness`` and ``narrow``, and ``rows`` (set for the narrow
+    pairs with ``phi < need``, cleared with their rows for the others); a culled pair
+    gets its zero rates too.  A narrow pair's closest-point parameters, normal and
+    tangent direction go to ``geo[k] = (s, t, n, right(n))`` for
+    :func:`capsule_pairs_rates`.
+
+    Args:
+        p0: See :func:`capsule_pairs_into`.
+        p1: Idem.
+        rad: Idem.
+        pair_prims: Idem.
+        R: Idem.
+        cols: Idem.
+        phi: Idem.
+        grad: Idem.
+        phidot: Idem.
+        tangent: Idem.
+        witness: Idem.
+        narrow: Idem.
+        rows: Idem.
+        tspeed: Idem.
+        need: Idem.
+        geo: Scratch ``(P, 8)``, written.
+        hl: Scratch ``(C,)``: half the length of each primitive [m], written.
+    """
+    for c in range(hl.shape[0]):
+        la2 = 0.0
+        for i in range(3):
+            la2 += (p1[c, i] - p0[c, i]) ** 2
+        hl[c] = 0.5 * np.sqrt(la2)
     n_pairs = pair_prims.shape[0]
     for k in range(n_pairs):
         a, b = pair_prims[k, 0], pair_prims[k, 1]
-        la2 = 0.0
-        lb2 = 0.0
         dc2 = 0.0
         for i in range(3):
-            la2 += (p1[a, i] - p0[a, i]) ** 2
-            lb2 += (p1[b, i] - p0[b, i]) ** 2
             dc2 += (0.5 * (p0[b, i] + p1[b, i] - p0[a, i] - p1[a, i])) ** 2
-        bound = np.sqrt(dc2) - 0.5 * np.sqrt(la2) - rad[a] - 0.5 * np.sqrt(lb2) - rad[b]
+        bound = np.sqrt(dc2) - hl[a] - rad[a] - hl[b] - rad[b]
         if bound > R[k]:
             phi[k] = bound
             phidot[k] = 0.0
@@ -580,10 +685,54 @@ def capsule_pairs_into(p0, p1, rad, J0, J1, pair_prims, R, qd, cols, phi, grad, 
             n0, n1, n2 = 1.0, 0.0, 0.0
         phi[k] = dist - rad[a] - rad[b]
         rt0, rt1, rt2 = right_xyz(n0, n1, n2)
+        g = geo[k]
+        g[0], g[1], g[2], g[3], g[4], g[5], g[6], g[7] = s, t, n0, n1, n2, rt0, rt1, rt2
         if not phi[k] < need[k]:  # no rows: the rates from the end points' velocities
             if rows[k]:
                 _clear_rows(k, cols, grad, tangent)
                 rows[k] = False
+        else:
+            rows[k] = True
+        witness[k, 0, 0] = cp0 + rad[a] * n0
+        witness[k, 0, 1] = cp1 + rad[a] * n1
+        witness[k, 0, 2] = cp2 + rad[a] * n2
+        witness[k, 1, 0] = cq0 - rad[b] * n0
+        witness[k, 1, 1] = cq1 - rad[b] * n1
+        witness[k, 1, 2] = cq2 - rad[b] * n2
+
+
+@njit(cache=True)
+def capsule_pairs_rates(J0, J1, pair_prims, qd, cols, grad, phidot, tangent, narrow, rows,
+                        tspeed, vel, geo):  # pragma: no cover - compiled
+    """The second pass of :func:`capsule_pairs_into`: the narrow pairs' rows and rates.
+
+    Reads the Jacobians (rows) and ``vel`` (no rows) of the narrow pairs' primitives only.
+
+    Args:
+        J0: See :func:`capsule_pairs_into`.
+        J1: Idem.
+        pair_prims: Idem.
+        qd: Idem.
+        cols: Idem.
+        grad: Idem.
+        phidot: Idem.
+        tangent: Idem.
+        narrow: Idem (as :func:`capsule_pairs_geometry` wrote it).
+        rows: Idem (idem).
+        tspeed: Idem.
+        vel: Idem.
+        geo: Idem (idem).
+    """
+    for k in range(pair_prims.shape[0]):
+        if not narrow[k]:
+            continue
+        a, b = pair_prims[k, 0], pair_prims[k, 1]
+        g = geo[k]
+        s, t, n0, n1, n2, rt0, rt1, rt2 = g[0], g[1], g[2], g[3], g[4], g[5], g[6], g[7]
+        if rows[k]:
+            phidot[k], tspeed[k] = _pair_rows(k, a, b, s, t, n0, n1, n2, rt0, rt1, rt2, J0, J1,
+                                              qd, cols, grad, tangent)
+        else:  # the rates from the end points' velocities
             acc = 0.0
             tacc = 0.0
             for i in range(3):
@@ -593,16 +742,6 @@ def capsule_pairs_into(p0, p1, rad, J0, J1, pair_prims, R, qd, cols, phi, grad, 
                 tacc += (rt0 if i == 0 else rt1 if i == 1 else rt2) * (va - vb)
             phidot[k] = acc
             tspeed[k] = tacc
-        else:
-            rows[k] = True
-            phidot[k], tspeed[k] = _pair_rows(k, a, b, s, t, n0, n1, n2, rt0, rt1, rt2, J0, J1,
-                                              qd, cols, grad, tangent)
-        witness[k, 0, 0] = cp0 + rad[a] * n0
-        witness[k, 0, 1] = cp1 + rad[a] * n1
-        witness[k, 0, 2] = cp2 + rad[a] * n2
-        witness[k, 1, 0] = cq0 - rad[b] * n0
-        witness[k, 1, 1] = cq1 - rad[b] * n1
-        witness[k, 1, 2] = cq2 - rad[b] * n2
 
 
 @njit(cache=True)

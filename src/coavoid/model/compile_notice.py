@@ -27,10 +27,12 @@ MESSAGE = ("coavoid: compiling kernels, first run only (about {seconds} s on an 
            "2-core machine; later runs load them from numba's cache)")
 """The line written to stderr; ``{seconds}`` is :data:`COMPILE_ESTIMATE_S`."""
 
-COMPILE_ESTIMATE_S = 60
-"""CPU seconds to compile the kernels of the paper example's runs (measured: 48 s for the
-cooperative law's RK4 path, 5 s more for the adaptive integrator, 9 s for the CBF-QP
-filter; a single command compiles some of them, a loaded machine takes longer)."""
+COMPILE_ESTIMATE_S = 300
+"""Seconds to compile the kernels of a first run (measured: a first ``coavoid run
+paper-dual-2dof`` from empty caches took 312 s, 303 s of CPU: the compiled engine's one
+loop holds the planar, the chain and the reference closed loops and compiles all of them;
+``reproduce paper`` compiles its two kernel groups on two processes, 225 s in all; a loaded
+machine takes longer)."""
 
 _state: dict[str, Any] = {"installed": False, "said": False, "stream": None}
 

@@ -84,7 +84,7 @@ from coavoid.errors import InputError
 from coavoid.model.arms.planar import point_kinematics
 from coavoid.model.cell import Cell
 from coavoid.model.cell_kernels import planar_cell_state
-from coavoid.sim.fused import WA_EEX, WA_EEY
+from coavoid.model.planar_state_into import WA_EEX, WA_EEY
 from coavoid.sim.fused import (  # the fused planar kernel (re-exported for the tests)
     _closed_loop as _closed_loop,
 )

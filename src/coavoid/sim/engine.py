@@ -79,6 +79,7 @@ from coavoid.sim.fused import _closed_loop, _pack, _workspace, chain_closed_loop
 from coavoid.sim.locate import (
     PHI_CHAIN,
     PHI_PLANAR,
+    any_suspect,
     between,
     chain_placeholder,
     planar_placeholder,
@@ -300,7 +301,8 @@ def _core(x, i, resume, n_steps, dt, kmode, geometry, law, trig, pargs, cargs, c
                         for j in range(n):
                             acc += l_tan[k, j] * x[n + j]
                     spd[k] = np.hypot(l_phidot[k], acc)
-                if i > 0:  # between samples, as the reference's between_samples
+                if i > 0 and any_suspect(phi_log[i - 1], spd_prev, phi_log[i], spd, r, dt):
+                    # between samples, as the reference's between_samples
                     kind = PHI_PLANAR if geometry == GEOMETRY_PLANAR else PHI_CHAIN
                     t_hit, k_hit = between(kind, pargs, cargs, phi_log[i - 1], spd_prev,
                                            phi_log[i], spd, r, q_log[i - 1], qd_log[i - 1],

@@ -42,30 +42,28 @@ from coavoid.control.cooperative.law import (
     law_work,
 )
 from coavoid.model.cell import Cell
-from coavoid.model.cell_kernels import chain_state_into, chain_work
+from coavoid.model.cell_kernels import chain_state_into, chain_work, max_block
+from coavoid.model.planar_state_into import (
+    N_SQ,
+    N_WJ,
+    planar_pack,
+    planar_state_into,
+    planar_views,
+    planar_work_size,
+)
 
 __all__ = ["block_lu_into", "chain_closed_loop", "chain_loop_work"]
 
-# Packed cell parameters (built once per run by _pack): rows of per-joint and per-arm
-# tables, so that the closed loop takes few arrays (the law's own are the controller's
-# compiled_law(), coavoid.control.cooperative.law.LawParams).
-JP_L, JP_MASS, JP_COM, JP_INERTIA = range(4)
-AP_BX, AP_BY, AP_YAW, AP_GX, AP_GY = range(5)
-
-# Workspace rows: per joint (wj), per arm (wa), square scratch (sq).
-WJ_TH, WJ_C, WJ_S, WJ_H, WJ_G, WJ_B = range(6)
-WA_EEX, WA_EEY = range(2)
-SQ_CD, SQ_SD, SQ_C, SQ_LU = range(4)
-
+# The planar workspace (planar_state_into's, coavoid.model.planar_state_into.planar_views)
+# with the closed loop's own rows after the State's: per joint h, G and the solve's
+# right-hand side (wj), the LU (sq).
+WJ_H, WJ_G, WJ_B = N_WJ, N_WJ + 1, N_WJ + 2
+SQ_LU = N_SQ
 
 
 def _pack(cell: Cell) -> tuple[np.ndarray, np.ndarray]:
-    """The per-joint and per-arm cell tables of the fast kernel (rows ``JP_*``, ``AP_*``)."""
-    _offsets, lengths, masses, com, inertias, bases, gravity, _pairs = cell.kernel_args()
-    jp = np.ascontiguousarray(np.vstack([lengths, masses, com, inertias]))
-    grav = np.broadcast_to(gravity[:, None], (2, cell.n_arms))
-    ap = np.ascontiguousarray(np.vstack([bases.T, grav]))
-    return jp, ap
+    """The per-joint and per-arm cell tables of the fast kernel (:func:`planar_pack`)."""
+    return planar_pack(cell.kernel_args())
 
 
 @njit(cache=True)
@@ -77,11 +75,11 @@ def _workspace(law, n_internal):  # pragma: no cover - compiled
     """
     offsets = law.offsets
     n = offsets[-1]
-    n_arms = offsets.shape[0] - 1
     n_pairs = law.pair_arms.shape[0]
-    m_max = 0
-    for a in range(n_arms):
-        m_max = max(m_max, offsets[a + 1] - offsets[a])
+    m_max = max_block(offsets)
+    rows = N_WJ + 3  # the State's rows, then h, G, b (wj) and the LU (sq)
+    buf = np.zeros(planar_work_size(m_max, offsets.shape[0] - 1, n, rows))
+    wj, pts, wa, eeJ, sq, dM = planar_views(buf, offsets, rows)
     lw = law_work(offsets, n_pairs, n_internal)
     # fixed inputs of the law (no disturbance, natural branch) and its state arrays
     # (d, branch, w_given, z), each array once: the fused core pays per array and call
@@ -89,9 +87,7 @@ def _workspace(law, n_internal):  # pragma: no cover - compiled
              np.zeros(n_internal))
     ls = LawState(np.zeros(n), np.zeros(n), np.zeros((n, n)), np.zeros(n_pairs),
                   np.zeros((n_pairs, n)), np.zeros(n_pairs), np.zeros((n_pairs, n)))
-    return (np.zeros((6, n)), ls, np.zeros((n + n_arms, 2)), np.zeros((2, n_arms)),
-            np.zeros((n_arms, 2, m_max)), np.zeros(m_max),
-            np.zeros((4, m_max, m_max)), np.zeros((m_max, m_max, m_max)), lw, fixed)
+    return (wj, ls, pts, wa, eeJ, np.zeros(dM.shape[0]), sq, dM, lw, fixed)
 
 
 @njit(cache=True)
@@ -108,140 +104,9 @@ def _closed_loop(x, xd, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM, lw, fixed
     """
     offsets = law.offsets
     n = offsets[-1]
-    n_arms = offsets.shape[0] - 1
-    n_pairs = law.pair_arms.shape[0]
-    gx = ap[AP_GX, 0]
-    gy = ap[AP_GY, 0]
-    cd = sq[SQ_CD]
-    sd = sq[SQ_SD]
-    C = sq[SQ_C]
-    lu = sq[SQ_LU]
-    M = ls.M
-    # === State (cell_kernels.planar_cell_state) ==================================================
-    for a in range(n_arms):
-        s = offsets[a]
-        m = offsets[a + 1] - s
-        p0 = s + a  # this arm's joint points are rows p0 .. p0 + m of pts
-        # --- planar.mass_matrix, mass_matrix_derivative (yaw-free angle differences)
-        acc = 0.0
-        for k in range(m):
-            acc += x[s + k]
-            wj[WJ_TH, s + k] = acc
-        for i in range(m):  # cos is even and sin odd: half of the table is a mirror image
-            z0 = wj[WJ_TH, s + i] - wj[WJ_TH, s + i]  # 0, or NaN: cos(0) = 1, sin(0) = 0
-            cd[i, i] = 1.0 + z0
-            sd[i, i] = z0
-            for j in range(i + 1, m):
-                dth = wj[WJ_TH, s + i] - wj[WJ_TH, s + j]
-                cd[i, j] = np.cos(dth)
-                sd[i, j] = np.sin(dth)
-                cd[j, i] = cd[i, j]
-                sd[j, i] = -sd[i, j]
-        for i in range(m):
-            for j in range(m):
-                M[s + i, s + j] = 0.0
-                for k in range(m):
-                    dM[i, j, k] = 0.0
-        for link in range(m):
-            mass = jp[JP_MASS, s + link]
-            cl = jp[JP_COM, s + link]
-            for i in range(link + 1):
-                for j in range(i, link + 1):
-                    acc = 0.0
-                    for ss in range(i, link + 1):
-                        a_s = jp[JP_L, s + ss] if ss < link else cl
-                        for t in range(j, link + 1):
-                            a_t = jp[JP_L, s + t] if t < link else cl
-                            acc += a_s * a_t * cd[ss, t]
-                    M[s + i, s + j] += mass * acc + jp[JP_INERTIA, s + link]
-            for i in range(link + 1):
-                for j in range(link + 1):
-                    for ss in range(i, link + 1):
-                        a_s = jp[JP_L, s + ss] if ss < link else cl
-                        for t in range(j, link + 1):
-                            a_t = jp[JP_L, s + t] if t < link else cl
-                            w = -mass * a_s * a_t * sd[ss, t]
-                            if w == 0.0:
-                                continue
-                            # d(theta_s - theta_t)/dq_k = [k <= s] - [k <= t]
-                            lo = min(ss, t)
-                            hi = max(ss, t)
-                            sign = 1.0 if ss > t else -1.0
-                            for k in range(lo + 1, hi + 1):
-                                dM[i, j, k] += w * sign
-        for i in range(m):
-            for j in range(i):
-                M[s + i, s + j] = M[s + j, s + i]
-        # --- planar.coriolis_matrix and h = C qd
-        for i in range(m):
-            for j in range(m):
-                acc = 0.0
-                for k in range(m):
-                    acc += 0.5 * (dM[i, j, k] + dM[i, k, j] - dM[j, k, i]) * x[n + s + k]
-                C[i, j] = acc
-        for i in range(m):
-            acc = 0.0
-            for j in range(m):
-                acc += C[i, j] * x[n + s + j]
-            wj[WJ_H, s + i] = acc
-        # --- planar._joint_points, gravity_vector, point_kinematics (absolute angles)
-        acc = ap[AP_YAW, a]
-        for k in range(m):
-            acc += x[s + k]
-            wj[WJ_TH, s + k] = acc
-            wj[WJ_C, s + k] = np.cos(acc)
-            wj[WJ_S, s + k] = np.sin(acc)
-        pts[p0, 0] = ap[AP_BX, a]
-        pts[p0, 1] = ap[AP_BY, a]
-        for k in range(m):
-            pts[p0 + k + 1, 0] = pts[p0 + k, 0] + jp[JP_L, s + k] * wj[WJ_C, s + k]
-            pts[p0 + k + 1, 1] = pts[p0 + k, 1] + jp[JP_L, s + k] * wj[WJ_S, s + k]
-        for i in range(m):
-            wj[WJ_G, s + i] = 0.0
-        for link in range(m):
-            cx = pts[p0 + link, 0] + jp[JP_COM, s + link] * wj[WJ_C, s + link]
-            cy = pts[p0 + link, 1] + jp[JP_COM, s + link] * wj[WJ_S, s + link]
-            for i in range(link + 1):
-                dx = -(cy - pts[p0 + i, 1])
-                dy = cx - pts[p0 + i, 0]
-                wj[WJ_G, s + i] -= jp[JP_MASS, s + link] * (gx * dx + gy * dy)
-        last = m - 1
-        px = pts[p0 + last, 0] + jp[JP_L, s + last] * wj[WJ_C, s + last]
-        py = pts[p0 + last, 1] + jp[JP_L, s + last] * wj[WJ_S, s + last]
-        wa[WA_EEX, a] = px
-        wa[WA_EEY, a] = py
-        for k in range(m):
-            eeJ[a, 0, k] = -(py - pts[p0 + k, 1])
-            eeJ[a, 1, k] = px - pts[p0 + k, 0]
-    # --- points.point_pair (planar: z = 0, right(n) = (n_y, -n_x))
-    for k in range(n_pairs):
-        i, j = law.pair_arms[k, 0], law.pair_arms[k, 1]
-        d0 = wa[WA_EEX, j] - wa[WA_EEX, i]
-        d1 = wa[WA_EEY, j] - wa[WA_EEY, i]
-        f = np.sqrt(d0 * d0 + d1 * d1)
-        if f > 1e-12:
-            n0, n1 = d0 / f, d1 / f
-        else:
-            n0, n1 = 1.0, 0.0
-        ls.phi[k] = f
-        for col in range(n):
-            ls.grad[k, col] = 0.0
-            ls.tangent[k, col] = 0.0
-        si, sj = offsets[i], offsets[j]
-        acc = 0.0
-        for col in range(offsets[i + 1] - si):  # g_i = -n^T J_i, t_i = right(n)^T J_i
-            jx, jy = eeJ[i, 0, col], eeJ[i, 1, col]
-            g = -(n0 * jx + n1 * jy)
-            ls.grad[k, si + col] = g
-            ls.tangent[k, si + col] = n1 * jx - n0 * jy
-            acc += g * x[n + si + col]
-        for col in range(offsets[j + 1] - sj):  # g_j = n^T J_j, t_j = -right(n)^T J_j
-            jx, jy = eeJ[j, 0, col], eeJ[j, 1, col]
-            g = n0 * jx + n1 * jy
-            ls.grad[k, sj + col] = g
-            ls.tangent[k, sj + col] = -(n1 * jx - n0 * jy)
-            acc += g * x[n + sj + col]
-        ls.phidot[k] = acc
+    # === State (planar_state_into: cell_kernels.planar_cell_state without allocation) ====
+    planar_state_into(x, x[n:], offsets, law.pair_arms, jp, ap, ls.M, wj[WJ_H], wj[WJ_G],
+                      ls.phi, ls.grad, ls.phidot, ls.tangent, wj, pts, wa, eeJ, sq, dM)
     # === the law (law.law_into, the dot products as plain sums) ===========================
     # The law's inputs are copies (no array views).  law, ls, fixed and lw are last used
     # at the call (only the two outputs read after it are named): numba then pairs the
@@ -261,7 +126,7 @@ def _closed_loop(x, xd, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM, lw, fixed
         wj[WJ_B, j] = u[j] + wj[WJ_G, j] - wj[WJ_H, j] - wj[WJ_G, j]
         xd[j] = x[n + j]
     # === simulate.block_solve (LU with partial pivoting per arm block) =====================
-    block_lu_into(M, wj[WJ_B], offsets, lu, y, xd, n)
+    block_lu_into(ls.M, wj[WJ_B], offsets, sq[SQ_LU], y, xd, n)
     return V, Vdot
 
 
@@ -298,9 +163,7 @@ def chain_loop_work(law: Any, cargs: tuple, n_internal: int
     offsets = law.offsets
     n = offsets[-1]
     n_pairs = law.pair_arms.shape[0]
-    m_max = 0
-    for a in range(offsets.shape[0] - 1):
-        m_max = max(m_max, offsets[a + 1] - offsets[a])
+    m_max = max_block(offsets)
     ws = chain_work(n, offsets, cargs[2], cargs[3], cargs[10])
     st, _fr, pr = ws
     if law.kind != KIND_COOPERATIVE_PAPER_RATE:  # that kind reads every narrow pair's row

@@ -33,9 +33,9 @@ from numba import njit
 from coavoid.model.arms.planar import link_frames_kernel, point_kinematics
 from coavoid.model.arms.serial_kernels import serial_frames
 from coavoid.model.geometry.capsules import segment_segment
-from coavoid.sim.steps import BETWEEN_S_TOL, BETWEEN_SUBSAMPLES, hermite_state, suspect_pairs
+from coavoid.sim.steps import BETWEEN_S_TOL, BETWEEN_SUBSAMPLES, hermite_state, is_suspect
 
-__all__ = ["PHI_CHAIN", "PHI_PLANAR", "PHI_PLANAR_SUMS", "between", "chain_pair_phi",
+__all__ = ["PHI_CHAIN", "PHI_PLANAR", "PHI_PLANAR_SUMS", "any_suspect", "between", "chain_pair_phi",
            "chain_placeholder", "locate", "pair_phi", "planar_pair_phi", "planar_placeholder"]
 
 PHI_PLANAR = 0
@@ -321,7 +321,9 @@ def between(kind, pargs, cargs, phi0, speed0, phi1, speed1, r, q0, qd0, q1, qd1,
     """
     t_hit = np.nan
     k_hit = -1
-    for k in suspect_pairs(phi0, speed0, phi1, speed1, r, dt):
+    for k in range(phi0.shape[0]):  # the pairs suspect_pairs picks, without its array
+        if not is_suspect(phi0, speed0, phi1, speed1, r, dt, k):
+            continue
         s_min, phi_min, s_hit = locate(kind, pargs, cargs, k, phi0[k], phi1[k], r[k], q0,
                                        qd0, q1, qd1, dt)
         if not phi_min >= located[k, 0]:  # smaller, or the first
@@ -331,3 +333,27 @@ def between(kind, pargs, cargs, phi0, speed0, phi1, speed1, r, q0, qd0, q1, qd1,
             t_hit = t0 + s_hit * dt
             k_hit = k
     return t_hit, k_hit
+
+
+@njit(inline="always")
+def any_suspect(phi0, speed0, phi1, speed1, r, dt):  # pragma: no cover - compiled
+    """Return whether :func:`between` has a pair to locate (a suspect of ``suspect_pairs``).
+
+    The screen alone, for the callers' loops: most steps have no suspect, and then the
+    call of :func:`between` (its tables of arrays) is not needed.
+
+    Args:
+        phi0: Pair distances at the step's start ``(P,)`` [m].
+        speed0: Their speeds there ``(P,)`` [m/s].
+        phi1: Pair distances at its end ``(P,)`` [m].
+        speed1: Their speeds there ``(P,)`` [m/s].
+        r: Collision radii ``(P,)`` [m].
+        dt: The step [s].
+
+    Returns:
+        True when some pair is a suspect.
+    """
+    for k in range(phi0.shape[0]):
+        if is_suspect(phi0, speed0, phi1, speed1, r, dt, k):
+            return True
+    return False

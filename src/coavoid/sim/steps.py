@@ -21,7 +21,7 @@ from coavoid.sim.metrics import certificate_check, goal_switch_times
 
 __all__ = ["BETWEEN_SPEED_FACTOR", "BETWEEN_S_TOL", "BETWEEN_SUBSAMPLES", "DIVERGENCE_FACTOR",
            "between_message", "between_samples", "block_solve", "certified", "check_step",
-           "hermite_state", "locate_between", "suspect_pairs", "uncertified_message"]
+           "hermite_state", "is_suspect", "locate_between", "suspect_pairs", "uncertified_message"]
 
 @njit(cache=True)
 def block_solve(M: np.ndarray, b: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -121,13 +121,33 @@ def suspect_pairs(phi0: np.ndarray, speed0: np.ndarray, phi1: np.ndarray, speed1
     out = np.empty(phi0.shape[0], dtype=np.int64)
     m = 0
     for k in range(phi0.shape[0]):
-        if not phi0[k] > r[k]:  # already inside (a run continued past a collision)
-            continue
-        clear = min(phi0[k], phi1[k]) - r[k]
-        if not clear > BETWEEN_SPEED_FACTOR * dt * max(speed0[k], speed1[k]):
+        if is_suspect(phi0, speed0, phi1, speed1, r, dt, k):
             out[m] = k
             m += 1
     return out[:m]
+
+
+@njit(inline="always")
+def is_suspect(phi0: np.ndarray, speed0: np.ndarray, phi1: np.ndarray, speed1: np.ndarray,
+               r: np.ndarray, dt: float, k: int) -> bool:
+    """Return whether pair ``k`` is a suspect of :func:`suspect_pairs` (its screen).
+
+    Args:
+        phi0: Pair distances at the first sample [m], ``(P,)``.
+        speed0: Their speeds there [m/s], ``(P,)``.
+        phi1: Pair distances at the second sample [m], ``(P,)``.
+        speed1: Their speeds there [m/s], ``(P,)``.
+        r: Collision radii [m], ``(P,)``.
+        dt: The step [s].
+        k: The pair.
+
+    Returns:
+        True when its ``phi`` may reach ``r`` between the samples.
+    """
+    if not phi0[k] > r[k]:  # already inside (a run continued past a collision)
+        return False
+    clear = min(phi0[k], phi1[k]) - r[k]
+    return not clear > BETWEEN_SPEED_FACTOR * dt * max(speed0[k], speed1[k])
 
 def locate_between(phi_at: Any, phi0: float, phi1: float, r: float) -> tuple[float, float, float]:
     """Locate one pair's minimum of ``phi`` on a step, and its first crossing of ``r``.

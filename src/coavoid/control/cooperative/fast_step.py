@@ -11,9 +11,9 @@ overhead.  :class:`FastStep` does the same step in one compiled call,
 2. ``z += dt zdot`` and the compensated clock (the first call after a reset starts
    them at ``initial_internal(q_dot)`` and 0);
 3. the State, written into the buffers
-   (:func:`~coavoid.model.planar_state_into.planar_cell_state_into` for a ``fast``
-   cell, without allocation; :func:`~coavoid.model.cell_kernels.chain_cell_state`,
-   copied, for other compiled chains);
+   (:func:`~coavoid.model.planar_state_into.planar_state_into` for a ``fast``
+   cell, :func:`~coavoid.model.cell_kernels.chain_state_into` for other compiled chains,
+   both without allocation);
 4. the collision-set check (some ``phi_k <= r_k``, or a NaN distance: a code, and the
    reference's :class:`~coavoid.errors.CollisionSetError`);
 5. the law (:func:`~coavoid.control.cooperative.law.law_into` with the reference's BLAS
@@ -65,8 +65,18 @@ from coavoid.control.cooperative.trigger import TriggerParams, supervisor_may_ac
 from coavoid.control.loop import VDOT_TOL, StepResult, _refuse_output, _refuse_state, _vector
 from coavoid.errors import InputError
 from coavoid.model.cell import State
-from coavoid.model.cell_kernels import chain_cell_state
-from coavoid.model.planar_state_into import planar_cell_state_into, planar_work_size
+from coavoid.model.cell_kernels import chain_state_into, chain_work
+from coavoid.model.planar_state_into import (
+    N_AP,
+    N_JP,
+    N_WJ,
+    WA_EEX,
+    WA_EEY,
+    planar_pack,
+    planar_state_into,
+    planar_views,
+    planar_work_size,
+)
 
 if TYPE_CHECKING:
     from coavoid.control.cooperative.controller import CooperativeController
@@ -97,8 +107,10 @@ Python runs ``supervise`` first."""
  F_CLOCK, F_M, F_H, F_GRAD, F_PHIDOT, F_TANGENT, F_WITNESS, F_UO, F_UD, F_VA, F_DVA,
  F_COEF, F_ZDOTW, F_TMP, F_SCRATCH, F_QGOAL, F_KV, F_ARM, F_PAIR, F_D, F_WGIVEN,
  F_LEN, F_MASS, F_COM, F_INER, F_PBASES, F_PGRAV, F_PLACE, F_AXES, F_SBASES, F_SMASS,
- F_LEVERS, F_SINER, F_SGRAV, F_ALOC, F_BLOC, F_RAD, F_CULL, F_TRIG, F_PWORK) = range(54)
-N_F = 54
+ F_LEVERS, F_SINER, F_SGRAV, F_ALOC, F_BLOC, F_RAD, F_CULL, F_TRIG, F_PWORK,
+ F_CP0, F_CP1, F_CJ0, F_CJ1, F_FR, F_FO, F_FJV, F_FJW, F_WAX, F_SC, F_DW, F_TSPEED, F_NEED,
+ F_VEL, F_GEO, F_HL) = range(70)
+N_F = 70
 N_RESULT = F_EPSAMP + 1
 """The segments of the result block (``F_OUT`` to ``F_EPSAMP``, contiguous)."""
 # F_CLOCK: committed t, tc, started (0/1); F_OUT: this step's t, tc, V, Vdot, pair index
@@ -107,8 +119,8 @@ OUT_T, OUT_TC, OUT_V, OUT_VDOT, OUT_K = range(5)
 
 # --- int segments of I (after the float table), then the header ---------------------------
 (I_OFFSETS, I_PAIRARMS, I_KINDS, I_PRIM0, I_BODY0, I_PRIMBODY, I_PAIRPRIMS, I_BRANCH,
- I_NARROW) = range(9)
-N_I = 9
+ I_NARROW, I_COLS) = range(10)
+N_I = 10
 HEAD = 2 * (N_F + N_I)
 """Index of the header in ``I`` (after the table of ``(start, length)`` per segment)."""
 (H_MODE, H_KIND, H_READING, H_DETECTOR, H_N, H_P, H_A, H_TRIGGER) = range(8)
@@ -201,15 +213,23 @@ def _state_into(F, I):  # pragma: no cover - compiled
     qd = _f(F, I, F_QD)
     pair_arms = _i(I, I_PAIRARMS).reshape((n_pairs, 2))
     if I[HEAD + H_MODE] == MODE_PLANAR:  # no allocation: straight into the buffers
-        planar_cell_state_into(
-            q, qd, _i(I, I_OFFSETS), _f(F, I, F_LEN), _f(F, I, F_MASS), _f(F, I, F_COM),
-            _f(F, I, F_INER), _f(F, I, F_PBASES).reshape((n_arms, 3)), _f(F, I, F_PGRAV),
-            pair_arms, _f(F, I, F_M).reshape((n, n)), _f(F, I, F_H), _f(F, I, F_G),
-            _f(F, I, F_PHI), _f(F, I, F_GRAD).reshape((n_pairs, n)), _f(F, I, F_PHIDOT),
-            _f(F, I, F_TANGENT).reshape((n_pairs, n)),
-            _f(F, I, F_WITNESS).reshape((n_pairs, 2, 3)), _f(F, I, F_PWORK))
+        offsets = _i(I, I_OFFSETS)
+        pw = _f(F, I, F_PWORK)  # the packed tables (jp, ap), then the workspace
+        jp = pw[:N_JP * n].reshape((N_JP, n))
+        ap = pw[N_JP * n:N_JP * n + N_AP * n_arms].reshape((N_AP, n_arms))
+        wj, pts, wa, eeJ, sq, dM = planar_views(pw[N_JP * n + N_AP * n_arms:], offsets, N_WJ)
+        planar_state_into(q, qd, offsets, pair_arms, jp, ap, _f(F, I, F_M).reshape((n, n)),
+                          _f(F, I, F_H), _f(F, I, F_G), _f(F, I, F_PHI),
+                          _f(F, I, F_GRAD).reshape((n_pairs, n)), _f(F, I, F_PHIDOT),
+                          _f(F, I, F_TANGENT).reshape((n_pairs, n)), wj, pts, wa, eeJ, sq, dM)
+        witness = _f(F, I, F_WITNESS)  # (P, 2, 3): the end effectors, z = 0
+        for k in range(n_pairs):
+            for side in range(2):
+                a = pair_arms[k, side]
+                witness[6 * k + 3 * side] = wa[WA_EEX, a]
+                witness[6 * k + 3 * side + 1] = wa[WA_EEY, a]
+                witness[6 * k + 3 * side + 2] = 0.0
     else:
-        c = _f(F, I, F_RAD).shape[0]
         planar = (_f(F, I, F_LEN), _f(F, I, F_MASS), _f(F, I, F_COM), _f(F, I, F_INER),
                   _f(F, I, F_PBASES).reshape((n_arms, 3)),
                   _f(F, I, F_PGRAV).reshape((n_arms, 2)))
@@ -217,22 +237,31 @@ def _state_into(F, I):  # pragma: no cover - compiled
                   _f(F, I, F_SBASES).reshape((n_arms, 4, 4)), _f(F, I, F_SMASS),
                   _f(F, I, F_LEVERS).reshape((n, 3)), _f(F, I, F_SINER).reshape((n, 3, 3)),
                   _f(F, I, F_SGRAV).reshape((n_arms, 3)))
-        M, h, G, phi, grad, phidot, tangent, witness, narrow, _, _, _, _ = chain_cell_state(
+        c = _f(F, I, F_RAD).shape[0]
+        n_bodies = _i(I, I_BODY0)[n_arms]
+        fjv = _f(F, I, F_FJV)
+        m_max = fjv.shape[0] // (3 * n_bodies) if n_bodies else 0
+        dw = _f(F, I, F_DW)
+        flags = _i(I, I_NARROW).view(np.bool_)  # narrow, rows, used (see FastStep)
+        ws = ((_f(F, I, F_M).reshape((n, n)), _f(F, I, F_H), _f(F, I, F_G),
+               _f(F, I, F_CP0).reshape((c, 3)), _f(F, I, F_CP1).reshape((c, 3)),
+               _f(F, I, F_CJ0).reshape((c, 3, n)), _f(F, I, F_CJ1).reshape((c, 3, n))),
+              (_f(F, I, F_FR).reshape((n_bodies, 3, 3)), _f(F, I, F_FO).reshape((n_bodies, 3)),
+               fjv.reshape((n_bodies, 3, m_max)),
+               _f(F, I, F_FJW).reshape((n_bodies, 3, m_max)), _f(F, I, F_WAX).reshape((n, 3)),
+               _f(F, I, F_SC).reshape((4, 3, 3)), dw.reshape((dw.shape[0] // 3, 3)),
+               _i(I, I_COLS).reshape((n_pairs, 4))),
+              (_f(F, I, F_PHI), _f(F, I, F_GRAD).reshape((n_pairs, n)), _f(F, I, F_PHIDOT),
+               _f(F, I, F_TANGENT).reshape((n_pairs, n)),
+               _f(F, I, F_WITNESS).reshape((n_pairs, 2, 3)), flags[:n_pairs],
+               flags[n_pairs:2 * n_pairs], _f(F, I, F_TSPEED), _f(F, I, F_NEED),
+               _f(F, I, F_VEL).reshape((2, c, 3)), _f(F, I, F_GEO).reshape((n_pairs, 8)),
+               _f(F, I, F_HL), flags[2 * n_pairs:2 * n_pairs + c]))
+        chain_state_into(
             q, qd, _i(I, I_OFFSETS), _i(I, I_KINDS), _i(I, I_PRIM0), _i(I, I_BODY0), planar,
             serial, _i(I, I_PRIMBODY), _f(F, I, F_ALOC).reshape((c, 3)),
             _f(F, I, F_BLOC).reshape((c, 3)), _f(F, I, F_RAD),
-            _i(I, I_PAIRPRIMS).reshape((n_pairs, 2)), _f(F, I, F_CULL), False)
-        nb = _i(I, I_NARROW)
-        for k in range(n_pairs):
-            nb[k] = 1 if narrow[k] else 0
-        _f(F, I, F_M)[:] = M.ravel()
-        _f(F, I, F_H)[:] = h
-        _f(F, I, F_G)[:] = G
-        _f(F, I, F_PHI)[:] = phi
-        _f(F, I, F_GRAD)[:] = grad.ravel()
-        _f(F, I, F_PHIDOT)[:] = phidot
-        _f(F, I, F_TANGENT)[:] = tangent.ravel()
-        _f(F, I, F_WITNESS)[:] = witness.ravel()
+            _i(I, I_PAIRPRIMS).reshape((n_pairs, 2)), _f(F, I, F_CULL), ws)
 
 
 @njit(inline="always")
@@ -418,9 +447,9 @@ class FastStep:
         ints[I_NARROW] = np.zeros(P, dtype=np.int64)
         if cell.fast:
             mode = MODE_PLANAR
-            (_, f[F_LEN], f[F_MASS], f[F_COM], f[F_INER], f[F_PBASES], f[F_PGRAV],
-             _) = cell.kernel_args()
-            f[F_PWORK] = np.zeros(planar_work_size(m_max, A, n))
+            jp, ap = planar_pack(cell.kernel_args())
+            f[F_PWORK] = np.concatenate((jp.ravel(), ap.ravel(),
+                                         np.zeros(planar_work_size(m_max, A, n, N_WJ))))
         else:
             mode = MODE_CHAIN
             assert cell._chain is not None
@@ -433,6 +462,15 @@ class FastStep:
             f[F_CULL] = cell.R if cell.broad_phase else np.full(P, np.inf)
             ints[I_KINDS], ints[I_PRIM0], ints[I_BODY0] = kinds, prim0, body0
             ints[I_PRIMBODY], ints[I_PAIRPRIMS] = bodies, pair_prims
+            # chain_state_into's workspace (chain_work's arrays: their shapes, the
+            # column ranges and need = inf), cut from the buffers by _state_into; the
+            # narrow, rows and used flags are bools viewed in I_NARROW
+            (_, _, _, f[F_CP0], f[F_CP1], f[F_CJ0], f[F_CJ1]), fr, pr = chain_work(
+                n, cell._chain[0], prim0, body0, pair_prims)
+            (f[F_FR], f[F_FO], f[F_FJV], f[F_FJW], f[F_WAX], f[F_SC], f[F_DW],
+             ints[I_COLS]) = fr
+            f[F_TSPEED], f[F_NEED], f[F_VEL], f[F_GEO], f[F_HL] = pr[7:12]
+            ints[I_NARROW] = np.zeros((2 * P + len(rad) + 7) // 8, dtype=np.int64)
         trigger = ctrl.trigger_params()
         f[F_TRIG] = np.array([trigger.detour_tol, trigger.detour_timeout])
         self.F, self.I = lay.build([mode, law.kind, law.reading, law.detector, n, P, A,
@@ -451,7 +489,7 @@ class FastStep:
         self.tangent = v[F_TANGENT].reshape(P, n)
         self.witness = v[F_WITNESS].reshape(P, 2, 3)
         b = 2 * (N_F + I_NARROW)
-        self.narrow = self.I[self.I[b]:self.I[b] + self.I[b + 1]]
+        narrow = self.I[self.I[b]:self.I[b] + self.I[b + 1]]
         self.clock, self.out = v[F_CLOCK], v[F_OUT]
         b0 = int(self.I[0])
         b1 = int(self.I[2 * F_EPSAMP] + self.I[2 * F_EPSAMP + 1])
@@ -462,7 +500,7 @@ class FastStep:
                        for name, seg in _RESULT_ARRAYS.items()}
         """The slice of each array field in the result block."""
         self.r = v[F_PAIR].reshape(N_PAIR_ROWS, P)[PAIR_R]
-        self._narrow_bool = np.zeros(P, dtype=bool) if self.chain else None
+        self._narrow_bool = narrow.view(bool)[:P] if self.chain else None
         self._state = State(v[F_Q], v[F_QD], self.M, v[F_H], v[F_G], v[F_PHI], self.grad,
                             v[F_PHIDOT], self.tangent, self.witness, self._narrow_bool, None)
         self._output = ControlOutput(v[F_U], v[F_UO], v[F_UA], v[F_UD], v[F_UEPS], v[F_W],
@@ -585,8 +623,6 @@ class FastStep:
         One State object per controller, its arrays views of the buffers: it shows
         every later step's values too.
         """
-        if self._narrow_bool is not None:
-            np.not_equal(self.narrow, 0, out=self._narrow_bool)
         return self._state
 
     def output(self) -> ControlOutput:

@@ -44,6 +44,7 @@ from coavoid.control.cooperative.terms import (
     tracking_torque_component,
     velocity_weight,
 )
+from coavoid.model.cell_kernels import max_block
 
 # --- codes ------------------------------------------------------------------------------
 
@@ -197,9 +198,7 @@ def law_work(offsets, n_pairs, n_internal):  # pragma: no cover - compiled
     """
     n = offsets[-1]
     n_arms = offsets.shape[0] - 1
-    m_max = 0
-    for a in range(n_arms):
-        m_max = max(m_max, offsets[a + 1] - offsets[a])
+    m_max = max_block(offsets)
     return LawWork(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n),
                    np.zeros(n_pairs), np.zeros(n_pairs), np.zeros(n_pairs), np.zeros(n_pairs),
                    np.zeros(n_arms), np.zeros(n_internal), np.zeros(n),
@@ -556,9 +555,7 @@ def control_law_packed(ints, floats, q, qd, M, phi, grad, phidot, tangent, z, d,
                   floats[f_arm:f_pair].reshape((len(ARM_GAINS), n_arms)),
                   floats[f_pair:f_pair + N_PAIR_ROWS * n_pairs].reshape((N_PAIR_ROWS, n_pairs)))
     s = LawState(q, qd, M, phi, grad, phidot, tangent)
-    m_max = 0
-    for a in range(n_arms):
-        m_max = max(m_max, p.offsets[a + 1] - p.offsets[a])
+    m_max = max_block(p.offsets)
     nz = z.shape[0]
     b = 5 * n + 3 * n_pairs
     w = LawWork(out[:n], out[n:2 * n], out[2 * n:3 * n], out[3 * n:4 * n], out[4 * n:5 * n],

@@ -287,7 +287,7 @@ def dynamics_rows(m):  # pragma: no cover - compiled
     Returns:
         The rows (the scratch is ``(rows, 3)``).
     """
-    return 4 * m + 12
+    return 6 * m + 12
 
 
 @njit(cache=True)
@@ -319,11 +319,13 @@ def serial_dynamics_into(qd, s, e, b0, R, o, Jv, Jw, masses, levers, inertias, g
         dw: Scratch ``(dynamics_rows(m), 3)``, ``m >= e - s``.
     """
     n = e - s
-    mw = (dw.shape[0] - 12) // 4
-    OM = mw  # rows of dw: world axes, body angular velocities, origin velocities, Jc^T
-    VO = 2 * mw + 1
+    mw = (dw.shape[0] - 12) // 6
+    OM = mw  # rows of dw: world axes, body angular velocities, origin velocities, Jc^T,
+    VO = 2 * mw + 1  # Iw w_j, the axes' rates d w_j / dt / qd_j
     JC = 3 * mw + 2
-    IW = 4 * mw + 2
+    IWW = 4 * mw + 2
+    EE = 5 * mw + 2
+    IW = 6 * mw + 2
     TMP = IW + 3
     CC, VC, AA, AL = TMP + 3, TMP + 4, TMP + 5, TMP + 6
     for i in range(n):
@@ -344,6 +346,14 @@ def serial_dynamics_into(qd, s, e, b0, R, o, Jv, Jw, masses, levers, inertias, g
                 acc_v += Jv[b0 + b, i, j] * qd[s + j]
             dw[OM + b, i] = acc_w
             dw[VO + b, i] = acc_v
+    for j in range(n):  # d w_j / dt = omega_{j+1} x w_j (per unit qd_j), once per joint
+        o10, o11, o12 = dw[OM + j + 1, 0], dw[OM + j + 1, 1], dw[OM + j + 1, 2]
+        w0, w1, w2 = dw[j, 0], dw[j, 1], dw[j, 2]
+        dw[EE + j, 0] = o11 * w2 - o12 * w1
+        dw[EE + j, 1] = o12 * w0 - o10 * w2
+        dw[EE + j, 2] = o10 * w1 - o11 * w0
+    for i in range(3):
+        dw[AL, i] = 0.0  # alpha_b = sum_{j < b} (d w_j / dt) qd_j, a running sum over b
     for b in range(1, n + 1):
         mb = masses[s + b - 1]
         rb = b0 + b
@@ -375,19 +385,17 @@ def serial_dynamics_into(qd, s, e, b0, R, o, Jv, Jw, masses, levers, inertias, g
             dw[VC, i] = acc
         for i in range(3):
             dw[AA, i] = 0.0
-            dw[AL, i] = 0.0
+        qj = qd[s + b - 1]
+        if qj != 0.0:
+            dw[AL, 0] += dw[EE + b - 1, 0] * qj
+            dw[AL, 1] += dw[EE + b - 1, 1] * qj
+            dw[AL, 2] += dw[EE + b - 1, 2] * qj
         for j in range(b):
             qj = qd[s + j]
             if qj == 0.0:
                 continue
-            o10, o11, o12 = dw[OM + j + 1, 0], dw[OM + j + 1, 1], dw[OM + j + 1, 2]
             w0, w1, w2 = dw[j, 0], dw[j, 1], dw[j, 2]
-            e0 = o11 * w2 - o12 * w1  # d w_j / dt = omega_{j+1} x w_j
-            e1 = o12 * w0 - o10 * w2
-            e2 = o10 * w1 - o11 * w0
-            dw[AL, 0] += e0 * qj
-            dw[AL, 1] += e1 * qj
-            dw[AL, 2] += e2 * qj
+            e0, e1, e2 = dw[EE + j, 0], dw[EE + j, 1], dw[EE + j, 2]
             d0, d1, d2 = c0 - o[b0 + j + 1, 0], c1 - o[b0 + j + 1, 1], c2 - o[b0 + j + 1, 2]
             u0 = dw[VC, 0] - dw[VO + j + 1, 0]
             u1 = dw[VC, 1] - dw[VO + j + 1, 1]
@@ -406,6 +414,10 @@ def serial_dynamics_into(qd, s, e, b0, R, o, Jv, Jw, masses, levers, inertias, g
         tq2 = dw[IW + 2, 0] * al0 + dw[IW + 2, 1] * al1 + dw[IW + 2, 2] * al2 + ob0 * Io1 \
             - ob1 * Io0
         a0, a1, a2 = dw[AA, 0], dw[AA, 1], dw[AA, 2]
+        for j in range(b):  # Iw w_j, once per body (read by every row i <= j below)
+            for k in range(3):
+                dw[IWW + j, k] = dw[IW + k, 0] * dw[j, 0] + dw[IW + k, 1] * dw[j, 1] \
+                    + dw[IW + k, 2] * dw[j, 2]
         for i in range(b):
             ji0, ji1, ji2 = dw[JC + i, 0], dw[JC + i, 1], dw[JC + i, 2]
             h[s + i] += mb * (ji0 * a0 + ji1 * a1 + ji2 * a2) \
@@ -414,8 +426,7 @@ def serial_dynamics_into(qd, s, e, b0, R, o, Jv, Jw, masses, levers, inertias, g
             for j in range(i, b):
                 acc = mb * (ji0 * dw[JC + j, 0] + ji1 * dw[JC + j, 1] + ji2 * dw[JC + j, 2])
                 for k in range(3):
-                    acc += dw[i, k] * (dw[IW + k, 0] * dw[j, 0] + dw[IW + k, 1] * dw[j, 1]
-                                       + dw[IW + k, 2] * dw[j, 2])
+                    acc += dw[i, k] * dw[IWW + j, k]
                 M[s + i, s + j] += acc
     for i in range(n):
         for j in range(i):
