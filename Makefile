@@ -34,8 +34,7 @@ browser:
 TEST_WORKERS ?= auto
 test: $(STAMP) browser
 	$(BIN)/lint-imports
-	$(BIN)/python tools/warm_kernels.py planar & p=$$!; \
-	  $(BIN)/python tools/warm_kernels.py chain && wait $$p
+	$(BIN)/python tools/warm_kernels.py --jobs 2
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-slow: $(STAMP)

@@ -300,3 +300,13 @@ def test_unwritable_out_refused_even_as_root(tmp_path: Path,
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "not writable" in err and str(ro) in err
     assert list(ro.iterdir()) == []
+
+
+def test_python_dash_m_coavoid_is_the_command_line() -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "coavoid", "validate", "no-such-scenario"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1
+    assert proc.stderr.startswith("coavoid: error:") and "no-such-scenario" in proc.stderr

@@ -3,80 +3,122 @@
 numba compiles a ``cache=True`` kernel on its first call on a machine and keeps it in its
 cache; later processes load it.  On a fresh clone the test suite's workers (pytest-xdist)
 and the process pools its tests start would otherwise compile the same kernels at the
-same time, each on its own.  ``make test`` runs this first, in two processes that compile
-disjoint groups (``planar``: the paper example's paths; ``chain``: the URDF cells'),
-through the public entry points, so that every kernel the suite uses is compiled once.
+same time, each on its own.  ``make test`` runs this first: the kernels are compiled
+through the public entry points, as :data:`TASKS`, on ``--jobs`` processes (default 2)
+that take the tasks in order as they become free, the largest first (the compiled
+engine, whose one loop holds the planar and the chain paths), so that the cores stay
+busy and every kernel the suite uses is compiled once.
 
-    python tools/warm_kernels.py planar & python tools/warm_kernels.py chain; wait
+    python tools/warm_kernels.py            # every task, on 2 processes
+    python tools/warm_kernels.py engine     # some tasks, in this process
 
 It changes nothing but numba's cache, and the suite would pass without it.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import sys
 import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 import numpy as np
 
 RUN = 0.005  # simulated seconds per warm-up run
 
 
-def _paths(name: str, engines: tuple[str, ...]) -> None:
+_SETUPS: dict[str, Any] = {}
+
+
+def _setup(name: str) -> Any:
     from coavoid.api import from_scenario
 
-    setup = from_scenario(name)
-    for engine in engines:
-        setup.simulate(duration=RUN, engine=engine)
+    if name not in _SETUPS:
+        _SETUPS[name] = from_scenario(name)
+    return _SETUPS[name]
+
+
+PAPER, PANDAS, MIXED = "paper-dual-2dof", "two-pandas-crossing", "three-arms-mixed"
+
+
+def engine() -> None:
+    """The compiled engine (:mod:`coavoid.sim.engine`) on every kind of cell."""
+    for name in (PAPER, PANDAS):
+        _setup(name).simulate(duration=RUN, engine="compiled")
+    _setup(MIXED).simulate(duration=RUN)  # the compiled engine where it applies
+
+
+def campaign() -> None:
+    """The planar campaign core (:mod:`coavoid.sim.batch`)."""
+    from coavoid.sim.batch import run_compiled
+
+    run_compiled(_setup(PAPER), duration=RUN)
+
+
+def adaptive() -> None:
+    """The event-locating integrator's compiled right-hand side."""
+    _setup(PAPER).simulate(duration=RUN, integrator="adaptive")
+
+
+def _step(name: str) -> None:
+    setup = _setup(name)
     ctrl = setup.controller
-    q, qd = setup.q0, setup.qd0 if setup.qd0 is not None else np.zeros_like(setup.q0)
+    q = setup.q0
+    qd = setup.qd0 if setup.qd0 is not None else np.zeros_like(q)
     for _ in range(3):
         ctrl.step(q, qd, dt=1e-3)
     ctrl.reset()
 
 
-def planar() -> None:
-    """The paper example: both engines, the adaptive integrator, the campaign core, the
-    compiled step, the CBF-QP filter."""
-    from coavoid.api import from_scenario
-    from coavoid.sim.batch import run_compiled
-
-    _paths("paper-dual-2dof", ("compiled", "reference"))
-    setup = from_scenario("paper-dual-2dof")
-    setup.simulate(duration=RUN, integrator="adaptive")
-    run_compiled(setup, duration=RUN)
-    qp = from_scenario("paper-dual-2dof").scenario.replace(controller={"kind": "cbf-qp"})
+def _qp(name: str) -> None:
     from coavoid.scenarios.build import build
 
-    build(qp).simulate(duration=RUN)
+    build(_setup(name).scenario.replace(controller={"kind": "cbf-qp"})).simulate(duration=RUN)
 
 
-def chain() -> None:
-    """The URDF cells: both engines and the compiled step on two Pandas, the CBF-QP filter,
-    and a mixed cell."""
-    from coavoid.api import from_scenario
-    from coavoid.scenarios.build import build
+TASKS: dict[str, Callable[[], None]] = {
+    "engine": engine,
+    "campaign": campaign,
+    "adaptive": adaptive,
+    "step-pandas": lambda: _step(PANDAS),
+    "step-paper": lambda: _step(PAPER),
+    "reference-pandas": lambda: _setup(PANDAS).simulate(duration=RUN, engine="reference"),
+    "reference-paper": lambda: _setup(PAPER).simulate(duration=RUN, engine="reference"),
+    "cbfqp-pandas": lambda: _qp(PANDAS),
+    "cbfqp-paper": lambda: _qp(PAPER),
+}
+"""The warm-up tasks, largest first (the order in which free processes take them)."""
 
-    _paths("two-pandas-crossing", ("compiled", "reference"))
-    qp = from_scenario("two-pandas-crossing").scenario.replace(controller={"kind": "cbf-qp"})
-    build(qp).simulate(duration=RUN)
-    from_scenario("three-arms-mixed").simulate(duration=RUN)
 
-
-GROUPS = {"planar": planar, "chain": chain}
+def _run(name: str) -> tuple[str, float]:
+    t0 = time.perf_counter()
+    TASKS[name]()
+    return name, time.perf_counter() - t0
 
 
 def main(argv: list[str]) -> int:
-    names = argv or list(GROUPS)
-    unknown = [n for n in names if n not in GROUPS]
-    if unknown:
-        print(f"warm_kernels: unknown group {unknown[0]!r}; valid: {', '.join(GROUPS)}",
-              file=sys.stderr)
+    """Run the tasks named in ``argv`` here, or all of them on ``--jobs`` processes."""
+    jobs = 2
+    if argv[:1] == ["--jobs"] and len(argv) >= 2 and argv[1].isdigit() and int(argv[1]) > 0:
+        jobs, argv = int(argv[1]), argv[2:]
+    unknown = [n for n in argv if n not in TASKS]
+    if unknown or argv[:1] == ["--jobs"]:
+        bad = unknown[0] if unknown else " ".join(argv[:2])
+        print(f"warm_kernels: unknown task or option {bad!r}; valid: --jobs N, "
+              f"{', '.join(TASKS)}", file=sys.stderr)
         return 2
-    for name in names:
-        t0 = time.perf_counter()
-        GROUPS[name]()
-        print(f"warm_kernels: {name} ready in {time.perf_counter() - t0:.1f} s", flush=True)
+    t0 = time.perf_counter()
+    if argv:
+        for name in argv:
+            print(f"warm_kernels: {name} ready in {_run(name)[1]:.1f} s", flush=True)
+        return 0
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        for name, took in pool.map(_run, TASKS, chunksize=1):
+            print(f"warm_kernels: {name} ready in {took:.1f} s", flush=True)
+    print(f"warm_kernels: all ready in {time.perf_counter() - t0:.1f} s", flush=True)
     return 0
 
 

@@ -392,14 +392,20 @@ def test_gain_sweep_writes_the_pareto_plot(tmp_path: Path) -> None:
     (("mu_eps = 50.0", "mu_eps = 50.0\n[sweep]\nmode = \"grid\"\nbeta = [1]"),
      ["sweep.beta", "unknown key"]),
 ])
-def test_spec_refusals(tmp_path: Path, change: tuple[str, str], words: list[str]) -> None:
+def test_spec_refusals(tmp_path: Path, change: tuple[str, str], words: list[str],
+                       capsys: pytest.CaptureFixture[str]) -> None:
+    """In-process (a subprocess costs seconds of imports per case; the command's
+    subprocess path is tested by the resume test and tests/test_cli.py)."""
+    from coavoid.cli import main
+
     spec = tmp_path / "bad.toml"
     spec.write_text(TINY.replace(*change))
-    proc = run_cli("campaign", str(spec), "--out", str(tmp_path / "x"))
-    assert proc.returncode == 2, proc.stderr
-    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    code = main(["campaign", str(spec), "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.count("\n") == 1 and err.startswith("coavoid: error:") and "Traceback" not in err
     for w in words:
-        assert w in proc.stderr, proc.stderr
+        assert w in err, err
     assert not (tmp_path / "x").exists()
     with pytest.raises(ScenarioError):
         loads_campaign(TINY.replace(*change))

@@ -107,3 +107,30 @@ def test_pooled_quick_reproduction_gives_the_serial_report(tmp_path: Path) -> No
     rs = _without_timings((tmp_path / "serial" / "report.md").read_text())
     rp = _without_timings((tmp_path / "pooled" / "report.md").read_text())
     assert rs == rp
+
+
+class _Mark:
+    """A warm-up function that leaves a file named by its worker's process id."""
+
+    def __init__(self, folder: Path, name: str) -> None:
+        self.folder, self.name = folder, name
+
+    def __call__(self) -> None:
+        import os
+
+        (self.folder / f"{self.name}-{os.getpid()}").write_text("")
+
+
+def _pid_and_marks(folder: Path) -> tuple[int, int]:
+    import os
+
+    return os.getpid(), len(list(folder.iterdir()))
+
+
+def test_warm_runs_once_per_worker_before_any_job(tmp_path: Path) -> None:
+    warm = [_Mark(tmp_path, "a"), _Mark(tmp_path, "b")]
+    out = map_jobs(_pid_and_marks, [tmp_path] * 4, workers=2, warm=warm)
+    marks = sorted(p.name for p in tmp_path.iterdir())
+    assert [m.split("-")[0] for m in marks] == ["a", "b"]  # each share once
+    assert {int(m.split("-")[1]) for m in marks} == {pid for pid, _ in out}  # one a worker
+    assert all(seen == 2 for _, seen in out)  # every job after both shares

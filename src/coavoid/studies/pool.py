@@ -9,6 +9,12 @@ in a worker as in the caller (the same code on the same inputs), so a study's re
 does not depend on ``workers``; with ``workers <= 1`` everything runs in the calling
 process.  The jobs are submitted the costliest first (``cost``), so the last job to
 finish is a short one.
+
+``warm`` splits a first-run cost between the workers: worker ``i`` (in the order the
+workers start) runs ``warm[i]`` (e.g. compiling one group of numba kernels into numba's
+cache), then every worker waits for the others before its first job.  So each kernel is
+compiled once, by one worker, instead of by every worker at once, and no job's wall-time
+budget pays for a compile.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import concurrent.futures
 import multiprocessing
 import os
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -25,7 +32,34 @@ R = TypeVar("R")
 DEFAULT_WORKERS = 2
 """Workers of a study's pool unless told otherwise (capped by the CPU count)."""
 
-__all__ = ["DEFAULT_WORKERS", "default_workers", "map_jobs"]
+WARM_WAIT_S = 3600.0
+"""Longest wait [s] of a worker for the others' ``warm`` before it takes jobs anyway."""
+
+__all__ = ["DEFAULT_WORKERS", "WARM_WAIT_S", "default_workers", "map_jobs"]
+
+
+class _Warm:
+    """A worker's initializer: run this worker's share of ``warm``, then wait for all."""
+
+    def __init__(self, warm: Sequence[Callable[[], Any]], counter: Any, barrier: Any,
+                 initializer: Callable[[], Any] | None) -> None:
+        self.warm = tuple(warm)
+        self.counter = counter
+        self.barrier = barrier
+        self.initializer = initializer
+
+    def __call__(self) -> None:
+        if self.initializer is not None:
+            self.initializer()
+        with self.counter.get_lock():
+            i = self.counter.value
+            self.counter.value += 1
+        if i < len(self.warm):
+            self.warm[i]()
+        try:
+            self.barrier.wait(timeout=WARM_WAIT_S)
+        except threading.BrokenBarrierError:  # another worker failed: go on anyway
+            pass
 
 
 def default_workers() -> int:
@@ -44,7 +78,8 @@ def default_workers() -> int:
 def map_jobs(fn: Callable[[J], R], jobs: Sequence[J], *, workers: int,
              cost: Callable[[J], float] | None = None,
              done: Callable[[J, R], None] | None = None,
-             initializer: Callable[[], Any] | None = None) -> list[R]:
+             initializer: Callable[[], Any] | None = None,
+             warm: Sequence[Callable[[], Any]] = ()) -> list[R]:
     """Return ``[fn(job) for job in jobs]``, computed on ``workers`` processes.
 
     Args:
@@ -55,6 +90,9 @@ def map_jobs(fn: Callable[[J], R], jobs: Sequence[J], *, workers: int,
         done: Called in this process as each job finishes (in finishing order), e.g. to
             print progress.
         initializer: Run once in each worker before its first job (module-level).
+        warm: Picklable functions run one per worker before any job (worker ``i`` runs
+            ``warm[i]``; the workers wait for each other after it); not run with
+            ``workers <= 1`` (the jobs then pay their first-run costs in order).
 
     Returns:
         The results, in the order of ``jobs``.
@@ -70,9 +108,12 @@ def map_jobs(fn: Callable[[J], R], jobs: Sequence[J], *, workers: int,
     order = sorted(range(len(jobs)), key=lambda i: -cost(jobs[i]) if cost else 0.0)
     out: dict[int, R] = {}
     ctx = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
-                                                mp_context=ctx,
-                                                initializer=initializer) as pool:
+    n_workers = min(workers, len(jobs))
+    init = initializer
+    if warm:
+        init = _Warm(warm, ctx.Value("i", 0), ctx.Barrier(n_workers), initializer)
+    with concurrent.futures.ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx,
+                                                initializer=init) as pool:
         futures = {pool.submit(fn, jobs[i]): i for i in order}
         try:
             for fut in concurrent.futures.as_completed(futures):

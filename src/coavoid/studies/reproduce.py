@@ -73,8 +73,62 @@ class _Job:
 
     @property
     def cost(self) -> float:
-        """The number of fixed steps the run takes at most (the pool's order)."""
-        return self.scenario.duration / self.scenario.dt
+        """An estimate of the run's cost (the pool's order): its samples, weighted.
+
+        A sample of the event-locating integrator costs about :data:`ADAPTIVE_WEIGHT`
+        compiled RK4 steps, one of an optimisation-based controller (run by the
+        reference simulator) about :data:`OPTIMISATION_WEIGHT`.
+        """
+        steps = self.scenario.duration / self.scenario.dt
+        if self.scenario.integrator == "adaptive":
+            return ADAPTIVE_WEIGHT * steps
+        if self.scenario.controller.kind in OPTIMISATION_KINDS:
+            return OPTIMISATION_WEIGHT * steps
+        return steps
+
+
+ADAPTIVE_WEIGHT = 30.0
+"""Cost of an event-located sample in compiled RK4 steps (measured on the paper example:
+about 0.3 ms against 10 us)."""
+OPTIMISATION_WEIGHT = 100.0
+"""Cost of a sample of the CBF-QP filter or the MPC in compiled RK4 steps."""
+WARM_S = 0.005
+"""Simulated time [s] of the warm-up runs (:func:`warm_group`)."""
+
+
+def warm_group(index: int) -> None:
+    """Compile (or load) one group of the numba kernels the reproduction's runs use.
+
+    Group 0: the compiled RK4 engine (every closed-form run at a fixed step); group 1: the
+    event-locating integrator's kernels and the CBF-QP filter with the reference
+    simulator.  The pool runs one group per worker before the runs
+    (:func:`~coavoid.studies.pool.map_jobs`, ``warm``), so each kernel is compiled once
+    and no run's wall-time limit pays for a compile.
+
+    Args:
+        index: The group, 0 or 1 (others: nothing).
+    """
+    from coavoid.scenarios.variants import controller_variant
+
+    paper = load_scenario("paper-dual-2dof").replace(duration=WARM_S)
+    if index == 0:
+        build(paper).simulate(engine="compiled")
+    elif index == 1:
+        build(paper.replace(integrator="adaptive")).simulate()
+        if "cbf-qp" in CONTROLLER_KINDS:
+            variant = controller_variant(paper, "cbf-qp")
+            assert not isinstance(variant, str)
+            build(variant).simulate()
+
+
+@dataclasses.dataclass(frozen=True)
+class _WarmGroup:
+    """:func:`warm_group` of one group, picklable for the pool."""
+
+    index: int
+
+    def __call__(self) -> None:
+        warm_group(self.index)
 
 
 def _job(label: str, scenario: Scenario, **overrides: Any) -> _Job:
@@ -148,7 +202,8 @@ class _Runner:
                         if name.startswith("coavoid.") and m is not None)
             self.say(f"{len(jobs)} runs on {self.workers} worker processes")
         results = map_jobs(_Task(self.out, self.trajectories), jobs, workers=self.workers,
-                           cost=lambda job: job.cost, done=self._done)
+                           cost=lambda job: job.cost, done=self._done,
+                           warm=[_WarmGroup(i) for i in range(2)])
         return dict(zip(labels, results, strict=True))
 
 
