@@ -5,12 +5,12 @@ cache; later processes load it.  On a fresh clone the test suite's workers (pyte
 and the process pools its tests start would otherwise compile the same kernels at the
 same time, each on its own.  ``make test`` runs this first: the kernels are compiled
 through the public entry points, as :data:`TASKS`, on ``--jobs`` processes (default 2)
-that take the tasks in order as they become free, the largest first (the compiled
-engine, whose one loop holds the planar and the chain paths), so that the cores stay
-busy and every kernel the suite uses is compiled once.
+that take a group of tasks each (:data:`GROUPS`: the planar cells' kernels, the
+chains'), so that every kernel the suite uses is compiled once, with few compiled on
+both processes.
 
     python tools/warm_kernels.py            # every task, on 2 processes
-    python tools/warm_kernels.py engine     # some tasks, in this process
+    python tools/warm_kernels.py campaign   # some tasks, in this process
 
 It changes nothing but numba's cache, and the suite would pass without it.
 """
@@ -43,10 +43,14 @@ def _setup(name: str) -> Any:
 PAPER, PANDAS, MIXED = "paper-dual-2dof", "two-pandas-crossing", "three-arms-mixed"
 
 
-def engine() -> None:
-    """The compiled engine (:mod:`coavoid.sim.engine`) on every kind of cell."""
-    for name in (PAPER, PANDAS):
-        _setup(name).simulate(duration=RUN, engine="compiled")
+def engine_paper() -> None:
+    """The compiled engine (:mod:`coavoid.sim.engine`) on a planar cell."""
+    _setup(PAPER).simulate(duration=RUN, engine="compiled")
+
+
+def engine_chains() -> None:
+    """The compiled engine on cells of chains (two Pandas; three arms of mixed models)."""
+    _setup(PANDAS).simulate(duration=RUN, engine="compiled")
     _setup(MIXED).simulate(duration=RUN)  # the compiled engine where it applies
 
 
@@ -79,23 +83,34 @@ def _qp(name: str) -> None:
 
 
 TASKS: dict[str, Callable[[], None]] = {
-    "engine": engine,
+    "engine-paper": engine_paper,
     "campaign": campaign,
     "adaptive": adaptive,
-    "step-pandas": lambda: _step(PANDAS),
     "step-paper": lambda: _step(PAPER),
-    "reference-pandas": lambda: _setup(PANDAS).simulate(duration=RUN, engine="reference"),
     "reference-paper": lambda: _setup(PAPER).simulate(duration=RUN, engine="reference"),
-    "cbfqp-pandas": lambda: _qp(PANDAS),
     "cbfqp-paper": lambda: _qp(PAPER),
+    "engine-chains": engine_chains,
+    "step-pandas": lambda: _step(PANDAS),
+    "reference-pandas": lambda: _setup(PANDAS).simulate(duration=RUN, engine="reference"),
+    "cbfqp-pandas": lambda: _qp(PANDAS),
 }
-"""The warm-up tasks, largest first (the order in which free processes take them)."""
+"""The warm-up tasks."""
+
+GROUPS: dict[str, tuple[str, ...]] = {
+    "planar": ("engine-paper", "campaign", "adaptive", "step-paper", "reference-paper",
+               "cbfqp-paper"),
+    "chain": ("engine-chains", "step-pandas", "reference-pandas", "cbfqp-pandas"),
+}
+"""The tasks by the kernels they compile: planar cells, cells of chains.  The two sets
+share few kernels, so two processes compile little twice (tasks dealt one by one to
+free processes compiled the same kernels at the same time on both)."""
 
 
-def _run(name: str) -> tuple[str, float]:
+def _run(names: tuple[str, ...]) -> tuple[tuple[str, ...], float]:
     t0 = time.perf_counter()
-    TASKS[name]()
-    return name, time.perf_counter() - t0
+    for name in names:
+        TASKS[name]()
+    return names, time.perf_counter() - t0
 
 
 def main(argv: list[str]) -> int:
@@ -112,12 +127,15 @@ def main(argv: list[str]) -> int:
     t0 = time.perf_counter()
     if argv:
         for name in argv:
-            print(f"warm_kernels: {name} ready in {_run(name)[1]:.1f} s", flush=True)
+            print(f"warm_kernels: {name} ready in {_run((name,))[1]:.1f} s", flush=True)
         return 0
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        for name, took in pool.map(_run, TASKS, chunksize=1):
-            print(f"warm_kernels: {name} ready in {took:.1f} s", flush=True)
+    groups = list(GROUPS.values())
+    if jobs == 1:
+        groups = [sum(groups, ())]
+    with ProcessPoolExecutor(max_workers=min(jobs, len(groups)), mp_context=ctx) as pool:
+        for names, took in pool.map(_run, groups, chunksize=1):
+            print(f"warm_kernels: {', '.join(names)} ready in {took:.1f} s", flush=True)
     print(f"warm_kernels: all ready in {time.perf_counter() - t0:.1f} s", flush=True)
     return 0
 

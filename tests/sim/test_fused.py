@@ -17,7 +17,6 @@ from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
 from coavoid.sim.engine import _evaluate_reference
 from coavoid.sim.fused import chain_closed_loop, chain_loop_work
-from coavoid.sim.locate import planar_placeholder
 
 
 @pytest.fixture(scope="module")
@@ -57,8 +56,8 @@ def test_one_evaluation_matches_the_reference(crossing: tuple, t: float) -> None
     ls_ref = cw[1]._replace(phi=np.zeros(p), phidot=np.zeros(p), tangent=np.zeros((p, n)))
     xd_ref = np.zeros_like(x)
     V_ref, Vdot_ref = _evaluate_reference(
-        x, xd_ref, 1, law, planar_placeholder(), cell._chain, cull, lw,
-        ls_ref, np.zeros(n), np.full(p, BRANCH_NATURAL, dtype=np.int64), np.zeros(p))
+        x, xd_ref, law, *ref[:7], lw, ls_ref, np.zeros(n),
+        np.full(p, BRANCH_NATURAL, dtype=np.int64), np.zeros(p))
     np.testing.assert_allclose(xd, xd_ref, rtol=1e-10, atol=1e-10 * np.abs(xd_ref).max())
     assert V == pytest.approx(V_ref, rel=1e-12)
     assert Vdot == pytest.approx(Vdot_ref, rel=1e-9, abs=1e-12)

@@ -10,10 +10,11 @@ detour supervisor in both modes).  :func:`refusal` says why a run is out of scop
 :func:`~coavoid.sim.simulate.simulate` then uses the reference (``engine = "auto"``) or
 refuses (``engine = "compiled"``).
 
-How.  One compiled loop (:func:`_core`) runs the reference's RK4 (the same stages and
-the same elementwise update) and logs every sample into preallocated arrays (the fields
-of :class:`~coavoid.sim.simulate.RunLog`).  It evaluates the closed loop with one of two
-kernel sets (``kernels`` of :func:`simulate_compiled`):
+How.  A compiled loop (one of :data:`CORES`) runs the reference's RK4 (the same stages
+and the same elementwise update) and logs every sample into preallocated arrays (the
+fields of :class:`~coavoid.sim.simulate.RunLog`).  The loops share one source
+(:func:`_make_core`) and differ only in the closed loop they evaluate, so that a run
+compiles only its own kernel set (``kernels`` of :func:`simulate_compiled`):
 
 * ``"fast"`` (the default): fused, allocation-free closed loops of
   :mod:`coavoid.sim.fused` on workspaces allocated once per run -- batch's planar kernel
@@ -69,7 +70,7 @@ from numba import njit
 
 from coavoid.control.base import Controller
 from coavoid.control.cooperative.controller import CooperativeController
-from coavoid.control.cooperative.law import BRANCH_NATURAL, LawState, law_into, law_work
+from coavoid.control.cooperative.law import BRANCH_NATURAL, LawState, law_blas, law_work
 from coavoid.control.cooperative.trigger import MODE_OFF, supervisor_may_act
 from coavoid.control.registry import has_certificate
 from coavoid.errors import InputError
@@ -143,30 +144,21 @@ LOG_FIELDS = ("t", "q", "qd", "u", "u_o", "u_a", "u_eps", "phi", "phidot", "W", 
 
 
 @njit(cache=True, nogil=True)
-def _evaluate_reference(x, xd, geometry, law, pargs, cargs, cull, lw, ls, no_d, natural, no_w
-                        ):  # pragma: no cover - compiled
-    """The reference's ``_Plant.evaluate`` at ``x``: ``xdot`` into ``xd``.
+def _evaluate_reference(x, xd, law, M, h, G, phi, grad, phidot, tangent, lw, ls, no_d,
+                        natural, no_w):  # pragma: no cover - compiled
+    """The reference's ``_Plant.evaluate`` at ``x`` from its State: ``xdot`` into ``xd``.
 
-    Its kernels (allocating), the law by
-    :func:`~coavoid.control.cooperative.law.law_into` with BLAS dot products into ``lw``;
-    ``phi``, ``phidot`` and ``tangent`` copied into ``ls``.  Returns ``(V, Vdot)``.
+    The State comes from the reference's kernels (allocating); the law is
+    :func:`~coavoid.control.cooperative.law.law_blas` (BLAS dot products) into ``lw``;
+    ``phi``, ``phidot`` and ``tangent`` are copied into ``ls``.  Returns ``(V, Vdot)``.
     """
     offsets = law.offsets
     n = offsets[-1]
     q = x[:n].copy()
     qd = x[n:2 * n].copy()
     z = x[2 * n:].copy()
-    if geometry == GEOMETRY_PLANAR:
-        st = planar_cell_state(q, qd, pargs[0], pargs[1], pargs[2], pargs[3], pargs[4],
-                               pargs[5], pargs[6], pargs[7])
-        M, h, G, phi, grad, phidot, tangent = st[0], st[1], st[2], st[3], st[4], st[5], st[6]
-    else:
-        sc = chain_cell_state(q, qd, cargs[0], cargs[1], cargs[2], cargs[3], cargs[4],
-                              cargs[5], cargs[6], cargs[7], cargs[8], cargs[9], cargs[10],
-                              cull, False)
-        M, h, G, phi, grad, phidot, tangent = sc[0], sc[1], sc[2], sc[3], sc[4], sc[5], sc[6]
-    V, Vdot = law_into(law, LawState(q, qd, M, phi, grad, phidot, tangent), z, no_d, natural,
-                       no_w, True, lw)
+    V, Vdot = law_blas(law, LawState(q, qd, M, phi, grad, phidot, tangent), z, no_d, natural,
+                       no_w, lw)
     qdd = block_solve(M, lw.u + G - h - G, offsets)  # u* = u + G; M qdd = u* - h - G
     xd[:n] = qd
     xd[n:2 * n] = qdd
@@ -177,174 +169,209 @@ def _evaluate_reference(x, xd, geometry, law, pargs, cargs, cull, lw, ls, no_d, 
     return V, Vdot
 
 
-@njit(cache=True, nogil=True)
-def _core(x, i, resume, n_steps, dt, kmode, geometry, law, trig, pargs, cargs, cull, r, fp, fw,
-          cw, log, k1, spd_prev, scal, chunk, located):  # pragma: no cover - compiled
-    """Run the reference's RK4 loop from sample ``i`` (entry ``resume``, ``R_*``).
+def _make_core(name: str, planar_fast: int, chain_fast: int, planar: int) -> Any:
+    """Build one compiled loop of the engine for one closed-loop kernel (see :data:`CORES`).
 
-    ``x`` (the ODE state at sample ``i``) and ``k1`` (its first stage) are updated in
-    place, the log (a tuple of the :data:`LOG_FIELDS` arrays) row by row; ``spd_prev``
-    holds the pair speeds of the last sample, ``scal[0]`` the divergence reference V and
-    ``scal[1]`` the rebase flag (1: raise it to the next sample's V), ``scal[2]`` the
-    closed-loop evaluations so far, the other ``S_*`` slots the first collision; the
-    pairs located between samples update ``located`` (``(P, 2)``, as the reference's
-    ``between_samples``).  ``kmode``, ``fp``, ``fw``, ``cw``: the kernels and their
-    workspaces (see :func:`simulate_compiled`).  Returns ``(code, i)``: why it stopped
-    (``C_*``) and at which sample.
+    The flags are the closure's constants: numba prunes the branches they rule out, so a
+    loop compiles only its own closed-loop kernel (one loop for every kernel compiled all
+    of them, several minutes of CPU, on any first run).  ``name`` is the loop's
+    ``__qualname__`` and so its cache file.
     """
-    n = law.offsets[-1]
-    nx = x.shape[0]
-    n_pairs = r.shape[0]
-    no_d = np.zeros(n)
-    natural = np.full(n_pairs, BRANCH_NATURAL, dtype=np.int64)
-    no_w = np.zeros(n_pairs)
-    if kmode == K_FAST and geometry == GEOMETRY_PLANAR:
-        lw = fw[8]
-        ls = fw[1]
-    elif kmode == K_FAST:
-        lw = cw[2]
-        ls = cw[1]
-    else:
-        lw = law_work(law.offsets, n_pairs, nx - 2 * n)
-        ls = LawState(np.zeros(n), np.zeros(n), np.zeros((n, n)), np.zeros(n_pairs),
-                      np.zeros((n_pairs, n)), np.zeros(n_pairs), np.zeros((n_pairs, n)))
-    t_log, q_log, qd_log, u_log, uo_log, ua_log, ue_log, phi_log, phidot_log, w_log, \
-        v_log, vdot_log, amp_log = log
-    # the outputs read at every sample, bound once (a field read in a loop costs a
-    # reference-count increment and decrement per read)
-    l_u, l_uo, l_ua, l_ue, l_w, l_amp = lw.u, lw.u_o, lw.u_a, lw.u_eps, lw.W, lw.eps_amp
-    l_phi, l_phidot, l_tan = ls.phi, ls.phidot, ls.tangent
-    chain_fast = kmode == K_FAST and geometry == GEOMETRY_CHAIN
-    l_tsp = cw[0][2][7]  # the fused chain State's tangential speeds (rows may be absent)
-    spd = np.zeros(n_pairs)
-    xs = np.zeros(nx)
-    kk = np.zeros((4, nx))  # the stages k1 (a copy of the caller's k1) to k4
-    kk[0] = k1
-    # the workspaces' arrays, bound once: a call passes only its own kernel's arrays
-    jp, ap = fp
-    f_wj, f_ls, f_pts, f_wa, f_eeJ, f_y, f_sq, f_dM, f_lw, f_fixed = fw
-    c_ws, c_ls, c_lw, c_fixed, c_lus = cw
-    planar_fast = kmode == K_FAST and geometry == GEOMETRY_PLANAR
-    mode = resume
-    done = 0
-    half = 0.5 * dt
-    sixth = dt / 6.0
-    V = 0.0
-    Vdot = 0.0
-    while True:
-        t = i * dt
-        if mode == R_SAMPLE or mode == R_RESTAGE or mode >= R_K2:
-            # --- the one evaluation site: the first stage at x, or stage 2-4 at xs
-            stage = mode - R_K2 + 1 if mode >= R_K2 else 0
-            src = xs if mode >= R_K2 else x
-            dst = kk[stage]
-            if planar_fast:
-                V, Vdot = _closed_loop(src, dst, law, jp, ap, f_wj, f_ls, f_pts, f_wa, f_eeJ,
-                                       f_y, f_sq, f_dM, f_lw, f_fixed)
-            elif chain_fast:
-                V, Vdot = chain_closed_loop(src, dst, law, cargs, cull, c_ws, c_ls, c_lw,
-                                            c_fixed, c_lus)
-            else:
-                V, Vdot = _evaluate_reference(src, dst, geometry, law, pargs, cargs, cull, lw,
-                                              ls, no_d, natural, no_w)
-            scal[2] += 1.0
-            if mode == R_K2 or mode == R_K3:  # as the reference's _Plant.rk4_advance: the
-                c = half if mode == R_K2 else dt  # same elementwise expressions
-                for j in range(nx):
-                    xs[j] = x[j] + c * kk[stage, j]
-                mode += 1
-                continue
-            if mode == R_K4:
-                for j in range(nx):
-                    x[j] = x[j] + sixth * (kk[0, j] + 2.0 * kk[1, j] + 2.0 * kk[2, j]
-                                           + kk[3, j])
-                for j in range(nx):
-                    if not np.isfinite(x[j]):
-                        k1[:] = kk[0]
-                        return C_STEP_NAN, i
-                i += 1
-                mode = R_SAMPLE
-                continue
-            k1[:] = kk[0]
-        if mode == R_RESTAGE:
-            mode = R_STEP
-        if mode == R_SAMPLE:
-            t_log[i] = t
-            for j in range(n):
-                q_log[i, j] = x[j]
-                qd_log[i, j] = x[n + j]
-                u_log[i, j] = l_u[j]
-                uo_log[i, j] = l_uo[j]
-                ua_log[i, j] = l_ua[j]
-                ue_log[i, j] = l_ue[j]
-            for k in range(n_pairs):
-                phi_log[i, k] = l_phi[k]
-                phidot_log[i, k] = l_phidot[k]
-                w_log[i, k] = l_w[k]
-            for a in range(amp_log.shape[1]):
-                amp_log[i, a] = l_amp[a]
-            v_log[i] = V
-            vdot_log[i] = Vdot
-            if i == 0:
-                scal[0] = V
-            elif scal[1] != 0.0:  # right after a goal switch: max(v0, V) as Python's max
-                if V > scal[0]:
-                    scal[0] = V
-                scal[1] = 0.0
-            mode = R_CHECKS
-            if n_pairs:
+
+    def core(x, i, resume, n_steps, dt, law, trig, pargs, cargs, cull, r, fp, fw, cw, log,
+             k1, spd_prev, scal, chunk, located, phi_kind):  # pragma: no cover - compiled
+        """Run the reference's RK4 loop from sample ``i`` (entry ``resume``, ``R_*``).
+
+        ``x`` (the ODE state at sample ``i``) and ``k1`` (its first stage) are updated
+        in place, the log (a tuple of the :data:`LOG_FIELDS` arrays) row by row;
+        ``spd_prev`` holds the pair speeds of the last sample, ``scal[0]`` the divergence
+        reference V and ``scal[1]`` the rebase flag (1: raise it to the next sample's
+        V), ``scal[2]`` the closed-loop evaluations so far, the other ``S_*`` slots the
+        first collision; the pairs located between samples update ``located`` (``(P,
+        2)``, as the reference's ``between_samples``).  ``fp``, ``fw``, ``cw``: the
+        kernels' workspaces (see :func:`simulate_compiled`); ``phi_kind``: the pair
+        distance between samples (``PHI_*``, an argument: as a constant it would compile
+        :func:`~coavoid.sim.locate.between` once more).  Returns ``(code, i)``: why it
+        stopped (``C_*``) and at which sample.
+        """
+        n = law.offsets[-1]
+        nx = x.shape[0]
+        n_pairs = r.shape[0]
+        no_d = np.zeros(n)
+        natural = np.full(n_pairs, BRANCH_NATURAL, dtype=np.int64)
+        no_w = np.zeros(n_pairs)
+        if planar_fast == 1:
+            lw = fw[8]
+            ls = fw[1]
+        elif chain_fast == 1:
+            lw = cw[2]
+            ls = cw[1]
+        else:
+            lw = law_work(law.offsets, n_pairs, nx - 2 * n)
+            ls = LawState(np.zeros(n), np.zeros(n), np.zeros((n, n)), np.zeros(n_pairs),
+                          np.zeros((n_pairs, n)), np.zeros(n_pairs), np.zeros((n_pairs, n)))
+        t_log, q_log, qd_log, u_log, uo_log, ua_log, ue_log, phi_log, phidot_log, w_log, \
+            v_log, vdot_log, amp_log = log
+        # the outputs read at every sample, bound once (a field read in a loop costs a
+        # reference-count increment and decrement per read)
+        l_u, l_uo, l_ua, l_ue, l_w, l_amp = lw.u, lw.u_o, lw.u_a, lw.u_eps, lw.W, lw.eps_amp
+        l_phi, l_phidot, l_tan = ls.phi, ls.phidot, ls.tangent
+        l_tsp = cw[0][2][7]  # the fused chain State's tangential speeds (rows may be absent)
+        spd = np.zeros(n_pairs)
+        xs = np.zeros(nx)
+        kk = np.zeros((4, nx))  # the stages k1 (a copy of the caller's k1) to k4
+        kk[0] = k1
+        # the workspaces' arrays, bound once: a call passes only its own kernel's arrays
+        jp, ap = fp
+        f_wj, f_ls, f_pts, f_wa, f_eeJ, f_y, f_sq, f_dM, f_lw, f_fixed = fw
+        c_ws, c_ls, c_lw, c_fixed, c_lus = cw
+        mode = resume
+        done = 0
+        half = 0.5 * dt
+        sixth = dt / 6.0
+        V = 0.0
+        Vdot = 0.0
+        while True:
+            t = i * dt
+            if mode == R_SAMPLE or mode == R_RESTAGE or mode >= R_K2:
+                # --- the one evaluation site: the first stage at x, or stage 2-4 at xs
+                stage = mode - R_K2 + 1 if mode >= R_K2 else 0
+                src = xs if mode >= R_K2 else x
+                dst = kk[stage]
+                if planar_fast == 1:
+                    V, Vdot = _closed_loop(src, dst, law, jp, ap, f_wj, f_ls, f_pts, f_wa,
+                                           f_eeJ, f_y, f_sq, f_dM, f_lw, f_fixed)
+                elif chain_fast == 1:
+                    V, Vdot = chain_closed_loop(src, dst, law, cargs, cull, c_ws, c_ls, c_lw,
+                                                c_fixed, c_lus)
+                elif planar == 1:
+                    q, qd = src[:n].copy(), src[n:2 * n].copy()
+                    st = planar_cell_state(q, qd, pargs[0], pargs[1], pargs[2], pargs[3],
+                                           pargs[4], pargs[5], pargs[6], pargs[7])
+                    V, Vdot = _evaluate_reference(src, dst, law, st[0], st[1], st[2], st[3],
+                                                  st[4], st[5], st[6], lw, ls, no_d,
+                                                  natural, no_w)
+                else:
+                    q, qd = src[:n].copy(), src[n:2 * n].copy()
+                    sc = chain_cell_state(q, qd, cargs[0], cargs[1], cargs[2], cargs[3],
+                                          cargs[4], cargs[5], cargs[6], cargs[7], cargs[8],
+                                          cargs[9], cargs[10], cull, False)
+                    V, Vdot = _evaluate_reference(src, dst, law, sc[0], sc[1], sc[2], sc[3],
+                                                  sc[4], sc[5], sc[6], lw, ls, no_d,
+                                                  natural, no_w)
+                scal[2] += 1.0
+                if mode == R_K2 or mode == R_K3:  # as the reference's _Plant.rk4_advance: the
+                    c = half if mode == R_K2 else dt  # same elementwise expressions
+                    for j in range(nx):
+                        xs[j] = x[j] + c * kk[stage, j]
+                    mode += 1
+                    continue
+                if mode == R_K4:
+                    for j in range(nx):
+                        x[j] = x[j] + sixth * (kk[0, j] + 2.0 * kk[1, j] + 2.0 * kk[2, j]
+                                               + kk[3, j])
+                    for j in range(nx):
+                        if not np.isfinite(x[j]):
+                            k1[:] = kk[0]
+                            return C_STEP_NAN, i
+                    i += 1
+                    mode = R_SAMPLE
+                    continue
+                k1[:] = kk[0]
+            if mode == R_RESTAGE:
+                mode = R_STEP
+            if mode == R_SAMPLE:
+                t_log[i] = t
+                for j in range(n):
+                    q_log[i, j] = x[j]
+                    qd_log[i, j] = x[n + j]
+                    u_log[i, j] = l_u[j]
+                    uo_log[i, j] = l_uo[j]
+                    ua_log[i, j] = l_ua[j]
+                    ue_log[i, j] = l_ue[j]
                 for k in range(n_pairs):
-                    acc = 0.0  # the tangential speed tangent_k . qd
-                    if chain_fast:
-                        acc = l_tsp[k]
-                    else:
-                        for j in range(n):
-                            acc += l_tan[k, j] * x[n + j]
-                    spd[k] = np.hypot(l_phidot[k], acc)
-                if i > 0 and any_suspect(phi_log[i - 1], spd_prev, phi_log[i], spd, r, dt):
-                    # between samples, as the reference's between_samples
-                    kind = PHI_PLANAR if geometry == GEOMETRY_PLANAR else PHI_CHAIN
-                    t_hit, k_hit = between(kind, pargs, cargs, phi_log[i - 1], spd_prev,
-                                           phi_log[i], spd, r, q_log[i - 1], qd_log[i - 1],
-                                           q_log[i], qd_log[i], dt, t - dt, located)
-                    if k_hit >= 0 and scal[S_HIT] == 0.0:  # the run's first hit
-                        scal[S_HIT] = 1.0
-                        scal[S_HIT_T] = t_hit
-                        scal[S_HIT_PAIR] = k_hit
-                        spd_prev[:] = spd
-                        return C_BETWEEN, i
-                spd_prev[:] = spd
-        if mode == R_CHECKS:
-            bad = False
-            for k in range(n_pairs):
-                if phi_log[i, k] <= r[k]:
+                    phi_log[i, k] = l_phi[k]
+                    phidot_log[i, k] = l_phidot[k]
+                    w_log[i, k] = l_w[k]
+                for a in range(amp_log.shape[1]):
+                    amp_log[i, a] = l_amp[a]
+                v_log[i] = V
+                vdot_log[i] = Vdot
+                if i == 0:
+                    scal[0] = V
+                elif scal[1] != 0.0:  # right after a goal switch: max(v0, V) as Python's max
+                    if V > scal[0]:
+                        scal[0] = V
+                    scal[1] = 0.0
+                mode = R_CHECKS
+                if n_pairs:
+                    for k in range(n_pairs):
+                        acc = 0.0  # the tangential speed tangent_k . qd
+                        if chain_fast == 1:
+                            acc = l_tsp[k]
+                        else:
+                            for j in range(n):
+                                acc += l_tan[k, j] * x[n + j]
+                        spd[k] = np.hypot(l_phidot[k], acc)
+                    if i > 0 and any_suspect(phi_log[i - 1], spd_prev, phi_log[i], spd, r, dt):
+                        # between samples, as the reference's between_samples
+                        t_hit, k_hit = between(phi_kind, pargs, cargs, phi_log[i - 1], spd_prev,
+                                               phi_log[i], spd, r, q_log[i - 1], qd_log[i - 1],
+                                               q_log[i], qd_log[i], dt, t - dt, located)
+                        if k_hit >= 0 and scal[S_HIT] == 0.0:  # the run's first hit
+                            scal[S_HIT] = 1.0
+                            scal[S_HIT_T] = t_hit
+                            scal[S_HIT_PAIR] = k_hit
+                            spd_prev[:] = spd
+                            return C_BETWEEN, i
+                    spd_prev[:] = spd
+            if mode == R_CHECKS:
+                bad = False
+                for k in range(n_pairs):
+                    if phi_log[i, k] <= r[k]:
+                        bad = True
+                if bad and scal[S_HIT] != 0.0 and scal[S_GO_ON] != 0.0:
+                    mode = R_POST  # a collision after the first hit: check_step says only that
+                v0 = scal[0]
+                if np.isfinite(v0) and v_log[i] > DIVERGENCE_FACTOR * (v0 + 1.0):
                     bad = True
-            if bad and scal[S_HIT] != 0.0 and scal[S_GO_ON] != 0.0:
-                mode = R_POST  # a collision after the first hit: check_step says only that
-            v0 = scal[0]
-            if np.isfinite(v0) and v_log[i] > DIVERGENCE_FACTOR * (v0 + 1.0):
-                bad = True
-            for j in range(n):
-                if not (np.isfinite(x[j]) and np.isfinite(x[n + j])
-                        and np.isfinite(u_log[i, j])):
-                    bad = True
-            if mode == R_CHECKS and bad:
-                return C_BAD, i
-            mode = R_POST
-        if mode == R_POST:
-            if i == n_steps:
-                return C_DONE, i
-            done += 1
-            if trig.mode != MODE_OFF and supervisor_may_act(trig, t, x[:n], phi_log[i],
-                                                            x[2 * n:]):
-                return C_SUPERVISE, i
-            if done >= chunk:
-                return C_PAUSE, i
-            mode = R_STEP
-        if mode == R_STEP:  # stages 2 to 4 (the loop's head) and the update
-            for j in range(nx):
-                xs[j] = x[j] + half * kk[0, j]
-            mode = R_K2
+                for j in range(n):
+                    if not (np.isfinite(x[j]) and np.isfinite(x[n + j])
+                            and np.isfinite(u_log[i, j])):
+                        bad = True
+                if mode == R_CHECKS and bad:
+                    return C_BAD, i
+                mode = R_POST
+            if mode == R_POST:
+                if i == n_steps:
+                    return C_DONE, i
+                done += 1
+                if trig.mode != MODE_OFF and supervisor_may_act(trig, t, x[:n], phi_log[i],
+                                                                x[2 * n:]):
+                    return C_SUPERVISE, i
+                if done >= chunk:
+                    return C_PAUSE, i
+                mode = R_STEP
+            if mode == R_STEP:  # stages 2 to 4 (the loop's head) and the update
+                for j in range(nx):
+                    xs[j] = x[j] + half * kk[0, j]
+                mode = R_K2
+
+    core.__qualname__ = core.__name__ = name
+    return njit(cache=True, nogil=True)(core)
+
+
+CORES = {
+    (K_FAST, GEOMETRY_PLANAR): _make_core("_core_planar_fast", 1, 0, 1),
+    (K_FAST, GEOMETRY_CHAIN): _make_core("_core_chain_fast", 0, 1, 0),
+    (K_REFERENCE, GEOMETRY_PLANAR): _make_core("_core_planar_reference", 0, 0, 1),
+    (K_REFERENCE, GEOMETRY_CHAIN): _make_core("_core_chain_reference", 0, 0, 0),
+}
+"""The compiled loops, by ``(kernels, geometry)`` (``K_*``, ``GEOMETRY_*``)."""
+_core_planar_fast = CORES[K_FAST, GEOMETRY_PLANAR]  # module names: the cache check reads them
+_core_chain_fast = CORES[K_FAST, GEOMETRY_CHAIN]
+_core_planar_reference = CORES[K_REFERENCE, GEOMETRY_PLANAR]
+_core_chain_reference = CORES[K_REFERENCE, GEOMETRY_CHAIN]
 
 
 # --- Python ----------------------------------------------------------------------------
@@ -428,6 +455,7 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
     if why is not None or not isinstance(controller, CooperativeController):
         raise InputError(f"the compiled engine cannot run this setup: {why}")
     geometry = _geometry(cell)
+    assert isinstance(geometry, int)  # (refusal is None)
     n = cell.n_dof
     n_steps = int(round(duration / dt))
     cap = n_steps + 1
@@ -445,7 +473,8 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
     trig = controller.trigger_params()
     x = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
     n_int = x.shape[0] - 2 * n
-    kmode = K_FAST if kernels == "fast" else K_REFERENCE
+    core = CORES[K_FAST if kernels == "fast" else K_REFERENCE, geometry]
+    phi_kind = PHI_PLANAR if geometry == GEOMETRY_PLANAR else PHI_CHAIN
     fw = _workspace(law, n_int)  # small; the unused kernel's workspace is never read
     if geometry == GEOMETRY_PLANAR:
         fp = _pack(cell)
@@ -475,9 +504,8 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
 
     with np.errstate(all="ignore"):
         while status is None:
-            code, i = _core(x, i, resume, n_steps, dt, kmode, geometry, law, trig, pargs,
-                            cargs, cull, r, fp, fw, cw, log, k1, spd_prev, scal, CHUNK,
-                            located)
+            code, i = core(x, i, resume, n_steps, dt, law, trig, pargs, cargs, cull, r, fp,
+                           fw, cw, log, k1, spd_prev, scal, CHUNK, located, phi_kind)
             last = i
             t = i * dt
             if code in (C_PAUSE, C_DONE) or not step_times and code != C_STEP_NAN:

@@ -6,13 +6,18 @@ The law and its certificate are those of ``docs/math.md`` (The law, Certificate)
 tracking, damping and robust terms and the deadlock perturbation, and the certificate
 ``V``, ``Vdot`` (the module docstring of :mod:`coavoid.control.cooperative.controller`
 gives the math; each term is a function of :mod:`coavoid.control.cooperative.terms`).  It
-writes into preallocated arrays and is inlined (``inline="always"``) into its two callers:
+writes into preallocated arrays and is inlined (``inline="always"``) into two kinds of
+callers:
 
-* :func:`control_law`, the reference: it allocates the outputs and is what
+* :func:`law_blas`, the reference, compiled once: :func:`control_law` (which allocates
+  the outputs, for the reference simulator), :func:`control_law_packed` (what
   :class:`~coavoid.control.cooperative.controller.CooperativeController` and the
-  reference simulator evaluate;
-* the fused campaign core (:func:`coavoid.sim.batch.run_compiled`), which evaluates it on
-  its own workspace, four times per RK4 step, without allocation.
+  compiled adaptive integrator evaluate) and the compiled engine's reference kernels call
+  it;
+* the allocation-free closed loops (:mod:`coavoid.sim.fused`, the compiled step of
+  :mod:`coavoid.control.cooperative.fast_step`), which evaluate it on their own
+  workspaces, four times per RK4 step; each is its own copy (a call through the three
+  named tuples costs a reference-count update per array, about a microsecond).
 
 A change to a term is made here (or in ``terms``) once and serves both.  The one thing
 the two callers do differently is the order of the few dot products (``blas``: numpy's
@@ -448,6 +453,28 @@ def law_into(p, s, z, d, branch, w_given, blas, w):  # pragma: no cover - compil
     return V, Vdot
 
 
+@njit(cache=True, nogil=True)
+def law_blas(p, s, z, d, branch, w_given, w):  # pragma: no cover - compiled
+    """Evaluate :func:`law_into` with BLAS dot products into ``w`` (the reference's law).
+
+    One compiled copy of the law for every caller that is not an allocation-free loop
+    (each inlined copy costs a quarter of a minute of compile).
+
+    Args:
+        p (LawParams): The controller's parameters.
+        s (LawState): The robot at this instant.
+        z (ndarray): Controller states, ``(n_internal,)``.
+        d (ndarray): Disturbance [N m], ``(N,)``, for ``Vdot`` only.
+        branch (ndarray): Branch code ``BRANCH_*`` per pair (int64), ``(P,)``.
+        w_given (ndarray): Weights [m/s] of the pairs in ``BRANCH_GIVEN``, ``(P,)``.
+        w (LawWork): Outputs and scratch, overwritten.
+
+    Returns:
+        certificate (tuple): ``(V, Vdot)``.
+    """
+    return law_into(p, s, z, d, branch, w_given, True, w)
+
+
 @njit(cache=True)
 def control_law(p, s, z, d, branch, w_given):  # pragma: no cover - compiled
     """Evaluate the law (:func:`law_into`, BLAS dot products) into new arrays.
@@ -465,7 +492,7 @@ def control_law(p, s, z, d, branch, w_given):  # pragma: no cover - compiled
             the fields of :class:`~coavoid.control.base.ControlOutput` in order.
     """
     w = law_work(p.offsets, s.phi.shape[0], z.shape[0])
-    V, Vdot = law_into(p, s, z, d, branch, w_given, True, w)
+    V, Vdot = law_blas(p, s, z, d, branch, w_given, w)
     return (w.u, w.u_o, w.u_a, w.u_d, w.u_eps, w.W, w.Va, w.dVa, V, Vdot, w.zdot,
             w.eps_amp)
 
@@ -562,4 +589,4 @@ def control_law_packed(ints, floats, q, qd, M, phi, grad, phidot, tangent, z, d,
                 out[5 * n:5 * n + n_pairs], out[5 * n + n_pairs:5 * n + 2 * n_pairs],
                 out[5 * n + 2 * n_pairs:b], np.zeros(n_pairs), out[b + nz:b + nz + n_arms],
                 out[b:b + nz], np.zeros(n), np.zeros((N_SCRATCH, m_max)))
-    return law_into(p, s, z, d, branch, w_given, True, w)
+    return law_blas(p, s, z, d, branch, w_given, w)
