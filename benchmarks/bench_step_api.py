@@ -62,7 +62,7 @@ def measure(name: str, calls: int, duration: float) -> dict[str, object]:
             "step_gc_frozen_disabled": gc_off,
             "speedup_median": reference["median_us"] / step["median_us"],
             "ratio_step_p99_to_median": step["p99_us"] / step["median_us"],
-            "step_overhead_us": step["median_us"] - raw["median_us"],
+            "python_share_us": step["median_us"] - kernel["median_us"],
             "budget_fraction_p95": step["p95_us"] / BUDGET_US,
             "budget_fraction_p99": step["p99_us"] / BUDGET_US,
             "budget_fraction_max": step["max_us"] / BUDGET_US,

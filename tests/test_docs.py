@@ -75,3 +75,37 @@ def test_page_code_runs(page: str, tmp_path: Path) -> None:
     for pattern in CLAIMS[page]:
         assert any(re.fullmatch(pattern, line) for line in lines), \
             f"{pattern!r} matches no line of:\n{proc.stdout}"
+
+
+def test_pages_quote_the_reproductions_own_verdicts() -> None:
+    """A page that cites a claim of the reproduction quotes the verdict it reports."""
+    import json
+
+    claims = json.loads((ROOT / "docs/reproduction/summary.json").read_text())["claims"]
+    verdicts = {c["n"]: c["verdict"] for c in claims}
+    cited = [(page.relative_to(ROOT), n, verdict)
+             for page in sorted((ROOT / "docs").rglob("*.md"))
+             for n, verdict in re.findall(
+                 r"\[the reproduction's claim (\d+)\]\([^)]*\):\s*`([^`]+)`",
+                 page.read_text())]
+    assert cited, "no page cites the reproduction's claims any more"
+    wrong = [(str(page), n, verdict, verdicts.get(n)) for page, n, verdict in cited
+             if verdicts.get(n) != verdict]
+    assert not wrong
+
+
+def test_the_campaign_and_the_reproduction_say_which_energy_they_compare() -> None:
+    """Claim 4: the campaign compares the whole run's energy, start-up transient included;
+    the reproduction compares after that transient, and both say so."""
+    import json
+
+    claims = json.loads((ROOT / "docs/reproduction/summary.json").read_text())["claims"]
+    claim4 = next(c for c in claims if c["n"] == "4")
+    assert "start-up transient" in claim4["evidence"]
+    assert re.search(r"Compared over t >= [\d.]+ s", claim4["evidence"])
+    summaries = [md.read_text() for md in sorted((ROOT / "docs/campaigns").glob("*/summary.md"))]
+    assert any("(claim 4" in text for text in summaries)
+    for text in summaries:
+        if "(claim 4" in text:
+            assert "start-up transient included (claim 4; the reproduction compares after it)" \
+                in text

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -72,6 +73,17 @@ def test_deadlock_stalls_without_perturbation(deadlock: Scenario) -> None:
     # 1 ms RK4 lets V rise by 0.99 J at t = 1.62 s (a switch of W): uncertified
     assert m["status"] == "uncertified" and not m["collided"]
     assert m["final_error"] > 0.3 and not m["converged"]
+
+
+def test_deadlock_description_states_the_measured_escape(deadlock: Scenario) -> None:
+    """The description's escape time is what a run measures: round-off frees the saddle."""
+    said = re.search(r"round-off frees it \((\d+(?:\.\d+)?) s, RK4 1 ms\)",
+                     deadlock.description)
+    assert said, deadlock.description
+    m = compute_metrics(build(deadlock.replace(controller=dict(mu_eps=0.0),
+                                               duration=30.0)).simulate())
+    assert m["converged"] and not m["collided"]
+    assert m["convergence_time"] == pytest.approx(float(said.group(1)), abs=1.5)
 
 
 def test_deadlock_removed_by_perturbation(deadlock: Scenario) -> None:
