@@ -1,7 +1,7 @@
 """One line on the terminal when coavoid's numba kernels compile (first run only).
 
 The kernels are ``@njit(cache=True)``: the first process that calls one compiles it (a
-minute or so for all of them on a 2-core machine) and writes it to numba's cache
+minute or two for a first run on a 2-core machine) and writes it to numba's cache
 (``__pycache__`` beside the source, or ``$NUMBA_CACHE_DIR``); later processes load it in
 milliseconds.  Without a word that first minute looks like a hang, so the command line
 calls :func:`announce_compiles`: the first time numba starts compiling one of coavoid's
@@ -27,12 +27,10 @@ MESSAGE = ("coavoid: compiling kernels, first run only (about {seconds} s on an 
            "2-core machine; later runs load them from numba's cache)")
 """The line written to stderr; ``{seconds}`` is :data:`COMPILE_ESTIMATE_S`."""
 
-COMPILE_ESTIMATE_S = 300
-"""Seconds to compile the kernels of a first run (measured: a first ``coavoid run
-paper-dual-2dof`` from empty caches took 312 s, 303 s of CPU: the compiled engine's one
-loop holds the planar, the chain and the reference closed loops and compiles all of them;
-``reproduce paper`` compiles its two kernel groups on two processes, 225 s in all; a loaded
-machine takes longer)."""
+COMPILE_ESTIMATE_S = 100
+"""Seconds to compile the kernels of a first run (measured from empty caches: a first
+``coavoid run paper-dual-2dof`` took 83 s, ``two-pandas-crossing`` 100 s, ``reproduce
+paper`` 91 s in all on its two processes; a loaded machine takes longer)."""
 
 _state: dict[str, Any] = {"installed": False, "said": False, "stream": None}
 
