@@ -132,5 +132,9 @@ def test_warm_runs_once_per_worker_before_any_job(tmp_path: Path) -> None:
     out = map_jobs(_pid_and_marks, [tmp_path] * 4, workers=2, warm=warm)
     marks = sorted(p.name for p in tmp_path.iterdir())
     assert [m.split("-")[0] for m in marks] == ["a", "b"]  # each share once
-    assert {int(m.split("-")[1]) for m in marks} == {pid for pid, _ in out}  # one a worker
+    warmed = {int(m.split("-")[1]) for m in marks}
+    assert len(warmed) == 2  # one share a worker
+    # every job ran on a warmed worker (one worker may take all four tiny jobs: the pool
+    # promises no spread)
+    assert {pid for pid, _ in out} <= warmed
     assert all(seen == 2 for _, seen in out)  # every job after both shares
