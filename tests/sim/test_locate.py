@@ -20,10 +20,8 @@ from coavoid.sim.engine import LOG_FIELDS
 from coavoid.sim.locate import (
     PHI_CHAIN,
     PHI_PLANAR,
-    chain_placeholder,
     locate,
     pair_phi,
-    planar_placeholder,
 )
 from coavoid.sim.metrics import compute_metrics
 from coavoid.sim.steps import hermite_state, locate_between, suspect_pairs
@@ -38,8 +36,8 @@ def _cells() -> list[tuple[Any, int, tuple, tuple]]:
     planar = build(load_scenario("paper-dual-2dof")).cell
     chain = build(load_scenario("three-arms-mixed")).cell
     assert planar.fast and not chain.fast and chain._chain is not None
-    return [(planar, PHI_PLANAR, planar.kernel_args(), chain_placeholder()),
-            (chain, PHI_CHAIN, planar_placeholder(), chain._chain)]
+    return [(planar, PHI_PLANAR, planar.kernel_args(), None),
+            (chain, PHI_CHAIN, None, chain._chain)]
 
 
 @pytest.mark.parametrize("which", [0, 1])

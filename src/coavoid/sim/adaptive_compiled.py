@@ -186,6 +186,7 @@ class CompiledFilippov:
         self._d = np.zeros(cell.n_dof)
 
     def _columns(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Y = np.ascontiguousarray(Y, dtype=float)  # one layout: one compiled specialization
         F = np.empty(Y.shape)
         w = filippov_columns(Y, self._ints, self._floats, self._cargs, self.modes,
                              self._delta, float(self.tau), self._z_start, self._d,

@@ -91,7 +91,7 @@ from coavoid.sim.fused import (  # the fused planar kernel (re-exported for the 
 from coavoid.sim.fused import _closed_loop_once as _closed_loop_once
 from coavoid.sim.fused import _pack as _pack
 from coavoid.sim.fused import _workspace as _workspace
-from coavoid.sim.locate import PHI_PLANAR, PHI_PLANAR_SUMS, chain_placeholder, locate
+from coavoid.sim.locate import PHI_PLANAR, PHI_PLANAR_SUMS, locate
 from coavoid.sim.metrics import CONVERGENCE_TOL, certificate_metrics, final_drift
 from coavoid.sim.result import DEFAULT_RTOL, FINISHED
 from coavoid.sim.simulate import (
@@ -175,8 +175,8 @@ def _nanmax(m, v):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min, path, ring,
-                   no_chain):  # pragma: no cover - compiled
+def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min, path, ring
+                   ):  # pragma: no cover - compiled
     """Run ``n_steps`` RK4 steps from ``x0``, the results into the output arrays.
 
     Scalar results into ``acc`` (slots ``A_*``), the per-pair minimum distance into
@@ -185,7 +185,7 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
     drift).  ``law``: the controller's compiled law (``LawParams``), ``jp``, ``ap``: the
     cell tables of :func:`_pack`; ``exact``: the reference's own kernels (then
     ``cell_args``, the cell's ``kernel_args()``, is used; it gives the pair distances
-    between samples in both); ``no_chain``: :func:`~coavoid.sim.locate.chain_placeholder`.
+    between samples in both).
     """
     offsets = law.offsets
     pair_arms = law.pair_arms
@@ -301,7 +301,7 @@ def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min
                 t_hit = np.inf
                 for k in suspect_pairs(phi_prev, spd_prev, ls.phi, spd, r_pair, dt):
                     s_min, phi_min, s_hit = locate(
-                        PHI_PLANAR if exact else PHI_PLANAR_SUMS, cell_args, no_chain, k,
+                        PHI_PLANAR if exact else PHI_PLANAR_SUMS, cell_args, None, k,
                         phi_prev[k], ls.phi[k], r_pair[k], q_prev, qd_prev, x[:n],
                         x[n:2 * n], dt)
                     if not phi_min >= pair_min[k]:
@@ -623,7 +623,7 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
     jp, ap = _pack(cell)
     t0 = time.perf_counter()
     _simulate_core(x0, n_steps, dt, law, jp, ap, kernels == "reference", cell.kernel_args(),
-                   acc, pair_min, path, ring, chain_placeholder())
+                   acc, pair_min, path, ring)
     wall = time.perf_counter() - t0
     rtol = float(getattr(getattr(setup, "scenario", None), "rtol", DEFAULT_RTOL))
     m = _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels, rtol)

@@ -82,8 +82,6 @@ from coavoid.sim.locate import (
     PHI_PLANAR,
     any_suspect,
     between,
-    chain_placeholder,
-    planar_placeholder,
 )
 from coavoid.sim.result import DEFAULT_RTOL, SimulationResult
 from coavoid.sim.steps import (
@@ -216,15 +214,18 @@ def _make_core(name: str, planar_fast: int, chain_fast: int, planar: int) -> Any
         # reference-count increment and decrement per read)
         l_u, l_uo, l_ua, l_ue, l_w, l_amp = lw.u, lw.u_o, lw.u_a, lw.u_eps, lw.W, lw.eps_amp
         l_phi, l_phidot, l_tan = ls.phi, ls.phidot, ls.tangent
-        l_tsp = cw[0][2][7]  # the fused chain State's tangential speeds (rows may be absent)
         spd = np.zeros(n_pairs)
         xs = np.zeros(nx)
         kk = np.zeros((4, nx))  # the stages k1 (a copy of the caller's k1) to k4
         kk[0] = k1
         # the workspaces' arrays, bound once: a call passes only its own kernel's arrays
-        jp, ap = fp
-        f_wj, f_ls, f_pts, f_wa, f_eeJ, f_y, f_sq, f_dM, f_lw, f_fixed = fw
-        c_ws, c_ls, c_lw, c_fixed, c_lus = cw
+        # (a loop reads only its own kernel's workspace: the others may be empty tuples)
+        if planar_fast == 1:
+            jp, ap = fp
+            f_wj, f_ls, f_pts, f_wa, f_eeJ, f_y, f_sq, f_dM, f_lw, f_fixed = fw
+        if chain_fast == 1:
+            c_ws, c_ls, c_lw, c_fixed, c_lus = cw
+            l_tsp = c_ws[2][7]  # the fused chain State's tangential speeds
         mode = resume
         done = 0
         half = 0.5 * dt
@@ -463,10 +464,9 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
     shapes = {"t": (cap,), "V": (cap,), "Vdot": (cap,), "phi": (cap, p), "phidot": (cap, p),
               "W": (cap, p), "eps_amp": (cap, a)}
     log = tuple(np.zeros(shapes.get(name, (cap, n))) for name in LOG_FIELDS)
-    if geometry == GEOMETRY_PLANAR:
-        pargs, cargs = cell.kernel_args(), chain_placeholder()
-    else:
-        pargs, cargs = planar_placeholder(), cell._chain or ()
+    # the other geometry's tables are None: the loop compiles only its own geometry's
+    pargs: tuple | None = cell.kernel_args() if geometry == GEOMETRY_PLANAR else None
+    cargs: tuple | None = None if geometry == GEOMETRY_PLANAR else cell._chain
     cull = np.ascontiguousarray(cell.R if cell.broad_phase else np.full(p, np.inf), dtype=float)
     r = np.ascontiguousarray(cell.r, dtype=float)
     law = controller.compiled_law()
@@ -475,14 +475,13 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
     n_int = x.shape[0] - 2 * n
     core = CORES[K_FAST if kernels == "fast" else K_REFERENCE, geometry]
     phi_kind = PHI_PLANAR if geometry == GEOMETRY_PLANAR else PHI_CHAIN
-    fw = _workspace(law, n_int)  # small; the unused kernel's workspace is never read
-    if geometry == GEOMETRY_PLANAR:
-        fp = _pack(cell)
-        no_prims = np.zeros(a + 1, dtype=np.int64)
-        cw = chain_loop_work(law, (*cargs[:2], no_prims, no_prims, *cargs[4:10],
-                                   np.zeros((0, 2), dtype=np.int64)), n_int)
-    else:
-        fp = (np.zeros((4, n)), np.zeros((5, a)))
+    fp: tuple = ()  # the loop reads only its own kernel's workspace
+    fw: tuple = ()
+    cw: tuple = ()
+    if kernels == "fast" and geometry == GEOMETRY_PLANAR:
+        fp, fw = _pack(cell), _workspace(law, n_int)
+    elif kernels == "fast":
+        assert cargs is not None
         cw = chain_loop_work(law, cargs, n_int)
     k1 = np.zeros(x.shape[0])
     spd_prev = np.zeros(p)

@@ -21,8 +21,8 @@ a code, not a function argument, so that the callers stay cacheable):
   ``end_effector``, capsules on the body frames, then
   :func:`~coavoid.model.geometry.capsules.segment_segment`).
 
-The unused one of ``pargs``, ``cargs`` is a placeholder of its type
-(:func:`planar_placeholder`, :func:`chain_placeholder`).
+The unused one of ``pargs``, ``cargs`` is ``None``: numba then compiles only the other's
+distance (it prunes the ``is None`` branches of each specialization).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from coavoid.model.geometry.capsules import segment_segment
 from coavoid.sim.steps import BETWEEN_S_TOL, BETWEEN_SUBSAMPLES, hermite_state, is_suspect
 
 __all__ = ["PHI_CHAIN", "PHI_PLANAR", "PHI_PLANAR_SUMS", "any_suspect", "between", "chain_pair_phi",
-           "chain_placeholder", "locate", "pair_phi", "planar_pair_phi", "planar_placeholder"]
+           "locate", "pair_phi", "planar_pair_phi"]
 
 PHI_PLANAR = 0
 """:func:`pair_phi` kind: :func:`planar_pair_phi` (``pargs``: ``Cell.kernel_args()``)."""
@@ -44,33 +44,6 @@ PHI_PLANAR_SUMS = 1
 """:func:`pair_phi` kind: :func:`planar_sums_phi` (``pargs``: ``Cell.kernel_args()``)."""
 PHI_CHAIN = 2
 """:func:`pair_phi` kind: :func:`chain_pair_phi` (``cargs``: ``Cell._chain``)."""
-
-_EMPTY_I = np.zeros(1, dtype=np.int64)
-_EMPTY_F = np.zeros(1)
-
-
-def planar_placeholder() -> tuple:
-    """Return arguments of ``Cell.kernel_args()``'s types (for a chain cell; never read).
-
-    Returns:
-        The tuple.
-    """
-    return (_EMPTY_I, _EMPTY_F, _EMPTY_F, _EMPTY_F, _EMPTY_F, np.zeros((1, 3)), np.zeros(2),
-            np.zeros((1, 2), dtype=np.int64))
-
-
-def chain_placeholder() -> tuple:
-    """Return arguments of the chain tables' types (for a planar cell; never read).
-
-    Returns:
-        The tuple.
-    """
-    f, i = _EMPTY_F, _EMPTY_I
-    return (i, i, i, i, (f, f, f, f, np.zeros((1, 3)), np.zeros((1, 2))),
-            (np.zeros((1, 4, 4)), np.zeros((1, 3)), np.zeros((1, 4, 4)), f, np.zeros((1, 3)),
-             np.zeros((1, 3, 3)), np.zeros((1, 3))),
-            i, np.zeros((1, 3)), np.zeros((1, 3)), f, np.zeros((1, 2), dtype=np.int64))
-
 
 @njit(cache=True)
 def planar_pair_phi(q, k, args):  # pragma: no cover - compiled
@@ -138,16 +111,20 @@ def pair_phi(kind, q, k, pargs, cargs):  # pragma: no cover - compiled
         kind: ``PHI_PLANAR``, ``PHI_PLANAR_SUMS`` or ``PHI_CHAIN``.
         q: Stacked joint angles ``(N,)`` [rad].
         k: The pair.
-        pargs: ``Cell.kernel_args()`` (the planar kinds) or a placeholder.
-        cargs: The chain tables (``PHI_CHAIN``) or a placeholder.
+        pargs: ``Cell.kernel_args()`` (the planar kinds), else ``None``.
+        cargs: The chain tables (``PHI_CHAIN``), else ``None``.
 
     Returns:
         ``phi_k`` [m].
     """
-    if kind == PHI_PLANAR:
-        return planar_pair_phi(q, k, pargs)
-    if kind == PHI_PLANAR_SUMS:
-        return planar_sums_phi(q, k, pargs)
+    # numba prunes an ``is None`` test of an argument typed None: each specialization
+    # keeps only its own geometry's distance
+    if cargs is None:  # planar cells
+        if pargs is not None:
+            if kind == PHI_PLANAR_SUMS:
+                return planar_sums_phi(q, k, pargs)
+            return planar_pair_phi(q, k, pargs)
+        return np.nan  # (no tables: not reached)
     return chain_pair_phi(q, k, cargs)
 
 

@@ -454,7 +454,8 @@ class CooperativeController(StepLoop):
         if not (state.q.shape == self._shapes[0] and state.phi.shape == self._shapes[1]
                 and (z is None or getattr(z, "shape", None) == self._shapes[2])):
             check_fits(self.cell, self.n_internal, state, z)  # raises, and says why
-        z = np.zeros(self.n_internal) if z is None else z
+        # a contiguous z: one compiled specialization of the law for every caller
+        z = np.zeros(self.n_internal) if z is None else np.ascontiguousarray(z, dtype=float)
         out = np.zeros(self._n_out)  # fresh per call: the outputs are views of it
         V, Vdot = control_law_packed(
             self._ints, self._floats, state.q, state.qd, state.M, state.phi, state.grad,
