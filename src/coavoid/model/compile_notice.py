@@ -27,10 +27,11 @@ MESSAGE = ("coavoid: compiling kernels, first run only (about {seconds} s on an 
            "2-core machine; later runs load them from numba's cache)")
 """The line written to stderr; ``{seconds}`` is :data:`COMPILE_ESTIMATE_S`."""
 
-COMPILE_ESTIMATE_S = 100
+COMPILE_ESTIMATE_S = 90
 """Seconds to compile the kernels of a first run (measured from empty caches: a first
-``coavoid run paper-dual-2dof`` took 83 s, ``two-pandas-crossing`` 100 s, ``reproduce
-paper`` 91 s in all on its two processes; a loaded machine takes longer)."""
+``coavoid run paper-dual-2dof`` took 56 s, ``two-pandas-crossing`` 94 s, ``reproduce
+paper`` 76 s in all on its two processes, 61 s of it compiling; a loaded machine takes
+longer)."""
 
 _state: dict[str, Any] = {"installed": False, "said": False, "stream": None}
 
