@@ -6,8 +6,10 @@ per minute on this 2-core machine) and its agreement with the reference simulato
   on a pool of 2 processes (``ProcessPoolExecutor``, workers warmed first) and on 2
   threads (``run_batch(workers=2)``: the core releases the GIL); the same with
   ``kernels="reference"``; random swaps (other trajectories, same size) in one process;
-* the reference simulator (``simulate`` + ``compute_metrics``, the per-run work of a
-  campaign without the core) in one process, measured in the same run, and the ratios;
+* the reference simulator (``simulate(engine="reference")`` + ``compute_metrics``, the
+  per-run work of a campaign without the core) in one process, measured in the same run,
+  and the ratios; the compiled simulation engine (``simulate(engine="compiled")`` +
+  ``compute_metrics``: the whole log, then the metrics) likewise;
 * agreement: the largest relative difference of each metric between the compiled core and
   the reference simulator over the paper example's four kinds, the mirror deadlock,
   Remark 1 and random swaps under ``cooperative`` and ``none``.
@@ -112,7 +114,7 @@ def _agreement(n_random: int) -> dict[str, Any]:
     statuses: dict[str, str] = {}
     for name, sc in cases.items():
         setup = build(sc)
-        ref = compute_metrics(setup.simulate())
+        ref = compute_metrics(setup.simulate(engine="reference"))
         got = run_compiled(setup)
         statuses[name] = ref["status"]
         mismatches += [f"{name}:{k}" for k in exact if got[k] != ref[k]]
@@ -199,26 +201,32 @@ def main() -> None:
         **_summary(rates), "runs_per_repeat": len(swaps),
         "statuses": sorted({m["status"] for m in out})}
 
-    setup.simulate(duration=0.01)
-    rates = []
-    cpu_rates = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        c0 = time.process_time()
-        for _ in range(args.reference_runs):
-            m = compute_metrics(setup.simulate())
-            assert m["status"] == "ok"
-        cpu_rates.append(_rate(args.reference_runs, time.process_time() - c0))
-        rates.append(_rate(args.reference_runs, time.perf_counter() - t0))
-    reference = {**_summary(rates), "runs_per_cpu_min_median": float(np.median(cpu_rates)),
-                 "runs_per_repeat": args.reference_runs}
+    def whole_runs(engine: str, runs: int) -> dict[str, Any]:
+        """``simulate`` (the whole log) + ``compute_metrics`` of ``runs`` runs per repeat."""
+        setup.simulate(duration=0.01, engine=engine)
+        rates = []
+        cpu_rates = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            c0 = time.process_time()
+            for _ in range(runs):
+                m = compute_metrics(setup.simulate(engine=engine))
+                assert m["status"] == "ok"
+            cpu_rates.append(_rate(runs, time.process_time() - c0))
+            rates.append(_rate(runs, time.perf_counter() - t0))
+        return {**_summary(rates), "runs_per_cpu_min_median": float(np.median(cpu_rates)),
+                "runs_per_repeat": runs}
+
+    # the compiled simulation engine (coavoid.sim.engine): the whole log and the metrics
+    results["engine_one_process"] = whole_runs("compiled", args.runs)
+    reference = whole_runs("reference", args.reference_runs)
     results["reference_simulator_one_process"] = reference
     ref_rate = reference["runs_per_min_median"]
     results["ratios_to_reference_one_process"] = {
         key: results[key]["runs_per_min_median"] / ref_rate
         for key in ("compiled_one_process", "compiled_two_processes", "compiled_two_threads",
                     "compiled_reference_kernels_one_process",
-                    "compiled_random_swaps_one_process")}
+                    "compiled_random_swaps_one_process", "engine_one_process")}
     results["cpu_time_ratio_to_reference"] = \
         single["runs_per_cpu_min_median"] / reference["runs_per_cpu_min_median"]
     results["time_per_step_us_one_process"] = 60e6 / single["runs_per_min_median"] / 8000
