@@ -174,305 +174,322 @@ def _nanmax(m, v):  # pragma: no cover - compiled
     return v if v > m else m
 
 
-@njit(cache=True, nogil=True)
-def _simulate_core(x0, n_steps, dt, law, jp, ap, exact, cell_args, acc, pair_min, path, ring
-                   ):  # pragma: no cover - compiled
-    """Run ``n_steps`` RK4 steps from ``x0``, the results into the output arrays.
+def _make_simulate_core(name: str, exact: int) -> Any:
+    """Build the compiled core for one kernel set (``exact``: the reference's own).
 
-    Scalar results into ``acc`` (slots ``A_*``), the per-pair minimum distance into
-    ``pair_min``, the end-effector path length per arm into ``path`` and the joint angles
-    of sample ``i`` into row ``i % len(ring)`` of ``ring`` (the last samples, for the final
-    drift).  ``law``: the controller's compiled law (``LawParams``), ``jp``, ``ap``: the
-    cell tables of :func:`_pack`; ``exact``: the reference's own kernels (then
-    ``cell_args``, the cell's ``kernel_args()``, is used; it gives the pair distances
-    between samples in both).
+    ``exact`` is the closure's constant: numba prunes the branches it rules out, so the
+    fast core does not compile the reference's kernels (nor they the fast one).  ``name``
+    is the core's ``__qualname__`` and so its cache file.
     """
-    offsets = law.offsets
-    pair_arms = law.pair_arms
-    pp = law.pair
-    n = offsets[-1]
-    n_arms = offsets.shape[0] - 1
-    n_pairs = pair_arms.shape[0]
-    nx = x0.shape[0]
-    wj, ls, pts, wa, eeJ, y, sq, dM, lw, fixed = _workspace(law, nx - 2 * n)
-    no_d, natural, no_w = fixed[0], fixed[1], fixed[2]
-    x = x0.copy()
-    k1 = np.zeros(nx)
-    k2 = np.zeros(nx)
-    k3 = np.zeros(nx)
-    k4 = np.zeros(nx)
-    xs = np.zeros(nx)
-    u_prev = np.zeros(n)
-    ee_prev = np.zeros((n_arms, 2))
-    path_c = np.zeros(n_arms)
-    for a in range(n_arms):
-        path[a] = 0.0
-    status = STATUS_OK
-    best = np.inf
-    t_best = np.nan
-    collided = False
-    err = np.nan
-    last_bad = -1
-    e_s, e_c, ea_s, ea_c, sm_s, sm_c = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    max_u = -np.inf
-    active = 0
-    dv_max = -np.inf
-    v0 = np.nan
-    v_prev = np.nan
-    vdot_max = -np.inf
-    vdot_prev = 0.0
-    cert_level = 0.0
-    cert_rise = -np.inf
-    cert_t = np.nan
-    pert = 0
-    pert_pow = -np.inf
-    usq_prev = 0.0
-    uasq_prev = 0.0
-    t_prev = 0.0
-    samples = 0
-    steps = 0
-    # the previous sample, for the check between samples (simulate.between_samples)
-    r_pair = pp[PAIR_R].copy()
-    q_prev = np.zeros(n)
-    qd_prev = np.zeros(n)
-    phi_prev = np.zeros(n_pairs)
-    spd_prev = np.zeros(n_pairs)
-    spd = np.zeros(n_pairs)
-    for i in range(n_steps + 1):
-        t = i * dt
-        # --- the sample: first RK4 stage, with the diagnostics
-        if exact:
-            q = x[:n].copy()
-            qd = x[n:2 * n].copy()
-            st = planar_cell_state(q, qd, cell_args[0], cell_args[1], cell_args[2],
-                                    cell_args[3], cell_args[4], cell_args[5], cell_args[6],
-                                    cell_args[7])
-            out = control_law(law, LawState(q, qd, st[0], st[3], st[4], st[5], st[6]),
-                              x[2 * n:].copy(), no_d, natural, no_w)
-            qdd = block_solve(st[0], out[0] + st[2] - st[1] - st[2], offsets)
-            k1[:n] = qd
-            k1[n:2 * n] = qdd
-            k1[2 * n:] = out[10]
-            ls.phi[:] = st[3]
-            ls.phidot[:] = st[5]
-            ls.tangent[:, :] = st[6]
-            lw.u[:] = out[0]
-            lw.u_a[:] = out[2]
-            lw.u_eps[:] = out[4]
-            lw.eps_amp[:] = out[11]
-            V, Vdot = out[8], out[9]
-            for a in range(n_arms):
-                s, e = offsets[a], offsets[a + 1]
-                p, _ = point_kinematics(q[s:e], cell_args[1][s:e], cell_args[5][a], e - s - 1,
-                                        cell_args[1][e - 1])
-                wa[WA_EEX, a] = p[0]
-                wa[WA_EEY, a] = p[1]
-        else:
-            V, Vdot = _closed_loop(x, k1, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM,
-                                   lw, fixed)
-        samples = i + 1
-        r_row = i % ring.shape[0]
-        for j in range(n):
-            ring[r_row, j] = x[j]
-        # --- metrics of the sample (the definitions of coavoid.sim.metrics)
-        if n_pairs:
-            row = ls.phi[0]
-            for k in range(1, n_pairs):
-                if np.isnan(ls.phi[k]) or ls.phi[k] < row:
-                    row = ls.phi[k]
-                    if np.isnan(row):
-                        break
-            if not np.isnan(row) and (np.isnan(t_best) or row < best):
-                best = row
-                t_best = t
-            for k in range(n_pairs):
-                v = ls.phi[k]
-                if i == 0 or np.isnan(v) or (not np.isnan(pair_min[k]) and v < pair_min[k]):
-                    pair_min[k] = v
-                if v <= pp[PAIR_R, k]:
-                    collided = True
-            # --- between the previous sample and this one (simulate.between_samples)
-            for k in range(n_pairs):
-                w = 0.0
-                for j in range(n):
-                    w += ls.tangent[k, j] * x[n + j]
-                spd[k] = np.sqrt(ls.phidot[k] * ls.phidot[k] + w * w)
-            if i > 0:
-                t_hit = np.inf
-                for k in suspect_pairs(phi_prev, spd_prev, ls.phi, spd, r_pair, dt):
-                    s_min, phi_min, s_hit = locate(
-                        PHI_PLANAR if exact else PHI_PLANAR_SUMS, cell_args, None, k,
-                        phi_prev[k], ls.phi[k], r_pair[k], q_prev, qd_prev, x[:n],
-                        x[n:2 * n], dt)
-                    if not phi_min >= pair_min[k]:
-                        pair_min[k] = phi_min
-                    if not phi_min >= best:
-                        best = phi_min
-                        t_best = t_prev + s_min * dt
-                    if phi_min <= pp[PAIR_R, k]:
+
+    def core(x0, n_steps, dt, law, jp, ap, cell_args, acc, pair_min, path, ring, phi_kind
+             ):  # pragma: no cover - compiled
+        """Run ``n_steps`` RK4 steps from ``x0``, the results into the output arrays.
+
+        Scalar results into ``acc`` (slots ``A_*``), the per-pair minimum distance into
+        ``pair_min``, the end-effector path length per arm into ``path`` and the joint angles
+        of sample ``i`` into row ``i % len(ring)`` of ``ring`` (the last samples, for the final
+        drift).  ``law``: the controller's compiled law (``LawParams``), ``jp``, ``ap``: the
+        cell tables of :func:`_pack`; ``exact`` (the closure's): the reference's own kernels (then
+        ``cell_args``, the cell's ``kernel_args()``, is used; it gives the pair distances
+        between samples in both).
+        """
+        offsets = law.offsets
+        pair_arms = law.pair_arms
+        pp = law.pair
+        n = offsets[-1]
+        n_arms = offsets.shape[0] - 1
+        n_pairs = pair_arms.shape[0]
+        nx = x0.shape[0]
+        wj, ls, pts, wa, eeJ, y, sq, dM, lw, fixed = _workspace(law, nx - 2 * n)
+        no_d, natural, no_w = fixed[0], fixed[1], fixed[2]
+        x = x0.copy()
+        k1 = np.zeros(nx)
+        k2 = np.zeros(nx)
+        k3 = np.zeros(nx)
+        k4 = np.zeros(nx)
+        xs = np.zeros(nx)
+        u_prev = np.zeros(n)
+        ee_prev = np.zeros((n_arms, 2))
+        path_c = np.zeros(n_arms)
+        for a in range(n_arms):
+            path[a] = 0.0
+        status = STATUS_OK
+        best = np.inf
+        t_best = np.nan
+        collided = False
+        err = np.nan
+        last_bad = -1
+        e_s, e_c, ea_s, ea_c, sm_s, sm_c = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        max_u = -np.inf
+        active = 0
+        dv_max = -np.inf
+        v0 = np.nan
+        v_prev = np.nan
+        vdot_max = -np.inf
+        vdot_prev = 0.0
+        cert_level = 0.0
+        cert_rise = -np.inf
+        cert_t = np.nan
+        pert = 0
+        pert_pow = -np.inf
+        usq_prev = 0.0
+        uasq_prev = 0.0
+        t_prev = 0.0
+        samples = 0
+        steps = 0
+        # the previous sample, for the check between samples (simulate.between_samples)
+        r_pair = pp[PAIR_R].copy()
+        q_prev = np.zeros(n)
+        qd_prev = np.zeros(n)
+        phi_prev = np.zeros(n_pairs)
+        spd_prev = np.zeros(n_pairs)
+        spd = np.zeros(n_pairs)
+        for i in range(n_steps + 1):
+            t = i * dt
+            # --- the sample: first RK4 stage, with the diagnostics
+            if exact == 1:
+                q = x[:n].copy()
+                qd = x[n:2 * n].copy()
+                st = planar_cell_state(q, qd, cell_args[0], cell_args[1], cell_args[2],
+                                        cell_args[3], cell_args[4], cell_args[5], cell_args[6],
+                                        cell_args[7])
+                out = control_law(law, LawState(q, qd, st[0], st[3], st[4], st[5], st[6]),
+                                  x[2 * n:].copy(), no_d, natural, no_w)
+                qdd = block_solve(st[0], out[0] + st[2] - st[1] - st[2], offsets)
+                k1[:n] = qd
+                k1[n:2 * n] = qdd
+                k1[2 * n:] = out[10]
+                ls.phi[:] = st[3]
+                ls.phidot[:] = st[5]
+                ls.tangent[:, :] = st[6]
+                lw.u[:] = out[0]
+                lw.u_a[:] = out[2]
+                lw.u_eps[:] = out[4]
+                lw.eps_amp[:] = out[11]
+                V, Vdot = out[8], out[9]
+                for a in range(n_arms):
+                    s, e = offsets[a], offsets[a + 1]
+                    p, _ = point_kinematics(q[s:e], cell_args[1][s:e], cell_args[5][a], e - s - 1,
+                                            cell_args[1][e - 1])
+                    wa[WA_EEX, a] = p[0]
+                    wa[WA_EEY, a] = p[1]
+            else:
+                V, Vdot = _closed_loop(x, k1, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM,
+                                       lw, fixed)
+            samples = i + 1
+            r_row = i % ring.shape[0]
+            for j in range(n):
+                ring[r_row, j] = x[j]
+            # --- metrics of the sample (the definitions of coavoid.sim.metrics)
+            if n_pairs:
+                row = ls.phi[0]
+                for k in range(1, n_pairs):
+                    if np.isnan(ls.phi[k]) or ls.phi[k] < row:
+                        row = ls.phi[k]
+                        if np.isnan(row):
+                            break
+                if not np.isnan(row) and (np.isnan(t_best) or row < best):
+                    best = row
+                    t_best = t
+                for k in range(n_pairs):
+                    v = ls.phi[k]
+                    if i == 0 or np.isnan(v) or (not np.isnan(pair_min[k]) and v < pair_min[k]):
+                        pair_min[k] = v
+                    if v <= pp[PAIR_R, k]:
                         collided = True
-                    if np.isfinite(s_hit) and t_prev + s_hit * dt < t_hit:
-                        t_hit = t_prev + s_hit * dt
-                        acc[A_INFO_PAIR] = k
-                        acc[A_INFO_MIN_PHI] = phi_min
-                        acc[A_INFO_MIN_T] = t_prev + s_min * dt
-                if np.isfinite(t_hit):
-                    status = STATUS_COLLISION_BETWEEN
-                    acc[A_INFO_T] = t_hit
-            for k in range(n_pairs):
-                phi_prev[k] = ls.phi[k]
-                spd_prev[k] = spd[k]
+                # --- between the previous sample and this one (simulate.between_samples)
+                for k in range(n_pairs):
+                    w = 0.0
+                    for j in range(n):
+                        w += ls.tangent[k, j] * x[n + j]
+                    spd[k] = np.sqrt(ls.phidot[k] * ls.phidot[k] + w * w)
+                if i > 0:
+                    t_hit = np.inf
+                    for k in suspect_pairs(phi_prev, spd_prev, ls.phi, spd, r_pair, dt):
+                        s_min, phi_min, s_hit = locate(
+                            phi_kind, cell_args, None, k,
+                            phi_prev[k], ls.phi[k], r_pair[k], q_prev, qd_prev, x[:n],
+                            x[n:2 * n], dt)
+                        if not phi_min >= pair_min[k]:
+                            pair_min[k] = phi_min
+                        if not phi_min >= best:
+                            best = phi_min
+                            t_best = t_prev + s_min * dt
+                        if phi_min <= pp[PAIR_R, k]:
+                            collided = True
+                        if np.isfinite(s_hit) and t_prev + s_hit * dt < t_hit:
+                            t_hit = t_prev + s_hit * dt
+                            acc[A_INFO_PAIR] = k
+                            acc[A_INFO_MIN_PHI] = phi_min
+                            acc[A_INFO_MIN_T] = t_prev + s_min * dt
+                    if np.isfinite(t_hit):
+                        status = STATUS_COLLISION_BETWEEN
+                        acc[A_INFO_T] = t_hit
+                for k in range(n_pairs):
+                    phi_prev[k] = ls.phi[k]
+                    spd_prev[k] = spd[k]
+                for j in range(n):
+                    q_prev[j] = x[j]
+                    qd_prev[j] = x[n + j]
+            e2 = 0.0
+            usq = 0.0
+            uasq = 0.0
+            any_a = False
+            pw = 0.0
             for j in range(n):
-                q_prev[j] = x[j]
-                qd_prev[j] = x[n + j]
-        e2 = 0.0
-        usq = 0.0
-        uasq = 0.0
-        any_a = False
-        pw = 0.0
-        for j in range(n):
-            dq = x[j] - law.q_goal[j]
-            e2 += dq * dq
-            uj = lw.u[j]
-            uaj = lw.u_a[j]
-            usq += uj * uj
-            uasq += uaj * uaj
-            if uaj != 0.0:
-                any_a = True
-            max_u = _nanmax(max_u, abs(uj))
-            pw += x[n + j] * lw.u_eps[j]
-        err = np.sqrt(e2)
-        if not err <= CONVERGENCE_TOL:
-            last_bad = i
-        if any_a:
-            active += 1
-        any_eps = False
-        for a in range(n_arms):
-            if lw.eps_amp[a] > 0.0:
-                any_eps = True
-        if any_eps:
-            pert += 1
-        pert_pow = _nanmax(pert_pow, abs(pw))
-        vdot_max = _nanmax(vdot_max, Vdot)
-        if i == 0:
-            v0 = V
-            cert_level = V
-        else:
-            dtk = t - t_prev
-            e_s, e_c = _add(e_s, e_c, 0.5 * (usq + usq_prev) * dtk)
-            ea_s, ea_c = _add(ea_s, ea_c, 0.5 * (uasq + uasq_prev) * dtk)
-            du2 = 0.0
-            for j in range(n):
-                du = (lw.u[j] - u_prev[j]) / dtk
-                du2 += du * du
-            sm_s, sm_c = _add(sm_s, sm_c, du2 * dtk)
-            dv_max = _nanmax(dv_max, V - v_prev)
-            # metrics.certificate_check (no goal switches here: one segment)
-            allow = dtk * max(0.0, vdot_prev, Vdot)
-            up = V - (cert_level + allow)
-            if not np.isnan(cert_rise) and not up <= cert_rise:
-                cert_rise = up
-                cert_t = t
-            cert_level = min(cert_level + allow, V)
+                dq = x[j] - law.q_goal[j]
+                e2 += dq * dq
+                uj = lw.u[j]
+                uaj = lw.u_a[j]
+                usq += uj * uj
+                uasq += uaj * uaj
+                if uaj != 0.0:
+                    any_a = True
+                max_u = _nanmax(max_u, abs(uj))
+                pw += x[n + j] * lw.u_eps[j]
+            err = np.sqrt(e2)
+            if not err <= CONVERGENCE_TOL:
+                last_bad = i
+            if any_a:
+                active += 1
+            any_eps = False
             for a in range(n_arms):
-                dx = wa[WA_EEX, a] - ee_prev[a, 0]
-                dy = wa[WA_EEY, a] - ee_prev[a, 1]
-                path[a], path_c[a] = _add(path[a], path_c[a], np.sqrt(dx * dx + dy * dy))
-        usq_prev = usq
-        uasq_prev = uasq
-        t_prev = t
-        v_prev = V
-        vdot_prev = Vdot
-        for j in range(n):
-            u_prev[j] = lw.u[j]
-        for a in range(n_arms):
-            ee_prev[a, 0] = wa[WA_EEX, a]
-            ee_prev[a, 1] = wa[WA_EEY, a]
-        # --- the reference's checks, in its order
-        if status == STATUS_COLLISION_BETWEEN:  # before the sample: it came first
-            break
-        if np.isfinite(v0) and V > DIVERGENCE_FACTOR * (v0 + 1.0):
-            status = STATUS_DIVERGED_V
-            acc[A_INFO_V] = V
-            acc[A_INFO_T] = t
-            break
-        hit = -1
-        for k in range(n_pairs):
-            if ls.phi[k] <= pp[PAIR_R, k]:
-                hit = k
+                if lw.eps_amp[a] > 0.0:
+                    any_eps = True
+            if any_eps:
+                pert += 1
+            pert_pow = _nanmax(pert_pow, abs(pw))
+            vdot_max = _nanmax(vdot_max, Vdot)
+            if i == 0:
+                v0 = V
+                cert_level = V
+            else:
+                dtk = t - t_prev
+                e_s, e_c = _add(e_s, e_c, 0.5 * (usq + usq_prev) * dtk)
+                ea_s, ea_c = _add(ea_s, ea_c, 0.5 * (uasq + uasq_prev) * dtk)
+                du2 = 0.0
+                for j in range(n):
+                    du = (lw.u[j] - u_prev[j]) / dtk
+                    du2 += du * du
+                sm_s, sm_c = _add(sm_s, sm_c, du2 * dtk)
+                dv_max = _nanmax(dv_max, V - v_prev)
+                # metrics.certificate_check (no goal switches here: one segment)
+                allow = dtk * max(0.0, vdot_prev, Vdot)
+                up = V - (cert_level + allow)
+                if not np.isnan(cert_rise) and not up <= cert_rise:
+                    cert_rise = up
+                    cert_t = t
+                cert_level = min(cert_level + allow, V)
+                for a in range(n_arms):
+                    dx = wa[WA_EEX, a] - ee_prev[a, 0]
+                    dy = wa[WA_EEY, a] - ee_prev[a, 1]
+                    path[a], path_c[a] = _add(path[a], path_c[a], np.sqrt(dx * dx + dy * dy))
+            usq_prev = usq
+            uasq_prev = uasq
+            t_prev = t
+            v_prev = V
+            vdot_prev = Vdot
+            for j in range(n):
+                u_prev[j] = lw.u[j]
+            for a in range(n_arms):
+                ee_prev[a, 0] = wa[WA_EEX, a]
+                ee_prev[a, 1] = wa[WA_EEY, a]
+            # --- the reference's checks, in its order
+            if status == STATUS_COLLISION_BETWEEN:  # before the sample: it came first
                 break
-        if hit >= 0:
-            status = STATUS_COLLISION
-            acc[A_INFO_PAIR] = hit
-            acc[A_INFO_PHI] = ls.phi[hit]
-            acc[A_INFO_T] = t
-            break
-        finite = True
-        for j in range(n):
-            if not (np.isfinite(x[j]) and np.isfinite(x[n + j]) and np.isfinite(lw.u[j])):
-                finite = False
-        if not finite:
-            status = STATUS_DIVERGED_SAMPLE
-            acc[A_INFO_T] = t
-            break
-        if i == n_steps:
-            break
-        # --- stages 2 to 4 and the update (simulate._rk4_advance)
-        if exact:
-            x = _rk4_advance(x, k1, dt, law, cell_args, natural, no_d)
-        else:
-            h2 = 0.5 * dt
+            if np.isfinite(v0) and V > DIVERGENCE_FACTOR * (v0 + 1.0):
+                status = STATUS_DIVERGED_V
+                acc[A_INFO_V] = V
+                acc[A_INFO_T] = t
+                break
+            hit = -1
+            for k in range(n_pairs):
+                if ls.phi[k] <= pp[PAIR_R, k]:
+                    hit = k
+                    break
+            if hit >= 0:
+                status = STATUS_COLLISION
+                acc[A_INFO_PAIR] = hit
+                acc[A_INFO_PHI] = ls.phi[hit]
+                acc[A_INFO_T] = t
+                break
+            finite = True
+            for j in range(n):
+                if not (np.isfinite(x[j]) and np.isfinite(x[n + j]) and np.isfinite(lw.u[j])):
+                    finite = False
+            if not finite:
+                status = STATUS_DIVERGED_SAMPLE
+                acc[A_INFO_T] = t
+                break
+            if i == n_steps:
+                break
+            # --- stages 2 to 4 and the update (simulate._rk4_advance)
+            if exact == 1:
+                x = _rk4_advance(x, k1, dt, law, cell_args, natural, no_d)
+            else:
+                h2 = 0.5 * dt
+                for j in range(nx):
+                    xs[j] = x[j] + h2 * k1[j]
+                _closed_loop(xs, k2, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM, lw,
+                             fixed)
+                for j in range(nx):
+                    xs[j] = x[j] + h2 * k2[j]
+                _closed_loop(xs, k3, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM, lw,
+                             fixed)
+                for j in range(nx):
+                    xs[j] = x[j] + dt * k3[j]
+                _closed_loop(xs, k4, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM, lw,
+                             fixed)
+                h6 = dt / 6.0
+                for j in range(nx):
+                    x[j] = x[j] + h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            steps += 1
+            finite = True
             for j in range(nx):
-                xs[j] = x[j] + h2 * k1[j]
-            _closed_loop(xs, k2, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM, lw,
-                         fixed)
-            for j in range(nx):
-                xs[j] = x[j] + h2 * k2[j]
-            _closed_loop(xs, k3, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM, lw,
-                         fixed)
-            for j in range(nx):
-                xs[j] = x[j] + dt * k3[j]
-            _closed_loop(xs, k4, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM, lw,
-                         fixed)
-            h6 = dt / 6.0
-            for j in range(nx):
-                x[j] = x[j] + h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        steps += 1
-        finite = True
-        for j in range(nx):
-            if not np.isfinite(x[j]):
-                finite = False
-        if not finite:
-            status = STATUS_DIVERGED_STEP
-            acc[A_INFO_T] = (i + 1) * dt
-            break
-    for a in range(n_arms):
-        path[a] += path_c[a]
-    acc[A_STATUS] = status
-    acc[A_SAMPLES] = samples
-    acc[A_STEPS] = steps
-    acc[A_MIN_DIST] = best if n_pairs else np.nan
-    acc[A_T_MIN_DIST] = t_best
-    acc[A_COLLIDED] = 1.0 if collided else 0.0
-    acc[A_FINAL_ERROR] = err
-    acc[A_LAST_BAD] = last_bad
-    acc[A_ENERGY] = e_s + e_c
-    acc[A_AVOID_ENERGY] = ea_s + ea_c
-    acc[A_MAX_TORQUE] = max_u
-    acc[A_ACTIVE] = active
-    acc[A_DV_MAX] = dv_max
-    acc[A_SMOOTH] = sm_s + sm_c
-    acc[A_V0] = v0
-    acc[A_V_END] = v_prev
-    acc[A_VDOT_MAX] = vdot_max
-    acc[A_PERT] = pert
-    acc[A_PERT_POWER] = pert_pow
-    acc[A_CERT_RISE] = cert_rise
-    acc[A_CERT_T] = cert_t
-    acc[A_CERT_REF] = abs(v0)
+                if not np.isfinite(x[j]):
+                    finite = False
+            if not finite:
+                status = STATUS_DIVERGED_STEP
+                acc[A_INFO_T] = (i + 1) * dt
+                break
+        for a in range(n_arms):
+            path[a] += path_c[a]
+        acc[A_STATUS] = status
+        acc[A_SAMPLES] = samples
+        acc[A_STEPS] = steps
+        acc[A_MIN_DIST] = best if n_pairs else np.nan
+        acc[A_T_MIN_DIST] = t_best
+        acc[A_COLLIDED] = 1.0 if collided else 0.0
+        acc[A_FINAL_ERROR] = err
+        acc[A_LAST_BAD] = last_bad
+        acc[A_ENERGY] = e_s + e_c
+        acc[A_AVOID_ENERGY] = ea_s + ea_c
+        acc[A_MAX_TORQUE] = max_u
+        acc[A_ACTIVE] = active
+        acc[A_DV_MAX] = dv_max
+        acc[A_SMOOTH] = sm_s + sm_c
+        acc[A_V0] = v0
+        acc[A_V_END] = v_prev
+        acc[A_VDOT_MAX] = vdot_max
+        acc[A_PERT] = pert
+        acc[A_PERT_POWER] = pert_pow
+        acc[A_CERT_RISE] = cert_rise
+        acc[A_CERT_T] = cert_t
+        acc[A_CERT_REF] = abs(v0)
 
 
-# --- Python entry points ---------------------------------------------------------------
+    # --- Python entry points ---------------------------------------------------------------
+
+    core.__qualname__ = core.__name__ = name
+    return njit(cache=True, nogil=True)(core)
+
+
+_SIMULATE_CORES = {False: _make_simulate_core("_simulate_core_fast", 0),
+                   True: _make_simulate_core("_simulate_core_reference", 1)}
+"""The compiled cores, by ``kernels == "reference"``."""
+_simulate_core_fast = _SIMULATE_CORES[False]  # module names: the cache check reads them
+_simulate_core_reference = _SIMULATE_CORES[True]
 
 
 def _f(x: float) -> float | None:
@@ -622,8 +639,9 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
     ring = np.zeros((int(math.ceil(window / dt)) + 2, q0.shape[0]))
     jp, ap = _pack(cell)
     t0 = time.perf_counter()
-    _simulate_core(x0, n_steps, dt, law, jp, ap, kernels == "reference", cell.kernel_args(),
-                   acc, pair_min, path, ring)
+    exact = kernels == "reference"
+    _SIMULATE_CORES[exact](x0, n_steps, dt, law, jp, ap, cell.kernel_args(), acc, pair_min,
+                           path, ring, PHI_PLANAR if exact else PHI_PLANAR_SUMS)
     wall = time.perf_counter() - t0
     rtol = float(getattr(getattr(setup, "scenario", None), "rtol", DEFAULT_RTOL))
     m = _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels, rtol)

@@ -94,7 +94,7 @@ def _workspace(law, n_internal):  # pragma: no cover - compiled
 # nothing and every array it touches is held by its caller, so the 45 or so increments and
 # decrements of the arrays it binds (about 0.2 us of its 1.2 us on the paper example,
 # measured) are pure cost.  An allocation added here fails to compile, loudly.
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)  # type: ignore[call-overload]  # (numba's option, untyped)
 def _closed_loop(x, xd, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM, lw, fixed
                  ):  # pragma: no cover - compiled
     """Compute the closed loop's ``xdot`` at ``x = [q, qd, z]`` into ``xd``.
