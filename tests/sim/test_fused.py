@@ -56,7 +56,7 @@ def test_one_evaluation_matches_the_reference(crossing: tuple, t: float) -> None
     ls_ref = cw[1]._replace(phi=np.zeros(p), phidot=np.zeros(p), tangent=np.zeros((p, n)))
     xd_ref = np.zeros_like(x)
     V_ref, Vdot_ref = _evaluate_reference(
-        x, xd_ref, law, *ref[:7], lw, ls_ref, np.zeros(n),
+        x, xd_ref, law, q.copy(), qd.copy(), *ref[:7], lw, ls_ref, np.zeros(n),
         np.full(p, BRANCH_NATURAL, dtype=np.int64), np.zeros(p))
     np.testing.assert_allclose(xd, xd_ref, rtol=1e-10, atol=1e-10 * np.abs(xd_ref).max())
     assert V == pytest.approx(V_ref, rel=1e-12)

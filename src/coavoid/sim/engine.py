@@ -142,18 +142,17 @@ LOG_FIELDS = ("t", "q", "qd", "u", "u_o", "u_a", "u_eps", "phi", "phidot", "W", 
 
 
 @njit(cache=True, nogil=True)
-def _evaluate_reference(x, xd, law, M, h, G, phi, grad, phidot, tangent, lw, ls, no_d,
-                        natural, no_w):  # pragma: no cover - compiled
+def _evaluate_reference(x, xd, law, q, qd, M, h, G, phi, grad, phidot, tangent, lw, ls,
+                        no_d, natural, no_w):  # pragma: no cover - compiled
     """The reference's ``_Plant.evaluate`` at ``x`` from its State: ``xdot`` into ``xd``.
 
-    The State comes from the reference's kernels (allocating); the law is
+    ``q`` and ``qd`` are copies of ``x``'s, the State from the reference's kernels
+    (allocating) at them; the law is
     :func:`~coavoid.control.cooperative.law.law_blas` (BLAS dot products) into ``lw``;
     ``phi``, ``phidot`` and ``tangent`` are copied into ``ls``.  Returns ``(V, Vdot)``.
     """
     offsets = law.offsets
     n = offsets[-1]
-    q = x[:n].copy()
-    qd = x[n:2 * n].copy()
     z = x[2 * n:].copy()
     V, Vdot = law_blas(law, LawState(q, qd, M, phi, grad, phidot, tangent), z, no_d, natural,
                        no_w, lw)
@@ -167,14 +166,17 @@ def _evaluate_reference(x, xd, law, M, h, G, phi, grad, phidot, tangent, lw, ls,
     return V, Vdot
 
 
-def _make_core(name: str, planar_fast: int, chain_fast: int, planar: int) -> Any:
-    """Build one compiled loop of the engine for one closed-loop kernel (see :data:`CORES`).
+def _make_core(kmode: int, geometry: int) -> Any:
+    """Build the engine's compiled loop for one kernel set and geometry (see :data:`CORES`).
 
-    The flags are the closure's constants: numba prunes the branches they rule out, so a
-    loop compiles only its own closed-loop kernel (one loop for every kernel compiled all
-    of them, several minutes of CPU, on any first run).  ``name`` is the loop's
-    ``__qualname__`` and so its cache file.
+    ``kmode`` and ``geometry`` become the closure's constants: numba prunes the branches
+    they rule out, so a loop compiles only its own closed-loop kernel (one loop for every
+    kernel compiled all of them, several minutes of CPU, on any first run).  Each loop has
+    its own ``__qualname__`` and so its own cache file.
     """
+    planar = int(geometry == GEOMETRY_PLANAR)
+    planar_fast = int(kmode == K_FAST and planar)
+    chain_fast = int(kmode == K_FAST and not planar)
 
     def core(x, i, resume, n_steps, dt, law, trig, pargs, cargs, cull, r, fp, fw, cw, log,
              k1, spd_prev, scal, chunk, located, phi_kind):  # pragma: no cover - compiled
@@ -195,16 +197,16 @@ def _make_core(name: str, planar_fast: int, chain_fast: int, planar: int) -> Any
         n = law.offsets[-1]
         nx = x.shape[0]
         n_pairs = r.shape[0]
-        no_d = np.zeros(n)
-        natural = np.full(n_pairs, BRANCH_NATURAL, dtype=np.int64)
-        no_w = np.zeros(n_pairs)
         if planar_fast == 1:
             lw = fw[8]
             ls = fw[1]
         elif chain_fast == 1:
             lw = cw[2]
             ls = cw[1]
-        else:
+        else:  # the reference's kernels, with the law's fixed inputs
+            no_d = np.zeros(n)
+            natural = np.full(n_pairs, BRANCH_NATURAL, dtype=np.int64)
+            no_w = np.zeros(n_pairs)
             lw = law_work(law.offsets, n_pairs, nx - 2 * n)
             ls = LawState(np.zeros(n), np.zeros(n), np.zeros((n, n)), np.zeros(n_pairs),
                           np.zeros((n_pairs, n)), np.zeros(n_pairs), np.zeros((n_pairs, n)))
@@ -245,20 +247,17 @@ def _make_core(name: str, planar_fast: int, chain_fast: int, planar: int) -> Any
                 elif chain_fast == 1:
                     V, Vdot = chain_closed_loop(src, dst, law, cargs, cull, c_ws, c_ls, c_lw,
                                                 c_fixed, c_lus)
-                elif planar == 1:
-                    q, qd = src[:n].copy(), src[n:2 * n].copy()
-                    st = planar_cell_state(q, qd, pargs[0], pargs[1], pargs[2], pargs[3],
-                                           pargs[4], pargs[5], pargs[6], pargs[7])
-                    V, Vdot = _evaluate_reference(src, dst, law, st[0], st[1], st[2], st[3],
-                                                  st[4], st[5], st[6], lw, ls, no_d,
-                                                  natural, no_w)
                 else:
                     q, qd = src[:n].copy(), src[n:2 * n].copy()
-                    sc = chain_cell_state(q, qd, cargs[0], cargs[1], cargs[2], cargs[3],
-                                          cargs[4], cargs[5], cargs[6], cargs[7], cargs[8],
-                                          cargs[9], cargs[10], cull, False)
-                    V, Vdot = _evaluate_reference(src, dst, law, sc[0], sc[1], sc[2], sc[3],
-                                                  sc[4], sc[5], sc[6], lw, ls, no_d,
+                    if planar == 1:
+                        st = planar_cell_state(q, qd, pargs[0], pargs[1], pargs[2], pargs[3],
+                                               pargs[4], pargs[5], pargs[6], pargs[7])
+                    else:
+                        st = chain_cell_state(q, qd, cargs[0], cargs[1], cargs[2], cargs[3],
+                                              cargs[4], cargs[5], cargs[6], cargs[7],
+                                              cargs[8], cargs[9], cargs[10], cull, False)
+                    V, Vdot = _evaluate_reference(src, dst, law, q, qd, st[0], st[1], st[2],
+                                                  st[3], st[4], st[5], st[6], lw, ls, no_d,
                                                   natural, no_w)
                 scal[2] += 1.0
                 if mode == R_K2 or mode == R_K3:  # as the reference's _Plant.rk4_advance: the
@@ -358,16 +357,13 @@ def _make_core(name: str, planar_fast: int, chain_fast: int, planar: int) -> Any
                     xs[j] = x[j] + half * kk[0, j]
                 mode = R_K2
 
-    core.__qualname__ = core.__name__ = name
+    core.__qualname__ = core.__name__ = (f"_core_{'planar' if planar else 'chain'}_"
+                                         f"{KERNELS[kmode]}")
     return njit(cache=True, nogil=True)(core)
 
 
-CORES = {
-    (K_FAST, GEOMETRY_PLANAR): _make_core("_core_planar_fast", 1, 0, 1),
-    (K_FAST, GEOMETRY_CHAIN): _make_core("_core_chain_fast", 0, 1, 0),
-    (K_REFERENCE, GEOMETRY_PLANAR): _make_core("_core_planar_reference", 0, 0, 1),
-    (K_REFERENCE, GEOMETRY_CHAIN): _make_core("_core_chain_reference", 0, 0, 0),
-}
+CORES = {(kmode, geometry): _make_core(kmode, geometry)
+         for kmode in (K_FAST, K_REFERENCE) for geometry in (GEOMETRY_PLANAR, GEOMETRY_CHAIN)}
 """The compiled loops, by ``(kernels, geometry)`` (``K_*``, ``GEOMETRY_*``)."""
 _core_planar_fast = CORES[K_FAST, GEOMETRY_PLANAR]  # module names: the cache check reads them
 _core_chain_fast = CORES[K_FAST, GEOMETRY_CHAIN]
