@@ -99,9 +99,9 @@ from coavoid.sim.simulate import (
     _rk4_advance,
     block_solve,
     check_run,
-    suspect_pairs,
     uncertified_message,
 )
+from coavoid.sim.steps import is_suspect
 
 KERNELS = ("fast", "reference")
 """The values of ``kernels`` of :func:`run_compiled` (see the module docstring)."""
@@ -306,7 +306,9 @@ def _make_simulate_core(name: str, exact: int) -> Any:
                     spd[k] = np.sqrt(ls.phidot[k] * ls.phidot[k] + w * w)
                 if i > 0:
                     t_hit = np.inf
-                    for k in suspect_pairs(phi_prev, spd_prev, ls.phi, spd, r_pair, dt):
+                    for k in range(n_pairs):  # the pairs suspect_pairs picks, no array
+                        if not is_suspect(phi_prev, spd_prev, ls.phi, spd, r_pair, dt, k):
+                            continue
                         s_min, phi_min, s_hit = locate(
                             phi_kind, cell_args, None, k,
                             phi_prev[k], ls.phi[k], r_pair[k], q_prev, qd_prev, x[:n],
