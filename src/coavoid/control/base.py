@@ -118,11 +118,14 @@ class Controller(Protocol):
         """Return the number of the controller's own states (0: none)."""
         ...
 
-    def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
+    def initial_internal(self, qd0: np.ndarray | None = None,
+                         q0: np.ndarray | None = None) -> np.ndarray:
         """Return the controller states at the start.
 
         Args:
             qd0: The initial stacked joint velocities [rad/s], ``(n_dof,)``, if known.
+            q0: The start configuration [rad], ``(n_dof,)``, if known (a controller whose
+                states start from it, such as the bounded law's reference, reads it).
 
         Returns:
             The states ``z``, ``(n_internal,)``.
@@ -195,11 +198,13 @@ class NoInternalStates:
         """Return 0: no controller states."""
         return 0
 
-    def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
+    def initial_internal(self, qd0: np.ndarray | None = None,
+                         q0: np.ndarray | None = None) -> np.ndarray:
         """Return an empty vector: no states.
 
         Args:
             qd0: Ignored.
+            q0: Ignored.
 
         Returns:
             ``(0,)`` zeros.

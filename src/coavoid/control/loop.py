@@ -183,7 +183,7 @@ class StepLoop:
         # the loop's new values, committed only once the step has succeeded
         loop = self._loop
         if loop is None:
-            z = np.asarray(ctrl.initial_internal(qd), dtype=float)
+            z = np.asarray(ctrl.initial_internal(qd, q0=q), dtype=float)
             t, tc, names, zero = 0.0, 0.0, cell.pair_names(), np.zeros(n)
         else:
             z, t, tc, names, zero = loop["z"], loop["t"], loop["tc"], loop["names"], loop["0"]

@@ -545,7 +545,7 @@ def simulate_mujoco(
                 cell, controller, model, data, jmap, probe, log, gap_log, ncon_log,
                 torque_log, contact_log, counters, step_times, torque, continuous,
                 use_callback, robust, hold, dt, n_steps, start, wall_time_limit, failure, qd0,
-                lyapunov_divergence, located)
+                lyapunov_divergence, located, q0)
     finally:
         mujoco.set_mjcb_control(previous)
     if warned and status == "diverged":
@@ -623,7 +623,7 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
           step_times: list[float], torque: np.ndarray, continuous: bool, use_callback: bool,
           robust: _Robust, hold: int, dt: float, n_steps: int, start: float,
           wall_limit: float, failure: list[BaseException], qd0: np.ndarray,
-          lyapunov_divergence: bool, located: np.ndarray
+          lyapunov_divergence: bool, located: np.ndarray, q0: np.ndarray
           ) -> tuple[str, str, list[tuple[float, str]], int]:
     """Run the stepping loop of :func:`simulate_mujoco`.
 
@@ -632,7 +632,7 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
     (:func:`~coavoid.sim.simulate.between_samples`, minima into ``located``).
     """
     events: list[tuple[float, str]] = []
-    z = controller.initial_internal(qd0)
+    z = controller.initial_internal(qd0, q0=q0)
     held: ControlOutput | None = None
     v0: float | None = None
     first_hit: tuple[str, str] | None = None

@@ -632,7 +632,7 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
     cell, ctrl, q0, qd0, duration, dt = _unpack(setup, duration, dt, integrator,
                                                 control_period)
     law = ctrl.compiled_law()
-    x0 = np.concatenate((q0, qd0, ctrl.initial_internal(qd0)))
+    x0 = np.concatenate((q0, qd0, ctrl.initial_internal(qd0, q0=q0)))
     n_steps = int(round(duration / dt))
     acc = np.full(N_ACC, np.nan)
     pair_min = np.full(cell.n_pairs, np.nan)

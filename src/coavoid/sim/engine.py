@@ -467,7 +467,7 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
     r = np.ascontiguousarray(cell.r, dtype=float)
     law = controller.compiled_law()
     trig = controller.trigger_params()
-    x = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
+    x = np.concatenate((q0, qd0, controller.initial_internal(qd0, q0=q0)))
     n_int = x.shape[0] - 2 * n
     core = CORES[K_FAST if kernels == "fast" else K_REFERENCE, geometry]
     phi_kind = PHI_PLANAR if geometry == GEOMETRY_PLANAR else PHI_CHAIN

@@ -425,7 +425,7 @@ def simulate(
                 wall_time_limit=wall_time_limit, stop_on_collision=stop_on_collision)
         if engine == "compiled":
             raise InputError(f"engine 'compiled' cannot run this setup: {why}")
-    x0 = np.concatenate((q0, qd0, controller.initial_internal(qd0)))
+    x0 = np.concatenate((q0, qd0, controller.initial_internal(qd0, q0=q0)))
     plant = _Plant(cell, controller)
     n_steps = int(round(duration / dt))
     log = RunLog(n_steps + 1, n, cell.n_pairs, cell.n_arms)

@@ -334,13 +334,15 @@ class CooperativeController(StepLoop):
     def _zb(self, a: int) -> int:
         return int(z_base(int(self.cell.offsets[a]), a))
 
-    def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
+    def initial_internal(self, qd0: np.ndarray | None = None,
+                         q0: np.ndarray | None = None) -> np.ndarray:
         """Return the controller states at the start.
 
         The filtered joint velocities start at ``qd0``, every timer, offset and flag at 0.
 
         Args:
             qd0: Initial stacked joint velocities [rad/s], ``(n_dof,)``; ``None``: zeros.
+            q0: The start configuration (unused: these states do not depend on it).
 
         Returns:
             The states ``z``, ``(n_internal,)`` (layout: :attr:`n_internal`).

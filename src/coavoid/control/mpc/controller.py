@@ -517,13 +517,15 @@ class MpcController(NoInternalStates, StepLoop):
         self.last = None
         self.history = []
 
-    def initial_internal(self, qd0: np.ndarray | None = None) -> np.ndarray:
+    def initial_internal(self, qd0: np.ndarray | None = None,
+                         q0: np.ndarray | None = None) -> np.ndarray:
         """Reset the warm start at the start of a run; the controller has no states.
 
         Called once at the start of every run.
 
         Args:
             qd0: The initial joint velocities (unused).
+            q0: The start configuration (unused).
 
         Returns:
             An empty array: no controller states.
