@@ -401,6 +401,14 @@ class Cell:
         """Number of collision pairs ``P``."""
         return len(self.pairs)
 
+    @property
+    def n_primitives(self) -> int:
+        """Number of collision primitives ``C``, the rows of :meth:`primitives`.
+
+        Per arm its end-effector point, then its capsules.
+        """
+        return int(self._prim0[-1])
+
     def pair_names(self) -> list[str]:
         """Return the label of every pair.
 
