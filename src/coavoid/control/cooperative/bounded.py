@@ -1,0 +1,261 @@
+r"""The bounded-torque cooperative law: the paper's law behind an explicit reference governor.
+
+See ``docs/math.md``, Bounded torques.  The law is the cooperative law of
+:class:`~coavoid.control.cooperative.controller.CooperativeController` with its tracking
+term aimed at a reference ``q_r`` (one more controller state per joint) instead of the
+goal, and the reference moved toward the goal only while the certificate has room below
+the budget level:
+
+.. math::
+
+    u      = u_o(q − q_r) + u_a − K_v q̇ + u_d + u_ε
+    V      = Σ_i [P_i(q_i − q_r,i) + ½ q̇_iᵀ M_i q̇_i] + Σ_k δ_k k_a,k V_a(φ_k)
+    q̇_r,i = κ_i f (q^d_i − q_r,i) / max(|q^d_i − q_r,i|, η)     f = clip(Δ/Γ, 0, 1),  Δ = Γ − V
+    q̇_r,i = κ_i |f| (q_i − q_r,i) / max(|q_i − q_r,i|, η)       when Δ < 0, f = max(Δ/Γ, −1)
+
+with ``Γ`` the operating level: ``(1 - margin)`` times the smaller of the budget level
+``Γ*`` and the velocity level ``Γ_v`` (:mod:`coavoid.control.cooperative.budget`).  With
+the reference frozen ``V̇`` is the cooperative law's (``<= 0``); the reference adds
+``u_oᵀ q̇_r``, and ``Δ >= 0`` is invariant because ``q̇_r`` vanishes with ``Δ``.  (Should
+``V`` pass ``Γ`` all the same, by integration error or a disturbance, the reference moves
+back toward ``q``: then ``u_oᵀ q̇_r <= 0`` and ``V`` falls.)  So
+``V <= Γ`` for all time when it holds at the start: every torque stays within its bound
+``U_j(Γ) <= τ̄_j − Ḡ_j``, so ``|u + G| <= τ̄``; every joint speed within its limit; every
+pair at least at its guaranteed clearance ``r + (R − r)/(1 + sqrt(Γ/(δ k_a)))``.
+
+The torque sent is ``clip(u, −τ̄ − G, τ̄ − G)`` per joint: under the theorem's assumptions
+the clip never acts; when it does (a run allowed without them) ``V̇`` carries its work
+``q̇ᵀ(u_clipped − u)``, so the certificate stays the truth.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from coavoid.control.base import ControlOutput
+from coavoid.control.cooperative import terms
+from coavoid.control.cooperative.budget import (
+    BudgetInputs,
+    budget_level,
+    clearance,
+    velocity_level,
+)
+from coavoid.control.cooperative.controller import CooperativeController
+from coavoid.control.gains import joint_damping
+from coavoid.errors import InputError
+from coavoid.model.bounds import CellBounds, cell_bounds
+from coavoid.model.cell import State
+
+__all__ = ["BOUNDED_KINDS", "MARGIN", "REFERENCE_SMOOTHING", "BoundedCooperativeController",
+           "stacked_limits"]
+
+BOUNDED_KINDS = ("cooperative", "distance-only", "none")
+"""The kinds the bounded law serves (their barrier is the paper's ``V_a``)."""
+MARGIN = 0.1
+"""The operating level is ``1 - MARGIN`` times the budget level (room for sampling)."""
+REFERENCE_SMOOTHING = 0.01
+"""``η`` [rad]: within it of its goal the reference slows in proportion to the distance."""
+REFERENCE_SPEED = 1.0
+"""Largest reference speed [rad/s] (halved velocity limits cap it further)."""
+
+
+def stacked_limits(cell: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Return every joint's effort and velocity limits, stacked over the arms.
+
+    Args:
+        cell: The cell.
+
+    Returns:
+        ``(effort [N m], velocity [rad/s])``, ``(N,)`` each (``inf``: none).
+    """
+    eff, vel = [], []
+    for arm in cell.arms:
+        n = arm.n_dof
+        eff.append(np.asarray(getattr(arm, "effort_limit", np.full(n, np.inf)), dtype=float))
+        vel.append(np.asarray(getattr(arm, "velocity_limit", np.full(n, np.inf)), dtype=float))
+    return np.concatenate(eff), np.concatenate(vel)
+
+
+@dataclass(eq=False)
+class BoundedCooperativeController(CooperativeController):
+    """The cooperative law within the robot's torque and speed limits (module docstring).
+
+    Its fields are those of
+    :class:`~coavoid.control.cooperative.controller.CooperativeController` and:
+
+    Attributes:
+        q_start: The stacked start configuration [rad], where the reference starts.
+        effort_limit: Per stacked joint effort limit ``τ̄`` [N m] (``None``: the arms').
+        velocity_limit: Per stacked joint velocity limit ``v̄`` [rad/s] (``None``: the
+            arms').
+        reference_speed: Largest reference speed per arm [rad/s] (``None``: 1 rad/s
+            capped at half the arm's smallest velocity limit).
+        bounds: The cell's sampled bounds (``None``: sampled here,
+            :func:`~coavoid.model.bounds.cell_bounds`).
+
+    Raises:
+        InputError: For a kind other than :data:`BOUNDED_KINDS`, the section-5 reading, a
+            ``q_start`` or limit of the wrong shape, or what the base class refuses.
+    """
+
+    q_start: np.ndarray | None = None
+    effort_limit: np.ndarray | None = None
+    velocity_limit: np.ndarray | None = None
+    reference_speed: np.ndarray | None = None
+    bounds: CellBounds | None = None
+    budget: BudgetInputs = field(init=False, repr=False)
+    level_torque: float = field(init=False)
+    level_velocity: float = field(init=False)
+    level: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        """Check the options, then find the budget and the operating level."""
+        if self.kind not in BOUNDED_KINDS:
+            raise InputError(f"limits = 'urdf' needs kind {', '.join(BOUNDED_KINDS)}, not "
+                             f"{self.kind!r} (set limits = 'none' to run it unbounded)")
+        if self.kp_reading != "eq11":
+            raise InputError("limits = 'urdf' needs kp_reading = 'eq11' (its torque bound "
+                             "reads kp as the eq. 11 gain)")
+        self.fast_step = False  # the compiled step runs the unbounded law only
+        self._with_reference = False  # the base packs the cooperative law's states only
+        super().__post_init__()
+        self._with_reference = True
+        c = self.cell
+        n = c.n_dof
+        if self.q_start is None:
+            raise InputError("q_start: the bounded law's reference starts at the start "
+                             "configuration; give it")
+        self.q_start = np.asarray(self.q_start, dtype=float)
+        if self.q_start.shape != (n,) or not np.all(np.isfinite(self.q_start)):
+            raise InputError(f"q_start: expected {n} finite values")
+        eff, vel = stacked_limits(c)
+        self.effort_limit = _limits("effort_limit", self.effort_limit, eff)
+        self.velocity_limit = _limits("velocity_limit", self.velocity_limit, vel)
+        if self.bounds is None:
+            self.bounds = cell_bounds(c)
+        arm_of = np.repeat(np.arange(c.n_arms), np.diff(c.offsets))
+        g = self.gains
+        self.budget = BudgetInputs(
+            effort=self.effort_limit, velocity=self.velocity_limit,
+            k_v=joint_damping(g, c.arms),
+            k_p=np.array([g[a].k_p for a in arm_of], dtype=float),
+            mu_o=np.array([g[a].mu_o for a in arm_of], dtype=float),
+            const=np.array([g[a].rho + g[a].mu_eps for a in arm_of], dtype=float),
+            r=np.asarray(c.r, float), R=np.asarray(c.R, float), k_a=np.asarray(c.k_a, float),
+            delta=np.asarray(c.delta, float), bounds=self.bounds)
+        self.level_torque = budget_level(self.budget)
+        self.level_velocity = velocity_level(self.budget)
+        self.level = (1.0 - MARGIN) * min(self.level_torque, self.level_velocity)
+        if self.reference_speed is None:
+            speeds = []
+            for s in c.slices:
+                v = self.velocity_limit[s]
+                cap = 0.5 * float(np.min(v)) if np.isfinite(v).any() else math.inf
+                speeds.append(min(REFERENCE_SPEED, cap))
+            self.reference_speed = np.array(speeds, dtype=float)
+        self.reference_speed = np.asarray(self.reference_speed, dtype=float).reshape(-1)
+        if self.reference_speed.shape != (c.n_arms,) or np.any(self.reference_speed <= 0) \
+                or not np.all(np.isfinite(self.reference_speed)):
+            raise InputError(f"reference_speed: expected {c.n_arms} finite values > 0")
+        self._n_inner = 2 * n + 4 * c.n_arms
+
+    @property
+    def bounded(self) -> bool:
+        """Whether a finite level governs the reference (some joint has a finite limit)."""
+        return math.isfinite(self.level)
+
+    @property
+    def n_internal(self) -> int:
+        """The cooperative law's states, then the reference ``q_r`` (``n_dof`` values)."""
+        inner = 2 * self.cell.n_dof + 4 * self.cell.n_arms
+        return inner + self.cell.n_dof if getattr(self, "_with_reference", True) else inner
+
+    def initial_internal(self, qd0: np.ndarray | None = None,
+                         q0: np.ndarray | None = None) -> np.ndarray:
+        """Return the controller states at the start: the reference at ``q0``.
+
+        Args:
+            qd0: Initial stacked joint velocities [rad/s]; ``None``: zeros.
+            q0: Start configuration [rad]; ``None``: :attr:`q_start`.
+
+        Returns:
+            The states ``z``, ``(n_internal,)``.
+        """
+        # the base fills the cooperative law's states (the first of n_internal) and zeros
+        inner = CooperativeController.initial_internal(self, qd0)[:self._n_inner]
+        start = self.q_start if q0 is None else np.asarray(q0, dtype=float)
+        return np.concatenate((inner, np.asarray(start, dtype=float)))
+
+    def compiled_law(self) -> None:  # type: ignore[override]
+        """The bounded law has no compiled form (yet): ``None``, the reference path runs."""
+        return None
+
+    def guaranteed_clearance(self) -> np.ndarray:
+        """Return every pair's clearance that ``V <= Γ`` guarantees [m], ``(P,)``."""
+        c = self.cell
+        return clearance(self.level, c.r, c.R, c.k_a, c.delta)
+
+    def __call__(
+        self, state: State, z: np.ndarray | None = None, *, branch: np.ndarray | None = None,
+        d: np.ndarray | None = None, w_given: np.ndarray | None = None,
+    ) -> ControlOutput:
+        """Evaluate the bounded law (arguments as the base class's ``__call__``).
+
+        Returns:
+            The torques (clipped to the limits), diagnostics, ``V`` and ``Vdot`` of the
+            bounded law, and ``zdot`` (the reference's rate last).
+        """
+        c = self.cell
+        n = c.n_dof
+        if z is None:
+            z = self.initial_internal(q0=state.q)
+        z = np.ascontiguousarray(z, dtype=float)
+        if z.shape != (self.n_internal,):
+            raise InputError(f"z: expected {self.n_internal} controller states, got "
+                             f"shape {z.shape}")
+        zin, qr = z[:self._n_inner], z[self._n_inner:]
+        out = CooperativeController.__call__(self, state, zin, branch=branch, d=d,
+                                             w_given=w_given)
+        goal = self.q_goal + self.goal_offsets(zin)
+        u_o = np.zeros(n)
+        V = out.V
+        qr_dot = np.zeros(n)
+        reading = terms.READING_EQ11
+        for a, s in enumerate(c.slices):
+            g = self.gains[a]
+            e_goal = state.q[s] - goal[s]
+            e_ref = state.q[s] - qr[s]
+            V += (terms.tracking_potential(e_ref, g.k_p, g.mu_o, reading)
+                  - terms.tracking_potential(e_goal, g.k_p, g.mu_o, reading))
+            u_o[s] = terms.tracking_torque(e_ref, g.k_p, g.mu_o, reading)
+        frac = min(max((self.level - V) / self.level, -1.0), 1.0) if self.bounded else 1.0
+        assert self.reference_speed is not None
+        for a, s in enumerate(c.slices):
+            # room left (frac > 0): toward the goal; none (frac < 0, reachable only by
+            # integration error or a disturbance): back toward q, which lowers V
+            err = goal[s] - qr[s] if frac >= 0.0 else state.q[s] - qr[s]
+            norm = float(np.sqrt(err @ err))
+            qr_dot[s] = (self.reference_speed[a] * abs(frac) * err
+                         / max(norm, REFERENCE_SMOOTHING))
+        u = out.u - out.u_o + u_o
+        Vdot = out.Vdot + float(u_o @ qr_dot)
+        assert self.effort_limit is not None
+        u_sent = np.clip(u, -self.effort_limit - state.G, self.effort_limit - state.G)
+        Vdot += float(state.qd @ (u_sent - u))
+        zdot = np.concatenate((out.zdot, qr_dot))
+        return ControlOutput(u_sent, u_o, out.u_a, out.u_d, out.u_eps, out.W, out.Va, out.dVa,
+                             float(V), float(Vdot), zdot, out.eps_amp)
+
+
+def _limits(name: str, given: Any, default: np.ndarray) -> np.ndarray:
+    if given is None:
+        return np.asarray(default, dtype=float)
+    x = np.asarray(given, dtype=float)
+    x = np.broadcast_to(x, default.shape).astype(float) if x.ndim == 0 else x
+    if x.shape != default.shape or np.any(np.isnan(x)) or np.any(x <= 0):
+        raise InputError(f"{name}: expected {default.shape[0]} values > 0 (inf: none)")
+    return x
