@@ -84,6 +84,47 @@ def test_the_protocol_and_the_capabilities(arm: Arm) -> None:
     assert arm.urdf_path is None or Path(arm.urdf_path).is_file()
 
 
+def test_limits(arm: Arm) -> None:
+    """Effort and velocity limits: ``n`` values > 0 (inf: none), overridden on a copy."""
+    n = arm.n_dof
+    for lim in (arm.effort_limit, arm.velocity_limit):
+        assert lim.shape == (n,) and np.all(lim > 0)
+    if arm.planar:  # a planar arm has none unless given
+        assert np.all(np.isinf(arm.effort_limit)) and np.all(np.isinf(arm.velocity_limit))
+    else:  # the shipped URDF arms give every joint both
+        assert np.all(np.isfinite(arm.effort_limit)) and np.all(np.isfinite(arm.velocity_limit))
+    effort = np.arange(1.0, n + 1.0)
+    other = arm.with_limits(effort=effort, velocity=2.5)
+    assert isinstance(other, Arm) and type(other) is type(arm)
+    np.testing.assert_array_equal(other.effort_limit, effort)
+    np.testing.assert_array_equal(other.velocity_limit, np.full(n, 2.5))
+    np.testing.assert_array_equal(other.with_limits(velocity=np.inf).effort_limit, effort)
+    np.testing.assert_array_equal(arm.with_limits().effort_limit, arm.effort_limit)
+    assert not np.array_equal(arm.effort_limit, effort)  # the original is untouched
+    np.testing.assert_array_equal(other.scaled(mass_factor=2.0).effort_limit, effort)
+    q = _states(arm, 1)[0][0]
+    np.testing.assert_array_equal(other.gravity_vector(q), arm.gravity_vector(q))
+    for bad in (0.0, -1.0, np.nan, np.ones(n + 1), [np.nan] * n, "a"):
+        with pytest.raises(InputError):
+            arm.with_limits(effort=bad)  # type: ignore[arg-type]
+        with pytest.raises(InputError):
+            arm.with_limits(velocity=bad)  # type: ignore[arg-type]
+
+
+def test_gravity_path_is_the_gravity_vector_at_every_sample(arm: Arm) -> None:
+    rng = np.random.default_rng(6)
+    lo = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    path = rng.uniform(lo, hi, size=(40, arm.n_dof))
+    want = np.array([arm.gravity_vector(q) for q in path])
+    got = arm.gravity_path(path)
+    assert got.shape == (40, arm.n_dof) and np.abs(want).max() > 1.0  # gravity acts
+    np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12 * _scale(want))
+    assert arm.gravity_path(path[:0]).shape == (0, arm.n_dof)
+    with pytest.raises(InputError):
+        arm.gravity_path(np.zeros((3, arm.n_dof + 1)))
+
+
 def test_shapes(arm: Arm) -> None:
     n, B = arm.n_dof, arm.n_dof + 1
     q, qd = _states(arm, 1)[0]

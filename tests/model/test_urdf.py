@@ -255,6 +255,45 @@ def test_panda_limits_match_urdf() -> None:
     assert a.ee_frame_name == "panda_hand_tcp"
 
 
+@pytest.mark.parametrize("name", sorted(EXPECTED_DOF))
+def test_effort_and_velocity_limits_are_the_urdf_s(name: str) -> None:
+    """Read off the file's ``<limit effort velocity>`` of each kept joint (0 or none: inf)."""
+    a = arm(name)
+    root = ET.parse(robots_folder() / ROBOTS[name].urdf).getroot()
+    # the robot's own joints (a <transmission> names joints too)
+    limits = {j.get("name"): j.find("limit") for j in root.findall("joint")}
+    for k, jn in enumerate(a.joint_names):
+        lim = limits[jn]
+        for key, got in (("effort", a.effort_limit[k]), ("velocity", a.velocity_limit[k])):
+            value = float(lim.get(key, 0.0)) if lim is not None else 0.0
+            assert got == (value if value > 0 else math.inf), (name, jn, key)
+
+
+def test_panda_and_ur5_limits_by_value() -> None:
+    panda, ur5 = arm("panda"), arm("ur5")
+    np.testing.assert_array_equal(panda.effort_limit, [87, 87, 87, 87, 12, 12, 12])
+    np.testing.assert_array_equal(panda.velocity_limit, [2.175] * 4 + [2.61] * 3)
+    np.testing.assert_array_equal(ur5.effort_limit, [150, 150, 150, 28, 28, 28])
+    assert np.all(np.isinf(arm("double_pendulum").effort_limit))  # its URDF gives 0
+
+
+def test_limit_overrides_at_construction_and_on_a_copy() -> None:
+    a = UrdfArm(source="panda", effort_limit=50.0, velocity_limit=[1, 1, 1, 1, 2, 2, math.inf])
+    np.testing.assert_array_equal(a.effort_limit, np.full(7, 50.0))
+    np.testing.assert_array_equal(a.velocity_limit, [1, 1, 1, 1, 2, 2, math.inf])
+    b = a.with_limits(effort=[80.0] * 7)
+    np.testing.assert_array_equal(b.effort_limit, np.full(7, 80.0))
+    np.testing.assert_array_equal(b.velocity_limit, a.velocity_limit)
+    np.testing.assert_array_equal(a.effort_limit, np.full(7, 50.0))  # the original kept
+    assert b.data is not a.data and b.velocity_limit is not a.velocity_limit
+    q = np.full(7, 0.3)
+    np.testing.assert_array_equal(b.gravity_vector(q), a.gravity_vector(q))
+    np.testing.assert_array_equal(a.scaled(mass_factor=2.0).effort_limit, a.effort_limit)
+    for bad in (0.0, -1.0, math.nan, [1.0] * 6, "x"):
+        with pytest.raises(InputError, match="effort_limit"):
+            UrdfArm(source="panda", effort_limit=bad)  # type: ignore[arg-type]
+
+
 # --- base placement ----------------------------------------------------------------------
 def test_base_placement_moves_everything() -> None:
     base = (0.4, -1.2, 0.3, 0.2, -0.35, 2.1)

@@ -38,6 +38,14 @@ Capabilities, so that no code needs to ask for a class:
   compiled serial kernels) or ``None`` (only the Python methods below).
 * ``urdf_path``: the URDF file the model was read from (``None`` for an analytic model).
 
+Limits.  ``lower`` / ``upper`` bound each joint's angle [rad], ``effort_limit`` its torque
+``|u + G|`` [N m] and ``velocity_limit`` its speed ``|qd|`` [rad/s]; ``inf`` (``-inf`` for
+``lower``) where there is none.  A URDF arm reads them from its file, a planar arm has
+none unless given; :meth:`Arm.with_limits` returns a copy with per-joint overrides of the
+effort and velocity limits (:func:`limit_vector` checks them).  Nothing in the model
+enforces them: the scenario's plant, its controller and its metrics read them
+(``docs/scenarios.md``, ``docs/formats.md``).
+
 A new arm model is one module with a class that has these members; it is then tested by
 adding it to the list of arms in ``tests/model/test_arm_contract.py``.
 """
@@ -53,7 +61,7 @@ import numpy as np
 
 from coavoid.errors import InputError
 
-__all__ = ["Arm", "Kernel", "joint_vector"]
+__all__ = ["Arm", "Kernel", "joint_vector", "limit_vector"]
 
 Kernel = Literal["planar", "serial"]
 """Names of the fused compiled cell kernels an arm can be served by."""
@@ -102,6 +110,16 @@ class Arm(Protocol):
     @property
     def upper(self) -> np.ndarray:
         """Upper joint limits (n,) [rad]; ``inf`` where unlimited."""
+        ...
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """Largest joint torque ``|u + G|`` (n,) [N m]; ``inf`` where none."""
+        ...
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        """Largest joint speed ``|qd|`` (n,) [rad/s]; ``inf`` where none."""
         ...
 
     @property
@@ -263,6 +281,37 @@ class Arm(Protocol):
         """
         ...
 
+    def gravity_path(self, q_path: np.ndarray) -> np.ndarray:
+        """Return the gravity torques at every sample of a joint path.
+
+        The rows of :meth:`gravity_vector`, computed at once where the model allows
+        (:mod:`coavoid.model.arms.paths`).
+
+        Args:
+            q_path: Joint angles, shape ``(T, n)`` [rad].
+
+        Returns:
+            ``G`` at each sample, shape ``(T, n)`` [N m].
+        """
+        ...
+
+    def with_limits(self, *, effort: float | Sequence[float] | np.ndarray | None = None,
+                    velocity: float | Sequence[float] | np.ndarray | None = None) -> Arm:
+        """Return a copy whose effort and velocity limits are overridden.
+
+        Args:
+            effort: New :attr:`effort_limit` [N m]: one value for every joint or one per
+                joint, each > 0 (``inf``: none); ``None`` keeps the current ones.
+            velocity: New :attr:`velocity_limit` [rad/s], the same forms.
+
+        Returns:
+            The copy, of the same kind, sharing nothing mutable with this arm.
+
+        Raises:
+            InputError: A value is not > 0, NaN, or the list has the wrong length.
+        """
+        ...
+
     def scaled(self, *, mass_factor: float = 1.0, inertia_factor: float = 1.0) -> Arm:
         """Return a copy with scaled masses and inertias (a controller's model with errors).
 
@@ -302,6 +351,38 @@ def joint_vector(q: object, n_dof: int, arm_name: str, name: str = "q") -> np.nd
     # iff an entry is (or on overflow, which the full test then clears)
     if not math.isfinite(arr.dot(arr)) and not np.all(np.isfinite(arr)):
         raise InputError(f"{name}: joint values of arm {arm_name!r} must be finite")
+    return arr
+
+
+def limit_vector(value: object, n_dof: int, arm_name: str, name: str) -> np.ndarray:
+    """Return an effort or velocity limit as ``n_dof`` values, each > 0 or ``inf``.
+
+    Args:
+        value: One number for every joint, or one per joint.
+        n_dof: The arm's number of joints.
+        arm_name: The arm's name, for the message.
+        name: The argument's name, for the message.
+
+    Returns:
+        The limits, shape ``(n_dof,)``, a new array.
+
+    Raises:
+        InputError: ``value`` is not numbers, has another length, or a value is not > 0
+            (NaN included).
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected a number or {n_dof} numbers for arm "
+                         f"{arm_name!r}, got {value!r}") from None
+    if arr.ndim == 0:
+        arr = np.full(n_dof, float(arr))
+    if arr.shape != (n_dof,):
+        raise InputError(f"{name}: expected a number or {n_dof} values (one per joint) for "
+                         f"arm {arm_name!r}, got shape {arr.shape}")
+    if not np.all(arr > 0.0):  # NaN fails too
+        raise InputError(f"{name}: every limit of arm {arm_name!r} must be > 0 (inf: none), "
+                         f"got {arr.tolist()}")
     return arr
 
 

@@ -57,8 +57,8 @@ import numpy as np
 from numba import njit
 
 from coavoid.errors import InputError
-from coavoid.model.arms.base import Kernel, joint_path, joint_vector
-from coavoid.model.arms.paths import planar_tip_path
+from coavoid.model.arms.base import Kernel, joint_path, joint_vector, limit_vector
+from coavoid.model.arms.paths import planar_gravity_path, planar_tip_path
 
 FloatArray = np.ndarray
 
@@ -410,6 +410,9 @@ class PlanarArm:
         base: ``(x, y)`` [m] or ``(x, y, yaw)`` [m, m, rad]; default the origin.
         gravity: In-plane gravity vector [m/s^2]; default ``(0, 0)``.
         name: Name of the arm in messages and reports.
+        effort_limit: Largest joint torque ``|u + G|`` [N m], one value or one per
+            joint, each > 0; default ``inf`` (none).
+        velocity_limit: Largest joint speed [rad/s], the same forms; default ``inf``.
 
     Attributes:
         lengths: Link lengths [m], shape ``(n_dof,)``.
@@ -420,11 +423,13 @@ class PlanarArm:
         gravity: In-plane gravity vector [m/s^2], shape ``(2,)``.
         name: Name of the arm.
         n_dof: Number of joints (links).
+        effort_limit: Joint torque limits [N m], shape ``(n_dof,)`` (``inf``: none).
+        velocity_limit: Joint speed limits [rad/s], shape ``(n_dof,)`` (``inf``: none).
 
     Raises:
         InputError: A vector has the wrong length or a non-finite entry; no link, or a
             length, mass or inertia <= 0; a centre of mass off its link; a base that is
-            neither ``[x, y]`` nor ``[x, y, yaw]``.
+            neither ``[x, y]`` nor ``[x, y, yaw]``; a limit that is not > 0.
     """
 
     lengths: FloatArray
@@ -440,6 +445,9 @@ class PlanarArm:
     #: joint limits: none (``-inf`` / ``inf``)
     lower: FloatArray = field(init=False, repr=False)
     upper: FloatArray = field(init=False, repr=False)
+    #: effort and velocity limits: none unless given (``inf``)
+    effort_limit: FloatArray = field(init=False, repr=False)
+    velocity_limit: FloatArray = field(init=False, repr=False)
     #: the end effector is the tip of the last link: body n, ``(L_n, 0, 0)`` in its frame
     ee_body: int = field(init=False, repr=False)
     ee_local: FloatArray = field(init=False, repr=False)
@@ -459,6 +467,8 @@ class PlanarArm:
         base: Sequence[float] = (0.0, 0.0, 0.0),
         gravity: Sequence[float] = (0.0, 0.0),
         name: str = "arm",
+        effort_limit: float | Sequence[float] = np.inf,
+        velocity_limit: float | Sequence[float] = np.inf,
     ) -> None:
         L = _vec("lengths", lengths)
         n = L.shape[0]
@@ -483,6 +493,8 @@ class PlanarArm:
             ("joint_names", tuple(f"joint{k + 1}" for k in range(n))),
             ("lower", np.full(n, -np.inf)), ("upper", np.full(n, np.inf)),
             ("ee_body", n), ("ee_local", np.array([L[-1], 0.0, 0.0])),
+            ("effort_limit", limit_vector(effort_limit, n, name, "effort_limit")),
+            ("velocity_limit", limit_vector(velocity_limit, n, name, "velocity_limit")),
         ):
             object.__setattr__(self, key, val)
 
@@ -682,6 +694,22 @@ class PlanarArm:
         return gravity_vector(self._q(q), self.lengths, self.masses, self.com,
                               self.base, self.gravity)
 
+    def gravity_path(self, q_path: FloatArray) -> FloatArray:
+        """Return the gravity torques at every sample of a joint path.
+
+        Args:
+            q_path: Joint angles [rad], shape ``(T, n_dof)``.
+
+        Returns:
+            The rows of :meth:`gravity_vector`, ``(T, n_dof)`` [N m]
+                (:func:`~coavoid.model.arms.paths.planar_gravity_path`).
+
+        Raises:
+            InputError: ``q_path`` has the wrong shape.
+        """
+        return planar_gravity_path(joint_path(q_path, self.n_dof, self.name), self.lengths,
+                                   self.masses, self.com, self.base, self.gravity)
+
     def dynamics(self, q: FloatArray, qd: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Return ``(M(q), C(q, qd) qd, G(q))``.
 
@@ -720,10 +748,36 @@ class PlanarArm:
         if not (mass_factor > 0 and inertia_factor > 0 and np.isfinite(mass_factor)
                 and np.isfinite(inertia_factor)):
             raise InputError("mass_factor and inertia_factor must be finite and > 0")
-        return PlanarArm(lengths=self.lengths.tolist(),
-                         masses=(self.masses * mass_factor).tolist(), com=self.com.tolist(),
-                         inertias=(self.inertias * inertia_factor).tolist(),
-                         base=self.base.tolist(), gravity=self.gravity.tolist(), name=self.name)
+        return self._copy(masses=self.masses * mass_factor,
+                          inertias=self.inertias * inertia_factor)
+
+    def _copy(self, **changes: object) -> PlanarArm:
+        """Return a new arm with this one's parameters but ``changes`` (constructor keys)."""
+        kwargs: dict[str, object] = {  # copies: the new arm shares no array with this one
+            key: getattr(self, key).copy() for key in (
+                "lengths", "masses", "com", "inertias", "base", "gravity", "effort_limit",
+                "velocity_limit")}
+        kwargs.update(changes)
+        return PlanarArm(name=self.name, **kwargs)  # type: ignore[arg-type]
+
+    def with_limits(self, *, effort: float | Sequence[float] | FloatArray | None = None,
+                    velocity: float | Sequence[float] | FloatArray | None = None
+                    ) -> PlanarArm:
+        """Return a copy with other effort and velocity limits.
+
+        Args:
+            effort: The copy's :attr:`effort_limit` [N m]: one value or one per joint,
+                each > 0 (``inf``: none); ``None`` keeps this arm's.
+            velocity: The copy's :attr:`velocity_limit` [rad/s], the same forms.
+
+        Returns:
+            The copy (every other parameter the same).
+
+        Raises:
+            InputError: A limit is not > 0 or the list has the wrong length.
+        """
+        return self._copy(effort_limit=self.effort_limit if effort is None else effort,
+                          velocity_limit=self.velocity_limit if velocity is None else velocity)
 
     def paper_parameters(self) -> tuple[float, float, float]:
         """Return ``(alpha, beta, gamma)`` of the paper's 2-link model (section 5.1).

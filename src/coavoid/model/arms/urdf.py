@@ -34,6 +34,10 @@ friction/damping of the URDF are not modelled.
 Joint limits.  ``lower`` / ``upper`` are the URDF limits; continuous joints have
 ``-inf`` / ``inf``.  A revolute joint whose URDF limits are degenerate (``lower >=
 upper``, e.g. the ``0 0`` placeholders of the double pendulum) is treated as unlimited.
+``effort_limit`` / ``velocity_limit`` are the reduced model's ``effortLimit`` /
+``velocityLimit`` (the URDF's ``<limit effort velocity>``); a value of 0 or none (both
+unspecified in URDF) is ``inf``.  The constructor's ``effort_limit`` / ``velocity_limit``
+and :meth:`UrdfArm.with_limits` override them per joint.
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ import math
 import os
 import sys
 import tempfile
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, ClassVar
@@ -53,8 +57,8 @@ import numpy as np
 import pinocchio as pin
 
 from coavoid.errors import InputError
-from coavoid.model.arms.base import Kernel, joint_path, joint_vector
-from coavoid.model.arms.paths import serial_point_path
+from coavoid.model.arms.base import Kernel, joint_path, joint_vector, limit_vector
+from coavoid.model.arms.paths import serial_gravity_path, serial_point_path
 from coavoid.model.arms.robots import ROBOTS, RobotEntry, robot_names, robots_folder, share_folder
 from coavoid.model.arms.serial_kernels import SerialChain, serial_frames, serial_point
 from coavoid.model.geometry.shapes import shape_vertices
@@ -180,6 +184,15 @@ def _first_error(noise: str) -> str:
     return ""
 
 
+def _each_sample(qs: FloatArray, fn: Callable[[FloatArray], FloatArray], width: int
+                 ) -> FloatArray:
+    """Return ``fn(q)`` (``width`` values) for each row ``q`` of ``qs``, stacked."""
+    out = np.empty((qs.shape[0], width))
+    for k in range(qs.shape[0]):
+        out[k] = fn(qs[k])
+    return out
+
+
 class UrdfArm:
     """A serial arm of revolute joints read from a URDF file (see the module docstring).
 
@@ -198,6 +211,9 @@ class UrdfArm:
         gravity: The world gravity vector [m/s^2], 3 values.
         locked: Joint names mapped to the values at which they are locked [rad or m]
             (any joint of the file may be locked, arm joints included).
+        effort_limit: Override of the URDF's effort limits [N m]: one value or one per
+            kept joint, each > 0 (``inf``: none); ``None`` keeps the file's.
+        velocity_limit: Override of its velocity limits [rad/s], the same forms.
 
     Attributes:
         name: The arm's name.
@@ -210,6 +226,8 @@ class UrdfArm:
         joint_names: Names of the kept joints, root first.
         lower: Lower joint limits, shape ``(n,)`` [rad] (``-inf`` where unlimited).
         upper: Upper joint limits, shape ``(n,)`` [rad] (``inf`` where unlimited).
+        effort_limit: Joint torque limits, shape ``(n,)`` [N m] (``inf`` where none).
+        velocity_limit: Joint speed limits, shape ``(n,)`` [rad/s] (``inf`` where none).
         locked: Every locked joint of the file and its value.
         ee_frame_name: Name of the URDF frame the end effector is attached to.
         ee_offset: The end-effector point in that frame, shape ``(3,)`` [m].
@@ -219,8 +237,9 @@ class UrdfArm:
         collision_model: The Pinocchio collision model of the reduced model.
 
     Raises:
-        InputError: If ``name``, ``base``, ``gravity`` or ``locked`` is malformed, the
-            robot or file is unknown or cannot be loaded, or Pinocchio is missing.
+        InputError: If ``name``, ``base``, ``gravity``, ``locked`` or a limit is
+            malformed, the robot or file is unknown or cannot be loaded, or Pinocchio is
+            missing.
     """
 
     #: a URDF arm is spatial: drawn in 3-D, with its own collision geometry
@@ -234,6 +253,8 @@ class UrdfArm:
         name: str = "arm",
         gravity: Sequence[float] = (0.0, 0.0, -9.81),
         locked: Mapping[str, float] | None = None,
+        effort_limit: float | Sequence[float] | None = None,
+        velocity_limit: float | Sequence[float] | None = None,
     ) -> None:
         if not isinstance(name, str) or not name:
             raise InputError("name: expected a non-empty string")
@@ -282,6 +303,15 @@ class UrdfArm:
                                   self.configuration(rng.uniform(-1.0, 1.0, self.n_dof))))
         self._crba_symmetric = bool(np.array_equal(probe, probe.T))
         self._setup_fast_kinematics()
+        self._set_limits(effort_limit, velocity_limit)
+
+    def _set_limits(self, effort: object, velocity: object) -> None:
+        """Set the effort and velocity limits: the file's, or the overrides given."""
+        if effort is not None:
+            self.effort_limit = limit_vector(effort, self.n_dof, self.name, "effort_limit")
+        if velocity is not None:
+            self.velocity_limit = limit_vector(velocity, self.n_dof, self.name,
+                                               "velocity_limit")
 
     def _setup_fast_kinematics(self) -> None:
         """Set the end-effector body and point and the compiled serial chain.
@@ -488,6 +518,14 @@ class UrdfArm:
             if lo < hi:
                 lower[k], upper[k] = lo, hi
         self.lower, self.upper = lower, upper
+        idx_v = [model.joints[k + 1].idx_v for k in range(n)]
+
+        def unspecified_is_inf(values: Any) -> FloatArray:
+            arr = np.array([float(values[i]) for i in idx_v])
+            return np.where(arr > 0.0, arr, np.inf)  # 0 (or nothing) in URDF: no limit
+
+        self.effort_limit = unspecified_is_inf(model.effortLimit)
+        self.velocity_limit = unspecified_is_inf(model.velocityLimit)
         self._idx_q = np.array([model.joints[k + 1].idx_q for k in range(n)], dtype=int)
         self._plain = model.nq == n and not self._continuous.any()
 
@@ -605,10 +643,7 @@ class UrdfArm:
         if ch is not None:
             return serial_point_path(qs, ch.placements, ch.axes, ch.base, self.ee_body,
                                      self.ee_local)
-        out = np.empty((qs.shape[0], 3))
-        for k in range(qs.shape[0]):
-            out[k] = self.end_effector(qs[k])[0]
-        return out
+        return _each_sample(qs, lambda q: self.end_effector(q)[0], 3)
 
     def joint_positions(self, q: FloatArray) -> FloatArray:
         """Return the world origins of the kept joints and, last, the end effector.
@@ -741,6 +776,53 @@ class UrdfArm:
         """
         return np.array(pin.computeGeneralizedGravity(self.model, self.data,
                                                       self.configuration(q)))
+
+    def gravity_path(self, q_path: FloatArray) -> FloatArray:
+        """Return the gravity torques at every sample of a joint path.
+
+        Vectorised over the samples for a plain revolute chain
+        (:func:`~coavoid.model.arms.paths.serial_gravity_path`); one Pinocchio call per
+        sample otherwise.
+
+        Args:
+            q_path: Joint angles [rad], shape ``(T, n)``.
+
+        Returns:
+            The rows of :meth:`gravity_vector`, ``(T, n)`` [N m].
+
+        Raises:
+            InputError: If ``q_path`` has the wrong shape.
+        """
+        qs = joint_path(q_path, self.n_dof, self.name)
+        ch = self.serial_chain
+        if ch is not None:
+            return serial_gravity_path(qs, ch.placements, ch.axes, ch.base, ch.masses,
+                                       ch.levers, self.gravity)
+        return _each_sample(qs, self.gravity_vector, self.n_dof)
+
+    def with_limits(self, *, effort: float | Sequence[float] | FloatArray | None = None,
+                    velocity: float | Sequence[float] | FloatArray | None = None
+                    ) -> UrdfArm:
+        """Return a copy with other effort and velocity limits.
+
+        The copy shares the (read-only) Pinocchio model and has its own data.
+
+        Args:
+            effort: The copy's :attr:`effort_limit` [N m]: one value or one per joint,
+                each > 0 (``inf``: none); ``None`` keeps this arm's.
+            velocity: The copy's :attr:`velocity_limit` [rad/s], the same forms.
+
+        Returns:
+            The copy.
+
+        Raises:
+            InputError: A limit is not > 0 or the list has the wrong length.
+        """
+        other = copy.copy(self)
+        other.data = self.model.createData()
+        other._set_limits(self.effort_limit if effort is None else effort,
+                          self.velocity_limit if velocity is None else velocity)
+        return other
 
     def dynamics(self, q: FloatArray, qd: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Return ``(M(q), C(q, qd) qd, G(q))`` in one call.
