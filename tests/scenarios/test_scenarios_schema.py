@@ -320,6 +320,43 @@ def test_torque_limit_inf_and_round_trip() -> None:
     assert parse_scenario(s.to_dict(), source=s.source) == s
 
 
+def test_arm_limits_a_number_or_one_per_joint_and_round_trip() -> None:
+    text = MINIMAL_TOML.replace('links = [1.0, 0.5]\nq0', 'links = [1.0, 0.5]\n'
+                                'torque_limit = [40, inf]\nvelocity_limit = 2.5\nq0', 1)
+    s = loads_scenario(text)
+    assert s.arms[0].torque_limit == (40.0, math.inf) and s.arms[0].velocity_limit == 2.5
+    assert s.arms[1].torque_limit is None and s.arms[1].velocity_limit is None
+    assert s.to_dict()["arms"][0]["torque_limit"] == [40.0, "inf"]
+    assert parse_scenario(s.to_dict(), source=s.source) == s
+    assert parse_scenario(json.loads(json.dumps(s.to_dict())), source=s.source) == s
+
+
+@pytest.mark.parametrize("key", ["torque_limit", "velocity_limit"])
+@pytest.mark.parametrize("value, words", [
+    (-1.0, "> 0"), (0.0, "> 0"), (math.nan, "nan"), ([1.0, 2.0, 3.0], "one value per joint"),
+    ([], "one value per joint"), ([1.0, -2.0], "element 1"), ("fast", "a string"),
+    ([1.0, "x"], "element 1"), (True, "a boolean"), (1e12, "sane range")])
+def test_arm_limits_refused_naming_the_field(key: str, value: object, words: str) -> None:
+    data = loads_scenario(MINIMAL_TOML).to_dict()
+    data["arms"][1][key] = value
+    check_error(refused(data), f"arms[1].{key}", words)
+
+
+def test_plant_torque_limit_urdf_and_round_trip() -> None:
+    data = loads_scenario(MINIMAL_TOML).to_dict()
+    data["plant"] = {"engine": "mujoco", "torque_limit": "urdf"}
+    s = parse_scenario(data)
+    assert s.plant.torque_limit == "urdf" and "torque_limit" in s.plant.changed()
+    assert parse_scenario(s.to_dict(), source=s.source) == s
+    data["plant"]["torque_limit"] = "URDF"
+    assert parse_scenario(data).plant.torque_limit == "urdf"
+    for bad, words in (("urdf2", "urdf"), (-5.0, "> 0"), ([1.0, 2.0, 3.0], "per arm")):
+        data["plant"]["torque_limit"] = bad
+        check_error(refused(data), "plant.torque_limit", words)
+    data["plant"] = {"torque_limit": "urdf"}  # a MuJoCo key, refused on coavoid's plant
+    check_error(refused(data), "plant.torque_limit", "mujoco")
+
+
 def test_integers_accepted_as_floats() -> None:
     s = loads_scenario(MINIMAL_TOML.replace("duration = 2.0", "duration = 2"))
     assert s.duration == 2.0 and isinstance(s.duration, float)

@@ -121,9 +121,7 @@ class Setup:
         s = self.scenario
         p = s.plant
         cell = self.cell
-        limits = np.concatenate([np.full(arm.n_dof, lim) for arm, lim in
-                                 zip(cell.arms, p.per_arm("torque_limit", cell.n_arms),
-                                     strict=True)])
+        limits = plant_torque_limits(s, self.true_cell)
         kwargs: dict[str, Any] = dict(
             duration=s.duration, dt=s.dt, control_period=s.control_period,
             integrator=p.integrator, gravity_compensation=p.gravity_compensation,
@@ -140,15 +138,40 @@ class Setup:
         return simulate_mujoco(cell, self.controller, self.q0, self.qd0, **kwargs)
 
 
+def plant_torque_limits(scenario: Scenario, cell: Cell) -> np.ndarray:
+    """Return the MuJoCo actuators' saturation of every stacked joint (``[plant] torque_limit``).
+
+    A number or one per arm applies to each of the arm's joints; ``"urdf"`` saturates each
+    joint at its arm's effort limit (the URDF's, or the ``[[arms]] torque_limit`` that
+    overrides it; ``inf`` where there is none, so a planar arm without one is not
+    saturated).
+
+    Args:
+        scenario: The scenario.
+        cell: The cell of the true arms (:attr:`Setup.true_cell`).
+
+    Returns:
+        The limits [N m], ``(n_dof,)``.
+    """
+    p = scenario.plant
+    if p.torque_limit == "urdf":
+        return np.concatenate([np.asarray(arm.effort_limit, dtype=float) for arm in cell.arms])
+    return np.concatenate([np.full(arm.n_dof, lim) for arm, lim in
+                           zip(cell.arms, p.per_arm("torque_limit", cell.n_arms), strict=True)])
+
+
 def _pick(override: float | None, default: float) -> float:
     return default if override is None else float(override)
 
 
 def _make_arm(spec: ArmSpec, index: int, scenario: Scenario) -> Any:
+    """The arm of ``spec``, with the effort and velocity limits it gives (else the model's)."""
     if not spec.is_urdf:
         return PlanarArm(lengths=spec.links, masses=spec.masses, com=spec.com,
                          inertias=spec.inertias, base=spec.base, gravity=scenario.gravity,
-                         name=spec.name)
+                         name=spec.name,
+                         effort_limit=_pick_limit(spec.torque_limit),
+                         velocity_limit=_pick_limit(spec.velocity_limit))
     from coavoid.model.arms.urdf import UrdfArm
 
     try:
@@ -168,7 +191,13 @@ def _make_arm(spec: ArmSpec, index: int, scenario: Scenario) -> Any:
                     f"joint {name} = {q[j]:.6g} rad is outside its limits "
                     f"[{arm.lower[j]:.6g}, {arm.upper[j]:.6g}] of the URDF",
                     field=f"arms[{index}].{key}")
+    if spec.torque_limit is not None or spec.velocity_limit is not None:
+        arm = arm.with_limits(effort=spec.torque_limit, velocity=spec.velocity_limit)
     return arm
+
+
+def _pick_limit(value: float | tuple[float, ...] | None) -> float | tuple[float, ...]:
+    return np.inf if value is None else value
 
 
 def _body_vertices(arm: Any) -> dict[int, np.ndarray]:
@@ -374,10 +403,8 @@ def _controller(scenario: Scenario, cell: Cell, arms: Sequence[Any], q_goal: np.
     options: dict[str, Any] = {opt: getattr(ctl, key) for key, opt in kind.scenario_keys.items()}
     options.update({key: getattr(scenario, key) for key in kind.scenario_top_keys})
     if "torque_limit" in options:
-        if kind.per_joint_torque_limit:  # one bound per joint, the arm's own where it has one
-            options["torque_limit"] = np.concatenate([
-                np.full(arm.n_dof, _pick(a.torque_limit, ctl.torque_limit))
-                for a, arm in zip(scenario.arms, arms, strict=True)])
+        if kind.per_joint_torque_limit:
+            options["torque_limit"] = joint_torque_bounds(scenario, arms)
         elif any(a.torque_limit is not None for a in scenario.arms):
             per_joint = [k.name for k in registry.KINDS.values() if k.per_joint_torque_limit]
             raise ScenarioError(f"per-arm torque limits are applied by {quoted_and(per_joint)} "
@@ -388,6 +415,31 @@ def _controller(scenario: Scenario, cell: Cell, arms: Sequence[Any], q_goal: np.
     # barrier, docs/math.md); a number: one value per pair (the registry's adapt)
     controller: Controller = kind.build(cell, q_goal, gains, ctl.kp_reading, **options)
     return controller
+
+
+def joint_torque_bounds(scenario: Scenario, arms: Sequence[Any]) -> np.ndarray:
+    """Return the per-joint torque bound of the kinds that take one (``cbf-qp``).
+
+    Per joint: the arm's ``torque_limit`` where its ``[[arms]]`` table gives one (it
+    overrides ``controller.torque_limit``, as it always did), else the smaller of
+    ``controller.torque_limit`` and the arm's own effort limit (a URDF arm's from its
+    file; a planar arm has none).  The bound is on ``u``, the torque without the gravity
+    compensation, which is what the QP constrains: the effort limit is not reduced by
+    ``G``, so ``|u + G|`` may exceed it by ``|G|`` (the ``max_torque_ratio`` metric shows
+    by how much).
+
+    Args:
+        scenario: The scenario.
+        arms: Its arms, with their limits set (:func:`build`).
+
+    Returns:
+        The bounds [N m] of the stacked joints, ``inf`` where none.
+    """
+    ctl = scenario.controller.torque_limit
+    return np.concatenate([
+        np.broadcast_to(np.asarray(a.torque_limit, dtype=float), (arm.n_dof,))
+        if a.torque_limit is not None else np.minimum(ctl, arm.effort_limit)
+        for a, arm in zip(scenario.arms, arms, strict=True)])
 
 
 def _check_log_size(scenario: Scenario, cell: Cell) -> None:

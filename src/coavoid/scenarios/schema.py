@@ -27,7 +27,8 @@ that says what is wrong and, for choices, lists the valid values.
 
 NaN and infinite values are refused everywhere except ``mu_o`` (controller or per arm),
 where ``inf`` means "no tracking saturation", and ``torque_limit`` (controller or per arm),
-where it means "no limit", and the ``[plant]`` keys ``torque_limit`` (no saturation),
+where it means "no limit", an arm's ``velocity_limit`` (no limit), and the ``[plant]`` keys
+``torque_limit`` (no saturation),
 ``disturbance_tau`` (a persistent disturbance) and ``continue_after_collision`` (to the
 end).  In a mapping given to :func:`parse_scenario` (for instance one
 produced by :meth:`Scenario.to_dict`) these may also be the string ``"inf"``.
@@ -446,6 +447,21 @@ class CapsuleSpec:
         return result
 
 
+def _joint_limits(value: object, key: str, n: int, why: str
+                  ) -> float | tuple[float, ...] | None:
+    """Return an arm's effort or velocity limits: ``None``, a number or ``n`` numbers > 0.
+
+    ``inf`` (none) is allowed; raises :class:`~coavoid.errors.ScenarioError` naming ``key``.
+    """
+    if value is None:
+        return None
+    if val.is_list(value) and len(value) != n:  # type: ignore[arg-type]
+        raise ScenarioError(f"must be a number (every joint) or a list with one value per "
+                            f"joint ({why}), got {len(value)} values",  # type: ignore[arg-type]
+                            field=key)
+    return val.factor_or_list(value, key, allow_inf=True)
+
+
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class ArmSpec:
     """One arm: its model, physical parameters, base placement and start/goal states.
@@ -456,8 +472,12 @@ class ArmSpec:
     inertia of each link about its centre of mass (kg m^2, default ``m l^2 / 12``), ``base``
     ``[x, y, yaw]`` (m, m, rad; stored with yaw 0 when given as ``[x, y]``).  ``q0`` and
     ``q_goal`` (rad) are the start and goal, ``qd0`` (rad/s, default 0) the start velocity.
-    ``kp``, ``kv``, ``mu_o``, ``rho``, ``mu_eps`` and ``torque_limit`` override the
-    controller's values for this arm (``None``: keep them).
+    ``kp``, ``kv``, ``mu_o``, ``rho`` and ``mu_eps`` override the controller's values for
+    this arm (``None``: keep them).  ``torque_limit`` [N m] and ``velocity_limit`` [rad/s]
+    (a number for every joint or one per joint, > 0, ``inf``: none) override the arm's own
+    effort and velocity limits (a URDF arm's from its file, a planar arm has none); the
+    arm's torque limits also bound ``cbf-qp``'s torque instead of
+    ``controller.torque_limit`` (see :func:`~coavoid.scenarios.build.build`).
 
     Built directly, empty tuples mean "use the default" and an empty ``name`` is replaced
     by ``arm<index>`` when the arm becomes part of a :class:`Scenario`.
@@ -483,8 +503,10 @@ class ArmSpec:
         rho: Override of ``controller.rho`` [N m], >= 0.
         mu_eps: Override of ``controller.mu_eps`` [N m], >= 0; above
             ``controller.k_eps`` when > 0.
-        torque_limit: Override of ``controller.torque_limit`` [N m], > 0 (``inf``:
-            none).
+        torque_limit: The arm's effort limits [N m], > 0 (``inf``: none), a number for
+            every joint or one per joint; ``None``: the model's (the URDF's, none for a
+            planar arm).
+        velocity_limit: The arm's velocity limits [rad/s], the same forms.
         link_radius: Override of ``safety.link_radius`` [m], > 0.
         capsules: Capsules given explicitly (geometry ``"capsules"``).
         kv_joints: Damping per joint [N m s/rad], > 0, one per joint, replacing ``kv``.
@@ -505,7 +527,8 @@ class ArmSpec:
     mu_o: float | None = None
     rho: float | None = None
     mu_eps: float | None = None
-    torque_limit: float | None = None
+    torque_limit: float | tuple[float, ...] | None = None
+    velocity_limit: float | tuple[float, ...] | None = None
     link_radius: float | None = None
     capsules: tuple[CapsuleSpec, ...] = ()
     kv_joints: tuple[float, ...] = ()
@@ -589,8 +612,8 @@ class ArmSpec:
         _set(self, "mu_o", val.optional_positive(self.mu_o, "mu_o", allow_inf=True))
         _set(self, "rho", val.optional_nonnegative(self.rho, "rho"))
         _set(self, "mu_eps", val.optional_nonnegative(self.mu_eps, "mu_eps"))
-        _set(self, "torque_limit", val.optional_positive(self.torque_limit, "torque_limit",
-                                                      allow_inf=True))
+        for key in ("torque_limit", "velocity_limit"):
+            _set(self, key, _joint_limits(getattr(self, key), key, n, why))
         if not self._auto(self.kv_joints):
             _set(self, "kv_joints", val.positive_vector(self.kv_joints, "kv_joints", length=n,
                                                      why=why))
@@ -668,7 +691,8 @@ class PlantSpec:
       ``disturbance_freq`` (Hz, > 0): the joint torque
       ``d_j(t) = A exp(-t/tau) sin(2 pi f t + 2 pi j/n)`` on stacked joint ``j`` of ``n``
       is added at the plant, so ``|d_j| <= A`` and ``|d_i| <= A sqrt(m_i)``;
-    * ``torque_limit`` (N m, > 0, inf: none; a number or one per arm): actuator
+    * ``torque_limit`` (N m, > 0, inf: none; a number or one per arm, or ``"urdf"``: each
+      joint at its arm's effort limit, the URDF's or the arm's ``torque_limit``): actuator
       saturation, ``clip(u + G, -limit, limit)`` per joint before the disturbance (not
       the constraint ``controller.torque_limit`` of cbf-qp and mpc);
     * ``noise_q`` (rad), ``noise_qd`` (rad/s) (>= 0): standard deviations of Gaussian
@@ -697,8 +721,8 @@ class PlantSpec:
         disturbance: Amplitude ``A`` of the disturbance [N m], >= 0.
         disturbance_tau: Its decay time ``tau`` [s], > 0 (``inf``: persistent).
         disturbance_freq: Its frequency ``f`` [Hz], > 0.
-        torque_limit: Actuator saturation [N m], > 0 (``inf``: none); one number or one
-            per arm.
+        torque_limit: Actuator saturation [N m], > 0 (``inf``: none); one number, one
+            per arm, or ``"urdf"`` (every joint at its arm's effort limit).
         noise_q: Standard deviation of the joint-angle noise [rad], >= 0.
         noise_qd: Standard deviation of the joint-velocity noise [rad/s], >= 0.
         noise_seed: Seed of the noise, an integer >= 0.
@@ -714,7 +738,7 @@ class PlantSpec:
     disturbance: float = 0.0
     disturbance_tau: float = math.inf
     disturbance_freq: float = 1.0
-    torque_limit: float | tuple[float, ...] = math.inf
+    torque_limit: float | tuple[float, ...] | str = math.inf
     noise_q: float = 0.0
     noise_qd: float = 0.0
     noise_seed: int = 0
@@ -739,14 +763,22 @@ class PlantSpec:
         _set(self, "disturbance_tau", val.positive(self.disturbance_tau, "disturbance_tau",
                                                 allow_inf=True))
         _set(self, "disturbance_freq", val.positive(self.disturbance_freq, "disturbance_freq"))
-        _set(self, "torque_limit", val.factor_or_list(self.torque_limit, "torque_limit",
-                                                   allow_inf=True))
+        if isinstance(self.torque_limit, str) and self.torque_limit.strip().lower() == "urdf":
+            _set(self, "torque_limit", "urdf")
+        else:
+            try:
+                limit = val.factor_or_list(self.torque_limit, "torque_limit", allow_inf=True)
+            except ScenarioError as exc:
+                raise ScenarioError(f"{exc.reason}, or \"urdf\" (each joint at its arm's "
+                                    "effort limit)", field="torque_limit") from None
+            _set(self, "torque_limit", limit)
         _set(self, "noise_q", val.nonnegative(self.noise_q, "noise_q"))
         _set(self, "noise_qd", val.nonnegative(self.noise_qd, "noise_qd"))
         _set(self, "noise_seed", val.count(self.noise_seed, "noise_seed", "the noise's seed"))
         _set(self, "delay_periods", val.count(self.delay_periods, "delay_periods",
                                            "whole control periods"))
-        val.check_bounds(self)
+        val.check_bounds(self, [k for k in val.bounded_fields(PlantSpec)
+                                if not (k == "torque_limit" and self.torque_limit == "urdf")])
 
     def changed(self) -> tuple[str, ...]:
         """Return the keys other than ``engine`` that differ from their defaults.
@@ -768,13 +800,15 @@ class PlantSpec:
         """Return ``mass_factor``, ``inertia_factor`` or ``torque_limit`` as one value per arm.
 
         Args:
-            key: ``"mass_factor"``, ``"inertia_factor"`` or ``"torque_limit"``.
+            key: ``"mass_factor"``, ``"inertia_factor"`` or ``"torque_limit"`` (not when it
+                is ``"urdf"``: the limits are then the arms', per joint).
             n_arms: The number of arms (a single number is repeated that often).
 
         Returns:
             One value per arm.
         """
         value = getattr(self, key)
+        assert not isinstance(value, str), "per-joint limits: read them from the arms"
         return tuple(value) if isinstance(value, tuple) else (float(value),) * n_arms
 
     def to_dict(self) -> dict[str, Any]:

@@ -150,6 +150,7 @@ BOUNDS: dict[str, Bound] = {
     "q0": Bound(0.0, 100.0, "rad", magnitude=True),
     "q_goal": Bound(0.0, 100.0, "rad", magnitude=True),
     "qd0": Bound(0.0, 100.0, "rad/s", magnitude=True),
+    "velocity_limit": Bound(1e-9, 1e6, "rad/s"),
     "a": Bound(0.0, 100.0, "m", magnitude=True),
     "b": Bound(0.0, 100.0, "m", magnitude=True),
     "radius": Bound(1e-6, 10.0, "m"),
