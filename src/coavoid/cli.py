@@ -85,11 +85,15 @@ _STUDY_FILES = ("runs", "figures", "report.md", "report.html", "summary.json")
 def cmd_validate(args: argparse.Namespace) -> int:
     """Load and build a scenario without running it, and print what it holds.
 
+    With ``controller.limits = "urdf"`` it also prints the bounded law's assumptions per
+    joint and per pair (:class:`~coavoid.control.cooperative.guarantee.LimitsReport`).
+
     Args:
         args: The parsed arguments of ``coavoid validate``.
 
     Returns:
-        The exit status: 0.
+        The exit status: 0, or 2 when the bounded law's assumptions fail and
+            ``safety.allow_unguaranteed`` is not set (``run`` would refuse it).
 
     Raises:
         ScenarioError: If the scenario is unknown, unreadable or invalid.
@@ -98,9 +102,19 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from coavoid.scenarios.build import build, goal_warnings
 
     scenario = _load(args.scenario, _sets(args))
-    setup = build(scenario)
+    setup = build(scenario, check_limits=False)
     for line in goal_warnings(setup):
         print(f"coavoid: warning: {scenario.name}: {line}", file=sys.stderr)
+    report = setup.limits
+    if report is not None:
+        for line in report.lines():
+            print(line)
+        failure = report.failure()
+        if failure is not None and not scenario.safety.allow_unguaranteed:
+            print(f"coavoid: error: {scenario.name}: controller.limits: the bounded law's "
+                  f"guarantee does not hold: {failure} (set safety.allow_unguaranteed = "
+                  "true to run it anyway)", file=sys.stderr)
+            return 2
     print(f"{scenario.name}: valid ({setup.cell.n_arms} arms, {setup.cell.n_dof} joints, "
           f"{setup.cell.n_pairs} pairs, controller {scenario.controller.kind}, plant "
           f"{scenario.plant.engine})")

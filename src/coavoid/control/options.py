@@ -62,6 +62,18 @@ DETOUR_MODES: tuple[str, ...] = ("deflect", "yield")
 QP_SOLVERS: tuple[str, ...] = ("daqp", "proxqp", "osqp")
 """QP solvers of the CBF-QP filter; the first is the default."""
 
+GAIN_MODES: tuple[str, ...] = ("given", "auto")
+"""Where the closed-form law's gains come from: the values given (the paper's by default)
+or ``"auto"``, chosen from the robot (:mod:`coavoid.control.cooperative.tuning`)."""
+
+LIMIT_MODES: tuple[str, ...] = ("none", "urdf")
+"""``"none"``: the paper's unbounded law; ``"urdf"``: the bounded-torque law within the
+arms' effort and velocity limits (:mod:`coavoid.control.cooperative.bounded`)."""
+
+BOUNDED_KINDS: tuple[str, ...] = ("cooperative", "distance-only", "none")
+"""The kinds ``limits = "urdf"`` serves with the bounded law (their barrier is the paper's
+``V_a``)."""
+
 CBF_WEIGHTS: tuple[str, ...] = ("identity", "inverse-inertia")
 """Weights of the CBF-QP objective: ``|u - u_nom|^2`` or ``(u - u_nom)^T M^-1 (u - u_nom)``."""
 
@@ -161,6 +173,10 @@ DETOUR_TOL = 0.05
 """A detour ends within this joint distance of its waypoint [rad]."""
 DETOUR_MODE = "deflect"
 """Default detour mode (one of :data:`DETOUR_MODES`)."""
+GAIN_MODE = "given"
+"""Default gain mode (one of :data:`GAIN_MODES`)."""
+LIMIT_MODE = "none"
+"""Default limit mode (one of :data:`LIMIT_MODES`)."""
 MPC_HORIZON = 15
 """MPC horizon, in control periods."""
 MPC_TORQUE_WEIGHT = 0.1

@@ -50,6 +50,9 @@ class Setup:
         q_goal: Stacked goal joint values [rad], ``(n_dof,)``.
         plant_cell: The cell of the true arms when the controller's model differs from
             it, else ``None``.
+        limits: With ``limits = "urdf"``, the
+            :class:`~coavoid.control.cooperative.guarantee.LimitsReport` of the bounded
+            law's assumptions at the start; else ``None``.
     """
 
     scenario: Scenario
@@ -59,6 +62,7 @@ class Setup:
     qd0: np.ndarray
     q_goal: np.ndarray
     plant_cell: Cell | None = None
+    limits: Any = None
 
     @property
     def true_cell(self) -> Cell:
@@ -391,12 +395,57 @@ def arm_gains(ctl: ControllerSpec, arm: ArmSpec) -> ArmGains:
     return ArmGains(**values)
 
 
+def auto_arm_gains(scenario: Scenario, cell: Cell, bounds: Any) -> tuple[ArmGains, ...]:
+    """Return the ``gains = "auto"`` gains of every arm, with the explicit keys winning.
+
+    The rule is :func:`~coavoid.control.cooperative.tuning.auto_gains` at the scenario's
+    control period.  Explicit means an arm's own override (``kp``, ``kv``, ...), or a
+    ``[controller]`` gain that differs from its default; an explicit ``kv`` replaces the
+    per-joint damping of the rule.
+
+    Args:
+        scenario: The scenario.
+        cell: The controller's cell.
+        bounds: The cell's sampled bounds (:func:`~coavoid.model.bounds.cell_bounds`).
+
+    Returns:
+        One ArmGains per arm.
+    """
+    import dataclasses
+
+    from coavoid.control.cooperative.tuning import auto_gains
+
+    ctl = scenario.controller
+    default = ControllerSpec()
+    rule = auto_gains(cell, control_period=scenario.control_period, bounds=bounds)
+    out = []
+    for spec, g in zip(scenario.arms, rule, strict=True):
+        values = {f.name: getattr(g, f.name) for f in dataclasses.fields(g)}
+        for key, name in GAIN_KEYS.items():
+            own = getattr(spec, key, None)
+            if key == "kv_joints":
+                if own:
+                    values[name] = tuple(own)
+                continue
+            if own is not None:
+                values[name] = float(own)
+            elif getattr(ctl, key) != getattr(default, key):
+                values[name] = getattr(ctl, key)
+            else:
+                continue
+            if key == "kv" and not spec.kv_joints:
+                values["k_v_joints"] = None
+        out.append(ArmGains(**values))
+    return tuple(out)
+
+
 def _controller(scenario: Scenario, cell: Cell, arms: Sequence[Any], q_goal: np.ndarray,
-                gains: tuple[ArmGains, ...]) -> Controller:
+                gains: tuple[ArmGains, ...], *, q0: np.ndarray, bounds: Any) -> Controller:
     """Return the scenario's controller, built by its kind's entry of the registry.
 
     From the ``[controller]`` keys the kind takes (the schema has checked the cell kind
-    and ``control_period``).
+    and ``control_period``); with ``limits = "urdf"`` the bounded-torque law of the kind,
+    its reference starting at ``q0``.
     """
     ctl = scenario.controller
     kind = registry.get(ctl.kind)
@@ -413,6 +462,17 @@ def _controller(scenario: Scenario, cell: Cell, arms: Sequence[Any], q_goal: np.
     # eta None: the CooperativeController's default, the unit-weight FIRAS gain
     # 2 k_a (R - r)^2 (with a factor delta it would coincide exactly with the distance-only
     # barrier, docs/math.md); a number: one value per pair (the registry's adapt)
+    if ctl.limits == "urdf":
+        from coavoid.control.cooperative.bounded import BoundedCooperativeController
+
+        if kind.adapt is not None:
+            options = kind.adapt(cell, dict(options))
+        try:
+            return BoundedCooperativeController(
+                cell=cell, q_goal=q_goal, gains=gains, kp_reading=ctl.kp_reading,
+                q_start=q0, bounds=bounds, **kind.fixed, **options)
+        except InputError as exc:
+            raise ScenarioError(str(exc), field="controller.limits") from None
     controller: Controller = kind.build(cell, q_goal, gains, ctl.kp_reading, **options)
     return controller
 
@@ -524,11 +584,18 @@ def goal_warnings(setup: Setup, *, most: int = 5) -> list[str]:
             f"guaranteed): {listed}{more}"]
 
 
-def build(scenario: Scenario) -> Setup:
+def build(scenario: Scenario, *, check_limits: bool = True) -> Setup:
     """Build the :class:`Setup` of ``scenario``.
+
+    With ``controller.gains = "auto"`` the gains not given are chosen from the robot
+    (:func:`auto_arm_gains`); with ``controller.limits = "urdf"`` the controller is the
+    bounded-torque law and its assumptions are checked (:attr:`Setup.limits`).
 
     Args:
         scenario: A validated scenario.
+        check_limits: Refuse a ``limits = "urdf"`` scenario whose assumptions fail
+            (unless ``safety.allow_unguaranteed``); ``False`` only reports them
+            (``coavoid validate``).
 
     Returns:
         The cell, controller and initial state; with ``[plant]`` model errors also the
@@ -538,8 +605,10 @@ def build(scenario: Scenario) -> Setup:
         UnsafeStateError: If the start or goal configuration lies inside the collision
             set of a pair (``phi <= r``).
         ScenarioError: If a URDF arm cannot be loaded, its joint count or limits do not
-            fit ``q0`` / ``q_goal``, a body has no convex hull, or per-arm torque limits
-            are given for a kind that does not apply them.
+            fit ``q0`` / ``q_goal``, a body has no convex hull, per-arm torque limits
+            are given for a kind that does not apply them, or the bounded law's
+            assumptions fail (the message names the joint or the pair and the value
+            that would meet them).
     """
     ctl = scenario.controller
     arms = [_make_arm(a, i, scenario) for i, a in enumerate(scenario.arms)]
@@ -569,7 +638,13 @@ def build(scenario: Scenario) -> Setup:
     cell = Cell(arms, pairs, capsules, meshes=meshes)
     _check_log_size(scenario, cell)
     plant_cell = Cell(true_arms, pairs, capsules, meshes=meshes) if mismatch else None
-    gains = tuple(arm_gains(ctl, a) for a in scenario.arms)
+    bounds = None
+    if ctl.gains == "auto" or ctl.limits == "urdf":
+        from coavoid.model.bounds import cell_bounds
+
+        bounds = cell_bounds(cell)
+    gains = (auto_arm_gains(scenario, cell, bounds) if ctl.gains == "auto"
+             else tuple(arm_gains(ctl, a) for a in scenario.arms))
     q0 = np.concatenate([np.asarray(a.q0, dtype=float) for a in scenario.arms])
     qd0 = np.concatenate([np.asarray(a.qd0, dtype=float) for a in scenario.arms])
     q_goal = np.concatenate([np.asarray(a.q_goal, dtype=float) for a in scenario.arms])
@@ -583,6 +658,16 @@ def build(scenario: Scenario) -> Setup:
                     f"{names[k]}: phi = {phi[k]:.4g} m <= r = {pair.r:g} m",
                     field=f"arms[{pair.arm_i}].{key}", pair=names[k], distance=float(phi[k]),
                 )
-    controller = _controller(scenario, cell, arms, q_goal, gains)
+    controller = _controller(scenario, cell, arms, q_goal, gains, q0=q0, bounds=bounds)
+    report = None
+    if ctl.limits == "urdf":
+        from coavoid.control.cooperative.guarantee import limits_report
+
+        report = limits_report(controller, q0, qd0)  # type: ignore[arg-type]
+        failure = report.failure()
+        if failure is not None and check_limits and not saf.allow_unguaranteed:
+            raise ScenarioError(f"the bounded law's guarantee does not hold: {failure} (set "
+                                "safety.allow_unguaranteed = true to run it anyway)",
+                                field="controller.limits")
     return Setup(scenario=scenario, cell=cell, controller=controller, q0=q0, qd0=qd0,
-                 q_goal=q_goal, plant_cell=plant_cell)
+                 q_goal=q_goal, plant_cell=plant_cell, limits=report)

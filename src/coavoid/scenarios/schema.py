@@ -45,14 +45,17 @@ from coavoid.control import options as o
 from coavoid.control import registry
 from coavoid.control.options import (
     ARM_MODELS,
+    BOUNDED_KINDS,
     CBF_WEIGHTS,
     CONTROLLER_KINDS,
     DEADLOCK_DETECTORS,
     DETOUR_MODES,
+    GAIN_MODES,
     GEOMETRIES,
     GRAVITY_COMPENSATIONS,
     INTEGRATORS,
     KP_READINGS,
+    LIMIT_MODES,
     MUJOCO_INTEGRATORS,
     PERTURBATIONS,
     PLANNED_CONTROLLER_KINDS,
@@ -184,6 +187,14 @@ class ControllerSpec:
         qp_solver: CBF-QP solver, one of :data:`~coavoid.control.options.QP_SOLVERS`.
         torque_limit: Bound on each joint's torque without the gravity compensation
             [N m], > 0 (``inf``: none); finite for ``cbf-qp`` and ``mpc`` only.
+        gains: ``"given"`` (the gains above) or ``"auto"`` (chosen from the robot's
+            inertia bounds, limits and the control period; the keys given explicitly,
+            here or in ``[[arms]]``, still win): one of
+            :data:`~coavoid.control.options.GAIN_MODES`.
+        limits: ``"none"`` (the paper's unbounded law) or ``"urdf"`` (the bounded-torque
+            law within every arm's effort and velocity limits, for the kinds of
+            :data:`~coavoid.control.options.BOUNDED_KINDS`): one of
+            :data:`~coavoid.control.options.LIMIT_MODES`.
     """
 
     kind: str = o.CONTROLLER_KIND
@@ -216,9 +227,13 @@ class ControllerSpec:
     cbf_weight: str = o.CBF_WEIGHT
     qp_solver: str = o.QP_SOLVER
     torque_limit: float = o.TORQUE_LIMIT
+    gains: str = o.GAIN_MODE
+    limits: str = o.LIMIT_MODE
 
     def __post_init__(self) -> None:
         """Check and normalize the fields (raises :class:`~coavoid.errors.ScenarioError`)."""
+        _set(self, "gains", val.choice(self.gains, "gains", GAIN_MODES, what="gain mode"))
+        _set(self, "limits", val.choice(self.limits, "limits", LIMIT_MODES, what="limit mode"))
         _set(self, "kind", val.choice(self.kind, "kind", CONTROLLER_KINDS,
                                    planned=PLANNED_CONTROLLER_KINDS, what="controller kind"))
         _set(self, "kp", val.positive(self.kp, "kp"))
@@ -273,6 +288,15 @@ class ControllerSpec:
         if math.isfinite(self.torque_limit) and self.kind not in limited:
             raise ScenarioError(f"is a constraint of the kinds {val.quoted_and(limited)} only "
                                 f"(kind is {self.kind!r}); leave it at inf", field="torque_limit")
+        if self.limits == "urdf" and self.kind not in BOUNDED_KINDS:
+            raise ScenarioError(f"'urdf' is the bounded law of the kinds "
+                                f"{val.quoted_and(BOUNDED_KINDS)} (kind is {self.kind!r}); "
+                                "cbf-qp takes the limits as constraints with limits = 'none'",
+                                field="limits")
+        if self.gains == "auto" and self.kind not in o.CLOSED_FORM_KINDS:
+            raise ScenarioError(f"'auto' chooses the gains of the closed-form kinds "
+                                f"{val.quoted_and(o.CLOSED_FORM_KINDS)} (kind is "
+                                f"{self.kind!r})", field="gains")
 
     def to_dict(self) -> dict[str, Any]:
         """Return plain JSON-able data, the keys of the ``[controller]`` table."""
@@ -356,6 +380,8 @@ class SafetySpec:
         self_collision: Add pairs between non-adjacent links of one arm.
         link_radius: Radius of the capsules along planar links [m], > 0.
         capsule_margin: Inflation of every capsule [m], >= 0.
+        allow_unguaranteed: Run a ``limits = "urdf"`` scenario even where the bounded
+            law's assumptions fail (its runs then report ``limits_guaranteed = false``).
     """
 
     r: float
@@ -365,9 +391,14 @@ class SafetySpec:
     self_collision: bool = False
     link_radius: float = o.LINK_RADIUS
     capsule_margin: float = o.CAPSULE_MARGIN
+    allow_unguaranteed: bool = False
 
     def __post_init__(self) -> None:
         """Check and normalize the fields (raises :class:`~coavoid.errors.ScenarioError`)."""
+        if not isinstance(self.allow_unguaranteed, bool):
+            raise ScenarioError(f"must be true or false, got "
+                                f"{val.describe(self.allow_unguaranteed)}",
+                                field="allow_unguaranteed")
         if not isinstance(self.self_collision, bool):
             raise ScenarioError(f"must be true or false, got {val.describe(self.self_collision)}",
                                 field="self_collision")

@@ -45,22 +45,28 @@ from coavoid.control.cooperative.budget import (
     velocity_level,
 )
 from coavoid.control.cooperative.controller import CooperativeController
+from coavoid.control.cooperative.tuning import DEFAULT_PERIOD
 from coavoid.control.gains import joint_damping
+from coavoid.control.options import BOUNDED_KINDS
 from coavoid.errors import InputError
 from coavoid.model.bounds import CellBounds, cell_bounds
 from coavoid.model.cell import State
 
-__all__ = ["BOUNDED_KINDS", "MARGIN", "REFERENCE_SMOOTHING", "BoundedCooperativeController",
+__all__ = ["MARGIN", "REFERENCE_SMOOTHING", "BoundedCooperativeController",
            "stacked_limits"]
 
-BOUNDED_KINDS = ("cooperative", "distance-only", "none")
-"""The kinds the bounded law serves (their barrier is the paper's ``V_a``)."""
 MARGIN = 0.1
 """The operating level is ``1 - MARGIN`` times the budget level (room for sampling)."""
 REFERENCE_SMOOTHING = 0.01
 """``η`` [rad]: within it of its goal the reference slows in proportion to the distance."""
 REFERENCE_SPEED = 1.0
 """Largest reference speed [rad/s] (halved velocity limits cap it further)."""
+BRAKE_SHARE = 0.2
+"""Share of each joint's headroom above gravity reserved for the velocity brake."""
+BRAKE_ONSET = 0.8
+"""The brake acts on a joint above this fraction of its velocity limit."""
+BRAKE_RATE = 0.3
+"""Largest brake gain times the control period over the joint's smallest inertia."""
 
 
 def stacked_limits(cell: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -72,12 +78,8 @@ def stacked_limits(cell: Any) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         ``(effort [N m], velocity [rad/s])``, ``(N,)`` each (``inf``: none).
     """
-    eff, vel = [], []
-    for arm in cell.arms:
-        n = arm.n_dof
-        eff.append(np.asarray(getattr(arm, "effort_limit", np.full(n, np.inf)), dtype=float))
-        vel.append(np.asarray(getattr(arm, "velocity_limit", np.full(n, np.inf)), dtype=float))
-    return np.concatenate(eff), np.concatenate(vel)
+    return (np.concatenate([np.asarray(arm.effort_limit, dtype=float) for arm in cell.arms]),
+            np.concatenate([np.asarray(arm.velocity_limit, dtype=float) for arm in cell.arms]))
 
 
 @dataclass(eq=False)
@@ -111,6 +113,8 @@ class BoundedCooperativeController(CooperativeController):
     level_torque: float = field(init=False)
     level_velocity: float = field(init=False)
     level: float = field(init=False)
+    _brake_gain: np.ndarray = field(init=False, repr=False)
+    _brake_cap: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         """Check the options, then find the budget and the operating level."""
@@ -144,12 +148,13 @@ class BoundedCooperativeController(CooperativeController):
             k_v=joint_damping(g, c.arms),
             k_p=np.array([g[a].k_p for a in arm_of], dtype=float),
             mu_o=np.array([g[a].mu_o for a in arm_of], dtype=float),
-            const=np.array([g[a].rho + g[a].mu_eps for a in arm_of], dtype=float),
+            const=np.array([g[a].rho + g[a].mu_eps for a in arm_of], dtype=float)
+            + self._brake_max(),
             r=np.asarray(c.r, float), R=np.asarray(c.R, float), k_a=np.asarray(c.k_a, float),
             delta=np.asarray(c.delta, float), bounds=self.bounds)
         self.level_torque = budget_level(self.budget)
         self.level_velocity = velocity_level(self.budget)
-        self.level = (1.0 - MARGIN) * min(self.level_torque, self.level_velocity)
+        self.level = (1.0 - MARGIN) * self.level_torque
         if self.reference_speed is None:
             speeds = []
             for s in c.slices:
@@ -162,6 +167,43 @@ class BoundedCooperativeController(CooperativeController):
                 or not np.all(np.isfinite(self.reference_speed)):
             raise InputError(f"reference_speed: expected {c.n_arms} finite values > 0")
         self._n_inner = 2 * n + 4 * c.n_arms
+
+    def _brake_max(self) -> np.ndarray:
+        """The brake's largest torque per joint [N m] (0 where no velocity limit)."""
+        assert self.effort_limit is not None and self.velocity_limit is not None
+        assert self.bounds is not None
+        room = np.maximum(self.effort_limit - self.bounds.gravity, 0.0)
+        b = np.where(np.isfinite(self.velocity_limit), BRAKE_SHARE * room, 0.0)
+        m = 1.0 / self.bounds.inv_mass
+        onset = (1.0 - BRAKE_ONSET) * self.velocity_limit
+        with np.errstate(invalid="ignore", divide="ignore"):
+            gain = np.minimum(b / onset, BRAKE_RATE * m / DEFAULT_PERIOD)
+        self._brake_gain = np.where(np.isfinite(self.velocity_limit), gain, 0.0)
+        self._brake_cap = b
+        return np.asarray(b, dtype=float)
+
+    def brake_torque(self, qd: np.ndarray) -> np.ndarray:
+        """Return the velocity brake ``u_b`` [N m] at joint speeds ``qd`` (dissipative).
+
+        ``u_b,j = −sign(q̇_j) min(b_j, k_b,j (|q̇_j| − α v̄_j)⁺)``: zero below the onset
+        ``α v̄_j``, so ``q̇ᵀ u_b <= 0`` and ``V̇`` only falls by it.
+
+        Args:
+            qd: Stacked joint speeds [rad/s].
+
+        Returns:
+            The brake torque, ``(N,)``.
+        """
+        assert self.velocity_limit is not None
+        over = np.abs(qd) - BRAKE_ONSET * np.where(np.isfinite(self.velocity_limit),
+                                                   self.velocity_limit, np.inf)
+        mag = np.minimum(self._brake_cap, self._brake_gain * np.maximum(over, 0.0))
+        return np.asarray(-np.sign(qd) * mag, dtype=float)
+
+    @property
+    def velocity_guaranteed(self) -> bool:
+        """Whether ``V <= Γ`` alone keeps every joint within its velocity limit."""
+        return self.level <= self.level_velocity
 
     @property
     def bounded(self) -> bool:
@@ -241,8 +283,9 @@ class BoundedCooperativeController(CooperativeController):
             norm = float(np.sqrt(err @ err))
             qr_dot[s] = (self.reference_speed[a] * abs(frac) * err
                          / max(norm, REFERENCE_SMOOTHING))
-        u = out.u - out.u_o + u_o
-        Vdot = out.Vdot + float(u_o @ qr_dot)
+        u_b = self.brake_torque(state.qd)
+        u = out.u - out.u_o + u_o + u_b
+        Vdot = out.Vdot + float(u_o @ qr_dot) + float(state.qd @ u_b)
         assert self.effort_limit is not None
         u_sent = np.clip(u, -self.effort_limit - state.G, self.effort_limit - state.G)
         Vdot += float(state.qd @ (u_sent - u))

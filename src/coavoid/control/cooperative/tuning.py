@@ -1,0 +1,96 @@
+r"""Gains that fit the robot: the ``gains = "auto"`` rule of the cooperative law.
+
+See ``docs/math.md``, Gains that fit the robot.  From the cell's sampled bounds
+(:func:`~coavoid.model.bounds.cell_bounds`: ``m_j = 1 / max (M^-1)_jj``, the smallest
+inertia joint ``j`` ever presents, and the gravity bound ``Ḡ_j``), the control period
+``T`` (1 ms for a continuous-time run) and the effort limits ``τ̄``, per arm ``i``:
+
+.. math::
+
+    k_p,i   = (c_ω / T) / sqrt(Σ_j 1/m_j)                     (eq. 11: stiffness k_p,i²)
+    k_v,j   = min(c_v m_j / T,  2 ζ k_p,i sqrt(m_j))
+    μ_o,i   = c_τ min_j (τ̄_j − Ḡ_j) / k_p,i                   (inf when no finite τ̄)
+    ρ_i = 0,  μ_ε,i = 0
+
+with ``c_ω = 0.05``, ``c_v = 0.05``, ``ζ = 1`` and ``c_τ = 0.25``.
+
+Why.  Sampled at period ``T`` with a delay of ``d`` periods, the damping loop
+``M q̈ = −K_v q̇(t − τ)`` (``τ ≈ (d + ½) T`` with the zero-order hold) is stable when
+``λ_max(K_v M^-1) τ < π/2``.  The first term of ``k_v,j`` makes the diagonal of
+``K_v^{1/2} M^-1 K_v^{1/2}`` at most ``c_v / T``, so
+``λ_max(K_v M^-1) <= trace <= n c_v / T``: for ``n = 7`` joints ``n c_v (d + ½) < π/2``
+up to ``d = 4`` periods.  The stiffness keeps every mode's frequency
+``ω <= sqrt(k_p² λ_max(M^-1)) <= k_p sqrt(Σ 1/m_j) = c_ω / T`` (50 rad/s at 1 kHz), far
+below the sampling rate.  The second term of ``k_v,j`` stops the damping at twice the
+critical damping of the joint's own inertia, which keeps the damping torque ``|k_v,j q̇_j|``
+within ``2ζ`` times the tracking torque's bound at the same energy (the damping, not the
+stiffness, is what uses the torque budget of the bounded law).  The saturation keeps the
+saturated tracking torque (norm ``k_p μ_o``) to a quarter of the tightest joint's
+headroom above gravity.  ``ρ`` and ``μ_ε`` are left at 0 (they take a constant share of
+every joint's budget); a scenario may set them.
+
+Explicit gains win: the rule fills only what the caller did not give.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from coavoid.control.gains import ArmGains
+from coavoid.model.bounds import CellBounds, cell_bounds
+
+__all__ = ["C_OMEGA", "C_TAU", "C_V", "DEFAULT_PERIOD", "ZETA", "auto_gains"]
+
+C_OMEGA = 0.05
+"""Largest mode frequency times the control period."""
+C_V = 0.05
+"""Largest damping rate ``k_v,j / m_j`` times the control period."""
+ZETA = 1.0
+"""Damping ratio, on each joint's smallest inertia, at which the damping stops."""
+C_TAU = 0.25
+"""Share of the tightest joint's headroom above gravity the saturated tracking may use."""
+DEFAULT_PERIOD = 1e-3
+"""The period [s] the rule assumes for a continuous-time run."""
+
+
+def auto_gains(cell: Any, *, control_period: float = 0.0, bounds: CellBounds | None = None,
+               effort_limit: np.ndarray | None = None, **given: Any) -> tuple[ArmGains, ...]:
+    """Return one :class:`~coavoid.control.gains.ArmGains` per arm by the rule above.
+
+    Args:
+        cell: The cell.
+        control_period: The control period [s]; ``0``: :data:`DEFAULT_PERIOD`.
+        bounds: The cell's sampled bounds (``None``: sampled here).
+        effort_limit: Stacked effort limits [N m] (``None``: the arms').
+        **given: ArmGains fields given explicitly (the same for every arm); they win
+            over the rule (``k_v`` given replaces the per-joint damping).
+
+    Returns:
+        The gains, one per arm.
+    """
+    T = control_period if control_period > 0.0 else DEFAULT_PERIOD
+    b = cell_bounds(cell) if bounds is None else bounds
+    eff = (np.concatenate([np.asarray(a.effort_limit, dtype=float) for a in cell.arms])
+           if effort_limit is None else np.asarray(effort_limit, dtype=float))
+    out = []
+    for s in cell.slices:
+        m = 1.0 / b.inv_mass[s]
+        k_p = float(given.get("k_p", (C_OMEGA / T) / math.sqrt(float(np.sum(1.0 / m)))))
+        k_v = np.minimum(C_V * m / T, 2.0 * ZETA * k_p * np.sqrt(m))
+        room = eff[s] - b.gravity[s]
+        finite = np.isfinite(room)
+        # no room above gravity leaves the budget infeasible (the validator says so): the
+        # saturation is then kept small rather than absent
+        mu_o = (C_TAU * max(float(np.min(room[finite])), 1e-3) / k_p if finite.any()
+                else math.inf)
+        fields: dict[str, Any] = dict(k_p=k_p, mu_o=mu_o, rho=0.0, mu_eps=0.0,
+                                      k_v=float(np.max(k_v)),
+                                      k_v_joints=tuple(float(x) for x in k_v))
+        fields.update(given)
+        if "k_v" in given and "k_v_joints" not in given:
+            fields["k_v_joints"] = None
+        out.append(ArmGains(**fields))
+    return tuple(out)
