@@ -739,3 +739,26 @@ def test_scenario_replace_changes_keys_and_validates_again() -> None:
     with pytest.raises(ScenarioError) as info:
         s.replace(controller={"kv": -1.0})
     assert info.value.field == "kv"
+
+
+@pytest.mark.parametrize("table, key, value, words", [
+    ("controller", "gains", "fast", "auto"), ("controller", "limits", "hard", "urdf"),
+    ("controller", "gains", 1.0, "a number"), ("safety", "allow_unguaranteed", "yes",
+                                                 "true or false")])
+def test_limit_and_gain_modes_refused_naming_the_field(table: str, key: str, value: object,
+                                                        words: str) -> None:
+    data = loads_scenario(MINIMAL_TOML).to_dict()
+    data.setdefault(table, {})[key] = value
+    check_error(refused(data), f"{table}.{key}", words)
+
+
+def test_limit_and_gain_modes_round_trip() -> None:
+    data = loads_scenario(MINIMAL_TOML).to_dict()
+    data["controller"].update(gains="auto", limits="urdf")
+    data["safety"]["allow_unguaranteed"] = True
+    s = parse_scenario(data)
+    assert (s.controller.gains, s.controller.limits, s.safety.allow_unguaranteed) == (
+        "auto", "urdf", True)
+    assert parse_scenario(s.to_dict(), source=s.source) == s
+    default = loads_scenario(MINIMAL_TOML)
+    assert (default.controller.gains, default.controller.limits) == ("given", "none")

@@ -1,0 +1,69 @@
+"""Tests of the ``gains = "auto"`` rule (coavoid.control.cooperative.tuning; docs/math.md,
+Gains that fit the robot): a stable closed loop at 1 kHz, with one and two periods of
+delay, on every shipped robot."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import coavoid
+from coavoid.control.cooperative.tuning import C_OMEGA, C_V, auto_gains
+from coavoid.model.arms.robots import robot_names
+from coavoid.model.arms.urdf import UrdfArm
+from coavoid.model.bounds import cell_bounds, joint_box
+from coavoid.plant.mujoco_sim import simulate_mujoco
+
+PERIOD = 1e-3
+
+
+@pytest.fixture(scope="module", params=robot_names())
+def robot(request):
+    arm = UrdfArm(source=request.param, name=request.param)
+    cell = coavoid.make_cell([arm])
+    bounds = cell_bounds(cell, samples=400)
+    return arm, cell, bounds
+
+
+def test_the_rule_bounds_the_damping_rate_and_the_stiffness(robot) -> None:
+    arm, cell, bounds = robot
+    (g,) = auto_gains(cell, control_period=PERIOD, bounds=bounds)
+    m = 1.0 / bounds.inv_mass
+    kv = np.asarray(g.k_v_joints)
+    assert np.all(kv <= C_V * m / PERIOD * (1 + 1e-12))
+    assert g.k_p * math.sqrt(float(np.sum(1.0 / m))) == pytest.approx(C_OMEGA / PERIOD)
+    finite = np.isfinite(arm.effort_limit)
+    if finite.any():  # the saturated tracking torque fits a quarter of the tightest room
+        room = float(np.min((arm.effort_limit - bounds.gravity)[finite]))
+        assert g.k_p * g.mu_o == pytest.approx(0.25 * max(room, 1e-3))
+
+
+def test_explicit_gains_win(robot) -> None:
+    _, cell, bounds = robot
+    (g,) = auto_gains(cell, control_period=PERIOD, bounds=bounds, k_p=3.0, k_v=2.0)
+    assert g.k_p == 3.0 and g.k_v == 2.0 and g.k_v_joints is None
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_auto_gains_keep_the_loop_stable_at_1_kHz(robot, delay) -> None:
+    arm, cell, bounds = robot
+    lo, hi = joint_box(arm)
+    lo, hi = np.maximum(lo, -3.0), np.minimum(hi, 3.0)
+    mid, span = 0.5 * (lo + hi), hi - lo
+    q0, goal = mid - 0.15 * span, mid + 0.15 * span
+    gains = auto_gains(cell, control_period=PERIOD, bounds=bounds)
+    ctl = coavoid.make_controller(cell, "cooperative", q_goal=goal, gains=gains)
+    res = simulate_mujoco(cell, ctl, q0, duration=3.0, dt=PERIOD, control_period=PERIOD,
+                          delay_periods=delay)
+    assert res.status == "ok", res.message
+    err = np.linalg.norm(res.q - goal, axis=1)
+    assert err[-1] < 0.5 * err[0]
+    # no sustained oscillation: the energy function ends below where it started and the
+    # speeds of the last second are well below the peak (the unbounded law does not keep
+    # the speeds within the velocity limits: a light wrist runs fast; the bounded law
+    # does, tests/control/test_bounded.py)
+    assert res.V[-1] < res.V[0]
+    speed = np.max(np.abs(res.qd), axis=1)
+    assert np.all(np.isfinite(speed)) and np.max(speed[-1000:]) < 0.5 * np.max(speed)
