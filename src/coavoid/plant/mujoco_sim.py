@@ -58,6 +58,7 @@ from coavoid.control.options import GRAVITY_COMPENSATIONS
 from coavoid.errors import InputError
 from coavoid.model.cell import Cell, State
 from coavoid.plant.mujoco_model import JointMap, compose, mujoco_warnings
+from coavoid.sim.limits import joint_limit_status, stacked_limits, torque_ratio
 from coavoid.sim.result import DEFAULT_RTOL
 from coavoid.sim.simulate import (
     RunLog,
@@ -173,8 +174,12 @@ class MujocoResult(SimulationResult):
             A JSON-ready dict: ``plant`` (``"mujoco"``), the contact counts, the minimum
                 distance and gap [m] and their time [s], the integrator, control period [s]
                 and gravity compensation, ``plant_max_torque`` [N m] (``None`` if not
-                finite), ``plant_saturation_fraction`` (share of samples with a saturated
-                joint) and ``plant_warnings``.
+                finite), ``plant_max_torque_ratio`` (``max |plant_torque_j| /
+                effort_limit_j`` over the joints with a finite effort limit of the plant's
+                cell and the samples: the torque actually applied, after the delay and
+                the saturation; ``None`` without such a joint or when not finite),
+                ``plant_saturation_fraction`` (share of samples with a saturated joint) and
+                ``plant_warnings``.
         """
         return {
             "plant": "mujoco",
@@ -190,6 +195,9 @@ class MujocoResult(SimulationResult):
             "plant_gravity_compensation": self.gravity_compensation,
             "plant_max_torque": float(np.max(np.abs(self.plant_torque)))
             if self.plant_torque.size and np.all(np.isfinite(self.plant_torque)) else None,
+            "plant_max_torque_ratio": torque_ratio(
+                self.plant_torque, stacked_limits(self.cell, "effort_limit"))
+            if self.plant_torque.size else None,
             "plant_saturation_fraction": float(np.mean(np.any(self.plant_saturated, axis=1)))
             if self.plant_saturated.size else 0.0,
             "plant_warnings": list(self.plant_warnings),
@@ -552,6 +560,8 @@ def simulate_mujoco(
         message = f"{message}: {warned[0]}"
     wall = time.perf_counter() - start
     arrs: dict[str, Any] = log.arrays()
+    status, message, events = joint_limit_status(cell, arrs["t"], arrs["q"], status, message,
+                                                 events)
     k = log.k
     gap = gap_log[:k]
     ncon = ncon_log[:k]

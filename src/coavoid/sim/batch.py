@@ -85,12 +85,19 @@ from coavoid.model.arms.planar import point_kinematics
 from coavoid.model.cell import Cell
 from coavoid.model.cell_kernels import planar_cell_state
 from coavoid.model.planar_state_into import WA_EEX, WA_EEY
+from coavoid.sim.fused import WJ_G
 from coavoid.sim.fused import (  # the fused planar kernel (re-exported for the tests)
     _closed_loop as _closed_loop,
 )
 from coavoid.sim.fused import _closed_loop_once as _closed_loop_once
 from coavoid.sim.fused import _pack as _pack
 from coavoid.sim.fused import _workspace as _workspace
+from coavoid.sim.limits import (
+    JOINT_LIMIT_TOL,
+    joint_labels,
+    joint_limit_outcome,
+    stacked_limits,
+)
 from coavoid.sim.locate import PHI_PLANAR, PHI_PLANAR_SUMS, locate
 from coavoid.sim.metrics import CONVERGENCE_TOL, certificate_metrics, final_drift
 from coavoid.sim.result import DEFAULT_RTOL, FINISHED
@@ -149,7 +156,15 @@ A_INFO_MIN_T = 24  # its time
 A_CERT_RISE = 25  # metrics.certificate_check: the largest rise of V above its allowed level
 A_CERT_T = 26  # its time
 A_CERT_REF = 27  # |V(0)|, the scale of its tolerance
-N_ACC = 28
+A_TORQUE_RATIO = 28  # max |u + G| / effort_limit over the joints with a finite limit
+A_VELOCITY_RATIO = 29  # max |qd| / velocity_limit, likewise
+A_JL_SAMPLE = 30  # the first sample with a joint outside its position range (-1: none)
+A_JL_JOINT = 31  # that joint
+A_JL_VALUE = 32  # its angle there
+N_ACC = 33
+
+# rows of the limits table ``lim`` of the core (the cell's stacked arm limits)
+LIM_LOWER, LIM_UPPER, LIM_EFFORT, LIM_VELOCITY = range(4)
 
 
 # --- the run ---------------------------------------------------------------------------
@@ -182,8 +197,8 @@ def _make_simulate_core(name: str, exact: int) -> Any:
     is the core's ``__qualname__`` and so its cache file.
     """
 
-    def core(x0, n_steps, dt, law, jp, ap, cell_args, acc, pair_min, path, ring, phi_kind
-             ):  # pragma: no cover - compiled
+    def core(x0, n_steps, dt, law, jp, ap, cell_args, acc, pair_min, path, ring, phi_kind,
+             lim):  # pragma: no cover - compiled
         """Run ``n_steps`` RK4 steps from ``x0``, the results into the output arrays.
 
         Scalar results into ``acc`` (slots ``A_*``), the per-pair minimum distance into
@@ -192,7 +207,8 @@ def _make_simulate_core(name: str, exact: int) -> Any:
         drift).  ``law``: the controller's compiled law (``LawParams``), ``jp``, ``ap``: the
         cell tables of :func:`_pack`; ``exact`` (the closure's): the reference's own kernels (then
         ``cell_args``, the cell's ``kernel_args()``, is used; it gives the pair distances
-        between samples in both).
+        between samples in both).  ``lim``: ``(4, n)``, the stacked lower, upper, effort and
+        velocity limits (rows ``LIM_*``; infinite: none).
         """
         offsets = law.offsets
         pair_arms = law.pair_arms
@@ -238,6 +254,12 @@ def _make_simulate_core(name: str, exact: int) -> Any:
         t_prev = 0.0
         samples = 0
         steps = 0
+        grav = np.zeros(n)  # G at the sample
+        tq_ratio = -np.inf
+        vel_ratio = -np.inf
+        jl_sample = -1
+        jl_joint = -1
+        jl_value = np.nan
         # the previous sample, for the check between samples (simulate.between_samples)
         r_pair = pp[PAIR_R].copy()
         q_prev = np.zeros(n)
@@ -268,6 +290,8 @@ def _make_simulate_core(name: str, exact: int) -> Any:
                 lw.u_eps[:] = out[4]
                 lw.eps_amp[:] = out[11]
                 V, Vdot = out[8], out[9]
+                for j in range(n):
+                    grav[j] = st[2][j]
                 for a in range(n_arms):
                     s, e = offsets[a], offsets[a + 1]
                     p, _ = point_kinematics(q[s:e], cell_args[1][s:e], cell_args[5][a], e - s - 1,
@@ -277,6 +301,8 @@ def _make_simulate_core(name: str, exact: int) -> Any:
             else:
                 V, Vdot = _closed_loop(x, k1, law, jp, ap, wj, ls, pts, wa, eeJ, y, sq, dM,
                                        lw, fixed)
+                for j in range(n):
+                    grav[j] = wj[WJ_G, j]
             samples = i + 1
             r_row = i % ring.shape[0]
             for j in range(n):
@@ -350,6 +376,16 @@ def _make_simulate_core(name: str, exact: int) -> Any:
                     any_a = True
                 max_u = _nanmax(max_u, abs(uj))
                 pw += x[n + j] * lw.u_eps[j]
+                # the arms' limits (coavoid.sim.limits): ratios, and the position range
+                if np.isfinite(lim[LIM_EFFORT, j]):
+                    tq_ratio = _nanmax(tq_ratio, abs(uj + grav[j]) / lim[LIM_EFFORT, j])
+                if np.isfinite(lim[LIM_VELOCITY, j]):
+                    vel_ratio = _nanmax(vel_ratio, abs(x[n + j]) / lim[LIM_VELOCITY, j])
+                if jl_sample < 0 and (x[j] < lim[LIM_LOWER, j] - JOINT_LIMIT_TOL
+                                      or x[j] > lim[LIM_UPPER, j] + JOINT_LIMIT_TOL):
+                    jl_sample = i
+                    jl_joint = j
+                    jl_value = x[j]
             err = np.sqrt(e2)
             if not err <= CONVERGENCE_TOL:
                 last_bad = i
@@ -479,6 +515,11 @@ def _make_simulate_core(name: str, exact: int) -> Any:
         acc[A_CERT_RISE] = cert_rise
         acc[A_CERT_T] = cert_t
         acc[A_CERT_REF] = abs(v0)
+        acc[A_TORQUE_RATIO] = tq_ratio
+        acc[A_VELOCITY_RATIO] = vel_ratio
+        acc[A_JL_SAMPLE] = jl_sample
+        acc[A_JL_JOINT] = jl_joint
+        acc[A_JL_VALUE] = jl_value
 
 
     # --- Python entry points ---------------------------------------------------------------
@@ -642,8 +683,10 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
     jp, ap = _pack(cell)
     t0 = time.perf_counter()
     exact = kernels == "reference"
+    lim = np.ascontiguousarray(np.stack([stacked_limits(cell, name) for name in
+                                         ("lower", "upper", "effort_limit", "velocity_limit")]))
     _SIMULATE_CORES[exact](x0, n_steps, dt, law, jp, ap, cell.kernel_args(), acc, pair_min,
-                           path, ring, PHI_PLANAR if exact else PHI_PLANAR_SUMS)
+                           path, ring, PHI_PLANAR if exact else PHI_PLANAR_SUMS, lim)
     wall = time.perf_counter() - t0
     rtol = float(getattr(getattr(setup, "scenario", None), "rtol", DEFAULT_RTOL))
     m = _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels, rtol)
@@ -694,6 +737,14 @@ def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min:
     message = _message(cell, code, acc, dt)
     if status == "ok" and not rise <= tol:
         status, message = "uncertified", uncertified_message(rise, t_rise, tol)
+    jl_sample = int(acc[A_JL_SAMPLE])
+    t_jl = jl_sample * dt if jl_sample >= 0 else None
+    if t_jl is not None:  # the position limits, as coavoid.sim.limits.joint_limit_status
+        t_end_event = float(acc[A_INFO_T]) if status not in FINISHED else math.inf
+        out = joint_limit_outcome(cell, status, t_jl, int(acc[A_JL_JOINT]),
+                                  float(acc[A_JL_VALUE]), t_end_event)
+        if out is not None:
+            status, message = out
     samples = int(acc[A_SAMPLES])
     steps = int(acc[A_STEPS])
     t_end = (samples - 1) * dt
@@ -745,6 +796,13 @@ def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min:
     m["simulator"] = "compiled"
     m["kernels"] = kernels
     m["time_per_step_us"] = wall / max(steps, 1) * 1e6
+    m["max_torque_ratio"] = _f(acc[A_TORQUE_RATIO]) \
+        if np.any(np.isfinite(stacked_limits(cell, "effort_limit"))) else None
+    m["max_velocity_ratio"] = _f(acc[A_VELOCITY_RATIO]) \
+        if np.any(np.isfinite(stacked_limits(cell, "velocity_limit"))) else None
+    m["joint_limit_time"] = t_jl
+    m["joint_limit_joint"] = joint_labels(cell)[int(acc[A_JL_JOINT])] if t_jl is not None \
+        else None
     return m
 
 

@@ -13,6 +13,13 @@ import numpy as np
 from numba import njit
 
 from coavoid.control.registry import has_certificate
+from coavoid.sim.limits import (
+    first_joint_limit,
+    gravity_torques,
+    joint_labels,
+    stacked_limits,
+    torque_ratio,
+)
 from coavoid.sim.status import FINISHED
 
 if TYPE_CHECKING:
@@ -27,6 +34,12 @@ SPEC_KEYS = (
     "lyapunov_max_increase", "step_time_us", "status",
 )
 """The contract keys of ``metrics.json`` (see ``docs/formats.md``), in their order."""
+
+LIMIT_KEYS = ("max_torque_ratio", "max_velocity_ratio", "joint_limit_time",
+              "joint_limit_joint")
+"""The keys of the arms' limits (:func:`limit_metrics`), in every metrics dict: the
+reference's, the compiled engine's and the campaign core's
+(:func:`coavoid.sim.batch.run_compiled`)."""
 
 
 GOAL_SWITCH_PREFIXES = ("detour", "yield")
@@ -207,6 +220,44 @@ def tracking_error(res: SimulationResult) -> np.ndarray:
     return np.linalg.norm(res.q - res.controller.q_goal, axis=1)
 
 
+def limit_metrics(res: SimulationResult) -> dict[str, Any]:
+    """Return the metrics of a run's arms' limits (:mod:`coavoid.sim.limits`).
+
+    With ``τ = u + G(q)``, ``u`` the logged torque without the gravity compensation and
+    ``G`` the gravity torques of the controller's cell's arms (the compensation the run
+    applied: every plant compensates gravity, ``docs/math.md``, Plant; an arm without
+    gravity has ``G = 0``, then ``τ = u``), over all samples ``k`` and the joints ``j``
+    with a finite limit:
+
+    .. math::
+
+        max_torque_ratio = max_{k,j} |τ_kj| / effort_limit_j,
+        max_velocity_ratio = max_{k,j} |q̇_kj| / velocity_limit_j
+
+    Args:
+        res: A run.
+
+    Returns:
+        :data:`LIMIT_KEYS`: the two ratios (``None`` when no joint has a finite limit,
+            or when the ratio is not finite), ``joint_limit_time`` [s], the first sample
+            with a joint outside its position range (``None``: never), and
+            ``joint_limit_joint``, that joint's ``"ARM/JOINT"`` label
+            (:func:`~coavoid.sim.limits.joint_labels`; ``None``: never).
+    """
+    cell = res.cell
+    effort = stacked_limits(cell, "effort_limit")
+    m: dict[str, Any] = {"max_torque_ratio": None}
+    if np.any(np.isfinite(effort)) and res.u.size:
+        ctrl_cell = getattr(res.controller, "cell", None)
+        tau = res.u + gravity_torques(cell if ctrl_cell is None else ctrl_cell, res.q)
+        m["max_torque_ratio"] = torque_ratio(tau, effort)
+    m["max_velocity_ratio"] = torque_ratio(res.qd, stacked_limits(cell, "velocity_limit"))
+    hit = first_joint_limit(res.q, stacked_limits(cell, "lower"), stacked_limits(cell, "upper"))
+    m["joint_limit_time"] = None if hit is None else float(res.t[hit[0]])
+    m["joint_limit_joint"] = None if hit is None else joint_labels(cell)[hit[1]]
+    return m
+
+
 def compute_metrics(res: SimulationResult) -> dict[str, Any]:
     """Return all metrics of a run as JSON-ready values.
 
@@ -244,7 +295,8 @@ def compute_metrics(res: SimulationResult) -> dict[str, Any]:
     ``perturbation_active_fraction`` (share of samples with some ``eps_amp > 0``),
     ``perturbation_max_power`` [W] (``max |qdᵀ u_eps|``), ``integrator``, ``dt``,
     ``duration``, ``n_rhs_evaluations``, ``switch_events`` (the event-locating
-    integrator's ``phidot = 0`` switches), ``wall_time_s`` and ``controller`` (its kind).
+    integrator's ``phidot = 0`` switches), ``wall_time_s``, ``controller`` (its kind),
+    ``simulator`` and the limits' keys :data:`LIMIT_KEYS` (:func:`limit_metrics`).
 
     Args:
         res: A run.
@@ -344,4 +396,5 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
     m["wall_time_s"] = res.wall_time_s
     m["controller"] = res.controller.kind
     m["simulator"] = res.simulator
+    m.update(limit_metrics(res))
     return m

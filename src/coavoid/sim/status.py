@@ -6,12 +6,21 @@ A module of its own so that both the log (:mod:`coavoid.sim.result`) and the met
 
 from __future__ import annotations
 
-STATUSES = ("ok", "collision", "diverged", "timeout", "infeasible", "uncertified")
+STATUSES = ("ok", "collision", "diverged", "timeout", "infeasible", "uncertified",
+            "joint_limit")
 """The run statuses: only ``ok`` is a success.
 
 ``uncertified``: the run finished without collision, but its certificate ``V`` rose
 beyond the integration tolerance between goal switches
-(:func:`coavoid.sim.metrics.certificate_check`); every other failure takes precedence."""
+(:func:`coavoid.sim.metrics.certificate_check`); every other failure takes precedence.
+
+``joint_limit``: a joint was outside its (finite) position range ``[lower, upper]`` by
+more than :data:`coavoid.sim.limits.JOINT_LIMIT_TOL` at a logged sample.  It replaces
+``ok`` and ``uncertified`` always, and the status that ended the run (``collision``,
+``diverged``, ``timeout``, ``infeasible``) when the limit came strictly before that
+event: a collision at or before it wins (it is the more severe), otherwise the earlier
+event wins (:func:`coavoid.sim.limits.joint_limit_status`).  The run is not cut short
+at the limit: its metrics cover the whole run."""
 
 FINISHED = ("ok", "uncertified")
 """The statuses of a run that reached its duration without collision or failure."""
