@@ -56,6 +56,10 @@ COLUMNS: list[tuple[str, str]] = [
     ("avoidance_energy", "float"), ("step_time_p95_us", "float"), ("goal_switches", "int"),
     ("lyapunov_max_increase_between_switches", "float"), ("vdot_max", "float"),
     ("perturbation_active_fraction", "float"),
+    # the arms' limits (coavoid.sim.limits): null where no joint has a finite limit, or
+    # where no joint left its position range
+    ("max_torque_ratio", "float"), ("max_velocity_ratio", "float"),
+    ("joint_limit_time", "float"), ("joint_limit_joint", "str"),
 ]
 SCHEMA = pa.schema([pa.field(name, _TYPES[kind]) for name, kind in COLUMNS])
 #: Columns that measure this machine rather than the run (left out of determinism checks).

@@ -72,6 +72,11 @@ METRIC_HEADERS: dict[str, str] = {
     "switch_events": "switch events",
     "integrator": "integrator",
     "message": "message",
+    "max_torque_ratio": "max |u + G| / effort limit",
+    "max_velocity_ratio": "max |qd| / velocity limit",
+    "joint_limit_time": "joint limit reached at [s]",
+    "joint_limit_joint": "joint outside its range",
+    "plant_max_torque_ratio": "MuJoCo: max applied torque / effort limit",
 }
 """The report header, with its unit, of each metric key (``docs/formats.md``)."""
 

@@ -28,7 +28,7 @@ from coavoid._version import __version__
 from coavoid.errors import InputError
 from coavoid.output.format import format_value, header, nobreak_numbers
 from coavoid.scenarios.catalog import builtin_files
-from coavoid.sim.metrics import SPEC_KEYS
+from coavoid.sim.metrics import LIMIT_KEYS, SPEC_KEYS
 
 __all__ = ["KINDS", "detect_kind", "reproduce_command", "write_report"]
 
@@ -229,10 +229,13 @@ def _verdict_class(verdict: str) -> str:
 def run_status(metrics: dict[str, Any]) -> tuple[str, str, str]:
     """Return the banner of one run: its level, headline and detail.
 
-    A run fails when its status is not ``ok`` (``uncertified``: the certificate broke),
-    when it collided, or when a contract metric of ``docs/formats.md`` is NaN or infinite;
-    it is a warning when it finished ``ok`` without converging, with its certificate
-    not held (``certificate_held`` false, a MuJoCo run) or with contract keys missing.
+    A run fails when its status is not ``ok`` (``uncertified``: the certificate broke;
+    ``joint_limit``: a joint left its position range), when it collided, or when a
+    contract metric of ``docs/formats.md`` is NaN or infinite; it is a warning when it
+    finished ``ok`` without converging, with its certificate not held
+    (``certificate_held`` false, a MuJoCo run), beyond its arms' effort or velocity limits
+    (``max_torque_ratio``, ``plant_max_torque_ratio`` or ``max_velocity_ratio`` above 1)
+    or with contract keys missing.
 
     Args:
         metrics: The run's ``metrics.json``.
@@ -250,6 +253,9 @@ def run_status(metrics: dict[str, Any]) -> tuple[str, str, str]:
     if status == "uncertified":
         return "fail", "UNCERTIFIED: THE CERTIFICATE BROKE", message or \
             "V rose beyond the integration tolerance"
+    if status == "joint_limit":
+        return "fail", "JOINT LIMIT: A JOINT LEFT ITS POSITION RANGE", message or \
+            "a joint was outside its position range"
     if status != OK_STATUS:
         return "fail", status.upper(), message or f"the run ended with status {status!r}"
     if metrics.get("collided"):
@@ -260,6 +266,11 @@ def run_status(metrics: dict[str, Any]) -> tuple[str, str, str]:
         return "warn", "OK, CERTIFICATE NOT HELD", (
             f"V rose by {fmt(metrics.get('certificate_violation'))} J, beyond the tolerance "
             f"of {fmt(metrics.get('certificate_tolerance'))} J")
+    over = [k for k in ("max_torque_ratio", "plant_max_torque_ratio", "max_velocity_ratio")
+            if _is_number(metrics.get(k)) and metrics[k] > 1.0]
+    if over:
+        return "warn", "OK, LIMITS EXCEEDED", "; ".join(
+            f"{header(k)}: {fmt(metrics[k])}" for k in over)
     if missing:
         return "warn", "OK, INCOMPLETE METRICS", f"missing keys: {', '.join(missing)}"
     if not metrics.get("converged"):
@@ -509,13 +520,17 @@ def _run_page(d: Path) -> dict[str, Any]:
         else:
             value = _cell(metrics.get(k), k)
         spec_rows.append([_text_td(header(k)), _text_td(k, "key"), value])
-    extra = [[_text_td(header(k)), _text_td(k, "key"), _cell(v, k)]
-             for k, v in metrics.items() if k not in SPEC_KEYS]
+    limits = [k for k in (*LIMIT_KEYS, "plant_max_torque_ratio") if k in metrics]
+    extra = [[_text_td(header(k)), _text_td(k, "key"), _cell(metrics[k], k)]
+             for k in [*limits, *(k for k in metrics if k not in SPEC_KEYS
+                                  and k not in limits)]]
     body = ("<p>Every contract key of metrics.json (docs/formats.md); the exact value of "
             "each cell is in its <code>data-value</code> attribute.</p>"
             + _table(["metric", "key", "value"], spec_rows, "metrics", "kv"))
     if extra:
-        body += "<h3>Other metrics</h3>" + _table(["metric", "key", "value"], extra,
+        body += ("<h3>Other metrics</h3><p>The arms' limits first (docs/formats.md: a ratio "
+                 "is n/a where no joint has a finite limit, the joint limit n/a where no "
+                 "joint left its range).</p>") + _table(["metric", "key", "value"], extra,
                                                    "metrics-extra", "kv")
     command, note = run_command(scenario, str(d))
     scen_text = (toml_text(scenario, "scenario.json of this run, as a scenario file")
@@ -628,7 +643,8 @@ def _campaign_page(d: Path) -> dict[str, Any]:
         col = p.get("collision", {})
         n_col, n = col.get("k", 0), p.get("simulated", 0)
         outcomes = p.get("outcomes", {})
-        bad = {k: v for k, v in outcomes.items() if k in ("diverged", "timeout") and v}
+        bad = {k: v for k, v in outcomes.items()
+               if k in ("diverged", "timeout", "joint_limit") and v}
         errors = p.get("error", 0)
         lv = "fail" if n_col or bad or errors else ("ok" if n else "warn")
         found = ([f"{n_col} collided"] if n_col else []) + [
