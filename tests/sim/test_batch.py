@@ -129,10 +129,10 @@ CASES = _cases()
 EXACT = ("status", "message", "collided", "converged", "convergence_time", "t_min_distance",
          "t_end", "avoidance_active_fraction", "perturbation_active_fraction",
          "n_rhs_evaluations", "goal_switches", "switch_events", "integrator", "dt",
-         "duration", "controller")
+         "duration", "controller", "joint_limit_time", "joint_limit_joint")
 CLOSE = ("min_distance", "final_error", "control_energy", "avoidance_energy", "max_torque",
          "smoothness", "lyapunov_initial", "lyapunov_final", "vdot_max",
-         "perturbation_max_power")
+         "perturbation_max_power", "max_torque_ratio", "max_velocity_ratio")
 
 
 @pytest.fixture(scope="module")
