@@ -270,3 +270,22 @@ def test_a_panda_pushed_through_its_joint_4_limit_ends_joint_limit() -> None:
     assert m["max_torque_ratio"] == pytest.approx(torque, rel=1e-9)
     assert m["max_velocity_ratio"] == pytest.approx(speed, rel=1e-12)
     assert m["max_velocity_ratio"] >= 0.5 / 2.175 * (1 - 1e-3)
+
+
+def test_the_mujoco_plant_reports_the_ratio_of_the_applied_torque() -> None:
+    pytest.importorskip("mujoco")
+    from coavoid.plant.mujoco_sim import simulate_mujoco
+
+    setup = build(_paper(duration=0.05))
+    mj = simulate_mujoco(setup.cell, setup.controller, setup.q0, setup.qd0, duration=0.05,
+                         dt=0.001)
+    pm = mj.plant_metrics()
+    lim = np.array([50.0, 20.0, 40.0])
+    by_hand = float(np.max(np.abs(mj.plant_torque[:, :3]) / lim))
+    assert pm["plant_max_torque_ratio"] == pytest.approx(by_hand, rel=1e-12)
+    # without a delay or a saturation the applied torque is u + G: the same ratio
+    assert compute_metrics(mj)["max_torque_ratio"] == pytest.approx(by_hand, rel=1e-9)
+    bare = build(_paper(duration=0.01, effort=(None, None), velocity=(None, None)))
+    mj = simulate_mujoco(bare.cell, bare.controller, bare.q0, bare.qd0, duration=0.01,
+                         dt=0.001)
+    assert mj.plant_metrics()["plant_max_torque_ratio"] is None
