@@ -517,9 +517,9 @@ class CampaignSpec:
         out: dict[str, Any] = {"campaign": top, **d}
         ctl = out["controller"]
         ctl.pop("kind", None)
-        out["safety"] = {k: v for k, v in out["safety"].items() if k not in ("geometry",
-                                                                              "pairs",
-                                                                              "self_collision")}
+        out["safety"] = {k: v for k, v in out["safety"].items() if k in _SAFETY_KEYS}
+        for key in ("gains", "limits"):
+            ctl.pop(key, None)
         if self.sweep is not None:
             sw = dict(out["sweep"])
             params = sw.pop("params")
@@ -560,7 +560,9 @@ _CAMPAIGN_KEYS = ("name", "description", "seed", "n_scenarios", "controllers",
                   "max_scenarios", "duration", "dt", "integrator", "wall_time_limit")
 _GENERATOR_KEYS = keys_of(GeneratorSpec)
 _SAFETY_KEYS = ("r", "R", "link_radius", "capsule_margin")
-_CONTROLLER_KEYS = keys_of(ControllerSpec, exclude=("kind",))
+# the campaign cores run the paper's law with the gains given: the bounded law and the
+# auto gains are not in them yet
+_CONTROLLER_KEYS = keys_of(ControllerSpec, exclude=("kind", "gains", "limits"))
 _SWEEP_KEYS = ("mode", "n_points", "log", *SWEEP_PARAMS)
 
 

@@ -60,6 +60,7 @@ COLUMNS: list[tuple[str, str]] = [
     # where no joint left its position range
     ("max_torque_ratio", "float"), ("max_velocity_ratio", "float"),
     ("joint_limit_time", "float"), ("joint_limit_joint", "str"),
+    ("limits_guaranteed", "bool"),
 ]
 SCHEMA = pa.schema([pa.field(name, _TYPES[kind]) for name, kind in COLUMNS])
 #: Columns that measure this machine rather than the run (left out of determinism checks).

@@ -76,6 +76,7 @@ METRIC_HEADERS: dict[str, str] = {
     "max_velocity_ratio": "max |qd| / velocity limit",
     "joint_limit_time": "joint limit reached at [s]",
     "joint_limit_joint": "joint outside its range",
+    "limits_guaranteed": "bounded-torque theorem held",
     "plant_max_torque_ratio": "MuJoCo: max applied torque / effort limit",
 }
 """The report header, with its unit, of each metric key (``docs/formats.md``)."""

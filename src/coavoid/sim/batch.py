@@ -803,6 +803,10 @@ def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min:
     m["joint_limit_time"] = t_jl
     m["joint_limit_joint"] = joint_labels(cell)[int(acc[A_JL_JOINT])] if t_jl is not None \
         else None
+    # the compiled cores run the paper's (unbounded) law: no guarantee where limits exist
+    limited = (np.any(np.isfinite(stacked_limits(cell, "effort_limit")))
+               or np.any(np.isfinite(stacked_limits(cell, "velocity_limit"))))
+    m["limits_guaranteed"] = False if limited else None
     return m
 
 

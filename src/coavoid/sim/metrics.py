@@ -36,7 +36,7 @@ SPEC_KEYS = (
 """The contract keys of ``metrics.json`` (see ``docs/formats.md``), in their order."""
 
 LIMIT_KEYS = ("max_torque_ratio", "max_velocity_ratio", "joint_limit_time",
-              "joint_limit_joint")
+              "joint_limit_joint", "limits_guaranteed")
 """The keys of the arms' limits (:func:`limit_metrics`), in every metrics dict: the
 reference's, the compiled engine's and the campaign core's
 (:func:`coavoid.sim.batch.run_compiled`)."""
@@ -255,7 +255,44 @@ def limit_metrics(res: SimulationResult) -> dict[str, Any]:
     hit = first_joint_limit(res.q, stacked_limits(cell, "lower"), stacked_limits(cell, "upper"))
     m["joint_limit_time"] = None if hit is None else float(res.t[hit[0]])
     m["joint_limit_joint"] = None if hit is None else joint_labels(cell)[hit[1]]
+    m["limits_guaranteed"] = limits_guaranteed(res, effort, stacked_limits(cell,
+                                                                          "velocity_limit"))
     return m
+
+
+def limits_guaranteed(res: SimulationResult, effort: np.ndarray,
+                      velocity: np.ndarray) -> bool | None:
+    """Return whether the bounded-torque theorem covered a run (``docs/math.md``).
+
+    ``None`` when no joint has a finite effort or velocity limit (nothing to guarantee);
+    ``False`` for a controller other than the bounded law (the paper's law bounds
+    nothing); for the bounded law, whether its assumptions held at the start
+    (:func:`~coavoid.control.cooperative.guarantee.limits_report`) and ``V`` stayed
+    within its level at every sample (relative tolerance 1e-6), so that the theorem's
+    conclusions apply: ``|u + G| <= τ̄`` and the guaranteed clearances (and the velocity
+    limits when the level is below the velocity level).
+
+    Args:
+        res: A run.
+        effort: Its stacked effort limits [N m].
+        velocity: Its stacked velocity limits [rad/s].
+
+    Returns:
+        The verdict.
+    """
+    if not (np.any(np.isfinite(effort)) or np.any(np.isfinite(velocity))):
+        return None
+    from coavoid.control.cooperative.bounded import BoundedCooperativeController
+
+    ctl = res.controller
+    if not isinstance(ctl, BoundedCooperativeController) or not res.q.size:
+        return False
+    from coavoid.control.cooperative.guarantee import limits_report
+
+    if not limits_report(ctl, res.q[0], res.qd[0]).met:
+        return False
+    V = np.asarray(res.V, dtype=float)
+    return bool(np.all(np.isfinite(V)) and np.max(V) <= ctl.level * (1.0 + 1e-6))
 
 
 def compute_metrics(res: SimulationResult) -> dict[str, Any]:

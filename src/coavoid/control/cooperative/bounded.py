@@ -13,15 +13,18 @@ the budget level:
     q̇_r,i = κ_i f (q^d_i − q_r,i) / max(|q^d_i − q_r,i|, η)     f = clip(Δ/Γ, 0, 1),  Δ = Γ − V
     q̇_r,i = κ_i |f| (q_i − q_r,i) / max(|q_i − q_r,i|, η)       when Δ < 0, f = max(Δ/Γ, −1)
 
-with ``Γ`` the operating level: ``(1 - margin)`` times the smaller of the budget level
-``Γ*`` and the velocity level ``Γ_v`` (:mod:`coavoid.control.cooperative.budget`).  With
+with ``Γ`` the operating level: ``(1 - margin)`` times the budget level ``Γ*``
+(:mod:`coavoid.control.cooperative.budget`), which reserves a share of every joint's
+headroom for a dissipative velocity brake ``u_b`` (it acts above 80 % of a joint's
+velocity limit and only lowers ``V``).  With
 the reference frozen ``V̇`` is the cooperative law's (``<= 0``); the reference adds
 ``u_oᵀ q̇_r``, and ``Δ >= 0`` is invariant because ``q̇_r`` vanishes with ``Δ``.  (Should
 ``V`` pass ``Γ`` all the same, by integration error or a disturbance, the reference moves
 back toward ``q``: then ``u_oᵀ q̇_r <= 0`` and ``V`` falls.)  So
 ``V <= Γ`` for all time when it holds at the start: every torque stays within its bound
-``U_j(Γ) <= τ̄_j − Ḡ_j``, so ``|u + G| <= τ̄``; every joint speed within its limit; every
-pair at least at its guaranteed clearance ``r + (R − r)/(1 + sqrt(Γ/(δ k_a)))``.
+``U_j(Γ) <= τ̄_j − Ḡ_j``, so ``|u + G| <= τ̄``; every joint speed within its limit when
+``Γ <= Γ_v`` (else the brake holds it, without a proof); every pair at least at its
+guaranteed clearance ``r + (R − r)/(1 + sqrt(Γ/(δ k_a)))``.
 
 The torque sent is ``clip(u, −τ̄ − G, τ̄ − G)`` per joint: under the theorem's assumptions
 the clip never acts; when it does (a run allowed without them) ``V̇`` carries its work
@@ -288,7 +291,9 @@ class BoundedCooperativeController(CooperativeController):
         Vdot = out.Vdot + float(u_o @ qr_dot) + float(state.qd @ u_b)
         assert self.effort_limit is not None
         u_sent = np.clip(u, -self.effort_limit - state.G, self.effort_limit - state.G)
-        Vdot += float(state.qd @ (u_sent - u))
+        clipped = u_sent != u
+        if clipped.any():  # the work the clip takes out (0 under the theorem's assumptions)
+            Vdot += float(state.qd[clipped] @ (u_sent - u)[clipped])
         zdot = np.concatenate((out.zdot, qr_dot))
         return ControlOutput(u_sent, u_o, out.u_a, out.u_d, out.u_eps, out.W, out.Va, out.dVa,
                              float(V), float(Vdot), zdot, out.eps_amp)
