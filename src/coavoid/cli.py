@@ -231,6 +231,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_robustness(args: argparse.Namespace) -> int:
     """Run the robustness study on the MuJoCo plant (see ``docs/mujoco.md``).
 
+    With ``--bounded``, the bounded-torque law's threshold study instead
+    (:mod:`coavoid.studies.bounded`).
+
     Args:
         args: The parsed arguments of ``coavoid robustness``.
 
@@ -244,6 +247,17 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     from coavoid.scenarios import builtin_scenarios
     from coavoid.studies.robustness import SCENARIOS, reproduce_robustness
 
+    if args.bounded:
+        from coavoid.studies.bounded import reproduce_bounded
+
+        if args.scenarios:
+            raise InputError("--bounded runs paper-dual-2dof only; drop --scenarios")
+        out = check_out_dir(args.out)
+        with staged_output(out, _owned("bounded.md", "summary.json"),
+                           marker="bounded.md") as tmp:
+            report = reproduce_bounded(tmp, quick=args.quick, progress=not args.quiet)
+        print(f"wrote {out / report.relative_to(tmp)}")
+        return 0
     names = tuple(args.scenarios) if args.scenarios else SCENARIOS
     known = builtin_scenarios()
     for name in names:
@@ -484,6 +498,9 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenarios", nargs="+", metavar="NAME",
                    help="built-in scenarios (default: paper-dual-2dof two-pandas-crossing)")
     s.add_argument("--quiet", action="store_true", help="no progress lines")
+    s.add_argument("--bounded", action="store_true",
+                   help="instead: the bounded-torque law's torque-limit threshold, predicted "
+                   "by its theorem and measured, beside the paper's law saturated")
     s.set_defaults(func=cmd_robustness)
     s = sub.add_parser("compare", help="every controller on every scenario: table, CSV, figures")
     s.add_argument("scenarios", nargs="+", help="built-in names, TOML files, random-swap-SEED, "

@@ -268,9 +268,9 @@ def limits_guaranteed(res: SimulationResult, effort: np.ndarray,
     ``False`` for a controller other than the bounded law (the paper's law bounds
     nothing); for the bounded law, whether its assumptions held at the start
     (:func:`~coavoid.control.cooperative.guarantee.limits_report`) and ``V`` stayed
-    within its level at every sample (relative tolerance 1e-6), so that the theorem's
-    conclusions apply: ``|u + G| <= τ̄`` and the guaranteed clearances (and the velocity
-    limits when the level is below the velocity level).
+    at or below the budget level ``Γ*`` at every sample (the law runs at ``0.9 Γ*``: the
+    margin takes the integration and sampling error), so that the theorem's conclusion
+    ``|u + G| <= τ̄`` applies.
 
     Args:
         res: A run.
@@ -292,7 +292,7 @@ def limits_guaranteed(res: SimulationResult, effort: np.ndarray,
     if not limits_report(ctl, res.q[0], res.qd[0]).met:
         return False
     V = np.asarray(res.V, dtype=float)
-    return bool(np.all(np.isfinite(V)) and np.max(V) <= ctl.level * (1.0 + 1e-6))
+    return bool(np.all(np.isfinite(V)) and np.max(V) <= ctl.level_torque)
 
 
 def compute_metrics(res: SimulationResult) -> dict[str, Any]:

@@ -33,6 +33,7 @@ the clip never acts; when it does (a run allowed without them) ``V̇`` carries i
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -64,6 +65,9 @@ REFERENCE_SMOOTHING = 0.01
 """``η`` [rad]: within it of its goal the reference slows in proportion to the distance."""
 REFERENCE_SPEED = 1.0
 """Largest reference speed [rad/s] (halved velocity limits cap it further)."""
+LEASH = 20.0
+"""Rate [1/s] at which the reference is pulled toward the arm (it follows the arm within
+about 50 ms where the arm is pushed aside)."""
 BRAKE_SHARE = 0.2
 """Share of each joint's headroom above gravity reserved for the velocity brake."""
 BRAKE_ONSET = 0.8
@@ -146,18 +150,29 @@ class BoundedCooperativeController(CooperativeController):
             self.bounds = cell_bounds(c)
         arm_of = np.repeat(np.arange(c.n_arms), np.diff(c.offsets))
         g = self.gains
-        self.budget = BudgetInputs(
+        base = BudgetInputs(
             effort=self.effort_limit, velocity=self.velocity_limit,
             k_v=joint_damping(g, c.arms),
             k_p=np.array([g[a].k_p for a in arm_of], dtype=float),
             mu_o=np.array([g[a].mu_o for a in arm_of], dtype=float),
-            const=np.array([g[a].rho + g[a].mu_eps for a in arm_of], dtype=float)
-            + self._brake_max(),
+            const=np.array([g[a].rho + g[a].mu_eps for a in arm_of], dtype=float),
             r=np.asarray(c.r, float), R=np.asarray(c.R, float), k_a=np.asarray(c.k_a, float),
             delta=np.asarray(c.delta, float), bounds=self.bounds)
-        self.level_torque = budget_level(self.budget)
-        self.level_velocity = velocity_level(self.budget)
-        self.level = (1.0 - MARGIN) * self.level_torque
+        self.level_velocity = velocity_level(base)
+        # two ways to keep the speeds: (A) no brake, the level held at or below the velocity
+        # level, so that V <= level bounds every speed; (B) a brake with its share of the
+        # budget, and the whole budget level.  The larger operating level wins.
+        star_a = budget_level(base)
+        level_a = (1.0 - MARGIN) * min(star_a, self.level_velocity)
+        braked = dataclasses.replace(base, const=base.const + self._brake_max())
+        star_b = budget_level(braked)
+        level_b = (1.0 - MARGIN) * star_b
+        if level_b > level_a:
+            self.budget, self.level_torque, self.level = braked, star_b, level_b
+        else:
+            self._brake_gain = np.zeros(n)
+            self._brake_cap = np.zeros(n)
+            self.budget, self.level_torque, self.level = base, star_a, level_a
         if self.reference_speed is None:
             speeds = []
             for s in c.slices:
@@ -277,7 +292,12 @@ class BoundedCooperativeController(CooperativeController):
             V += (terms.tracking_potential(e_ref, g.k_p, g.mu_o, reading)
                   - terms.tracking_potential(e_goal, g.k_p, g.mu_o, reading))
             u_o[s] = terms.tracking_torque(e_ref, g.k_p, g.mu_o, reading)
-        frac = min(max((self.level - V) / self.level, -1.0), 1.0) if self.bounded else 1.0
+        if not self.bounded:
+            frac = 1.0
+        elif self.level > 0.0:
+            frac = min(max((self.level - V) / self.level, -1.0), 1.0)
+        else:  # no budget at all (a run allowed without the assumptions): hold still
+            frac = -1.0
         assert self.reference_speed is not None
         for a, s in enumerate(c.slices):
             # room left (frac > 0): toward the goal; none (frac < 0, reachable only by
@@ -286,6 +306,9 @@ class BoundedCooperativeController(CooperativeController):
             norm = float(np.sqrt(err @ err))
             qr_dot[s] = (self.reference_speed[a] * abs(frac) * err
                          / max(norm, REFERENCE_SMOOTHING))
+            # the leash: the reference follows the arm where the arm is pushed aside, so
+            # that its way to the goal bends with the arm's (it only lowers V)
+            qr_dot[s] += LEASH * (state.q[s] - qr[s])
         u_b = self.brake_torque(state.qd)
         u = out.u - out.u_o + u_o + u_b
         Vdot = out.Vdot + float(u_o @ qr_dot) + float(state.qd @ u_b)

@@ -1,0 +1,180 @@
+"""The torque-limit threshold of the bounded law, predicted by its theorem and measured.
+
+``coavoid robustness --bounded`` (``docs/math.md``, Bounded torques): the paper's
+example (``paper-dual-2dof``) with every joint limited to ``τ̄`` (``[[arms]]
+torque_limit``), run on the MuJoCo plant with its actuators saturated at ``τ̄``
+(``plant.torque_limit = "urdf"``) under three controllers:
+
+* ``bounded``: ``controller.limits = "urdf"``, ``gains = "auto"`` (the paper's gains
+  reset to the defaults so that the rule chooses them);
+* ``paper, saturated``: the paper's law and gains, the actuators clipping it;
+* ``auto, saturated``: the paper's law with the auto gains, clipped likewise.
+
+For each ``τ̄`` the theorem predicts whether the bounded law is guaranteed (its
+assumptions, :func:`~coavoid.control.cooperative.guarantee.limits_report`); the runs
+measure whether each controller was safe (no MuJoCo contact, ``φ > r``), converged and
+stayed within the limits.  The predicted threshold is the smallest ``τ̄`` the theorem
+covers; the measured one the smallest at which each controller was safe.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from coavoid.control import options as o
+from coavoid.output.files import run_metrics
+from coavoid.scenarios import Scenario, load_scenario
+from coavoid.scenarios.build import build
+from coavoid.sim.status import FINISHED
+
+__all__ = ["CONTROLLERS", "LIMITS", "reproduce_bounded"]
+
+SCENARIO = "paper-dual-2dof"
+"""The scenario of the study."""
+LIMITS = (1000.0, 300.0, 100.0, 50.0, 30.0, 20.0, 10.0, 5.0)
+"""The effort limits swept [N m], every joint."""
+DURATION = 20.0
+"""Simulated time of a run [s]."""
+QUICK_DURATION = 1.0
+"""``--quick``: the simulated time, far from convergence (for tests)."""
+CONTROLLERS = ("bounded", "paper, saturated", "auto, saturated")
+"""The controllers compared."""
+
+# the paper's gains, reset to their defaults so that gains = "auto" chooses them
+_RESET = {"kp": o.K_P, "kv": o.K_V, "mu_o": o.MU_O, "rho": o.RHO, "mu_eps": o.MU_EPS,
+          "k_eps": o.K_EPS}
+
+
+def _scenario(base: Scenario, controller: str, limit: float, duration: float) -> Scenario:
+    ctl: dict[str, Any] = {}
+    if controller == "bounded":
+        ctl = {**_RESET, "limits": "urdf", "gains": "auto"}
+    elif controller == "auto, saturated":
+        ctl = {**_RESET, "gains": "auto"}
+    s = base.replace(controller=ctl, duration=duration,
+                     plant={"engine": "mujoco", "torque_limit": "urdf"})
+    return dataclasses.replace(
+        s, arms=tuple(dataclasses.replace(a, torque_limit=limit) for a in s.arms),
+        safety=dataclasses.replace(s.safety, allow_unguaranteed=True))
+
+
+def _row(controller: str, limit: float, setup: Any, m: dict[str, Any]) -> dict[str, Any]:
+    rep = setup.limits
+    safe = (not m.get("plant_contacts") and not m["collided"] and m["status"] in FINISHED)
+    return {
+        "controller": controller, "torque_limit": limit,
+        "predicted_guaranteed": None if rep is None else rep.met,
+        "level": None if rep is None else rep.level,
+        "safe": bool(safe), "converged": bool(m["converged"]), "status": m["status"],
+        "min_distance": m["min_distance"], "plant_contacts": m.get("plant_contacts"),
+        "final_error": m["final_error"], "convergence_time": m["convergence_time"],
+        "max_torque_ratio": m.get("max_torque_ratio"),
+        "plant_max_torque_ratio": m.get("plant_max_torque_ratio"),
+        "max_velocity_ratio": m.get("max_velocity_ratio"),
+        "limits_guaranteed": m.get("limits_guaranteed"), "wall_time_s": m["wall_time_s"],
+    }
+
+
+def _threshold(rows: Sequence[dict[str, Any]], key: str) -> float | None:
+    """The smallest limit from which up every larger one had ``key`` true (None: none)."""
+    best = None
+    for r in sorted(rows, key=lambda r: -r["torque_limit"]):
+        if not r[key]:
+            break
+        best = r["torque_limit"]
+    return best
+
+
+def reproduce_bounded(out: Path, *, quick: bool = False, progress: bool = True) -> Path:
+    """Run the study and write ``bounded.md`` and ``summary.json`` into ``out``.
+
+    Args:
+        out: The output directory (created).
+        quick: Two limits and :data:`QUICK_DURATION` (for tests; its convergence
+            verdicts mean nothing).
+        progress: Print one line per run on stderr.
+
+    Returns:
+        The path of ``bounded.md``.
+    """
+    import sys
+
+    out.mkdir(parents=True, exist_ok=True)
+    base = load_scenario(SCENARIO)
+    limits = (LIMITS[0], LIMITS[-1]) if quick else LIMITS
+    duration = QUICK_DURATION if quick else DURATION
+    rows = []
+    start = time.perf_counter()
+    for limit in limits:
+        for controller in CONTROLLERS:
+            setup = build(_scenario(base, controller, limit, duration))
+            row = _row(controller, limit, setup, run_metrics(setup.run()))
+            rows.append(row)
+            if progress:
+                print(f"bounded: {controller}, {limit:g} N m: {row['status']}, safe "
+                      f"{row['safe']}, converged {row['converged']}", file=sys.stderr)
+    bounded = [r for r in rows if r["controller"] == "bounded"]
+    thresholds = {
+        "predicted": _threshold(bounded, "predicted_guaranteed"),
+        **{f"safe: {c}": _threshold([r for r in rows if r["controller"] == c], "safe")
+           for c in CONTROLLERS},
+        **{f"converged: {c}": _threshold([r for r in rows if r["controller"] == c],
+                                         "converged") for c in CONTROLLERS},
+    }
+    summary = {"scenario": SCENARIO, "duration": duration, "quick": quick,
+               "limits": list(limits), "thresholds": thresholds, "rows": rows,
+               "wall_time_s": time.perf_counter() - start}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    report = out / "bounded.md"
+    report.write_text(_markdown(summary))
+    return report
+
+
+def _fmt(x: Any, digits: int = 3) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def _markdown(summary: dict[str, Any]) -> str:
+    th = summary["thresholds"]
+    lines = [
+        "# The bounded law's torque-limit threshold: predicted and measured",
+        "",
+        f"`{summary['scenario']}` with every joint limited to τ̄, on the MuJoCo plant with "
+        "its actuators saturated at τ̄, "
+        f"{summary['duration']:g} s per run (`coavoid robustness --bounded`; "
+        "`docs/math.md`, Bounded torques). *bounded*: `limits = \"urdf\"`, "
+        "`gains = \"auto\"`; *paper, saturated*: the paper's law and gains, clipped by "
+        "the actuators; *auto, saturated*: the paper's law with the auto gains, clipped.",
+        "",
+        f"- Predicted: the theorem covers the bounded law down to τ̄ = "
+        f"{_fmt(th['predicted'])} N m.",
+    ]
+    for c in CONTROLLERS:
+        lines.append(f"- Measured, {c}: safe down to {_fmt(th['safe: ' + c])} N m, "
+                     f"converged down to {_fmt(th['converged: ' + c])} N m.")
+    lines += ["", "| τ̄ [N m] | controller | guaranteed (predicted) | level [J] | safe | "
+              "contacts | min φ [m] | converged | t_conv [s] | final error [rad] | "
+              "max \\|u+G\\|/τ̄ | applied/τ̄ | max \\|q̇\\|/v̄ |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in summary["rows"]:
+        lines.append(
+            f"| {_fmt(r['torque_limit'])} | {r['controller']} | "
+            f"{_fmt(r['predicted_guaranteed'])} | {_fmt(r['level'])} | {_fmt(r['safe'])} | "
+            f"{_fmt(r['plant_contacts'])} | {_fmt(r['min_distance'])} | "
+            f"{_fmt(r['converged'])} | {_fmt(r['convergence_time'])} | "
+            f"{_fmt(r['final_error'])} | {_fmt(r['max_torque_ratio'])} | "
+            f"{_fmt(r['plant_max_torque_ratio'])} | {_fmt(r['max_velocity_ratio'])} |")
+    lines += ["", "A dash: not applicable (no prediction for the unbounded law; no "
+              "velocity limit in this scenario).", ""]
+    return "\n".join(lines)

@@ -1,0 +1,27 @@
+"""Tests of the bounded law's threshold study (coavoid.studies.bounded, ``coavoid
+robustness --bounded``)."""
+
+from __future__ import annotations
+
+import json
+
+from coavoid.studies.bounded import CONTROLLERS, LIMITS, reproduce_bounded
+
+
+def test_quick_study_predicts_measures_and_reports(tmp_path) -> None:
+    report = reproduce_bounded(tmp_path, quick=True, progress=False)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    rows = summary["rows"]
+    assert len(rows) == 2 * len(CONTROLLERS)
+    assert {r["torque_limit"] for r in rows} == {LIMITS[0], LIMITS[-1]}
+    bounded = {r["torque_limit"]: r for r in rows if r["controller"] == "bounded"}
+    # 1000 N m leaves the theorem room; 5 N m is below the paper arms' gravity
+    assert bounded[LIMITS[0]]["predicted_guaranteed"] is True
+    assert bounded[LIMITS[-1]]["predicted_guaranteed"] is False
+    covered = bounded[LIMITS[0]]
+    assert covered["safe"] and covered["limits_guaranteed"] is True
+    assert covered["max_torque_ratio"] <= 1.0 and covered["plant_contacts"] == 0
+    assert all(r["predicted_guaranteed"] is None for r in rows if r["controller"] != "bounded")
+    assert summary["thresholds"]["predicted"] == LIMITS[0]
+    text = report.read_text()
+    assert "predicted and measured" in text and "paper, saturated" in text
