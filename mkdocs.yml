@@ -92,6 +92,7 @@ nav:
       - Real arms in 3-D: spatial.md
       - MuJoCo plant: mujoco.md
       - Robustness: robustness/robustness.md
+      - Bounded-torque threshold: robustness/bounded/bounded.md
       - Campaigns: campaigns.md
       - Demo campaign: campaigns/demo/summary.md
       - Campaign swaps-10k: campaigns/swaps-10k/summary.md

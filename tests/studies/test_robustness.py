@@ -282,6 +282,7 @@ SAFE = {  # built-in scenario: simulated seconds (the long ones cut short, past 
     #       6.63 s on MuJoCo)
     "paper-dual-2dof": 8.0, "remark1-goals-inside": 8.0, "mirror-deadlock": 3.0,
     "two-pandas-crossing": 4.0, "three-arms-mixed": 2.0, "four-planar-3link": 8.0,
+    "two-pandas-limits": 36.0,  # the bounded law: closest at 35.2 s
 }
 
 

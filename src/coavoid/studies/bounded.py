@@ -8,7 +8,9 @@ torque_limit``), run on the MuJoCo plant with its actuators saturated at ``τ̄`
 * ``bounded``: ``controller.limits = "urdf"``, ``gains = "auto"`` (the paper's gains
   reset to the defaults so that the rule chooses them);
 * ``paper, saturated``: the paper's law and gains, the actuators clipping it;
-* ``auto, saturated``: the paper's law with the auto gains, clipped likewise.
+* ``auto, saturated``: the paper's law with the auto gains, clipped likewise;
+* ``cbf-qp``: the CBF-QP filter with ``|u_j| <= τ̄`` as constraints (on ``u``, the torque
+  without the gravity compensation, as ``cbf-qp`` bounds it), clipped likewise.
 
 For each ``τ̄`` the theorem predicts whether the bounded law is guaranteed (its
 assumptions, :func:`~coavoid.control.cooperative.guarantee.limits_report`); the runs
@@ -42,7 +44,7 @@ DURATION = 20.0
 """Simulated time of a run [s]."""
 QUICK_DURATION = 1.0
 """``--quick``: the simulated time, far from convergence (for tests)."""
-CONTROLLERS = ("bounded", "paper, saturated", "auto, saturated")
+CONTROLLERS = ("bounded", "paper, saturated", "auto, saturated", "cbf-qp")
 """The controllers compared."""
 
 # the paper's gains, reset to their defaults so that gains = "auto" chooses them
@@ -56,6 +58,8 @@ def _scenario(base: Scenario, controller: str, limit: float, duration: float) ->
         ctl = {**_RESET, "limits": "urdf", "gains": "auto"}
     elif controller == "auto, saturated":
         ctl = {**_RESET, "gains": "auto"}
+    elif controller == "cbf-qp":
+        ctl = {"kind": "cbf-qp"}
     s = base.replace(controller=ctl, duration=duration,
                      plant={"engine": "mujoco", "torque_limit": "urdf"})
     return dataclasses.replace(
@@ -155,14 +159,22 @@ def _markdown(summary: dict[str, Any]) -> str:
         f"{summary['duration']:g} s per run (`coavoid robustness --bounded`; "
         "`docs/math.md`, Bounded torques). *bounded*: `limits = \"urdf\"`, "
         "`gains = \"auto\"`; *paper, saturated*: the paper's law and gains, clipped by "
-        "the actuators; *auto, saturated*: the paper's law with the auto gains, clipped.",
+        "the actuators; *auto, saturated*: the paper's law with the auto gains, clipped; "
+        "*cbf-qp*: the CBF-QP filter with \\|u\\| ≤ τ̄ as constraints (on u, without "
+        "the gravity compensation), clipped.",
         "",
         f"- Predicted: the theorem covers the bounded law down to τ̄ = "
         f"{_fmt(th['predicted'])} N m.",
     ]
     for c in CONTROLLERS:
-        lines.append(f"- Measured, {c}: safe down to {_fmt(th['safe: ' + c])} N m, "
-                     f"converged down to {_fmt(th['converged: ' + c])} N m.")
+        mine = [r for r in summary["rows"] if r["controller"] == c]
+        unsafe = [_fmt(r["torque_limit"]) for r in mine if not r["safe"]]
+        unconv = [_fmt(r["torque_limit"]) for r in mine if not r["converged"]]
+        lines.append(f"- Measured, {c}: safe from the top down to "
+                     f"{_fmt(th['safe: ' + c])} N m (not safe at: "
+                     f"{', '.join(unsafe) or 'none'}), converged from the top down to "
+                     f"{_fmt(th['converged: ' + c])} N m (not converged at: "
+                     f"{', '.join(unconv) or 'none'}).")
     lines += ["", "| τ̄ [N m] | controller | guaranteed (predicted) | level [J] | safe | "
               "contacts | min φ [m] | converged | t_conv [s] | final error [rad] | "
               "max \\|u+G\\|/τ̄ | applied/τ̄ | max \\|q̇\\|/v̄ |",

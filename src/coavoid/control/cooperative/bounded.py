@@ -307,8 +307,16 @@ class BoundedCooperativeController(CooperativeController):
             qr_dot[s] = (self.reference_speed[a] * abs(frac) * err
                          / max(norm, REFERENCE_SMOOTHING))
             # the leash: the reference follows the arm where the arm is pushed aside, so
-            # that its way to the goal bends with the arm's (it only lowers V)
-            qr_dot[s] += LEASH * (state.q[s] - qr[s])
+            # that its way to the goal bends with the arm's.  Only the part of the lag
+            # across the way to the goal: along it the lag is what pulls the arm on.  It
+            # only lowers V (u_o is -k e for the radial potential, and e . e_perp >= 0).
+            lag = state.q[s] - qr[s]
+            to_goal = goal[s] - qr[s]
+            dist = float(np.sqrt(to_goal @ to_goal))
+            if dist > 0.0:
+                way = to_goal / dist
+                lag = lag - (lag @ way) * way
+            qr_dot[s] += LEASH * lag
         u_b = self.brake_torque(state.qd)
         u = out.u - out.u_o + u_o + u_b
         Vdot = out.Vdot + float(u_o @ qr_dot) + float(state.qd @ u_b)

@@ -12,7 +12,7 @@ inertia joint ``j`` ever presents, and the gravity bound ``Ḡ_j``), the control
     μ_o,i   = c_τ min_j (τ̄_j − Ḡ_j) / k_p,i                   (inf when no finite τ̄)
     ρ_i = 0,  μ_ε,i = 0
 
-with ``c_ω = 0.05``, ``c_v = 0.05``, ``ζ = 1`` and ``c_τ = 0.25``.
+with ``c_ω = 0.1``, ``c_v = 0.05``, ``ζ = 1`` and ``c_τ = 0.25``.
 
 Why.  Sampled at period ``T`` with a delay of ``d`` periods, the damping loop
 ``M q̈ = −K_v q̇(t − τ)`` (``τ ≈ (d + ½) T`` with the zero-order hold) is stable when
@@ -20,8 +20,9 @@ Why.  Sampled at period ``T`` with a delay of ``d`` periods, the damping loop
 ``K_v^{1/2} M^-1 K_v^{1/2}`` at most ``c_v / T``, so
 ``λ_max(K_v M^-1) <= trace <= n c_v / T``: for ``n = 7`` joints ``n c_v (d + ½) < π/2``
 up to ``d = 4`` periods.  The stiffness keeps every mode's frequency
-``ω <= sqrt(k_p² λ_max(M^-1)) <= k_p sqrt(Σ 1/m_j) = c_ω / T`` (50 rad/s at 1 kHz), far
-below the sampling rate.  The second term of ``k_v,j`` stops the damping at twice the
+``ω <= sqrt(k_p² λ_max(M^-1)) <= k_p sqrt(Σ 1/m_j) = c_ω / T`` (100 rad/s at 1 kHz), far
+below the sampling rate (``c_ω = 0.2`` already fails the two-period-delay test on the
+xArm7 and the z1).  The second term of ``k_v,j`` stops the damping at twice the
 critical damping of the joint's own inertia, which keeps the damping torque ``|k_v,j q̇_j|``
 within ``2ζ`` times the tracking torque's bound at the same energy (the damping, not the
 stiffness, is what uses the torque budget of the bounded law).  The saturation keeps the
@@ -44,7 +45,7 @@ from coavoid.model.bounds import CellBounds, cell_bounds
 
 __all__ = ["C_OMEGA", "C_TAU", "C_V", "DEFAULT_PERIOD", "ZETA", "auto_gains"]
 
-C_OMEGA = 0.05
+C_OMEGA = 0.1
 """Largest mode frequency times the control period."""
 C_V = 0.05
 """Largest damping rate ``k_v,j / m_j`` times the control period."""
