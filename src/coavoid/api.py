@@ -166,16 +166,21 @@ _GAIN_NAMES = tuple(f.name for f in dataclasses.fields(ArmGains))
 
 
 def make_controller(cell: Cell, kind: str = o.CONTROLLER_KIND, *, q_goal: Sequence[float],
-                    k_p: float = o.K_P, k_v: float = o.K_V, mu_o: float = o.MU_O,
-                    rho: float = o.RHO, mu_eps: float = o.MU_EPS, k_eps: float = o.K_EPS,
-                    gains: Sequence[ArmGains] | None = None, kp_reading: str = o.KP_READING,
-                    **options: Any) -> Any:
+                    k_p: float | None = None, k_v: float | None = None,
+                    mu_o: float | None = None, rho: float | None = None,
+                    mu_eps: float | None = None, k_eps: float | None = None,
+                    gains: Sequence[ArmGains] | str | None = None,
+                    kp_reading: str = o.KP_READING, **options: Any) -> Any:
     """Return a controller of ``kind`` (one of :data:`CONTROLLER_KINDS`) for ``cell``.
 
-    The gains carry the paper's names and its section 5.1 values as defaults (see
-    ``docs/math.md``, The law).  ``k_a`` and ``delta`` belong to the pairs (see
-    :func:`make_cell`).  The scalar gains apply to every arm; ``gains`` replaces them
-    per arm.
+    The gains carry the paper's names (see ``docs/math.md``, The law).  ``k_a`` and
+    ``delta`` belong to the pairs (see :func:`make_cell`).  The scalar gains apply to
+    every arm; ``gains`` replaces them per arm.  Where no gain is given, a closed-form
+    kind on a cell with a URDF arm gets gains chosen from the robot (``gains="auto"``,
+    :func:`~coavoid.control.cooperative.tuning.auto_gains` at a 1 ms control period,
+    ``docs/math.md``, Gains that fit the robot); every other case gets the paper's section
+    5.1 values, the defaults of :mod:`coavoid.control.options`.  ``gains="auto"`` asks
+    for the rule explicitly, with the scalar gains given winning over it.
 
     Args:
         cell: The cell to control.
@@ -189,7 +194,7 @@ def make_controller(cell: Cell, kind: str = o.CONTROLLER_KIND, *, q_goal: Sequen
         mu_eps: Deadlock perturbation magnitude (0: off).
         k_eps: Deadlock perturbation gain (0: off).
         gains: One :class:`~coavoid.control.gains.ArmGains` per arm, replacing the scalar
-            gains and the ArmGains fields in ``options``.
+            gains and the ArmGains fields in ``options``; or ``"auto"`` (above).
         kp_reading: How ``k_p`` is read, one of
             :data:`~coavoid.control.options.KP_READINGS`.
         **options: Passed to the controller's class: for the closed-form kinds
@@ -216,13 +221,33 @@ def make_controller(cell: Cell, kind: str = o.CONTROLLER_KIND, *, q_goal: Sequen
     """
     entry = registry.get(kind)
     arm_opts = {k: options.pop(k) for k in list(options) if k in _GAIN_NAMES}
-    if gains is None:
+    given = (("k_p", k_p), ("k_v", k_v), ("mu_o", mu_o), ("rho", rho), ("mu_eps", mu_eps),
+             ("k_eps", k_eps))
+    scalars: dict[str, Any] = {name: value for name, value in given if value is not None}
+    if isinstance(gains, str):
+        if gains != "auto":
+            raise InputError(f"gains: expected one ArmGains per arm or 'auto', got {gains!r}")
+        if kind not in o.CLOSED_FORM_KINDS:
+            raise InputError(f"gains='auto' chooses the gains of the closed-form kinds "
+                             f"{', '.join(o.CLOSED_FORM_KINDS)}, not {kind!r}")
+    elif gains is None and not scalars and not arm_opts and kind in o.CLOSED_FORM_KINDS \
+            and any(getattr(arm, "urdf_path", None) is not None for arm in cell.arms):
+        gains = "auto"
+    if gains == "auto":
+        from coavoid.control.cooperative.tuning import auto_gains
+
         if "k_v_joints" in arm_opts and cell.n_arms > 1:
             raise InputError("k_v_joints differs per arm: give gains=(ArmGains(...), ...)")
-        gains = tuple(ArmGains(k_p=k_p, k_v=k_v, mu_o=mu_o, rho=rho, mu_eps=mu_eps,
-                               k_eps=k_eps, **arm_opts) for _ in cell.arms)
-    elif arm_opts:
-        raise InputError(f"give {', '.join(sorted(arm_opts))} inside gains=(ArmGains...)")
+        gains = auto_gains(cell, **scalars, **arm_opts)
+    elif gains is None:
+        if "k_v_joints" in arm_opts and cell.n_arms > 1:
+            raise InputError("k_v_joints differs per arm: give gains=(ArmGains(...), ...)")
+        paper: dict[str, Any] = {"k_p": o.K_P, "k_v": o.K_V, "mu_o": o.MU_O, "rho": o.RHO,
+                 "mu_eps": o.MU_EPS, "k_eps": o.K_EPS, **scalars}
+        gains = tuple(ArmGains(**paper, **arm_opts) for _ in cell.arms)
+    elif arm_opts or scalars:
+        raise InputError(f"give {', '.join(sorted({*arm_opts, *scalars}))} inside "
+                         "gains=(ArmGains...)")
     goal = np.asarray(q_goal, dtype=float)
     if goal.shape != (cell.n_dof,) or not np.all(np.isfinite(goal)):
         raise InputError(f"q_goal: expected {cell.n_dof} finite stacked joint values, got "

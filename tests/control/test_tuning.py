@@ -67,3 +67,27 @@ def test_auto_gains_keep_the_loop_stable_at_1_kHz(robot, delay) -> None:
     assert res.V[-1] < res.V[0]
     speed = np.max(np.abs(res.qd), axis=1)
     assert np.all(np.isfinite(speed)) and np.max(speed[-1000:]) < 0.5 * np.max(speed)
+
+
+def test_make_controller_on_urdf_arms_defaults_to_auto_gains_within_limits() -> None:
+    """The user's two-UR5 swap: with the paper's default gains it commanded 8,698 N m at
+    the first step and diverged at t = 0.001 s; with nothing but arms, bases and goals
+    it now gets the auto gains, and its torques stay within the UR5's limits."""
+    from coavoid.sim.metrics import limit_metrics
+
+    arms = [UrdfArm(source="ur5", name="a", base=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+            UrdfArm(source="ur5", name="b", base=(1.0, 0.0, 0.0, 0.0, 0.0, math.pi))]
+    cell = coavoid.make_cell(arms, geometry="capsules", r=0.04, R=0.2)
+    start = np.array([0.6, -1.2, 1.4, -1.8, -1.57, 0.0])
+    goal = np.array([-0.6, -1.2, 1.4, -1.8, -1.57, 0.0])
+    ctl = coavoid.make_controller(cell, "cooperative", q_goal=np.concatenate([goal, goal]))
+    rule = auto_gains(cell, bounds=cell_bounds(cell))
+    assert [g.k_p for g in ctl.gains] == pytest.approx([g.k_p for g in rule], rel=1e-6)
+    res = coavoid.simulate(cell, ctl, np.concatenate([start, start]), duration=2.0, dt=1e-3,
+                           control_period=1e-3)
+    assert res.status == "ok", res.message
+    assert limit_metrics(res)["max_torque_ratio"] <= 1.0
+    # explicit gains still win, and the paper's defaults are what a planar cell gets
+    paper = coavoid.make_controller(cell, "cooperative", q_goal=np.concatenate([goal, goal]),
+                                    k_p=6.0)
+    assert paper.gains[0].k_p == 6.0 and paper.gains[0].k_v == 1000.0

@@ -761,4 +761,9 @@ def test_limit_and_gain_modes_round_trip() -> None:
         "auto", "urdf", True)
     assert parse_scenario(s.to_dict(), source=s.source) == s
     default = loads_scenario(MINIMAL_TOML)
-    assert (default.controller.gains, default.controller.limits) == ("given", "none")
+    assert (default.controller.gains, default.controller.limits) == (None, "none")
+    # the default is by cell: auto gains for a closed-form kind on a cell with a URDF arm
+    assert default.controller.gain_mode(urdf=False) == "given"
+    assert default.controller.gain_mode(urdf=True) == "auto"
+    assert default.replace(controller={"kind": "cbf-qp"}).controller.gain_mode(True) == "given"
+    assert s.controller.gain_mode(urdf=False) == "auto"

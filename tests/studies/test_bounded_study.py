@@ -23,5 +23,11 @@ def test_quick_study_predicts_measures_and_reports(tmp_path) -> None:
     assert covered["max_torque_ratio"] <= 1.0 and covered["plant_contacts"] == 0
     assert all(r["predicted_guaranteed"] is None for r in rows if r["controller"] != "bounded")
     assert summary["thresholds"]["predicted"] == LIMITS[0]
+    perturbed = summary["perturbed"]
+    assert [(r["scenario"], r["perturbation"]) for r in perturbed] == [
+        (name, label) for name in ("paper-dual-2dof", "two-pandas-limits")
+        for label in ("nominal", "delay 1 period")]
+    assert all(r["safe"] and r["max_torque_ratio"] <= 1.0 for r in perturbed)
     text = report.read_text()
     assert "predicted and measured" in text and "paper, saturated" in text
+    assert "under the plant's imperfections" in text

@@ -587,9 +587,11 @@ def goal_warnings(setup: Setup, *, most: int = 5) -> list[str]:
 def build(scenario: Scenario, *, check_limits: bool = True) -> Setup:
     """Build the :class:`Setup` of ``scenario``.
 
-    With ``controller.gains = "auto"`` the gains not given are chosen from the robot
-    (:func:`auto_arm_gains`); with ``controller.limits = "urdf"`` the controller is the
-    bounded-torque law and its assumptions are checked (:attr:`Setup.limits`).
+    With ``controller.gains = "auto"`` (the default for a closed-form kind on a cell with a
+    URDF arm, :meth:`~coavoid.scenarios.schema.ControllerSpec.gain_mode`) the gains not
+    given are chosen from the robot (:func:`auto_arm_gains`); with
+    ``controller.limits = "urdf"`` the controller is the bounded-torque law and its
+    assumptions are checked (:attr:`Setup.limits`).
 
     Args:
         scenario: A validated scenario.
@@ -639,11 +641,12 @@ def build(scenario: Scenario, *, check_limits: bool = True) -> Setup:
     _check_log_size(scenario, cell)
     plant_cell = Cell(true_arms, pairs, capsules, meshes=meshes) if mismatch else None
     bounds = None
-    if ctl.gains == "auto" or ctl.limits == "urdf":
+    auto = ctl.gain_mode(any(a.is_urdf for a in scenario.arms)) == "auto"
+    if auto or ctl.limits == "urdf":
         from coavoid.model.bounds import cell_bounds
 
         bounds = cell_bounds(cell)
-    gains = (auto_arm_gains(scenario, cell, bounds) if ctl.gains == "auto"
+    gains = (auto_arm_gains(scenario, cell, bounds) if auto
              else tuple(arm_gains(ctl, a) for a in scenario.arms))
     q0 = np.concatenate([np.asarray(a.q0, dtype=float) for a in scenario.arms])
     qd0 = np.concatenate([np.asarray(a.qd0, dtype=float) for a in scenario.arms])

@@ -190,7 +190,9 @@ class ControllerSpec:
         gains: ``"given"`` (the gains above) or ``"auto"`` (chosen from the robot's
             inertia bounds, limits and the control period; the keys given explicitly,
             here or in ``[[arms]]``, still win): one of
-            :data:`~coavoid.control.options.GAIN_MODES`.
+            :data:`~coavoid.control.options.GAIN_MODES`; ``None`` (the default):
+            ``"auto"`` for a closed-form kind on a cell with a URDF arm, else
+            ``"given"`` (:meth:`gain_mode`).
         limits: ``"none"`` (the paper's unbounded law) or ``"urdf"`` (the bounded-torque
             law within every arm's effort and velocity limits, for the kinds of
             :data:`~coavoid.control.options.BOUNDED_KINDS`): one of
@@ -227,12 +229,13 @@ class ControllerSpec:
     cbf_weight: str = o.CBF_WEIGHT
     qp_solver: str = o.QP_SOLVER
     torque_limit: float = o.TORQUE_LIMIT
-    gains: str = o.GAIN_MODE
+    gains: str | None = None
     limits: str = o.LIMIT_MODE
 
     def __post_init__(self) -> None:
         """Check and normalize the fields (raises :class:`~coavoid.errors.ScenarioError`)."""
-        _set(self, "gains", val.choice(self.gains, "gains", GAIN_MODES, what="gain mode"))
+        if self.gains is not None:
+            _set(self, "gains", val.choice(self.gains, "gains", GAIN_MODES, what="gain mode"))
         _set(self, "limits", val.choice(self.limits, "limits", LIMIT_MODES, what="limit mode"))
         _set(self, "kind", val.choice(self.kind, "kind", CONTROLLER_KINDS,
                                    planned=PLANNED_CONTROLLER_KINDS, what="controller kind"))
@@ -297,6 +300,19 @@ class ControllerSpec:
             raise ScenarioError(f"'auto' chooses the gains of the closed-form kinds "
                                 f"{val.quoted_and(o.CLOSED_FORM_KINDS)} (kind is "
                                 f"{self.kind!r})", field="gains")
+
+    def gain_mode(self, urdf: bool) -> str:
+        """Return the gain mode in effect: ``gains``, or its default for the cell.
+
+        Args:
+            urdf: Whether the cell has a URDF arm.
+
+        Returns:
+            ``"auto"`` or ``"given"``.
+        """
+        if self.gains is not None:
+            return self.gains
+        return "auto" if urdf and self.kind in o.CLOSED_FORM_KINDS else "given"
 
     def to_dict(self) -> dict[str, Any]:
         """Return plain JSON-able data, the keys of the ``[controller]`` table."""

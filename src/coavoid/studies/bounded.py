@@ -17,12 +17,18 @@ assumptions, :func:`~coavoid.control.cooperative.guarantee.limits_report`); the 
 measure whether each controller was safe (no MuJoCo contact, ``φ > r``), converged and
 stayed within the limits.  The predicted threshold is the smallest ``τ̄`` the theorem
 covers; the measured one the smallest at which each controller was safe.
+
+Then the bounded law under the plant's imperfections (:data:`PERTURBATIONS`: one and two
+control periods of delay, masses 10 % off in the controller's model) on the paper's
+example at :data:`PERTURBED_LIMIT` and on the built-in ``two-pandas-limits``: whether it
+stays safe, and the offset it converges to.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -46,6 +52,15 @@ QUICK_DURATION = 1.0
 """``--quick``: the simulated time, far from convergence (for tests)."""
 CONTROLLERS = ("bounded", "paper, saturated", "auto, saturated", "cbf-qp")
 """The controllers compared."""
+PERTURBATIONS: tuple[tuple[str, dict[str, Any]], ...] = (
+    ("nominal", {}), ("delay 1 period", {"delay_periods": 1}),
+    ("delay 2 periods", {"delay_periods": 2}), ("masses +10 %", {"mass_factor": 1.1}),
+    ("masses -10 %", {"mass_factor": 0.9}))
+"""The ``[plant]`` imperfections the bounded law is run under."""
+PERTURBED_LIMIT = 300.0
+"""The paper example's limit [N m] for the perturbations (where the law converges)."""
+PERTURBED_SCENARIOS = (("paper-dual-2dof", 20.0), ("two-pandas-limits", 70.0))
+"""The scenarios of the perturbations and their simulated time [s]."""
 
 # the paper's gains, reset to their defaults so that gains = "auto" chooses them
 _RESET = {"kp": o.K_P, "kv": o.K_V, "mu_o": o.MU_O, "rho": o.RHO, "mu_eps": o.MU_EPS,
@@ -130,9 +145,23 @@ def reproduce_bounded(out: Path, *, quick: bool = False, progress: bool = True) 
         **{f"converged: {c}": _threshold([r for r in rows if r["controller"] == c],
                                          "converged") for c in CONTROLLERS},
     }
+    perturbed = []
+    for name, length in PERTURBED_SCENARIOS:
+        for label, plant in PERTURBATIONS[:2] if quick else PERTURBATIONS:
+            s = (_scenario(base, "bounded", PERTURBED_LIMIT, length) if name == SCENARIO
+                 else load_scenario(name))
+            s = s.replace(plant=plant, duration=QUICK_DURATION if quick else length)
+            setup = build(s)
+            row = _row("bounded", PERTURBED_LIMIT if name == SCENARIO else math.nan, setup,
+                       run_metrics(setup.run()))
+            row.update(scenario=name, perturbation=label, duration=s.duration)
+            perturbed.append(row)
+            if progress:
+                print(f"bounded: {name}, {label}: {row['status']}, safe {row['safe']}, "
+                      f"final error {row['final_error']:.3g} rad", file=sys.stderr)
     summary = {"scenario": SCENARIO, "duration": duration, "quick": quick,
                "limits": list(limits), "thresholds": thresholds, "rows": rows,
-               "wall_time_s": time.perf_counter() - start}
+               "perturbed": perturbed, "wall_time_s": time.perf_counter() - start}
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     report = out / "bounded.md"
     report.write_text(_markdown(summary))
@@ -189,4 +218,24 @@ def _markdown(summary: dict[str, Any]) -> str:
             f"{_fmt(r['plant_max_torque_ratio'])} | {_fmt(r['max_velocity_ratio'])} |")
     lines += ["", "A dash: not applicable (no prediction for the unbounded law; no "
               "velocity limit in this scenario).", ""]
+    if summary.get("perturbed"):
+        lines += ["## The bounded law under the plant's imperfections", "",
+                  f"`{SCENARIO}` at τ̄ = {PERTURBED_LIMIT:g} N m and the built-in "
+                  "`two-pandas-limits` (its URDF limits), on MuJoCo with the actuators "
+                  "saturated, with a delay of whole control periods (`plant.delay_periods`) "
+                  "or the controller's model masses 10 % off (`plant.mass_factor`, the "
+                  "plant keeps the truth). The final error is the offset a run settles at.",
+                  "", "| scenario | imperfection | s | safe | contacts | min φ [m] | "
+                  "converged | t_conv [s] | final error [rad] | max \\|u+G\\|/τ̄ | "
+                  "max \\|q̇\\|/v̄ | guaranteed (run) |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in summary["perturbed"]:
+            lines.append(
+                f"| {r['scenario']} | {r['perturbation']} | {_fmt(r['duration'])} | "
+                f"{_fmt(r['safe'])} | {_fmt(r['plant_contacts'])} | "
+                f"{_fmt(r['min_distance'])} | {_fmt(r['converged'])} | "
+                f"{_fmt(r['convergence_time'])} | {_fmt(r['final_error'])} | "
+                f"{_fmt(r['max_torque_ratio'])} | {_fmt(r['max_velocity_ratio'])} | "
+                f"{_fmt(r['limits_guaranteed'])} |")
+        lines.append("")
     return "\n".join(lines)
