@@ -232,7 +232,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     """Run the robustness study on the MuJoCo plant (see ``docs/mujoco.md``).
 
     With ``--bounded``, the bounded-torque law's threshold study instead
-    (:mod:`coavoid.studies.bounded`).
+    (:mod:`coavoid.studies.bounded`); with ``--bounded-campaign N``, its randomized swaps
+    (:mod:`coavoid.studies.bounded_campaign`).
 
     Args:
         args: The parsed arguments of ``coavoid robustness``.
@@ -247,6 +248,19 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     from coavoid.scenarios import builtin_scenarios
     from coavoid.studies.robustness import SCENARIOS, reproduce_robustness
 
+    if args.bounded_campaign is not None:
+        from coavoid.studies.bounded_campaign import reproduce_bounded_campaign
+
+        if args.bounded_campaign < 1 or args.scenarios or args.bounded or args.quick:
+            raise InputError("--bounded-campaign N: N >= 1, without --scenarios, --bounded "
+                             "or --quick")
+        out = check_out_dir(args.out)
+        with staged_output(out, _owned("campaign.md", "runs.json"),
+                           marker="campaign.md") as tmp:
+            report = reproduce_bounded_campaign(tmp, args.bounded_campaign,
+                                                progress=not args.quiet)
+        print(f"wrote {out / report.relative_to(tmp)}")
+        return 0
     if args.bounded:
         from coavoid.studies.bounded import reproduce_bounded
 
@@ -501,6 +515,9 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--bounded", action="store_true",
                    help="instead: the bounded-torque law's torque-limit threshold, predicted "
                    "by its theorem and measured, beside the paper's law saturated")
+    s.add_argument("--bounded-campaign", type=int, metavar="N",
+                   help="instead: N randomized planar swaps with drawn torque limits under "
+                   "the bounded law and the others on MuJoCo (collisions, exact bounds)")
     s.set_defaults(func=cmd_robustness)
     s = sub.add_parser("compare", help="every controller on every scenario: table, CSV, figures")
     s.add_argument("scenarios", nargs="+", help="built-in names, TOML files, random-swap-SEED, "
