@@ -31,3 +31,21 @@ def test_quick_study_predicts_measures_and_reports(tmp_path) -> None:
     text = report.read_text()
     assert "predicted and measured" in text and "paper, saturated" in text
     assert "under the plant's imperfections" in text
+
+
+def test_randomized_swaps_count_every_run_and_bound_the_collisions(tmp_path) -> None:
+    from coavoid.campaign.stats import upper_bound
+    from coavoid.studies.bounded_campaign import _limit, reproduce_bounded_campaign
+
+    report = reproduce_bounded_campaign(tmp_path, 2, processes=1, progress=False,
+                                        duration=0.5)
+    data = json.loads((tmp_path / "runs.json").read_text())
+    rows, summary = data["rows"], data["summary"]
+    assert len(rows) == 2 * len(CONTROLLERS)
+    assert {r["torque_limit"] for r in rows} == {_limit(0), _limit(1)}
+    assert all(10.0 <= r["torque_limit"] <= 300.0 for r in rows)
+    for c in CONTROLLERS:
+        e = summary["controllers"][c]
+        assert e["runs"] == 2 and sum(e["statuses"].values()) == 2
+        assert e["collision_upper_95"] == upper_bound(e["collisions"], 2)
+    assert "Clopper" in report.read_text()

@@ -44,7 +44,7 @@ def _limit(index: int) -> float:
     return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
 
 
-def _one(index: int) -> list[dict[str, Any]]:
+def _one(index: int, duration: float = DURATION) -> list[dict[str, Any]]:
     """Run scenario ``index`` under every controller (in a worker process)."""
     import dataclasses
 
@@ -60,7 +60,7 @@ def _one(index: int) -> list[dict[str, Any]]:
     rows = []
     for controller in CONTROLLERS:
         try:
-            s = _scenario(base, controller, limit, DURATION)
+            s = _scenario(base, controller, limit, duration)
             if controller == "paper, saturated":  # the campaign's own gains, as written
                 s = dataclasses.replace(s, controller=base.controller)
             setup = build(s)
@@ -76,7 +76,7 @@ def _one(index: int) -> list[dict[str, Any]]:
 
 
 def reproduce_bounded_campaign(out: Path, n: int, *, processes: int = 2,
-                               progress: bool = True) -> Path:
+                               progress: bool = True, duration: float = DURATION) -> Path:
     """Run ``n`` swaps under every controller and write ``campaign.md`` and ``runs.json``.
 
     Args:
@@ -84,6 +84,7 @@ def reproduce_bounded_campaign(out: Path, n: int, *, processes: int = 2,
         n: The number of swaps, >= 1.
         processes: Worker processes.
         progress: Print a line every 10 swaps on stderr.
+        duration: Simulated time of a run [s] (:data:`DURATION`; shorter for tests).
 
     Returns:
         The path of ``campaign.md``.
@@ -96,11 +97,11 @@ def reproduce_bounded_campaign(out: Path, n: int, *, processes: int = 2,
     start = time.perf_counter()
     rows: list[dict[str, Any]] = []
     with ProcessPoolExecutor(max_workers=processes) as pool:
-        for k, part in enumerate(pool.map(_one, range(n))):
+        for k, part in enumerate(pool.map(_one, range(n), [duration] * n)):
             rows.extend(part)
             if progress and (k + 1) % 10 == 0:
                 print(f"bounded campaign: {k + 1}/{n} swaps", file=sys.stderr)
-    summary: dict[str, Any] = {"campaign": CAMPAIGN, "n": n, "duration": DURATION,
+    summary: dict[str, Any] = {"campaign": CAMPAIGN, "n": n, "duration": duration,
                                "limit_range": list(LIMIT_RANGE), "seed": SEED,
                                "controllers": {}}
     for c in CONTROLLERS:
