@@ -93,6 +93,7 @@ nav:
       - MuJoCo plant: mujoco.md
       - Robustness: robustness/robustness.md
       - Bounded-torque threshold: robustness/bounded/bounded.md
+      - Bounded-torque randomized swaps: robustness/bounded-campaign/campaign.md
       - Campaigns: campaigns.md
       - Demo campaign: campaigns/demo/summary.md
       - Campaign swaps-10k: campaigns/swaps-10k/summary.md
