@@ -233,7 +233,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
     With ``--bounded``, the bounded-torque law's threshold study instead
     (:mod:`coavoid.studies.bounded`); with ``--bounded-campaign N``, its randomized swaps
-    (:mod:`coavoid.studies.bounded_campaign`).
+    (:mod:`coavoid.campaign.limits`).
 
     Args:
         args: The parsed arguments of ``coavoid robustness``.
@@ -249,7 +249,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     from coavoid.studies.robustness import SCENARIOS, reproduce_robustness
 
     if args.bounded_campaign is not None:
-        from coavoid.studies.bounded_campaign import reproduce_bounded_campaign
+        from coavoid.campaign.limits import reproduce_bounded_campaign
 
         if args.bounded_campaign < 1 or args.scenarios or args.bounded or args.quick:
             raise InputError("--bounded-campaign N: N >= 1, without --scenarios, --bounded "

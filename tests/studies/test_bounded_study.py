@@ -34,8 +34,8 @@ def test_quick_study_predicts_measures_and_reports(tmp_path) -> None:
 
 
 def test_randomized_swaps_count_every_run_and_bound_the_collisions(tmp_path) -> None:
+    from coavoid.campaign.limits import _limit, reproduce_bounded_campaign
     from coavoid.campaign.stats import upper_bound
-    from coavoid.studies.bounded_campaign import _limit, reproduce_bounded_campaign
 
     report = reproduce_bounded_campaign(tmp_path, 2, processes=1, progress=False,
                                         duration=0.5)

@@ -1,16 +1,10 @@
 """The torque-limit threshold of the bounded law, predicted by its theorem and measured.
 
 ``coavoid robustness --bounded`` (``docs/math.md``, Bounded torques): the paper's
-example (``paper-dual-2dof``) with every joint limited to ``τ̄`` (``[[arms]]
-torque_limit``), run on the MuJoCo plant with its actuators saturated at ``τ̄``
-(``plant.torque_limit = "urdf"``) under three controllers:
-
-* ``bounded``: ``controller.limits = "urdf"``, ``gains = "auto"`` (the paper's gains
-  reset to the defaults so that the rule chooses them);
-* ``paper, saturated``: the paper's law and gains, the actuators clipping it;
-* ``auto, saturated``: the paper's law with the auto gains, clipped likewise;
-* ``cbf-qp``: the CBF-QP filter with ``|u_j| <= τ̄`` as constraints (on ``u``, the torque
-  without the gravity compensation, as ``cbf-qp`` bounds it), clipped likewise.
+example (``paper-dual-2dof``) with every joint limited to ``τ̄``, on the MuJoCo plant with
+its actuators saturated at ``τ̄``, under the four controllers of
+:mod:`coavoid.scenarios.limit_variants` (the bounded law, the paper's law clipped, the same
+with auto gains, ``cbf-qp`` with the limits as constraints).
 
 For each ``τ̄`` the theorem predicts whether the bounded law is guaranteed (its
 assumptions, :func:`~coavoid.control.cooperative.guarantee.limits_report`); the runs
@@ -26,7 +20,6 @@ stays safe, and the offset it converges to.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
@@ -34,11 +27,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from coavoid.control import options as o
 from coavoid.output.files import run_metrics
-from coavoid.scenarios import Scenario, load_scenario
+from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
-from coavoid.sim.status import FINISHED
+from coavoid.scenarios.limit_variants import LIMIT_CONTROLLERS as CONTROLLERS
+from coavoid.scenarios.limit_variants import limit_row as _row
+from coavoid.scenarios.limit_variants import limited as _scenario
 
 __all__ = ["CONTROLLERS", "LIMITS", "reproduce_bounded"]
 
@@ -50,8 +44,6 @@ DURATION = 20.0
 """Simulated time of a run [s]."""
 QUICK_DURATION = 1.0
 """``--quick``: the simulated time, far from convergence (for tests)."""
-CONTROLLERS = ("bounded", "paper, saturated", "auto, saturated", "cbf-qp")
-"""The controllers compared."""
 PERTURBATIONS: tuple[tuple[str, dict[str, Any]], ...] = (
     ("nominal", {}), ("delay 1 period", {"delay_periods": 1}),
     ("delay 2 periods", {"delay_periods": 2}), ("masses +10 %", {"mass_factor": 1.1}),
@@ -61,43 +53,6 @@ PERTURBED_LIMIT = 300.0
 """The paper example's limit [N m] for the perturbations (where the law converges)."""
 PERTURBED_SCENARIOS = (("paper-dual-2dof", 20.0), ("two-pandas-limits", 70.0))
 """The scenarios of the perturbations and their simulated time [s]."""
-
-# the paper's gains, reset to their defaults so that gains = "auto" chooses them
-_RESET = {"kp": o.K_P, "kv": o.K_V, "mu_o": o.MU_O, "rho": o.RHO, "mu_eps": o.MU_EPS,
-          "k_eps": o.K_EPS}
-
-
-def _scenario(base: Scenario, controller: str, limit: float, duration: float) -> Scenario:
-    ctl: dict[str, Any] = {}
-    if controller == "bounded":
-        ctl = {**_RESET, "limits": "urdf", "gains": "auto"}
-    elif controller == "auto, saturated":
-        ctl = {**_RESET, "gains": "auto"}
-    elif controller == "cbf-qp":
-        ctl = {"kind": "cbf-qp"}
-    s = base.replace(controller=ctl, duration=duration,
-                     plant={"engine": "mujoco", "torque_limit": "urdf"})
-    return dataclasses.replace(
-        s, arms=tuple(dataclasses.replace(a, torque_limit=limit) for a in s.arms),
-        safety=dataclasses.replace(s.safety, allow_unguaranteed=True))
-
-
-def _row(controller: str, limit: float, setup: Any, m: dict[str, Any]) -> dict[str, Any]:
-    rep = setup.limits
-    safe = (not m.get("plant_contacts") and not m["collided"] and m["status"] in FINISHED)
-    return {
-        "controller": controller, "torque_limit": limit,
-        "predicted_guaranteed": None if rep is None else rep.met,
-        "level": None if rep is None else rep.level,
-        "safe": bool(safe), "converged": bool(m["converged"]), "status": m["status"],
-        "min_distance": m["min_distance"], "plant_contacts": m.get("plant_contacts"),
-        "final_error": m["final_error"], "convergence_time": m["convergence_time"],
-        "max_torque_ratio": m.get("max_torque_ratio"),
-        "plant_max_torque_ratio": m.get("plant_max_torque_ratio"),
-        "max_velocity_ratio": m.get("max_velocity_ratio"),
-        "limits_guaranteed": m.get("limits_guaranteed"), "wall_time_s": m["wall_time_s"],
-    }
-
 
 def _threshold(rows: Sequence[dict[str, Any]], key: str) -> float | None:
     """The smallest limit from which up every larger one had ``key`` true (None: none)."""

@@ -6,7 +6,7 @@ generator: planar swaps of 2 to 4 arms, mirror swaps among them, the campaign's 
 gains) with one effort limit ``τ̄_i`` on every joint, drawn log-uniformly from
 :data:`LIMIT_RANGE` by a seed of its own.  Each runs for :data:`DURATION` on MuJoCo with
 its actuators saturated at ``τ̄_i`` under the four controllers of
-:mod:`coavoid.studies.bounded` (the bounded law with auto gains, the paper's law clipped
+:mod:`coavoid.scenarios.limit_variants` (the bounded law with auto gains, the paper's law clipped
 by the actuators, the same with auto gains, ``cbf-qp`` with the limits as constraints).
 Per controller: the collisions (a MuJoCo contact or ``φ <= r``) with their exact 95 %
 upper bound (Clopper–Pearson), and for the bounded law how often the theorem covered the
@@ -53,18 +53,18 @@ def _one(index: int, duration: float = DURATION) -> list[dict[str, Any]]:
     from coavoid.errors import CoavoidError
     from coavoid.output.files import run_metrics
     from coavoid.scenarios.build import build
-    from coavoid.studies.bounded import CONTROLLERS, _row, _scenario
+    from coavoid.scenarios.limit_variants import LIMIT_CONTROLLERS, limit_row, limited
 
     base = generate(load_campaign(CAMPAIGN), index).scenario
     limit = _limit(index)
     rows = []
-    for controller in CONTROLLERS:
+    for controller in LIMIT_CONTROLLERS:
         try:
-            s = _scenario(base, controller, limit, duration)
+            s = limited(base, controller, limit, duration)
             if controller == "paper, saturated":  # the campaign's own gains, as written
                 s = dataclasses.replace(s, controller=base.controller)
             setup = build(s)
-            row = _row(controller, limit, setup, run_metrics(setup.run()))
+            row = limit_row(controller, limit, setup, run_metrics(setup.run()))
         except CoavoidError as exc:  # a refusal is a result, not a crash
             row = {"controller": controller, "torque_limit": limit, "status": "refused",
                    "safe": False, "converged": False, "message": str(exc),
@@ -91,7 +91,7 @@ def reproduce_bounded_campaign(out: Path, n: int, *, processes: int = 2,
     """
     import sys
 
-    from coavoid.studies.bounded import CONTROLLERS
+    from coavoid.scenarios.limit_variants import LIMIT_CONTROLLERS
 
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -104,7 +104,7 @@ def reproduce_bounded_campaign(out: Path, n: int, *, processes: int = 2,
     summary: dict[str, Any] = {"campaign": CAMPAIGN, "n": n, "duration": duration,
                                "limit_range": list(LIMIT_RANGE), "seed": SEED,
                                "controllers": {}}
-    for c in CONTROLLERS:
+    for c in LIMIT_CONTROLLERS:
         mine = [r for r in rows if r["controller"] == c]
         unsafe = [r for r in mine if not r["safe"]]
         collided = [r for r in mine if r.get("plant_contacts") or r.get("status") == "collision"]
