@@ -25,7 +25,6 @@ from coavoid.sim.batch import run_compiled
 from coavoid.sim.limits import (
     JOINT_LIMIT_TOL,
     first_joint_limit,
-    joint_labels,
     joint_limit_status,
 )
 from coavoid.sim.metrics import LIMIT_KEYS, compute_metrics
@@ -208,7 +207,7 @@ def test_the_tolerance_and_infinite_limits() -> None:
 
 def test_joint_labels_name_the_arm_and_the_joint() -> None:
     cell = build(load_scenario("paper-dual-2dof")).cell
-    assert joint_labels(cell) == ["arm0/joint1", "arm0/joint2", "arm1/joint1", "arm1/joint2"]
+    assert cell.joint_labels() == ["arm0/joint1", "arm0/joint2", "arm1/joint1", "arm1/joint2"]
 
 
 def test_joint_limit_is_a_status_and_never_a_success() -> None:

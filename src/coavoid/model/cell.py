@@ -418,6 +418,37 @@ class Cell:
         """
         return [p.name or f"{self.labels[p.arm_i]}-{self.labels[p.arm_j]}" for p in self.pairs]
 
+    def joint_labels(self) -> list[str]:
+        """Return the label of every stacked joint: ``"ARM/JOINT"``.
+
+        ``ARM`` is the arm's label (:attr:`labels`), ``JOINT`` the joint's name in the
+        model, or ``j<k>`` (``k`` from 1) when the model names none.
+
+        Returns:
+            One label per stacked joint.
+        """
+        out = []
+        for label, arm in zip(self.labels, self.arms, strict=True):
+            names = tuple(getattr(arm, "joint_names", ()) or ())
+            for k in range(arm.n_dof):
+                name = names[k] if k < len(names) and names[k] else f"j{k + 1}"
+                out.append(f"{label}/{name}")
+        return out
+
+    def stacked_limits(self, name: str) -> np.ndarray:
+        """Return one limit of every arm, stacked in the cell's joint order.
+
+        Args:
+            name: ``"lower"``, ``"upper"``, ``"effort_limit"`` or ``"velocity_limit"``.
+
+        Returns:
+            The values, ``(N,)`` (``±inf`` where there is none).
+        """
+        if not self.arms:
+            return np.zeros(0)
+        return np.concatenate([np.asarray(getattr(arm, name), dtype=float).reshape(arm.n_dof)
+                               for arm in self.arms])
+
     def split(self, x: np.ndarray) -> list[np.ndarray]:
         """Return per-arm views of a stacked joint vector.
 

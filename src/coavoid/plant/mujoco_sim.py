@@ -58,7 +58,7 @@ from coavoid.control.options import GRAVITY_COMPENSATIONS
 from coavoid.errors import InputError
 from coavoid.model.cell import Cell, State
 from coavoid.plant.mujoco_model import JointMap, compose, mujoco_warnings
-from coavoid.sim.limits import joint_limit_status, stacked_limits, torque_ratio
+from coavoid.sim.limits import joint_limit_status, torque_ratio
 from coavoid.sim.result import DEFAULT_RTOL
 from coavoid.sim.simulate import (
     RunLog,
@@ -196,7 +196,7 @@ class MujocoResult(SimulationResult):
             "plant_max_torque": float(np.max(np.abs(self.plant_torque)))
             if self.plant_torque.size and np.all(np.isfinite(self.plant_torque)) else None,
             "plant_max_torque_ratio": torque_ratio(
-                self.plant_torque, stacked_limits(self.cell, "effort_limit"))
+                self.plant_torque, self.cell.stacked_limits("effort_limit"))
             if self.plant_torque.size else None,
             "plant_saturation_fraction": float(np.mean(np.any(self.plant_saturated, axis=1)))
             if self.plant_saturated.size else 0.0,

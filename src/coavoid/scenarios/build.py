@@ -159,7 +159,7 @@ def plant_torque_limits(scenario: Scenario, cell: Cell) -> np.ndarray:
     """
     p = scenario.plant
     if p.torque_limit == "urdf":
-        return np.concatenate([np.asarray(arm.effort_limit, dtype=float) for arm in cell.arms])
+        return cell.stacked_limits("effort_limit")
     return np.concatenate([np.full(arm.n_dof, lim) for arm, lim in
                            zip(cell.arms, p.per_arm("torque_limit", cell.n_arms), strict=True)])
 

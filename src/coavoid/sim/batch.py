@@ -94,9 +94,7 @@ from coavoid.sim.fused import _pack as _pack
 from coavoid.sim.fused import _workspace as _workspace
 from coavoid.sim.limits import (
     JOINT_LIMIT_TOL,
-    joint_labels,
     joint_limit_outcome,
-    stacked_limits,
 )
 from coavoid.sim.locate import PHI_PLANAR, PHI_PLANAR_SUMS, locate
 from coavoid.sim.metrics import CONVERGENCE_TOL, certificate_metrics, final_drift
@@ -683,7 +681,7 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
     jp, ap = _pack(cell)
     t0 = time.perf_counter()
     exact = kernels == "reference"
-    lim = np.ascontiguousarray(np.stack([stacked_limits(cell, name) for name in
+    lim = np.ascontiguousarray(np.stack([cell.stacked_limits(name) for name in
                                          ("lower", "upper", "effort_limit", "velocity_limit")]))
     _SIMULATE_CORES[exact](x0, n_steps, dt, law, jp, ap, cell.kernel_args(), acc, pair_min,
                            path, ring, PHI_PLANAR if exact else PHI_PLANAR_SUMS, lim)
@@ -796,17 +794,15 @@ def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min:
     m["simulator"] = "compiled"
     m["kernels"] = kernels
     m["time_per_step_us"] = wall / max(steps, 1) * 1e6
-    m["max_torque_ratio"] = _f(acc[A_TORQUE_RATIO]) \
-        if np.any(np.isfinite(stacked_limits(cell, "effort_limit"))) else None
-    m["max_velocity_ratio"] = _f(acc[A_VELOCITY_RATIO]) \
-        if np.any(np.isfinite(stacked_limits(cell, "velocity_limit"))) else None
+    effort_limited = bool(np.any(np.isfinite(cell.stacked_limits("effort_limit"))))
+    velocity_limited = bool(np.any(np.isfinite(cell.stacked_limits("velocity_limit"))))
+    m["max_torque_ratio"] = _f(acc[A_TORQUE_RATIO]) if effort_limited else None
+    m["max_velocity_ratio"] = _f(acc[A_VELOCITY_RATIO]) if velocity_limited else None
     m["joint_limit_time"] = t_jl
-    m["joint_limit_joint"] = joint_labels(cell)[int(acc[A_JL_JOINT])] if t_jl is not None \
+    m["joint_limit_joint"] = cell.joint_labels()[int(acc[A_JL_JOINT])] if t_jl is not None \
         else None
     # the compiled cores run the paper's (unbounded) law: no guarantee where limits exist
-    limited = (np.any(np.isfinite(stacked_limits(cell, "effort_limit")))
-               or np.any(np.isfinite(stacked_limits(cell, "velocity_limit"))))
-    m["limits_guaranteed"] = False if limited else None
+    m["limits_guaranteed"] = False if effort_limited or velocity_limited else None
     return m
 
 

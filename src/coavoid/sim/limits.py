@@ -26,50 +26,13 @@ import numpy as np
 
 from coavoid.model.cell import Cell
 
-__all__ = ["JOINT_LIMIT_TOL", "first_joint_limit", "gravity_torques", "joint_labels",
+__all__ = ["JOINT_LIMIT_TOL", "first_joint_limit", "gravity_torques",
            "joint_limit_message", "joint_limit_outcome", "joint_limit_status",
-           "stacked_limits", "torque_ratio"]
+           "torque_ratio"]
 
 JOINT_LIMIT_TOL = 1e-9
 """How far [rad] a joint may be outside its position range before it counts as outside
 (the rounding of a run that starts or ends on a limit)."""
-
-def stacked_limits(cell: Cell, name: str) -> np.ndarray:
-    """Return one limit of every arm of ``cell``, stacked in the cell's joint order.
-
-    Args:
-        cell: The cell.
-        name: ``"lower"``, ``"upper"``, ``"effort_limit"`` or ``"velocity_limit"``.
-
-    Returns:
-        The values, ``(N,)`` (``±inf`` where there is none).
-    """
-    if not cell.arms:
-        return np.zeros(0)
-    return np.concatenate([np.asarray(getattr(arm, name), dtype=float).reshape(arm.n_dof)
-                           for arm in cell.arms])
-
-
-def joint_labels(cell: Cell) -> list[str]:
-    """Return the label of every joint of ``cell``: ``"ARM/JOINT"``.
-
-    ``ARM`` is the arm's label in the cell (its name), ``JOINT`` the joint's name in the
-    model, or ``j<k>`` (``k`` from 1) when the model names none.
-
-    Args:
-        cell: The cell.
-
-    Returns:
-        One label per stacked joint.
-    """
-    out = []
-    for label, arm in zip(cell.labels, cell.arms, strict=True):
-        names = tuple(getattr(arm, "joint_names", ()) or ())
-        for k in range(arm.n_dof):
-            name = names[k] if k < len(names) and names[k] else f"j{k + 1}"
-            out.append(f"{label}/{name}")
-    return out
-
 
 def first_joint_limit(q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                       tol: float = JOINT_LIMIT_TOL) -> tuple[int, int] | None:
@@ -115,8 +78,8 @@ def joint_limit_message(cell: Cell, t: float, joint: int, value: float) -> str:
     Returns:
         One line naming the joint, its angle, its range and the time.
     """
-    lo, hi = stacked_limits(cell, "lower")[joint], stacked_limits(cell, "upper")[joint]
-    return (f"joint {joint_labels(cell)[joint]} reached q = {value:.6g} rad outside its "
+    lo, hi = cell.stacked_limits("lower")[joint], cell.stacked_limits("upper")[joint]
+    return (f"joint {cell.joint_labels()[joint]} reached q = {value:.6g} rad outside its "
             f"range [{lo:.6g}, {hi:.6g}] rad at t = {t:.4f} s")
 
 
@@ -148,7 +111,7 @@ def joint_limit_status(cell: Cell, t: np.ndarray, q: np.ndarray, status: str,
         ``(status, message, events)``, unchanged when no joint left its range (or the
             event that ended the run wins).
     """
-    hit = first_joint_limit(q, stacked_limits(cell, "lower"), stacked_limits(cell, "upper"))
+    hit = first_joint_limit(q, cell.stacked_limits("lower"), cell.stacked_limits("upper"))
     if hit is None:
         return status, message, events
     k, j = hit

@@ -16,8 +16,6 @@ from coavoid.control.registry import has_certificate
 from coavoid.sim.limits import (
     first_joint_limit,
     gravity_torques,
-    joint_labels,
-    stacked_limits,
     torque_ratio,
 )
 from coavoid.sim.status import FINISHED
@@ -242,21 +240,21 @@ def limit_metrics(res: SimulationResult) -> dict[str, Any]:
             or when the ratio is not finite), ``joint_limit_time`` [s], the first sample
             with a joint outside its position range (``None``: never), and
             ``joint_limit_joint``, that joint's ``"ARM/JOINT"`` label
-            (:func:`~coavoid.sim.limits.joint_labels`; ``None``: never).
+            (:meth:`~coavoid.model.cell.Cell.joint_labels`; ``None``: never).
     """
     cell = res.cell
-    effort = stacked_limits(cell, "effort_limit")
+    effort = cell.stacked_limits("effort_limit")
     m: dict[str, Any] = {"max_torque_ratio": None}
     if np.any(np.isfinite(effort)) and res.u.size:
         ctrl_cell = getattr(res.controller, "cell", None)
         tau = res.u + gravity_torques(cell if ctrl_cell is None else ctrl_cell, res.q)
         m["max_torque_ratio"] = torque_ratio(tau, effort)
-    m["max_velocity_ratio"] = torque_ratio(res.qd, stacked_limits(cell, "velocity_limit"))
-    hit = first_joint_limit(res.q, stacked_limits(cell, "lower"), stacked_limits(cell, "upper"))
+    velocity = cell.stacked_limits("velocity_limit")
+    m["max_velocity_ratio"] = torque_ratio(res.qd, velocity)
+    hit = first_joint_limit(res.q, cell.stacked_limits("lower"), cell.stacked_limits("upper"))
     m["joint_limit_time"] = None if hit is None else float(res.t[hit[0]])
-    m["joint_limit_joint"] = None if hit is None else joint_labels(cell)[hit[1]]
-    m["limits_guaranteed"] = limits_guaranteed(res, effort, stacked_limits(cell,
-                                                                          "velocity_limit"))
+    m["joint_limit_joint"] = None if hit is None else cell.joint_labels()[hit[1]]
+    m["limits_guaranteed"] = limits_guaranteed(res, effort, velocity)
     return m
 
 

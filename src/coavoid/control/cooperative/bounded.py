@@ -56,8 +56,7 @@ from coavoid.errors import InputError
 from coavoid.model.bounds import CellBounds, cell_bounds
 from coavoid.model.cell import State
 
-__all__ = ["MARGIN", "REFERENCE_SMOOTHING", "BoundedCooperativeController",
-           "stacked_limits"]
+__all__ = ["MARGIN", "REFERENCE_SMOOTHING", "BoundedCooperativeController"]
 
 MARGIN = 0.1
 """The operating level is ``1 - MARGIN`` times the budget level (room for sampling)."""
@@ -74,19 +73,6 @@ BRAKE_ONSET = 0.8
 """The brake acts on a joint above this fraction of its velocity limit."""
 BRAKE_RATE = 0.3
 """Largest brake gain times the control period over the joint's smallest inertia."""
-
-
-def stacked_limits(cell: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Return every joint's effort and velocity limits, stacked over the arms.
-
-    Args:
-        cell: The cell.
-
-    Returns:
-        ``(effort [N m], velocity [rad/s])``, ``(N,)`` each (``inf``: none).
-    """
-    return (np.concatenate([np.asarray(arm.effort_limit, dtype=float) for arm in cell.arms]),
-            np.concatenate([np.asarray(arm.velocity_limit, dtype=float) for arm in cell.arms]))
 
 
 @dataclass(eq=False)
@@ -143,9 +129,10 @@ class BoundedCooperativeController(CooperativeController):
         self.q_start = np.asarray(self.q_start, dtype=float)
         if self.q_start.shape != (n,) or not np.all(np.isfinite(self.q_start)):
             raise InputError(f"q_start: expected {n} finite values")
-        eff, vel = stacked_limits(c)
-        self.effort_limit = _limits("effort_limit", self.effort_limit, eff)
-        self.velocity_limit = _limits("velocity_limit", self.velocity_limit, vel)
+        self.effort_limit = _limits("effort_limit", self.effort_limit,
+                                    c.stacked_limits("effort_limit"))
+        self.velocity_limit = _limits("velocity_limit", self.velocity_limit,
+                                      c.stacked_limits("velocity_limit"))
         if self.bounds is None:
             self.bounds = cell_bounds(c)
         arm_of = np.repeat(np.arange(c.n_arms), np.diff(c.offsets))

@@ -187,7 +187,7 @@ def limits_report(ctl: BoundedCooperativeController, q0: np.ndarray,
     assert ctl.effort_limit is not None
     bound = torque_bound(ctl.level, inp) if math.isfinite(ctl.level) else \
         np.full(c.n_dof, math.inf)
-    names = [f"{arm.name}/{jn}" for arm in c.arms for jn in _joint_names(arm)]
+    names = c.joint_labels()
     joints = tuple(JointCheck(names[j], float(inp.effort[j]), float(inp.bounds.gravity[j]),
                               float(inp.const[j]), float(bound[j]))
                    for j in range(c.n_dof) if math.isfinite(inp.effort[j]))
@@ -218,9 +218,3 @@ def limits_report(ctl: BoundedCooperativeController, q0: np.ndarray,
         pairs[k] = dataclasses.replace(pairs[k], needed_R=need)
     return LimitsReport(level_torque=ctl.level_torque, level_velocity=ctl.level_velocity,
                         level=ctl.level, V0=V0, joints=joints, pairs=tuple(pairs))
-
-
-def _joint_names(arm: object) -> list[str]:
-    names = getattr(arm, "joint_names", None)
-    n = int(getattr(arm, "n_dof"))  # noqa: B009
-    return list(names) if names is not None and len(names) == n else [f"j{j}" for j in range(n)]

@@ -74,8 +74,8 @@ def auto_gains(cell: Any, *, control_period: float = 0.0, bounds: CellBounds | N
     """
     T = control_period if control_period > 0.0 else DEFAULT_PERIOD
     b = cell_bounds(cell) if bounds is None else bounds
-    eff = (np.concatenate([np.asarray(a.effort_limit, dtype=float) for a in cell.arms])
-           if effort_limit is None else np.asarray(effort_limit, dtype=float))
+    eff = (cell.stacked_limits("effort_limit") if effort_limit is None
+           else np.asarray(effort_limit, dtype=float))
     out = []
     for s in cell.slices:
         m = 1.0 / b.inv_mass[s]
