@@ -151,15 +151,16 @@ class BoundedCooperativeController(CooperativeController):
         # budget, and the whole budget level.  The larger operating level wins.
         star_a = budget_level(base)
         level_a = (1.0 - MARGIN) * min(star_a, self.level_velocity)
-        braked = dataclasses.replace(base, const=base.const + self._brake_max())
+        brake_cap, brake_gain = self._brake()
+        braked = dataclasses.replace(base, const=base.const + brake_cap)
         star_b = budget_level(braked)
         level_b = (1.0 - MARGIN) * star_b
         if level_b > level_a:
             self.budget, self.level_torque, self.level = braked, star_b, level_b
+            self._brake_cap, self._brake_gain = brake_cap, brake_gain
         else:
-            self._brake_gain = np.zeros(n)
-            self._brake_cap = np.zeros(n)
             self.budget, self.level_torque, self.level = base, star_a, level_a
+            self._brake_cap, self._brake_gain = np.zeros(n), np.zeros(n)
         if self.reference_speed is None:
             speeds = []
             for s in c.slices:
@@ -171,10 +172,12 @@ class BoundedCooperativeController(CooperativeController):
         if self.reference_speed.shape != (c.n_arms,) or np.any(self.reference_speed <= 0) \
                 or not np.all(np.isfinite(self.reference_speed)):
             raise InputError(f"reference_speed: expected {c.n_arms} finite values > 0")
-        self._n_inner = 2 * n + 4 * c.n_arms
 
-    def _brake_max(self) -> np.ndarray:
-        """The brake's largest torque per joint [N m] (0 where no velocity limit)."""
+    def _brake(self) -> tuple[np.ndarray, np.ndarray]:
+        """The brake's largest torque ``b_j`` [N m] and its gain ``k_b,j`` per joint.
+
+        Both are 0 where a joint has no velocity limit.
+        """
         assert self.effort_limit is not None and self.velocity_limit is not None
         assert self.bounds is not None
         room = np.maximum(self.effort_limit - self.bounds.gravity, 0.0)
@@ -183,9 +186,8 @@ class BoundedCooperativeController(CooperativeController):
         onset = (1.0 - BRAKE_ONSET) * self.velocity_limit
         with np.errstate(invalid="ignore", divide="ignore"):
             gain = np.minimum(b / onset, BRAKE_RATE * m / DEFAULT_PERIOD)
-        self._brake_gain = np.where(np.isfinite(self.velocity_limit), gain, 0.0)
-        self._brake_cap = b
-        return np.asarray(b, dtype=float)
+        return (np.asarray(b, dtype=float),
+                np.asarray(np.where(np.isfinite(self.velocity_limit), gain, 0.0), dtype=float))
 
     def brake_torque(self, qd: np.ndarray) -> np.ndarray:
         """Return the velocity brake ``u_b`` [N m] at joint speeds ``qd`` (dissipative).
@@ -216,9 +218,14 @@ class BoundedCooperativeController(CooperativeController):
         return math.isfinite(self.level)
 
     @property
+    def _n_inner(self) -> int:
+        """The cooperative law's own states (the base class's count)."""
+        return super().n_internal
+
+    @property
     def n_internal(self) -> int:
         """The cooperative law's states, then the reference ``q_r`` (``n_dof`` values)."""
-        inner = 2 * self.cell.n_dof + 4 * self.cell.n_arms
+        inner = self._n_inner
         return inner + self.cell.n_dof if getattr(self, "_with_reference", True) else inner
 
     def initial_internal(self, qd0: np.ndarray | None = None,
