@@ -3,10 +3,10 @@
 One controller evaluation, State given, every call timed on its own after warm-up (p50,
 p95, p99, max), for the bounded law (``limits = "urdf"``) and the paper's law with the
 same auto gains (``limits = "none"``), on the built-in ``two-pandas-limits`` (two Pandas,
-59 capsule pairs) and on a planar swap (the paper's arms with limits), at a state near
-the closest approach of a bounded run.  The bounded law has no compiled form yet: it is
-the Python reference law plus the governor, so the ratio is what the compiled cores
-would have to win back.  JSON output with the commit, the machine and its yardsticks
+59 capsule pairs) and on the built-in ``paper-limits`` (the paper's swap with limits),
+at a state near the closest approach of a bounded run.  The bounded law has no compiled
+form yet: it is the Python reference law plus the governor, so the ratio is what the
+compiled cores would have to win back.  JSON output with the commit, the machine and its yardsticks
 (benchmarks/_timing.py); a 1 kHz loop needs the median well below 1000 us.
 
     python benchmarks/bench_bounded.py --out benchmarks/results/bounded.json
@@ -22,36 +22,8 @@ import numba
 import numpy as np
 
 from _timing import machine, report, time_calls
-from coavoid.scenarios import load_scenario, loads_scenario
+from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
-
-PLANAR = """
-name = "bounded-planar"
-duration = 20.0
-dt = 0.001
-[controller]
-kind = "cooperative"
-limits = "urdf"
-gains = "auto"
-[safety]
-r = 0.1
-R = 0.6
-[[arms]]
-model = "planar"
-links = [1.0, 1.0]
-torque_limit = [60.0, 30.0]
-velocity_limit = 3.0
-q0 = [2.0943951023931953, 1.5707963267948966]
-q_goal = [1.0471975511965976, 2.356194490192345]
-[[arms]]
-model = "planar"
-links = [1.0, 1.0]
-base = [0.3, 0.0]
-torque_limit = [60.0, 30.0]
-velocity_limit = 3.0
-q0 = [1.0471975511965976, 2.356194490192345]
-q_goal = [2.0943951023931953, 1.5707963267948966]
-"""
 
 
 def _case(scenario, duration: float, calls: int) -> dict[str, object]:  # noqa: ANN001
@@ -87,7 +59,7 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=3000, help="controller calls per case")
     args = ap.parse_args()
     results: dict[str, object] = {**machine(numba=numba.__version__)}
-    results["planar"] = _case(loads_scenario(PLANAR), 6.0, args.calls)
+    results["planar"] = _case(load_scenario("paper-limits"), 6.0, args.calls)
     results["two_pandas"] = _case(load_scenario("two-pandas-limits"), 36.0, args.calls // 3)
     pandas = results["two_pandas"]
     results["targets"] = {  # a 1 kHz loop, the evaluation alone

@@ -15,47 +15,14 @@ from hypothesis import strategies as st
 from coavoid.control.cooperative.budget import clearance, torque_bound
 from coavoid.errors import ScenarioError
 from coavoid.model.bounds import joint_box
-from coavoid.scenarios import loads_scenario
+from coavoid.scenarios import builtin_scenarios, loads_scenario
 from coavoid.scenarios.build import build
 from coavoid.sim.simulate import simulate
 
-# Two planar 2-link arms in a vertical plane (gravity along -y) with effort and velocity
-# limits, swapping places past each other (the paper's geometry, heavier limits).
-BOUNDED_TOML = """
-name = "bounded-planar"
-duration = 3.0
-dt = 0.001
-gravity = [0.0, -9.81]
-
-[controller]
-kind = "cooperative"
-limits = "urdf"
-gains = "auto"
-ka = 0.5
-delta = 0.1
-
-[safety]
-r = 0.1
-R = 0.6
-geometry = "end-effector"
-
-[[arms]]
-model = "planar"
-links = [1.0, 1.0]
-torque_limit = [60.0, 30.0]
-velocity_limit = 3.0
-q0 = [2.0943951023931953, 1.5707963267948966]
-q_goal = [1.0471975511965976, 2.356194490192345]
-
-[[arms]]
-model = "planar"
-links = [1.0, 1.0]
-base = [0.3, 0.0]
-torque_limit = [60.0, 30.0]
-velocity_limit = 3.0
-q0 = [1.0471975511965976, 2.356194490192345]
-q_goal = [2.0943951023931953, 1.5707963267948966]
-"""
+# The built-in paper-limits: two planar 2-link arms in a vertical plane (gravity along
+# -y) with effort and velocity limits, swapping places past each other (the paper's
+# geometry) under the bounded law.
+BOUNDED_TOML = builtin_scenarios()["paper-limits"].read_text(encoding="utf-8")
 
 
 @pytest.fixture(scope="module")

@@ -283,6 +283,7 @@ SAFE = {  # built-in scenario: simulated seconds (the long ones cut short, past 
     "paper-dual-2dof": 8.0, "remark1-goals-inside": 8.0, "mirror-deadlock": 3.0,
     "two-pandas-crossing": 4.0, "three-arms-mixed": 2.0, "four-planar-3link": 8.0,
     "two-pandas-limits": 36.0,  # the bounded law: closest at 35.2 s
+    "paper-limits": 16.0,  # the bounded law: converged at 15.0 s
 }
 
 
