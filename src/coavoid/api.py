@@ -233,15 +233,13 @@ def make_controller(cell: Cell, kind: str = o.CONTROLLER_KIND, *, q_goal: Sequen
     elif gains is None and not scalars and not arm_opts and kind in o.CLOSED_FORM_KINDS \
             and any(getattr(arm, "urdf_path", None) is not None for arm in cell.arms):
         gains = "auto"
+    if gains in ("auto", None) and "k_v_joints" in arm_opts and cell.n_arms > 1:
+        raise InputError("k_v_joints differs per arm: give gains=(ArmGains(...), ...)")
     if gains == "auto":
         from coavoid.control.cooperative.tuning import auto_gains
 
-        if "k_v_joints" in arm_opts and cell.n_arms > 1:
-            raise InputError("k_v_joints differs per arm: give gains=(ArmGains(...), ...)")
         gains = auto_gains(cell, **scalars, **arm_opts)
     elif gains is None:
-        if "k_v_joints" in arm_opts and cell.n_arms > 1:
-            raise InputError("k_v_joints differs per arm: give gains=(ArmGains(...), ...)")
         paper: dict[str, Any] = {"k_p": o.K_P, "k_v": o.K_V, "mu_o": o.MU_O, "rho": o.RHO,
                  "mu_eps": o.MU_EPS, "k_eps": o.K_EPS, **scalars}
         gains = tuple(ArmGains(**paper, **arm_opts) for _ in cell.arms)

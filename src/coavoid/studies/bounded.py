@@ -31,8 +31,7 @@ from coavoid.output.files import run_metrics
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
 from coavoid.scenarios.limit_variants import LIMIT_CONTROLLERS as CONTROLLERS
-from coavoid.scenarios.limit_variants import limit_row as _row
-from coavoid.scenarios.limit_variants import limited as _scenario
+from coavoid.scenarios.limit_variants import limit_row, limited
 
 __all__ = ["CONTROLLERS", "LIMITS", "reproduce_bounded"]
 
@@ -86,8 +85,8 @@ def reproduce_bounded(out: Path, *, quick: bool = False, progress: bool = True) 
     start = time.perf_counter()
     for limit in limits:
         for controller in CONTROLLERS:
-            setup = build(_scenario(base, controller, limit, duration))
-            row = _row(controller, limit, setup, run_metrics(setup.run()))
+            setup = build(limited(base, controller, limit, duration))
+            row = limit_row(controller, limit, setup, run_metrics(setup.run()))
             rows.append(row)
             if progress:
                 print(f"bounded: {controller}, {limit:g} N m: {row['status']}, safe "
@@ -103,11 +102,11 @@ def reproduce_bounded(out: Path, *, quick: bool = False, progress: bool = True) 
     perturbed = []
     for name, length in PERTURBED_SCENARIOS:
         for label, plant in PERTURBATIONS[:2] if quick else PERTURBATIONS:
-            s = (_scenario(base, "bounded", PERTURBED_LIMIT, length) if name == SCENARIO
+            s = (limited(base, "bounded", PERTURBED_LIMIT, length) if name == SCENARIO
                  else load_scenario(name))
             s = s.replace(plant=plant, duration=QUICK_DURATION if quick else length)
             setup = build(s)
-            row = _row("bounded", PERTURBED_LIMIT if name == SCENARIO else math.nan, setup,
+            row = limit_row("bounded", PERTURBED_LIMIT if name == SCENARIO else math.nan, setup,
                        run_metrics(setup.run()))
             row.update(scenario=name, perturbation=label, duration=s.duration)
             perturbed.append(row)
