@@ -249,16 +249,17 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     from coavoid.studies.robustness import SCENARIOS, reproduce_robustness
 
     if args.bounded_campaign is not None:
-        from coavoid.campaign.limits import reproduce_bounded_campaign
+        from coavoid.campaign.limits import PROGRESS_LOG, reproduce_bounded_campaign
 
         if args.bounded_campaign < 1 or args.scenarios or args.bounded or args.quick:
             raise InputError("--bounded-campaign N: N >= 1, without --scenarios, --bounded "
                              "or --quick")
         out = check_out_dir(args.out)
+        log = out / PROGRESS_LOG  # kept beside the output: a rerun resumes from it
         with staged_output(out, _owned("campaign.md", "runs.json"),
                            marker="campaign.md") as tmp:
             report = reproduce_bounded_campaign(tmp, args.bounded_campaign,
-                                                progress=not args.quiet)
+                                                progress=not args.quiet, log=log)
         print(f"wrote {out / report.relative_to(tmp)}")
         return 0
     if args.bounded:
@@ -517,7 +518,8 @@ def make_parser() -> argparse.ArgumentParser:
                    "by its theorem and measured, beside the paper's law saturated")
     s.add_argument("--bounded-campaign", type=int, metavar="N",
                    help="instead: N randomized planar swaps with drawn torque limits under "
-                   "the bounded law and the others on MuJoCo (collisions, exact bounds)")
+                   "the bounded law and the others on MuJoCo (collisions, exact bounds); "
+                   "a rerun resumes from OUT/progress.jsonl")
     s.set_defaults(func=cmd_robustness)
     s = sub.add_parser("compare", help="every controller on every scenario: table, CSV, figures")
     s.add_argument("scenarios", nargs="+", help="built-in names, TOML files, random-swap-SEED, "

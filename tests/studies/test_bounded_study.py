@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from coavoid.studies.bounded import CONTROLLERS, LIMITS, reproduce_bounded
 
 
@@ -49,3 +51,26 @@ def test_randomized_swaps_count_every_run_and_bound_the_collisions(tmp_path) -> 
         assert e["runs"] == 2 and sum(e["statuses"].values()) == 2
         assert e["collision_upper_95"] == upper_bound(e["collisions"], 2)
     assert "Clopper" in report.read_text()
+
+
+def test_randomized_swaps_resume_from_their_progress_log(tmp_path) -> None:
+    from coavoid.campaign.limits import reproduce_bounded_campaign
+    from coavoid.errors import InputError
+
+    log = tmp_path / "progress.jsonl"
+    reproduce_bounded_campaign(tmp_path / "a", 1, processes=1, progress=False,
+                               duration=0.2, log=log)
+    first = log.read_text().splitlines()
+    assert len(first) == 2 and json.loads(first[1])["index"] == 0
+    with log.open("a") as fh:  # an interrupted write: a last line cut short
+        fh.write('{"index": 1, "ro')
+    reproduce_bounded_campaign(tmp_path / "b", 2, processes=1, progress=False,
+                               duration=0.2, log=log)
+    data = json.loads((tmp_path / "b" / "runs.json").read_text())
+    assert data["summary"]["resumed_swaps"] == 1  # swap 0 came from the log
+    assert data["rows"][:len(CONTROLLERS)] == json.loads(first[1])["rows"]
+    assert {r["index"] for r in data["rows"]} == {0, 1}
+    assert [json.loads(x)["index"] for x in log.read_text().splitlines()[1:]] == [0, 1]
+    with pytest.raises(InputError, match="other settings"):
+        reproduce_bounded_campaign(tmp_path / "c", 2, processes=1, progress=False,
+                                   duration=0.3, log=log)

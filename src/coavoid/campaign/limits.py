@@ -26,7 +26,7 @@ import numpy as np
 
 from coavoid.campaign.stats import upper_bound
 
-__all__ = ["DURATION", "LIMIT_RANGE", "reproduce_bounded_campaign"]
+__all__ = ["DURATION", "LIMIT_RANGE", "PROGRESS_LOG", "reproduce_bounded_campaign"]
 
 LIMIT_RANGE = (10.0, 300.0)
 """The range [N m] the limits are drawn from, log-uniformly."""
@@ -36,6 +36,9 @@ CAMPAIGN = "swaps-10k"
 """The campaign whose generator draws the swaps."""
 SEED = 15
 """The seed of the limits' draws (the swaps have the campaign's)."""
+PROGRESS_LOG = "progress.jsonl"
+"""The progress log's name in the output directory of ``coavoid robustness
+--bounded-campaign`` (one line per finished swap; a rerun resumes from it)."""
 
 
 def _limit(index: int) -> float:
@@ -75,9 +78,49 @@ def _one(index: int, duration: float = DURATION) -> list[dict[str, Any]]:
     return rows
 
 
+def _params(n_controllers: tuple[str, ...], duration: float) -> dict[str, Any]:
+    """What a swap's rows depend on besides its index (a resumed log must match it)."""
+    return {"campaign": CAMPAIGN, "duration": duration, "limit_range": list(LIMIT_RANGE),
+            "seed": SEED, "controllers": list(n_controllers)}
+
+
+def _read_log(log: Path, params: dict[str, Any]) -> dict[int, list[dict[str, Any]]]:
+    """Return the swaps a progress log already holds, by index (refuses other params)."""
+    from coavoid.errors import InputError
+
+    done: dict[int, list[dict[str, Any]]] = {}
+    if not log.is_file():
+        return done
+    lines = log.read_text().splitlines()
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            entry = json.loads(line)
+        except json.JSONDecodeError:
+            if number == len(lines):  # a last line cut short by an interrupted run:
+                log.write_text("".join(x + "\n" for x in lines[:-1]))  # dropped, rerun
+                break
+            raise InputError(f"{log}: line {number} is not JSON; remove the file to start "
+                             "again") from None
+        if number == 1:
+            if entry != {"params": params}:
+                raise InputError(f"{log} holds a campaign with other settings "
+                                 f"({entry.get('params')}); use another file or remove it")
+            continue
+        done[int(entry["index"])] = entry["rows"]
+    return done
+
+
 def reproduce_bounded_campaign(out: Path, n: int, *, processes: int = 2,
-                               progress: bool = True, duration: float = DURATION) -> Path:
+                               progress: bool = True, duration: float = DURATION,
+                               log: Path | None = None) -> Path:
     """Run ``n`` swaps under every controller and write ``campaign.md`` and ``runs.json``.
+
+    With ``log``, every swap's rows are appended to that file (JSON lines, its first line
+    the settings) as it finishes, and the swaps it already holds are not run again: an
+    interrupted campaign resumes where it stopped.  The rows of a swap depend on its
+    index and the settings only, so a resumed campaign gives the rows of one run.
 
     Args:
         out: The output directory (created).
@@ -85,22 +128,40 @@ def reproduce_bounded_campaign(out: Path, n: int, *, processes: int = 2,
         processes: Worker processes.
         progress: Print a line every 10 swaps on stderr.
         duration: Simulated time of a run [s] (:data:`DURATION`; shorter for tests).
+        log: The progress log (``None``: none, every swap runs).
 
     Returns:
         The path of ``campaign.md``.
+
+    Raises:
+        InputError: If ``log`` holds a campaign with other settings or is not JSON lines.
     """
     import sys
+    from concurrent.futures import as_completed
 
     from coavoid.scenarios.limit_variants import LIMIT_CONTROLLERS
 
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    rows: list[dict[str, Any]] = []
+    params = _params(LIMIT_CONTROLLERS, duration)
+    done = _read_log(log, params) if log is not None else {}
+    todo = [i for i in range(n) if i not in done]
+    if log is not None and not log.is_file():
+        log.parent.mkdir(parents=True, exist_ok=True)
+        log.write_text(json.dumps({"params": params}) + "\n")
+    if progress and done:
+        print(f"bounded campaign: {n - len(todo)}/{n} swaps from {log}", file=sys.stderr)
     with ProcessPoolExecutor(max_workers=processes) as pool:
-        for k, part in enumerate(pool.map(_one, range(n), [duration] * n)):
-            rows.extend(part)
+        futures = {pool.submit(_one, i, duration): i for i in todo}
+        for k, fut in enumerate(as_completed(futures)):
+            i = futures[fut]
+            done[i] = fut.result()
+            if log is not None:
+                with log.open("a") as fh:
+                    fh.write(json.dumps({"index": i, "rows": done[i]}) + "\n")
             if progress and (k + 1) % 10 == 0:
-                print(f"bounded campaign: {k + 1}/{n} swaps", file=sys.stderr)
+                print(f"bounded campaign: {n - len(todo) + k + 1}/{n} swaps", file=sys.stderr)
+    rows: list[dict[str, Any]] = [r for i in range(n) for r in done[i]]
     summary: dict[str, Any] = {"campaign": CAMPAIGN, "n": n, "duration": duration,
                                "limit_range": list(LIMIT_RANGE), "seed": SEED,
                                "controllers": {}}
@@ -121,6 +182,7 @@ def reproduce_bounded_campaign(out: Path, n: int, *, processes: int = 2,
             entry["limits_guaranteed"] = sum(r["limits_guaranteed"] is True for r in mine)
         summary["controllers"][c] = entry
     summary["wall_time_s"] = time.perf_counter() - start
+    summary["resumed_swaps"] = n - len(todo)  # run by an earlier, interrupted invocation
     (out / "runs.json").write_text(json.dumps({"summary": summary, "rows": rows}, indent=1)
                                    + "\n")
     report = out / "campaign.md"
