@@ -121,6 +121,19 @@ def test_certificate_check_on_known_series() -> None:
     assert rise == pytest.approx(0.3)
 
 
+def test_certificate_tolerance_scales_with_the_level_the_logged_work_reached() -> None:
+    # a certificate that starts at 0 and rises by logged work (the bounded law's governor):
+    # the tolerance is rtol times the level reached, not times V(0) = 0
+    t = np.arange(5.0)
+    V = np.array([0.0, 1.0, 2.0, 2.0 + 5e-4, 1.5])
+    Vdot = np.array([1.0, 1.0, 0.0, 0.0, 0.0])
+    rise, t_rise, tol = certificate_check(t, V, Vdot, [], 1e-3)
+    assert rise == pytest.approx(5e-4) and t_rise == 3.0
+    assert tol == pytest.approx(2e-3)  # rtol x 2 J, so this rise is within it
+    rise, _, tol = certificate_check(t, V + np.array([0, 0, 0, 0.01, 0]), Vdot, [], 1e-3)
+    assert rise > tol  # a rise beyond rtol x the level still breaks the certificate
+
+
 @pytest.fixture(scope="module")
 def paper() -> Setup:
     return paper_example()

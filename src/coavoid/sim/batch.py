@@ -153,7 +153,7 @@ A_INFO_MIN_PHI = 23  # located minimum of the colliding pair between samples
 A_INFO_MIN_T = 24  # its time
 A_CERT_RISE = 25  # metrics.certificate_check: the largest rise of V above its allowed level
 A_CERT_T = 26  # its time
-A_CERT_REF = 27  # |V(0)|, the scale of its tolerance
+A_CERT_REF = 27  # the largest |allowed level|, the scale of its tolerance
 A_TORQUE_RATIO = 28  # max |u + G| / effort_limit over the joints with a finite limit
 A_VELOCITY_RATIO = 29  # max |qd| / velocity_limit, likewise
 A_JL_SAMPLE = 30  # the first sample with a joint outside its position range (-1: none)
@@ -243,6 +243,7 @@ def _make_simulate_core(name: str, exact: int) -> Any:
         vdot_max = -np.inf
         vdot_prev = 0.0
         cert_level = 0.0
+        cert_ref = 0.0
         cert_rise = -np.inf
         cert_t = np.nan
         pert = 0
@@ -400,6 +401,7 @@ def _make_simulate_core(name: str, exact: int) -> Any:
             if i == 0:
                 v0 = V
                 cert_level = V
+                cert_ref = abs(V)
             else:
                 dtk = t - t_prev
                 e_s, e_c = _add(e_s, e_c, 0.5 * (usq + usq_prev) * dtk)
@@ -417,6 +419,7 @@ def _make_simulate_core(name: str, exact: int) -> Any:
                     cert_rise = up
                     cert_t = t
                 cert_level = min(cert_level + allow, V)
+                cert_ref = max(cert_ref, abs(cert_level))
                 for a in range(n_arms):
                     dx = wa[WA_EEX, a] - ee_prev[a, 0]
                     dy = wa[WA_EEY, a] - ee_prev[a, 1]
@@ -512,7 +515,7 @@ def _make_simulate_core(name: str, exact: int) -> Any:
         acc[A_PERT_POWER] = pert_pow
         acc[A_CERT_RISE] = cert_rise
         acc[A_CERT_T] = cert_t
-        acc[A_CERT_REF] = abs(v0)
+        acc[A_CERT_REF] = cert_ref
         acc[A_TORQUE_RATIO] = tq_ratio
         acc[A_VELOCITY_RATIO] = vel_ratio
         acc[A_JL_SAMPLE] = jl_sample

@@ -72,9 +72,12 @@ def certificate_check(t: np.ndarray, V: np.ndarray, Vdot: np.ndarray,
         a_k = (t_{k+1} − t_k) · max(0, V̇_k, V̇_{k+1}),
         rise_{k+1} = V_{k+1} − (B + a_k),      B ← min(B + a_k, V_{k+1})
 
-    the rise is the largest ``rise_k`` and the tolerance ``rtol · max V_ref`` over the
-    segments' starting values ``V_ref``: the run's relative integration tolerance
-    (``rtol``) applied to the certificate's scale.
+    the rise is the largest ``rise_k`` and the tolerance ``rtol · max |B|``, the largest
+    allowed level of the run (its value at every segment's start included): the run's
+    relative integration tolerance (``rtol``) applied to the certificate's scale.  For a
+    certificate that only falls between switches that is ``V`` at a segment's start; for
+    one that rises by logged work (the bounded law's reference governor, which starts at
+    ``V = 0``) it is the level that work lifted it to.
 
     Args:
         t: Sample times [s], ``(T,)``.
@@ -104,7 +107,7 @@ def _certificate_scan(t, V, Vdot, skip):  # pragma: no cover - compiled
     """The loop of :func:`certificate_check` (``skip``: the switch samples).
 
     Python's ``max``/``min`` semantics, NaN included.  Returns ``(rise, k, v_ref)``: the
-    largest rise, its sample (-1: none) and the largest ``|V|`` at a segment's start.
+    largest rise, its sample (-1: none) and the largest ``|B|`` (the allowed level).
     """
     level = V[0] if V.shape[0] else 0.0
     v_ref = abs(level)
@@ -131,6 +134,8 @@ def _certificate_scan(t, V, Vdot, skip):  # pragma: no cover - compiled
                 break
         nxt = level + allow
         level = v1 if v1 < nxt else nxt
+        if abs(level) > v_ref:
+            v_ref = abs(level)
     return rise, k_rise, v_ref
 
 

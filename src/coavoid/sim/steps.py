@@ -299,7 +299,7 @@ def uncertified_message(rise: float, t_rise: float | None, tol: float) -> str:
     when = f"{t_rise:.4f}" if t_rise is not None else "?"
     return (f"finished, but the certificate broke: V rose by {rise:.4g} J above its allowed "
             f"level at t = {when} s, beyond the integration tolerance of {tol:.3g} J "
-            "(rtol x V at the segment's start)")
+            "(rtol x the largest allowed level)")
 
 DIVERGENCE_FACTOR = 10.0
 """V never increases along exact solutions (see ``docs/math.md``, Certificate).
