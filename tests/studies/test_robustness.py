@@ -284,6 +284,7 @@ SAFE = {  # built-in scenario: simulated seconds (the long ones cut short, past 
     "two-pandas-crossing": 4.0, "three-arms-mixed": 2.0, "four-planar-3link": 8.0,
     "two-pandas-limits": 36.0,  # the bounded law: closest at 35.2 s
     "paper-limits": 16.0,  # the bounded law: converged at 15.0 s
+    "three-arms-limits": 21.0,  # the bounded law: MuJoCo's closest at 20.4 s
 }
 
 
