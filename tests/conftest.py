@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pytest
 
+from coavoid import Cell, Pair, PlanarArm
 from coavoid.scenarios import builtin_scenarios
 
 if TYPE_CHECKING:
@@ -103,3 +104,22 @@ r = {r}
 R = 0.3
 geometry = "{geometry}"
 {arms}"""))
+
+
+def three_arm_meeting_cell() -> Cell:
+    """Three planar 2-link arms whose hands meet near (2, 0).
+
+    Arm ``a`` comes from the left, ``b`` from the right, ``c`` from above; at
+    :data:`MEETING_Q` every hand pair lies within R (0.6 m) of the others and outside r
+    (0.1 m).
+    """
+    arms = [PlanarArm(lengths=[1.0, 1.0], base=[0.0, 0.0, 0.0], name="a"),
+            PlanarArm(lengths=[1.0, 1.0], base=[4.3, 0.0, np.pi], name="b"),
+            PlanarArm(lengths=[1.0, 1.0], base=[2.15, 2.25, -np.pi / 2], name="c")]
+    pairs = [Pair(arm_i=i, arm_j=j, r=0.1, R=0.6, k_a=0.5, delta=0.1)
+             for i, j in ((0, 1), (0, 2), (1, 2))]
+    return Cell(arms, pairs)
+
+
+MEETING_Q = np.array([0.05, -0.1, -0.05, 0.1, 0.02, -0.04])
+"""The stacked configuration of :func:`three_arm_meeting_cell` where the hands meet."""

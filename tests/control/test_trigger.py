@@ -1,7 +1,7 @@
 """The compiled supervisor trigger: where it is False, the detour supervisor does nothing.
 
 Random states and controller states of a three-arm cell (every pair engaged or not), in
-both detour modes, drawn near the predicate's thresholds (saturated timers, goals and
+every detour mode, drawn near the predicate's thresholds (saturated timers, goals and
 detour goals reached or nearly, detours timed out or nearly).
 """
 
@@ -11,8 +11,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from coavoid import ArmGains, Cell, CooperativeController, Pair, PlanarArm
+from coavoid import ArmGains, CooperativeController
 from coavoid.control.cooperative.trigger import supervisor_may_act
+from conftest import MEETING_Q, three_arm_meeting_cell
 
 DWELL = 0.5
 TOL = 0.05
@@ -20,17 +21,8 @@ ERR = 0.05
 TIMEOUT = 2.0
 
 
-def _cell() -> Cell:
-    arms = [PlanarArm(lengths=[1.0, 1.0], base=[0.0, 0.0, 0.0], name="a"),
-            PlanarArm(lengths=[1.0, 1.0], base=[4.3, 0.0, np.pi], name="b"),
-            PlanarArm(lengths=[1.0, 1.0], base=[2.15, 2.25, -np.pi / 2], name="c")]
-    pairs = [Pair(arm_i=i, arm_j=j, r=0.1, R=0.6, k_a=0.5, delta=0.1)
-             for i, j in ((0, 1), (0, 2), (1, 2))]
-    return Cell(arms, pairs)
-
-
-CELL = _cell()
-Q = np.array([0.05, -0.1, -0.05, 0.1, 0.02, -0.04])
+CELL = three_arm_meeting_cell()
+Q = MEETING_Q
 GAINS = (ArmGains(k_p=5.0, k_v=2.0, mu_eps=1.0, stall_dwell=DWELL, stall_error=ERR),) * 3
 
 
@@ -48,7 +40,7 @@ def _vector(draw: st.DrawFn, size: float) -> np.ndarray:
 
 
 @settings(max_examples=150)
-@given(data=st.data(), mode=st.sampled_from(["deflect", "yield"]),
+@given(data=st.data(), mode=st.sampled_from(["deflect", "yield", "escalate"]),
        spread=st.sampled_from([0.0, 0.3, 1.5]))
 def test_false_means_the_supervisor_does_nothing(data: st.DataObject, mode: str,
                                                   spread: float) -> None:
@@ -56,7 +48,7 @@ def test_false_means_the_supervisor_does_nothing(data: st.DataObject, mode: str,
     t = draw(st.sampled_from([0.0, 1.0, 3.0, 10.0]))
     q = Q + spread * np.array([draw(st.floats(-1.0, 1.0)) for _ in range(6)])
     goal = q.copy()
-    z = np.zeros(2 * 6 + 4 * 3)
+    z = np.zeros(2 * 6 + 6 * 3)
     ctrl = CooperativeController(cell=CELL, kind="cooperative", q_goal=goal, gains=GAINS,
                                  detour_step=draw(st.sampled_from([0.0, 0.3])),
                                  detour_mode=mode, detour_timeout=TIMEOUT, detour_tol=TOL)
@@ -69,10 +61,13 @@ def test_false_means_the_supervisor_does_nothing(data: st.DataObject, mode: str,
         if draw(st.booleans()):  # a detour / yield under way
             z[zb + 5] = draw(st.sampled_from([1e-12, t - TIMEOUT, t - TIMEOUT - 1e-9, t]))
             z[zb + 3:zb + 5] = q[s] - goal[s] - _vector(draw, draw(_near(TOL)))
-            if mode == "yield":
+            if mode != "deflect" and draw(st.booleans()):  # escalate: a deflection or a yield
                 z[zb + 6] = float(draw(st.integers(1, 7)) & ~(1 << a) or 1 << (a + 1) % 3)
-        if mode == "yield":
+        if mode != "deflect":
             z[zb + 7] = float(draw(st.booleans()))
+        if mode == "escalate":  # the stage and the goal error at the last escalation
+            z[zb + 8] = float(draw(st.integers(0, 2)))
+            z[zb + 9] = draw(st.sampled_from([0.0, 0.5, 2.0]))
         z[zb:zb + 2] = [draw(st.floats(-0.1, 0.1)) for _ in range(2)]
     ctrl.q_goal[:] = goal
     state = CELL.state(q, np.zeros(6))

@@ -9,26 +9,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coavoid import ArmGains, Cell, CooperativeController, InputError, Pair, PlanarArm
+from coavoid import ArmGains, Cell, CooperativeController, InputError
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
 from coavoid.sim.metrics import compute_metrics
+from conftest import MEETING_Q, three_arm_meeting_cell
 
 STEP = 0.3
 
 
 def _cell() -> Cell:
-    """Three 2-link arms whose hands meet near (2, 0): arm 0 from the left, arm 1 from the
-    right, arm 2 from above.  Every hand pair lies within R of the others."""
-    arms = [PlanarArm(lengths=[1.0, 1.0], base=[0.0, 0.0, 0.0], name="a"),
-            PlanarArm(lengths=[1.0, 1.0], base=[4.3, 0.0, np.pi], name="b"),
-            PlanarArm(lengths=[1.0, 1.0], base=[2.15, 2.25, -np.pi / 2], name="c")]
-    pairs = [Pair(arm_i=i, arm_j=j, r=0.1, R=0.6, k_a=0.5, delta=0.1)
-             for i, j in ((0, 1), (0, 2), (1, 2))]
-    return Cell(arms, pairs)
+    return three_arm_meeting_cell()
 
 
-Q = np.array([0.05, -0.1, -0.05, 0.1, 0.02, -0.04])
+Q = MEETING_Q
 
 
 def _controller(cell: Cell, goal: np.ndarray, timeout: float = 5.0) -> CooperativeController:

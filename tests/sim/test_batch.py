@@ -19,7 +19,7 @@ import pytest
 
 from coavoid import InputError
 from coavoid.control.cooperative.controller import CooperativeController
-from coavoid.control.cooperative.law import BRANCH_NATURAL, LawState, control_law
+from coavoid.control.cooperative.law import BRANCH_NATURAL, LawState, control_law, z_base
 from coavoid.model.cell_kernels import planar_cell_state
 from coavoid.scenarios import load_scenario, loads_scenario
 from coavoid.scenarios.build import build
@@ -245,7 +245,7 @@ def test_one_closed_loop_evaluation_matches_the_reference_kernels(reference, nam
         qd = rng.normal(0.0, 0.5, n) * rng.choice([0.0, 1.0])
         z = ctrl.initial_internal(qd * rng.uniform(0.0, 0.05))
         for a, sl in enumerate(cell.slices):  # dwell timers between 0 and 2 T_dwell
-            zb = 2 * sl.start + 4 * a
+            zb = z_base(sl.start, a)
             z[zb + sl.stop - sl.start] = rng.uniform(0.0, 2.0) * ctrl.gains[a].stall_dwell
         x = np.concatenate((q, qd, z))
         xd_ref, out, st = _reference_rhs(cell, ctrl, x)

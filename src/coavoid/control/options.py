@@ -55,9 +55,11 @@ DEADLOCK_DETECTORS: tuple[str, ...] = ("stall", "paper")
 """Deadlock detectors: ``"stall"`` (filtered low speed away from the goal, with a dwell
 time) or ``"paper"`` (the paper's activation test)."""
 
-DETOUR_MODES: tuple[str, ...] = ("deflect", "yield")
-"""Detour supervisor modes: ``"deflect"`` (move the stalled arm's goal to its own right) or
-``"yield"`` (priority yielding: the arms without way back off)."""
+DETOUR_MODES: tuple[str, ...] = ("deflect", "yield", "escalate")
+"""Detour supervisor modes: ``"deflect"`` (move the stalled arm's goal to its own right),
+``"yield"`` (priority yielding: the arms without way back off) or ``"escalate"`` (each
+stall of an arm that made no progress since its last one takes the next stage: deflect,
+then yield, then a planned joint waypoint)."""
 
 QP_SOLVERS: tuple[str, ...] = ("daqp", "proxqp", "osqp")
 """QP solvers of the CBF-QP filter; the first is the default."""
@@ -173,6 +175,9 @@ DETOUR_TOL = 0.05
 """A detour ends within this joint distance of its waypoint [rad]."""
 DETOUR_MODE = "deflect"
 """Default detour mode (one of :data:`DETOUR_MODES`)."""
+ESCALATION_PROGRESS = 0.05
+"""``detour_mode = "escalate"``: a stall after the goal error fell by this fraction since
+the arm's last stall starts again at the first stage."""
 GAIN_MODE = "given"
 """Default gain mode (one of :data:`GAIN_MODES`)."""
 LIMIT_MODE = "none"

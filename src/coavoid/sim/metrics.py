@@ -40,7 +40,7 @@ reference's, the compiled engine's and the campaign core's
 (:func:`coavoid.sim.batch.run_compiled`)."""
 
 
-GOAL_SWITCH_PREFIXES = ("detour", "yield")
+GOAL_SWITCH_PREFIXES = ("detour", "yield", "waypoint")
 """Event labels of the supervisor's goal switches (``V`` legitimately jumps there)."""
 
 
@@ -51,7 +51,8 @@ def goal_switch_times(events: list[tuple[float, str]]) -> list[float]:
         events: The run's ``(t, label)`` events.
 
     Returns:
-        The times [s] of the events labelled ``detour...`` or ``yield...``.
+        The times [s] of the events labelled ``detour...``, ``yield...`` or
+            ``waypoint...``.
     """
     return [t_ev for t_ev, lab in events if lab.startswith(GOAL_SWITCH_PREFIXES)]
 

@@ -85,10 +85,15 @@ from coavoid.control.cooperative.law import (
     packed_sizes,
     z_base,
 )
-from coavoid.control.cooperative.supervisor import supervise_deflect, supervise_yield
+from coavoid.control.cooperative.supervisor import (
+    supervise_deflect,
+    supervise_escalate,
+    supervise_yield,
+)
 from coavoid.control.cooperative.terms import READING_EQ11, READING_SECTION5
 from coavoid.control.cooperative.trigger import (
     MODE_DEFLECT,
+    MODE_ESCALATE,
     MODE_OFF,
     MODE_YIELD,
     TriggerParams,
@@ -321,15 +326,17 @@ class CooperativeController(StepLoop):
 
     @property
     def n_internal(self) -> int:
-        """Number of controller states: ``2 n_dof + 4 n_arms``.
+        """Number of controller states: ``2 n_dof + 6 n_arms``.
 
-        Per arm with m joints, 2m + 4 values from index ``2 s + 4 a`` (s its first joint,
+        Per arm with m joints, 2m + 6 values from index ``2 s + 6 a`` (s its first joint,
         a its index): the filtered joint velocity (m) [rad/s], the dwell timer [s], the
         detour goal offset (m, piecewise constant) [rad], the detour start time [s] (0: no
-        detour) and, for ``detour_mode = "yield"``, the set of arms it yields to (a bit
-        mask, 0: none) and whether it has reached its goal once (0 or 1).
+        detour); for ``detour_mode = "yield"`` and ``"escalate"``, the set of arms it
+        yields to (a bit mask, 0: none) and whether it has reached its goal once (0 or 1);
+        for ``"escalate"``, the stage its next stall gets (0 deflect, 1 yield, 2 waypoint)
+        and its goal error when it last escalated [rad] (0: never).
         """
-        return 2 * self.cell.n_dof + 4 * self.cell.n_arms
+        return 2 * self.cell.n_dof + 6 * self.cell.n_arms
 
     def _zb(self, a: int) -> int:
         return int(z_base(int(self.cell.offsets[a]), a))
@@ -375,8 +382,9 @@ class CooperativeController(StepLoop):
         """Run the detour supervisor, called by the integrator once per sample (discrete time).
 
         Off when ``detour_step = 0``, else
-        :func:`~coavoid.control.cooperative.supervisor.supervise_deflect` or
-        :func:`~coavoid.control.cooperative.supervisor.supervise_yield` by
+        :func:`~coavoid.control.cooperative.supervisor.supervise_deflect`,
+        :func:`~coavoid.control.cooperative.supervisor.supervise_yield` or
+        :func:`~coavoid.control.cooperative.supervisor.supervise_escalate` by
         ``detour_mode``.
 
         Args:
@@ -392,6 +400,8 @@ class CooperativeController(StepLoop):
             return z, []
         if self.detour_mode == "yield":
             return supervise_yield(self, t, state, z)
+        if self.detour_mode == "escalate":
+            return supervise_escalate(self, t, state, out, z)
         return supervise_deflect(self, t, state, out, z)
 
     def trigger_params(self) -> TriggerParams:
@@ -405,8 +415,8 @@ class CooperativeController(StepLoop):
             The :class:`~coavoid.control.cooperative.trigger.TriggerParams`.
         """
         c = self.cell
-        mode = MODE_OFF if self.detour_step <= 0.0 else (
-            MODE_YIELD if self.detour_mode == "yield" else MODE_DEFLECT)
+        mode = MODE_OFF if self.detour_step <= 0.0 else {
+            "yield": MODE_YIELD, "escalate": MODE_ESCALATE}.get(self.detour_mode, MODE_DEFLECT)
         return TriggerParams(
             mode=mode, offsets=np.ascontiguousarray(c.offsets, dtype=np.int64),
             pair_arms=np.ascontiguousarray(c.pair_arms, dtype=np.int64).reshape(c.n_pairs, 2),

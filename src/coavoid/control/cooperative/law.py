@@ -174,7 +174,7 @@ class LawWork(NamedTuple):
 
 @njit(inline="always")
 def z_base(first_joint, arm):  # pragma: no cover - compiled
-    """Return the index in ``z`` of the states of arm ``arm``: ``2 s + 4 a``.
+    """Return the index in ``z`` of the states of arm ``arm``: ``2 s + 6 a``.
 
     ``s`` is the arm's first joint ``first_joint`` (see
     ``CooperativeController.n_internal``).
@@ -184,9 +184,9 @@ def z_base(first_joint, arm):  # pragma: no cover - compiled
         arm (int): The arm's index ``a``.
 
     Returns:
-        index (int): ``2 s + 4 a``.
+        index (int): ``2 s + 6 a``.
     """
-    return 2 * first_joint + 4 * arm
+    return 2 * first_joint + 6 * arm
 
 
 @njit(cache=True)

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from coavoid.control.base import ControlOutput
-from coavoid.model.cell import State
+from coavoid.model.cell import Cell, State
 
 if TYPE_CHECKING:
     from coavoid.control.cooperative.controller import CooperativeController
@@ -77,24 +77,14 @@ def supervise_deflect(ctrl: CooperativeController, t: float, state: State, out: 
         if start == 0.0:
             if z[zb + m] < 2.0 * ctrl.gains[a].stall_dwell - 1e-9:
                 continue
-            mine = [k for k in range(c.n_pairs) if (c.pair_arms[k, 0] == a)
-                    != (c.pair_arms[k, 1] == a) and state.phi[k] < c.R[k]]
+            mine = _engaged_pairs(c, a, state)
             if not mine:
                 continue
-            partners = {int(c.pair_arms[k, 1] if c.pair_arms[k, 0] == a else c.pair_arms[k, 0])
-                        for k in mine}
-            if partners & busy:
+            if _partners(c, a, mine) & busy:
                 continue
-            k = max(mine, key=lambda k: -out.dVa[k])
-            row = state.tangent[k, s]
-            nr = float(np.linalg.norm(row))
-            if nr < 1e-12:
+            target = _deflect_target(ctrl, a, state, out, mine)
+            if target is None:
                 continue
-            target = qa + ctrl.detour_step * row / nr
-            arm = c.arms[a]
-            lo, hi = getattr(arm, "lower", None), getattr(arm, "upper", None)
-            if lo is not None and hi is not None:
-                target = np.clip(target, lo, hi)
             z_new = z_new.copy() if z_new is z else z_new
             z_new[zb + m + 1:zb + 2 * m + 1] = target - ctrl.q_goal[s]
             z_new[zb + 2 * m + 1] = max(t, 1e-12)
@@ -115,8 +105,8 @@ def supervise_deflect(ctrl: CooperativeController, t: float, state: State, out: 
 
 
 
-def supervise_yield(ctrl: CooperativeController, t: float, state: State, z: np.ndarray
-                    ) -> tuple[np.ndarray, list[str]]:
+def supervise_yield(ctrl: CooperativeController, t: float, state: State, z: np.ndarray,
+                    asking: set[int] | None = None) -> tuple[np.ndarray, list[str]]:
     """Run priority yielding (``detour_mode = "yield"``): arms listed first have priority.
 
     When an arm's stall timer saturates while it is engaged (some pair within R) with
@@ -141,6 +131,8 @@ def supervise_yield(ctrl: CooperativeController, t: float, state: State, z: np.n
         t: Sample time [s].
         state: The cell's state at ``t``.
         z: Controller states, ``(n_internal,)``; not modified (a copy is returned).
+        asking: The arms whose stall may start yields (``None``: every stalled arm;
+            :func:`supervise_escalate` passes the arms whose stage is yielding).
 
     Returns:
         The new states ``z`` and the event labels ``yield-start:ARM:to:...``,
@@ -172,23 +164,7 @@ def supervise_yield(ctrl: CooperativeController, t: float, state: State, z: np.n
         return [b for b in range(n_arms) if bits >> b & 1]
 
     def retreat(y: int, bits: int) -> np.ndarray | None:
-        d = np.zeros(m[y])
-        for k in range(c.n_pairs):
-            i, j = int(c.pair_arms[k, 0]), int(c.pair_arms[k, 1])
-            other = j if i == y else i if j == y else -1
-            if other < 0 or other == y or not bits >> other & 1:
-                continue
-            if state.phi[k] < c.R[k]:
-                d += (c.R[k] - state.phi[k]) * state.grad[k, sl[y]]
-        nd = float(np.linalg.norm(d))
-        if nd < 1e-12:
-            return None
-        target = state.q[sl[y]] + ctrl.detour_step * d / nd
-        arm = c.arms[y]
-        lo, hi = getattr(arm, "lower", None), getattr(arm, "upper", None)
-        if lo is not None and hi is not None:
-            target = np.clip(target, lo, hi)
-        return target
+        return _retreat_target(ctrl, y, bits, state)
 
     def set_target(y: int, target: np.ndarray) -> None:
         z[zb[y] + m[y] + 1:zb[y] + 2 * m[y] + 1] = target - ctrl.q_goal[sl[y]]
@@ -206,6 +182,8 @@ def supervise_yield(ctrl: CooperativeController, t: float, state: State, z: np.n
             events.append(f"yield-end:{c.labels[y]}:{'clear' if done else 'timeout'}")
     # 2. stalled arms make their partners (or themselves) yield
     for a in range(n_arms):
+        if asking is not None and a not in asking:
+            continue
         if z[zb[a] + m[a]] < 2.0 * ctrl.gains[a].stall_dwell - 1e-9 or not engaged[a]:
             continue
         if mask[a]:
@@ -241,3 +219,216 @@ def supervise_yield(ctrl: CooperativeController, t: float, state: State, z: np.n
                 set_target(y, target)
                 events.append(f"yield-step:{c.labels[y]}")
     return z, events
+
+
+def supervise_escalate(ctrl: CooperativeController, t: float, state: State,
+                       out: ControlOutput, z: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    r"""Run the escalating supervisor (``detour_mode = "escalate"``), once per sample.
+
+    Each arm keeps a stage ``σ`` (the remedy its next stall gets) and the goal error
+    ``ρ`` it had when it last escalated.  When its stall timer saturates while it is
+    engaged with another arm and it is not detouring or yielding already:
+
+    1. if it made progress since its last stall, ``e <= (1 - ESCALATION_PROGRESS) ρ``,
+       its stage returns to 0; at stage 0 with an engaged partner at its goal (within
+       its ``stall_error``: a parked arm in the way) it takes stage 1 at once;
+    2. stage 0, **deflect**: its goal moves ``detour_step`` along its tie-break row, as in
+       :func:`supervise_deflect` (it waits while a partner detours);
+       stage 1, **yield**: priority yielding for this stall, as in
+       :func:`supervise_yield`;
+       stage 2, **waypoint**: its goal moves to a planned joint waypoint
+       (:func:`_waypoint_target`): clear of every other arm (all its pairs with them
+       outside R at the waypoint, above ``r`` plus half the band on the straight way
+       there) with the others where they are, the one nearest its goal of
+       :data:`WAYPOINT_SAMPLES` drawn at ``detour_step`` to twice that.  Where a stage
+       finds no move (no tie-break row, no clear waypoint) the stall is yielded instead;
+    3. its stage becomes ``σ + 1`` (after the waypoint: 0 again) and ``ρ = e``.
+
+    A deflection or waypoint ends when reached within ``detour_tol`` or after
+    ``detour_timeout``; a yield as in :func:`supervise_yield`.  Every stage is a goal
+    switch: V jumps there and never rises in between (the certificate of
+    ``docs/math.md``); the barrier, and with it safety, is untouched.
+
+    Args:
+        ctrl: The controller (its cell, goals, gains and detour options).
+        t: Sample time [s].
+        state: The cell's state at ``t``.
+        out: The controller's output at ``t``.
+        z: Controller states, ``(n_internal,)``; not modified.
+
+    Returns:
+        The new states ``z`` and the event labels: those of :func:`supervise_deflect`
+            and :func:`supervise_yield`, and ``waypoint-start:ARM`` and
+            ``waypoint-end:ARM:reached`` or ``...:timeout``.
+    """
+    from coavoid.control.options import ESCALATION_PROGRESS
+
+    c = ctrl.cell
+    events: list[str] = []
+    z = z.copy()
+    busy = {a for a, s in enumerate(c.slices)
+            if z[ctrl._zb(a) + 2 * (s.stop - s.start) + 1] != 0.0}
+    asking: set[int] = set()
+    for a, s in enumerate(c.slices):
+        m = s.stop - s.start
+        zb = ctrl._zb(a)
+        start, mask = z[zb + 2 * m + 1], int(z[zb + 2 * m + 2])
+        qa = state.q[s]
+        if start != 0.0 and not mask:  # a deflection or a waypoint under way
+            offset = z[zb + m + 1:zb + 2 * m + 1]
+            reached = np.linalg.norm(qa - ctrl.q_goal[s] - offset) < ctrl.detour_tol
+            if reached or t - start > ctrl.detour_timeout:
+                kind = "waypoint" if int(z[zb + 2 * m + 4]) == 0 else "detour"
+                z[zb + m + 1:zb + 2 * m + 2] = 0.0
+                z[zb + m] = 0.0
+                busy.discard(a)
+                events.append(f"{kind}-end:{c.labels[a]}:{'reached' if reached else 'timeout'}")
+            continue
+        if start != 0.0 or z[zb + m] < 2.0 * ctrl.gains[a].stall_dwell - 1e-9:
+            continue
+        mine = _engaged_pairs(c, a, state)
+        if not mine:
+            continue
+        error = float(np.linalg.norm(qa - ctrl.q_goal[s]))
+        record = z[zb + 2 * m + 5]
+        stage = int(z[zb + 2 * m + 4])
+        if record > 0.0 and error <= (1.0 - ESCALATION_PROGRESS) * record:
+            stage = 0
+        if stage == 0 and any(_parked(ctrl, b, state) for b in _partners(c, a, mine)):
+            stage = 1  # a parked arm in the way: deflecting around it rarely helps
+        target = None
+        if stage == 0:
+            if _partners(c, a, mine) & busy:
+                continue  # wait for the partner's detour, as deflect does
+            target = _deflect_target(ctrl, a, state, out, mine)
+            label = f"detour-start:{c.labels[a]}"
+        elif stage == 2:
+            target = _waypoint_target(ctrl, a, state, t)
+            label = f"waypoint-start:{c.labels[a]}"
+        if target is not None:
+            z[zb + m + 1:zb + 2 * m + 1] = target - ctrl.q_goal[s]
+            z[zb + 2 * m + 1] = max(t, 1e-12)
+            z[zb + m] = 0.0
+            busy.add(a)
+            events.append(label)
+        else:
+            asking.add(a)  # yielding: below, with the others' yields
+        used = stage if target is not None else 1
+        z[zb + 2 * m + 4] = float((used + 1) % 3)
+        z[zb + 2 * m + 5] = max(error, 1e-300)  # 0 means "never escalated"
+    z, more = supervise_yield(ctrl, t, state, z, asking=asking)
+    return z, events + more
+
+
+WAYPOINT_SAMPLES = 32
+"""Joint waypoints the escalation's third stage draws."""
+WAYPOINT_CHECKS = (0.25, 0.5, 0.75, 1.0)
+"""Where along the straight way to a drawn waypoint its clearance is checked."""
+
+
+def _parked(ctrl: CooperativeController, b: int, state: State) -> bool:
+    """Whether arm ``b`` is at its goal (within its ``stall_error``)."""
+    s = ctrl.cell.slices[b]
+    return bool(np.linalg.norm(state.q[s] - ctrl.q_goal[s]) < ctrl.gains[b].stall_error)
+
+
+def _engaged_pairs(c: Cell, a: int, state: State) -> list[int]:
+    """The pairs of arm ``a`` with another arm that are within ``R``."""
+    return [k for k in range(c.n_pairs)
+            if (c.pair_arms[k, 0] == a) != (c.pair_arms[k, 1] == a) and state.phi[k] < c.R[k]]
+
+
+def _partners(c: Cell, a: int, pairs: list[int]) -> set[int]:
+    """The arms other than ``a`` in ``pairs``."""
+    return {int(c.pair_arms[k, 1] if c.pair_arms[k, 0] == a else c.pair_arms[k, 0])
+            for k in pairs}
+
+
+def _within_limits(ctrl: CooperativeController, a: int, target: np.ndarray) -> np.ndarray:
+    """``target`` clipped to arm ``a``'s joint range (when it has one)."""
+    arm = ctrl.cell.arms[a]
+    lo, hi = getattr(arm, "lower", None), getattr(arm, "upper", None)
+    if lo is not None and hi is not None:
+        target = np.clip(target, lo, hi)
+    return target
+
+
+def _step_along(ctrl: CooperativeController, a: int, q: np.ndarray, d: np.ndarray
+                ) -> np.ndarray | None:
+    """``q + detour_step d/|d|`` within arm ``a``'s joint range (``None``: ``d`` vanishes)."""
+    nd = float(np.linalg.norm(d))
+    if nd < 1e-12:
+        return None
+    return _within_limits(ctrl, a, q + ctrl.detour_step * d / nd)
+
+
+def _deflect_target(ctrl: CooperativeController, a: int, state: State, out: ControlOutput,
+                    mine: list[int]) -> np.ndarray | None:
+    """The deflection's goal (``None`` when the tie-break row vanishes).
+
+    ``detour_step`` along the tie-break row of the most engaged pair (largest ``-V_a'``),
+    within the joint range.
+    """
+    s = ctrl.cell.slices[a]
+    k = max(mine, key=lambda k: -out.dVa[k])
+    return _step_along(ctrl, a, state.q[s], state.tangent[k, s])
+
+
+def _retreat_target(ctrl: CooperativeController, y: int, bits: int, state: State
+                    ) -> np.ndarray | None:
+    """A yield's goal (``None`` when ``d_y`` vanishes).
+
+    ``detour_step`` along ``d_y`` (see :func:`supervise_yield`), away from the arms in the
+    bit mask ``bits``, within the joint range.
+    """
+    c = ctrl.cell
+    sl = c.slices[y]
+    d = np.zeros(sl.stop - sl.start)
+    for k in range(c.n_pairs):
+        i, j = int(c.pair_arms[k, 0]), int(c.pair_arms[k, 1])
+        other = j if i == y else i if j == y else -1
+        if other < 0 or other == y or not bits >> other & 1:
+            continue
+        if state.phi[k] < c.R[k]:
+            d += (c.R[k] - state.phi[k]) * state.grad[k, sl]
+    return _step_along(ctrl, y, state.q[sl], d)
+
+
+def _waypoint_target(ctrl: CooperativeController, a: int, state: State, t: float
+                     ) -> np.ndarray | None:
+    """The escalation's planned waypoint for arm ``a`` (see :func:`supervise_escalate`).
+
+    Drawn from a generator seeded by the arm and the sample time (a run is reproducible).
+    ``None`` when no draw is clear.
+    """
+    c = ctrl.cell
+    s = c.slices[a]
+    m = s.stop - s.start
+    theirs = np.array([k for k in range(c.n_pairs)
+                       if (c.pair_arms[k, 0] == a) != (c.pair_arms[k, 1] == a)], dtype=int)
+    if theirs.size == 0:
+        return None
+    r, R = np.asarray(c.r, float)[theirs], np.asarray(c.R, float)[theirs]
+    rng = np.random.default_rng([a, int(round(t * 1e6))])
+    goal = ctrl.q_goal[s]
+    best, best_cost = None, np.inf
+    q = np.array(state.q, dtype=float)
+    for _ in range(WAYPOINT_SAMPLES):
+        d = rng.normal(size=m)
+        d /= max(float(np.linalg.norm(d)), 1e-12)
+        target = _within_limits(ctrl, a, q[s] + ctrl.detour_step * rng.uniform(1.0, 2.0) * d)
+        cost = float(np.linalg.norm(goal - target))
+        if cost >= best_cost:
+            continue
+        clear = True
+        for lam in WAYPOINT_CHECKS:
+            trial = q.copy()
+            trial[s] = q[s] + lam * (target - q[s])
+            phi = c.distances(trial)[theirs]
+            floor = R if lam == 1.0 else r + 0.5 * (R - r)
+            if np.any(phi < floor):
+                clear = False
+                break
+        if clear:
+            best, best_cost = target, cost
+    return best

@@ -14,6 +14,7 @@ another arm has ``phi < R``:
 * ``deflect``: no detour (start time 0) and the stall timer ``>= 2 T_dwell - 1e-9`` and
   engaged; or a detour that is reached (``|q - q^d - offset| < detour_tol``) or older
   than ``detour_timeout``.
+* ``escalate``: where ``deflect`` or ``yield`` is True (its stages are theirs).
 * ``yield``: the arm at its goal (``|q - q^d| < stall_error``) and its flag "reached once"
   not yet set; a yield (mask != 0) whose arms are all at their goals, or older than
   ``detour_timeout``, or whose retreat is reached; the stall timer saturated, engaged and
@@ -38,6 +39,8 @@ MODE_DEFLECT = 1
 """``detour_mode = "deflect"``."""
 MODE_YIELD = 2
 """``detour_mode = "yield"``."""
+MODE_ESCALATE = 3
+"""``detour_mode = "escalate"``: True where either of the two others is."""
 
 _MARGIN = 1.0 + 1e-9
 
@@ -48,7 +51,7 @@ class TriggerParams(NamedTuple):
     N joints, A arms, P pairs.
 
     Attributes:
-        mode: ``MODE_OFF``, ``MODE_DEFLECT`` or ``MODE_YIELD``.
+        mode: ``MODE_OFF``, ``MODE_DEFLECT``, ``MODE_YIELD`` or ``MODE_ESCALATE``.
         offsets: The first joint of each arm and N last, ``(A + 1,)`` (int64).
         pair_arms: The arms of each pair, ``(P, 2)`` (int64).
         R: Detection radii [m], ``(P,)``.
@@ -119,7 +122,7 @@ def supervisor_may_act(p, t, q, phi, z):  # pragma: no cover - compiled
         zb = z_base(st, a)
         saturated = z[zb + m] >= 2.0 * p.stall_dwell[a] - 1e-9
         start = z[zb + 2 * m + 1]
-        if p.mode == MODE_DEFLECT:
+        if p.mode == MODE_DEFLECT or p.mode == MODE_ESCALATE:
             if start == 0.0:
                 if saturated and _engaged(p, phi, a):
                     return True
@@ -128,8 +131,9 @@ def supervisor_may_act(p, t, q, phi, z):  # pragma: no cover - compiled
                     return True
                 if _goal_error(p, q, z, st, m, zb, True) < p.detour_tol * _MARGIN:
                     return True
-            continue
-        # MODE_YIELD
+            if p.mode == MODE_DEFLECT:
+                continue
+        # MODE_YIELD (and MODE_ESCALATE's yields)
         parked = _goal_error(p, q, z, st, m, zb, False) < p.stall_error[a] * _MARGIN
         if parked and z[zb + 2 * m + 3] != 1.0:
             return True
