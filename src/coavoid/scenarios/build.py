@@ -584,6 +584,47 @@ def goal_warnings(setup: Setup, *, most: int = 5) -> list[str]:
             f"guaranteed): {listed}{more}"]
 
 
+def _cell(scenario: Scenario, arms: Sequence[Any]) -> Cell:
+    """The cell of ``arms`` with the scenario's geometry and pairs (no state is checked)."""
+    ctl, saf = scenario.controller, scenario.safety
+    overrides = {(min(p.arms), max(p.arms)): p for p in saf.pairs}
+    capsules: list[list[Capsule]] = [[] for _ in arms]
+    meshes: list[list[Any]] | None = None
+    if saf.geometry in ("capsules", "meshes"):
+        capsules = [_capsules(arm, spec, saf, i)
+                    for i, (arm, spec) in enumerate(zip(arms, scenario.arms, strict=True))]
+    if saf.geometry == "meshes":  # the capsules become the broad phase of the hulls
+        meshes = [arm_meshes(arm, caps, i) for i, (arm, caps) in enumerate(zip(arms, capsules,
+                                                                             strict=True))]
+    pairs = cell_pairs(arms, capsules, geometry=saf.geometry, r=saf.r, R=saf.R, k_a=ctl.ka,
+                       delta=ctl.delta, self_collision=saf.self_collision,
+                       overrides={k: (o.r, o.R, o.ka, o.delta) for k, o in overrides.items()},
+                       q_ref=[np.asarray(spec.q0, dtype=float) for spec in scenario.arms])
+    return Cell(arms, pairs, capsules, meshes=meshes)
+
+
+def scenario_cell(scenario: Scenario) -> Cell:
+    """Return the cell that :func:`build` makes of ``scenario``, without checking its states.
+
+    The same arms (with the scenario's limits), capsules, meshes and pairs as the
+    controller's cell of :func:`build` without model errors, so that its
+    :meth:`~coavoid.model.cell.Cell.distances` are the ``phi`` a run of the scenario
+    computes; ``q0`` and ``q_goal`` are checked against the joint limits only, not for
+    collisions (a generator tries configurations with it).
+
+    Args:
+        scenario: A validated scenario.
+
+    Returns:
+        The cell.
+
+    Raises:
+        ScenarioError: If a URDF arm cannot be loaded, its joint count or limits do not
+            fit ``q0`` / ``q_goal``, or a body has no convex hull.
+    """
+    return _cell(scenario, [_make_arm(a, i, scenario) for i, a in enumerate(scenario.arms)])
+
+
 def build(scenario: Scenario, *, check_limits: bool = True) -> Setup:
     """Build the :class:`Setup` of ``scenario``.
 
@@ -622,24 +663,11 @@ def build(scenario: Scenario, *, check_limits: bool = True) -> Setup:
     if mismatch:  # the controller's model is off by the factors; the plant keeps the truth
         arms = [arm.scaled(mass_factor=fm, inertia_factor=fi) if (fm, fi) != (1.0, 1.0)
                 else arm for arm, fm, fi in zip(arms, mass_f, inertia_f, strict=True)]
+    cell = _cell(scenario, arms)
     saf = scenario.safety
-    overrides = {(min(p.arms), max(p.arms)): p for p in saf.pairs}
-    capsules: list[list[Capsule]] = [[] for _ in arms]
-    meshes: list[list[Any]] | None = None
-    if saf.geometry in ("capsules", "meshes"):
-        capsules = [_capsules(arm, spec, saf, i)
-                    for i, (arm, spec) in enumerate(zip(arms, scenario.arms, strict=True))]
-    if saf.geometry == "meshes":  # the capsules become the broad phase of the hulls
-        meshes = [arm_meshes(arm, caps, i) for i, (arm, caps) in enumerate(zip(arms, capsules,
-                                                                             strict=True))]
-
-    pairs = cell_pairs(arms, capsules, geometry=saf.geometry, r=saf.r, R=saf.R, k_a=ctl.ka,
-                       delta=ctl.delta, self_collision=saf.self_collision,
-                       overrides={k: (o.r, o.R, o.ka, o.delta) for k, o in overrides.items()},
-                       q_ref=[np.asarray(spec.q0, dtype=float) for spec in scenario.arms])
-    cell = Cell(arms, pairs, capsules, meshes=meshes)
     _check_log_size(scenario, cell)
-    plant_cell = Cell(true_arms, pairs, capsules, meshes=meshes) if mismatch else None
+    plant_cell = (Cell(true_arms, cell.pairs, cell.capsules, meshes=cell.meshes) if mismatch
+                  else None)
     bounds = None
     auto = ctl.gain_mode(any(a.is_urdf for a in scenario.arms)) == "auto"
     if auto or ctl.limits == "urdf":
