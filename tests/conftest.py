@@ -48,6 +48,21 @@ def run_refused(args: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[s
     return err
 
 
+def campaign_refused(text: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> str:
+    """``coavoid campaign`` in-process on the spec ``text`` must refuse: exit 2, one
+    ``coavoid: error:`` line on stderr, no traceback, no directory.  Returns the message."""
+    from coavoid.cli import main
+
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text)
+    code = main(["campaign", str(spec), "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.count("\n") == 1 and err.startswith("coavoid: error:") and "Traceback" not in err
+    assert not (tmp_path / "x").exists()
+    return err
+
+
 def central_fd(f, x: np.ndarray, h: float = 1e-6) -> np.ndarray:  # noqa: ANN001
     """Central finite differences of ``f`` at ``x``; the last axis of the result is the
     coordinate index (a scalar ``f`` gives the gradient vector)."""

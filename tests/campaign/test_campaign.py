@@ -22,7 +22,7 @@ from coavoid.campaign.summary import summarize
 from coavoid.errors import ScenarioError
 from coavoid.model.arms.planar import PlanarArm
 from coavoid.scenarios.build import build
-from conftest import run_cli
+from conftest import campaign_refused, run_cli
 
 
 def tiny(**campaign: Any) -> Any:
@@ -396,17 +396,9 @@ def test_spec_refusals(tmp_path: Path, change: tuple[str, str], words: list[str]
                        capsys: pytest.CaptureFixture[str]) -> None:
     """In-process (a subprocess costs seconds of imports per case; the command's
     subprocess path is tested by the resume test and tests/test_cli.py)."""
-    from coavoid.cli import main
-
-    spec = tmp_path / "bad.toml"
-    spec.write_text(TINY.replace(*change))
-    code = main(["campaign", str(spec), "--out", str(tmp_path / "x")])
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert err.count("\n") == 1 and err.startswith("coavoid: error:") and "Traceback" not in err
+    err = campaign_refused(TINY.replace(*change), tmp_path, capsys)
     for w in words:
         assert w in err, err
-    assert not (tmp_path / "x").exists()
     with pytest.raises(ScenarioError):
         loads_campaign(TINY.replace(*change))
 

@@ -2,9 +2,10 @@
 
 Scenario ``i`` comes from the campaign seed and ``i`` alone (the stream
 ``SeedSequence(seed, spawn_key=(0, i))``), so that any subset can be regenerated without
-the others.
+the others.  A campaign on a URDF cell family draws its tasks with
+:mod:`coavoid.campaign.generate3d`; the planar swaps are drawn here.
 
-One scenario, drawn from :class:`~coavoid.campaign.spec.GeneratorSpec`:
+One planar scenario, drawn from :class:`~coavoid.campaign.spec.GeneratorSpec`:
 
 1. The discrete choices, drawn once: the number of arms, the links of each arm, the swap
    kind, whether the goals lie inside the detection radius, the geometry (one choice in
@@ -54,7 +55,8 @@ from typing import Any
 
 import numpy as np
 
-from coavoid.campaign.spec import MAX_ARMS, MAX_LINKS, CampaignSpec
+from coavoid.campaign.generate3d import cell_columns, draw_cell_task
+from coavoid.campaign.spec import MAX_ARMS, MAX_LINKS, CampaignSpec, GeneratorSpec
 from coavoid.errors import ScenarioError
 from coavoid.scenarios.schema import ArmSpec, SafetySpec, Scenario
 
@@ -96,7 +98,9 @@ def param_columns() -> list[tuple[str, str]]:
 
     The columns of the discrete and continuous draws, then per arm slot (up to
     ``MAX_ARMS``) its link count, base x [m] and elbow branch, and per link slot (up to
-    ``MAX_LINKS``) its length [m], mass [kg] and inertia [kg m^2].
+    ``MAX_LINKS``) its length [m], mass [kg] and inertia [kg m^2]; then the columns of the
+    URDF tasks (:func:`coavoid.campaign.generate3d.cell_columns`).  A row has null in the
+    columns its generator does not fill.
 
     Returns:
         ``(name, type)`` pairs, the type one of ``"int"``, ``"float"``, ``"bool"``,
@@ -114,7 +118,7 @@ def param_columns() -> list[tuple[str, str]]:
         for j in range(MAX_LINKS):
             cols += [(f"arm{k}_l{j}", "float"), (f"arm{k}_m{j}", "float"),
                      (f"arm{k}_I{j}", "float")]
-    return cols
+    return cols + cell_columns()
 
 
 def _wrap(x: float) -> float:
@@ -246,6 +250,9 @@ def _u(rng: np.random.Generator, lohi: tuple[float, float],
 def generate(spec: CampaignSpec, index: int) -> Generated:
     """Return scenario ``index`` of campaign ``spec`` (see the module docstring).
 
+    A planar swap, or with a URDF family a task of its cell
+    (:func:`coavoid.campaign.generate3d.draw_cell_task`).
+
     Args:
         spec: The campaign; its ``generator``, ``safety``, ``seed``, run settings and
             controller are used.
@@ -264,6 +271,9 @@ def generate(spec: CampaignSpec, index: int) -> Generated:
     index = int(index)
     g, saf = spec.generator, spec.safety
     rng = scenario_rng(spec.seed, index)
+    if not isinstance(g, GeneratorSpec):
+        scenario, params = draw_cell_task(spec, index, rng)
+        return Generated(index=index, scenario=scenario, params=params)
     n = int(_pick(rng, g.n_arms, g.n_arms_weights))
     n_links = [int(_pick(rng, g.links, g.links_weights)) for _ in range(n)]
     kind = str(_pick(rng, g.swap_kinds, g.swap_weights))
@@ -283,9 +293,8 @@ def generate(spec: CampaignSpec, index: int) -> Generated:
             description=(f"campaign {spec.name} (seed {spec.seed}) scenario {index}: {n} arms "
                          f"({'/'.join(map(str, n_links))} links), {kind} swap, goals "
                          f"{'inside' if inside else 'outside'} R"),
-            duration=spec.duration, dt=spec.dt, integrator=spec.integrator,
-            wall_time_limit=spec.wall_time_limit, controller=spec.controller,
-            safety=safety, arms=tuple(arms), source="<generated>")
+            **spec.run_settings(), controller=spec.controller, safety=safety,
+            arms=tuple(arms), source="<generated>")
         params.update(n_arms=n, dof=sum(n_links), swap_kind=kind, goal_inside=inside,
                       geometry=geometry, generator_tries=tries)
         return Generated(index=index, scenario=scenario, params=params)
@@ -298,6 +307,7 @@ def _draw(rng: np.random.Generator, spec: CampaignSpec, n: int, n_links: list[in
           kind: str, inside: bool) -> tuple[list[ArmSpec], dict[str, Any]] | None:
     """One draw of the continuous parameters, or ``None`` when it is not acceptable."""
     g, R = spec.generator, spec.safety.R
+    assert isinstance(g, GeneratorSpec)
     links = [tuple(float(x) for x in _u(rng, g.link_length, m)) for m in n_links]
     masses = [tuple(float(x) for x in _u(rng, g.mass, m)) for m in n_links]
     inertias = [tuple(float(x) for x in _u(rng, g.inertia, m)) for m in n_links]

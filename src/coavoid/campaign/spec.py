@@ -5,7 +5,9 @@ controller (and, with a ``[sweep]``, under every gain point).  Layout::
 
     [campaign]    name, description, seed, n_scenarios, controllers, duration, dt,
                   integrator, wall_time_limit
-    [generator]   ranges and choices of the random scenarios (see GeneratorSpec)
+    [generator]   ranges and choices of the random scenarios: planar swaps (GeneratorSpec)
+                  or, with ``family = "two-pandas"`` etc., tasks for a URDF cell
+                  (CellGeneratorSpec)
     [safety]      r, R (m), link_radius, capsule_margin, as in a scenario's [safety]
     [controller]  base gains, as in a scenario's [controller] (no ``kind``: the kinds
                   are [campaign].controllers)
@@ -31,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from coavoid.campaign.families import URDF_FAMILIES
 from coavoid.control.options import CONTROLLER_KINDS, INTEGRATORS
 from coavoid.errors import ScenarioError
 from coavoid.scenarios.catalog import builtin_files
@@ -57,6 +60,7 @@ __all__ = [
     "SWAP_KINDS",
     "SWEEP_PARAMS",
     "CampaignSpec",
+    "CellGeneratorSpec",
     "GeneratorSpec",
     "SweepSpec",
     "builtin_campaigns",
@@ -70,6 +74,12 @@ __all__ = [
 #: detours off (``mu_eps = 0``, ``detour_step = 0``), so that deadlock rates can be
 #: compared with and without the perturbation on the same scenarios.
 CAMPAIGN_CONTROLLERS: tuple[str, ...] = (*CONTROLLER_KINDS, "cooperative-noperturb")
+#: The generator families: ``"planar"`` (randomized planar swaps, the default) and the
+#: URDF cells of :mod:`coavoid.campaign.families`.
+FAMILY_NAMES: tuple[str, ...] = ("planar", *URDF_FAMILIES)
+#: Collision geometries of the URDF families (the capsules fitted to each URDF, or their
+#: convex hulls with the capsules as the broad phase).
+CELL_GEOMETRIES: tuple[str, ...] = ("capsules", "meshes")
 #: Swap kinds of the generator (see :mod:`coavoid.campaign.generate`).
 SWAP_KINDS: tuple[str, ...] = ("head-on", "crossing", "mirror")
 #: Weights of the swap kinds when ``swap_weights`` is not given.
@@ -291,6 +301,77 @@ class GeneratorSpec:
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
+class CellGeneratorSpec:
+    """Randomized tasks for a URDF cell (:mod:`coavoid.campaign.generate3d`).
+
+    The ``[generator]`` table of a campaign file whose ``family`` names a URDF cell
+    (:data:`~coavoid.campaign.families.FAMILIES`; see ``docs/campaigns.md``, The 3-D
+    generator).  Each task draws a start and a goal configuration of every arm until the
+    acceptance rules hold: within the joint limits, safe at the start and at the goal,
+    and straight joint paths that would interpenetrate.
+
+    Attributes:
+        family: The cell, one of :data:`~coavoid.campaign.families.URDF_FAMILIES`.
+        base_offset: Range of the shift of each base along x and along y [m], drawn
+            independently per base and axis (``[0, 0]``: the family's bases).
+        base_yaw: Range of the turn of each base about z [degrees], within [-45, 45].
+        joint_margin: The distance kept from every URDF joint limit [rad], >= 0.
+        start_min_distance: Every pair's ``phi`` at the start must exceed this [m], > r;
+            ``None`` (the default): the detection radius R, so that every controller
+            starts unengaged and the bounded law starts with ``V = 0``.
+        goal_min_distance: Every pair's ``phi`` at the goal must exceed this [m], >= R
+            (Theorem 1 assumes the goals outside R); ``None`` (the default): R.
+        min_hand_height: Every hand's height above the bases' plane at the start and at
+            the goal [m] (there is no table in the cell; this keeps the tasks above it).
+        path_samples: Points of the straight-line check, including both ends, >= 2.
+        geometry: ``"capsules"`` or ``"meshes"``, the cell's collision geometry.
+        max_tries: The number of draws before a task is given up, >= 1.
+    """
+
+    family: str
+    base_offset: tuple[float, float] = (0.0, 0.0)
+    base_yaw: tuple[float, float] = (0.0, 0.0)
+    joint_margin: float = 0.05
+    start_min_distance: float | None = None
+    goal_min_distance: float | None = None
+    min_hand_height: float = 0.05
+    path_samples: int = 100
+    geometry: str = "capsules"
+    max_tries: int = 1000
+
+    def __post_init__(self) -> None:
+        """Validate and normalize the fields.
+
+        Raises:
+            ScenarioError: With the offending key as ``field``.
+        """
+        set_ = object.__setattr__
+        set_(self, "family", choice(self.family, "family", URDF_FAMILIES, what="family"))
+        set_(self, "base_offset", _range(self.base_offset, "base_offset", low=-0.5, high=0.5,
+                                         unit=" (m)"))
+        set_(self, "base_yaw", _range(self.base_yaw, "base_yaw", low=-45.0, high=45.0,
+                                      unit=" (degrees)"))
+        set_(self, "joint_margin", nonnegative(self.joint_margin, "joint_margin"))
+        for key in ("start_min_distance", "goal_min_distance"):
+            value = getattr(self, key)
+            if value is not None:
+                set_(self, key, positive(value, key))
+        set_(self, "min_hand_height", real(self.min_hand_height, "min_hand_height"))
+        set_(self, "path_samples", _int(self.path_samples, "path_samples", low=2))
+        set_(self, "geometry", choice(self.geometry, "geometry", CELL_GEOMETRIES,
+                                      what="geometry"))
+        set_(self, "max_tries", _int(self.max_tries, "max_tries", low=1))
+
+    def start_distance(self, safety: SafetySpec) -> float:
+        """Return the distance every pair must exceed at the start [m] (default R)."""
+        return safety.R if self.start_min_distance is None else self.start_min_distance
+
+    def goal_distance(self, safety: SafetySpec) -> float:
+        """Return the distance every pair must exceed at the goal [m] (default R)."""
+        return safety.R if self.goal_min_distance is None else self.goal_min_distance
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class SweepSpec:
     """A gain sweep, the ``[sweep]`` table of a campaign file.
 
@@ -410,7 +491,8 @@ class CampaignSpec:
         dt: The step and log interval [s], at most ``duration``.
         integrator: ``"rk4"`` or ``"adaptive"``.
         wall_time_limit: The wall-time limit of each run [s].
-        generator: The randomized scenarios.
+        generator: The randomized scenarios: planar swaps (:class:`GeneratorSpec`) or
+            tasks for a URDF cell (:class:`CellGeneratorSpec`).
         safety: The collision radii ``r`` and detection radii ``R`` [m] and geometry
             options, as in a scenario's ``[safety]``.
         controller: The base gains, as in a scenario's ``[controller]``.
@@ -428,7 +510,8 @@ class CampaignSpec:
     dt: float = 0.001
     integrator: str = "rk4"
     wall_time_limit: float = 300.0
-    generator: GeneratorSpec = dataclasses.field(default_factory=GeneratorSpec)
+    generator: GeneratorSpec | CellGeneratorSpec = dataclasses.field(
+        default_factory=GeneratorSpec)
     safety: SafetySpec = dataclasses.field(
         default_factory=lambda: SafetySpec(r=0.1, R=0.6))
     controller: ControllerSpec = dataclasses.field(default_factory=ControllerSpec)
@@ -477,11 +560,16 @@ class CampaignSpec:
         set_(self, "wall_time_limit", positive(self.wall_time_limit,
                                                 "campaign.wall_time_limit"))
         g, saf = self.generator, self.safety
-        if not g.min_gap > saf.r:
+        if saf.self_collision:
+            raise ScenarioError(NO_SELF_COLLISION, field="safety.self_collision")
+        if isinstance(g, CellGeneratorSpec):
+            self._check_cell(g, saf)
+        elif not g.min_gap > saf.r:
             raise ScenarioError(f"must be larger than safety.r ({saf.r!r}), got {g.min_gap!r}",
                                 field="generator.min_gap")
-        lo, hi = g.goal_gap_inside
-        if g.goal_inside_fraction > 0 and not (lo >= g.min_gap and hi < saf.R):
+        elif g.goal_inside_fraction > 0 and not (g.goal_gap_inside[0] >= g.min_gap
+                                                 and g.goal_gap_inside[1] < saf.R):
+            lo, hi = g.goal_gap_inside
             raise ScenarioError(f"must lie within [min_gap, R) = [{g.min_gap:g}, {saf.R:g}) "
                                 f"m, got [{lo:g}, {hi:g}]", field="generator.goal_gap_inside")
         for p, point in enumerate(self.sweep_points()):
@@ -491,6 +579,18 @@ class CampaignSpec:
                 raise ScenarioError(f"point {p} ({_point_text(point)}): {exc.reason}",
                                     field=f"sweep.{exc.field}" if exc.field else "sweep"
                                     ) from None
+
+    @staticmethod
+    def _check_cell(g: CellGeneratorSpec, saf: SafetySpec) -> None:
+        """Check a URDF family's distances against ``[safety]`` (Theorem 1: goals outside R)."""
+        if not g.start_distance(saf) > saf.r:
+            raise ScenarioError(f"must be larger than safety.r ({saf.r!r}), got "
+                                f"{g.start_distance(saf)!r}",
+                                field="generator.start_min_distance")
+        if not g.goal_distance(saf) >= saf.R:
+            raise ScenarioError(f"must be at least safety.R ({saf.R!r}): Theorem 1 assumes "
+                                f"the goals outside R, got {g.goal_distance(saf)!r}",
+                                field="generator.goal_min_distance")
 
     def scenarios_for(self, controller: str) -> int:
         """Return how many scenarios (the first ones) run under ``controller``.
@@ -503,6 +603,16 @@ class CampaignSpec:
                 limit).
         """
         return min(self.n_scenarios, self.max_scenarios.get(controller, self.n_scenarios))
+
+    def run_settings(self) -> dict[str, Any]:
+        """Return the settings every generated scenario takes from ``[campaign]``.
+
+        Returns:
+            ``duration`` [s], ``dt`` [s], ``integrator`` and ``wall_time_limit`` [s], as
+                keyword arguments of a :class:`~coavoid.scenarios.schema.Scenario`.
+        """
+        return dict(duration=self.duration, dt=self.dt, integrator=self.integrator,
+                    wall_time_limit=self.wall_time_limit)
 
     def sweep_points(self) -> list[dict[str, float]]:
         """Return the gain points of the sweep; a campaign without a sweep has one empty point."""
@@ -545,6 +655,14 @@ class CampaignSpec:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+#: Why a campaign refuses ``safety.self_collision``: measured over 300 draws of each
+#: family's boxes, 14 of the Panda pair's 42 self pairs (8 of 30 for two UR5s) are always
+#: within R = 0.2 m, and some overlap (phi down to -0.063 m): no goal has every pair
+#: outside R, and the planar swaps have end-effector pairs only.
+NO_SELF_COLLISION = ("is not offered by campaigns: the capsules fitted to links two bodies "
+                     "apart always lie within R of each other (some overlap), so no goal "
+                     "would have every pair outside R")
+
 #: The [campaign] keys that may change between runs into one directory.
 GROWABLE = ("n_scenarios", "controllers", "max_scenarios", "description")
 
@@ -559,6 +677,7 @@ _TOP_TABLES = ("campaign", "generator", "safety", "controller", "sweep")
 _CAMPAIGN_KEYS = ("name", "description", "seed", "n_scenarios", "controllers",
                   "max_scenarios", "duration", "dt", "integrator", "wall_time_limit")
 _GENERATOR_KEYS = keys_of(GeneratorSpec)
+_CELL_GENERATOR_KEYS = keys_of(CellGeneratorSpec)
 _SAFETY_KEYS = ("r", "R", "link_radius", "capsule_margin")
 # the campaign cores run the paper's law with the gains given: the bounded law and the
 # auto gains are not in them yet
@@ -573,13 +692,20 @@ def parse_campaign(data: Mapping[str, Any], *, source: str = "<dict>") -> Campai
     camp = table(top["campaign"], "campaign", "[campaign]")
     check_keys(camp, _CAMPAIGN_KEYS, ("name", "seed", "n_scenarios", "controllers"),
                 "campaign", "[campaign]")
-    gen = table(top.get("generator", {}), "generator", "[generator]")
-    check_keys(gen, _GENERATOR_KEYS, (), "generator", "[generator]")
+    gen = dict(table(top.get("generator", {}), "generator", "[generator]"))
+    family = choice(gen.pop("family", "planar"), "generator.family", FAMILY_NAMES,
+                    what="generator family")
+    planar = family == "planar"
+    _check_generator_keys(gen, family)
     with within("generator"):
         gen_kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
                                       for k, v in gen.items()}
-        generator = GeneratorSpec(**gen_kwargs)
+        generator: GeneratorSpec | CellGeneratorSpec = (
+            GeneratorSpec(**gen_kwargs) if planar
+            else CellGeneratorSpec(family=family, **gen_kwargs))
     saf = table(top.get("safety", {"r": 0.1, "R": 0.6}), "safety", "[safety]")
+    if "self_collision" in saf:
+        raise ScenarioError(NO_SELF_COLLISION, field="safety.self_collision")
     check_keys(saf, _SAFETY_KEYS, ("r", "R"), "safety", "[safety]")
     with within("safety"):
         safety = SafetySpec(**saf)
@@ -603,6 +729,20 @@ def parse_campaign(data: Mapping[str, Any], *, source: str = "<dict>") -> Campai
         kwargs["controllers"] = tuple(kwargs["controllers"])
     return CampaignSpec(**kwargs, generator=generator, safety=safety, controller=controller,
                         sweep=sweep, source=source)
+
+
+def _check_generator_keys(gen: Mapping[str, Any], family: str) -> None:
+    """Refuse the keys of the other generator (planar keys for a URDF family and back)."""
+    own, other = ((_GENERATOR_KEYS, _CELL_GENERATOR_KEYS) if family == "planar"
+                  else (_CELL_GENERATOR_KEYS, _GENERATOR_KEYS))
+    for key in gen:
+        if key in other and key not in own:
+            who = ("the URDF families" if family == "planar" else "the planar generator "
+                   "(family = 'planar')")
+            raise ScenarioError(f"is a key of {who}, not of family {family!r}; its keys: "
+                                f"{', '.join(k for k in own if k != 'family')}",
+                                field=f"generator.{key}")
+    check_keys(gen, tuple(k for k in own if k != "family"), (), "generator", "[generator]")
 
 
 def loads_campaign(text: str, *, source: str = "<string>") -> CampaignSpec:
