@@ -14,7 +14,7 @@ import pytest
 from coavoid.campaign import generate3d
 from coavoid.campaign.families import FAMILIES, URDF_FAMILIES
 from coavoid.campaign.generate import generate
-from coavoid.campaign.runner import run_campaign
+from coavoid.campaign.runner import campaign_variant, run_campaign
 from coavoid.campaign.spec import (
     CellGeneratorSpec,
     load_campaign,
@@ -22,6 +22,7 @@ from coavoid.campaign.spec import (
     parse_campaign,
 )
 from coavoid.campaign.store import part_paths, read_runs
+from coavoid.campaign.summary import summarize
 from coavoid.errors import ScenarioError
 from coavoid.scenarios.build import build
 from conftest import campaign_refused, run_cli
@@ -138,6 +139,15 @@ def test_exhausted_draws_and_a_margin_without_room_are_refused() -> None:
     assert err.value.field == "generator.joint_margin"
 
 
+def test_nodetour_keeps_the_perturbation_and_drops_the_detours() -> None:
+    s = generate(cell_spec("two-pandas"), 0).scenario
+    plain = campaign_variant(s, "cooperative")
+    off = campaign_variant(s, "cooperative-nodetour")
+    assert not isinstance(plain, str) and not isinstance(off, str)
+    assert plain.controller.detour_step == 0.6 and off.controller.detour_step == 0.0
+    assert off.controller.mu_eps == plain.controller.mu_eps == 10.0
+
+
 # --------------------------------------------------------------------------- the spec
 
 
@@ -216,3 +226,16 @@ def test_two_runs_of_each_family_end_to_end(family: str, tmp_path: Path) -> None
         assert r["arm0_model"] == FAMILIES[family][0].model and r["kp"] == 6.0
     again = run_campaign(spec, out, serial=True, progress=False)
     assert again.new == 0 and again.done_before == 2
+
+
+def test_summary_compares_the_detours_and_stratifies_by_family(tmp_path: Path) -> None:
+    spec = cell_spec("two-ur5", controllers=["cooperative", "cooperative-nodetour"])
+    run_campaign(spec, tmp_path, serial=True, progress=False)
+    summarize(tmp_path)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["detours"]["pairs"] == 2 and s["perturbation"] is None
+    for c in ("cooperative", "cooperative-nodetour"):
+        assert s["strata"][c]["two-ur5"]["n"] == 2
+    text = (tmp_path / "summary.md").read_text()
+    assert "## Deadlocks with and without the detour supervisor" in text
+    assert "| two-ur5 |" in text

@@ -109,19 +109,24 @@ def campaign_variant(scenario: Scenario, controller: str) -> Scenario | str:
 
     Each kind is configured as ``coavoid compare`` configures it
     (:func:`coavoid.scenarios.variants.controller_variant`).  ``cooperative-noperturb`` is
-    the cooperative law with the deadlock perturbation and the detours off.
+    the cooperative law with the deadlock perturbation and the detours off;
+    ``cooperative-nodetour`` the cooperative law with its perturbation and without the
+    detour supervisor.
 
     Args:
         scenario: The generated scenario.
-        controller: A controller kind or ``cooperative-noperturb``.
+        controller: A controller kind, ``cooperative-noperturb`` or
+            ``cooperative-nodetour``.
 
     Returns:
         The variant scenario, or a string starting with ``"not applicable"``.
     """
-    if controller == "cooperative-noperturb":
+    off = {"cooperative-noperturb": dict(mu_eps=0.0, detour_step=0.0),
+           "cooperative-nodetour": dict(detour_step=0.0)}.get(controller)
+    if off is not None:
         variant = controller_variant(scenario, "cooperative")
         assert not isinstance(variant, str)
-        return variant.replace(controller=dict(mu_eps=0.0, detour_step=0.0))
+        return variant.replace(controller=off)
     return controller_variant(scenario, controller)
 
 

@@ -72,8 +72,11 @@ __all__ = [
 #: The controller names a campaign may list: every scenario kind, plus
 #: ``cooperative-noperturb``, the cooperative law with the deadlock perturbation and the
 #: detours off (``mu_eps = 0``, ``detour_step = 0``), so that deadlock rates can be
-#: compared with and without the perturbation on the same scenarios.
-CAMPAIGN_CONTROLLERS: tuple[str, ...] = (*CONTROLLER_KINDS, "cooperative-noperturb")
+#: compared with and without the perturbation on the same scenarios, and
+#: ``cooperative-nodetour``, the cooperative law with its perturbation but without the
+#: detour supervisor (``detour_step = 0``), which measures what the detours add.
+CAMPAIGN_CONTROLLERS: tuple[str, ...] = (*CONTROLLER_KINDS, "cooperative-noperturb",
+                                         "cooperative-nodetour")
 #: The generator families: ``"planar"`` (randomized planar swaps, the default) and the
 #: URDF cells of :mod:`coavoid.campaign.families`.
 FAMILY_NAMES: tuple[str, ...] = ("planar", *URDF_FAMILIES)

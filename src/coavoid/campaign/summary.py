@@ -45,7 +45,7 @@ CONFIDENCE = 0.95
 #: Two paired values within this relative difference are a tie (the same trajectory).
 TIE = 1e-9
 _NEEDED = ("run_key", "scenario", "controller", "sweep_point", "n_arms", "swap_kind",
-           "goal_inside", "kv", "ka", "delta", "mu_eps", "status", "outcome", "collided",
+           "family", "goal_inside", "kv", "ka", "delta", "mu_eps", "status", "outcome", "collided",
            "converged", "min_distance", "control_energy", "convergence_time",
            "step_time_us", "wall_time_s", "engine")
 
@@ -133,6 +133,8 @@ def _strata(runs: _Runs, controllers: Sequence[str]) -> dict[str, Any]:
     groups: list[tuple[str, np.ndarray]] = []
     for kind in sorted({str(s) for s in runs["swap_kind"] if s}):
         groups.append((kind, runs["swap_kind"] == kind))
+    for family in sorted({str(s) for s in runs["family"] if s}):
+        groups.append((family, runs["family"] == family))
     groups.append(("goals inside R", runs["goal_inside"]))
     groups.append(("goals outside R", ~runs["goal_inside"]))
     for n in sorted({int(a) for a in runs["n_arms"] if a > 0}):
@@ -179,15 +181,24 @@ def _paired(runs: _Runs, a: str, b: str) -> dict[str, Any]:
     return out
 
 
-def _perturbation(runs: _Runs) -> dict[str, Any] | None:
-    """Count the deadlocks of the cooperative law without the perturbation.
+def _perturbation(runs: _Runs, without: str = "cooperative-noperturb"
+                  ) -> dict[str, Any] | None:
+    """Count the deadlocks of the cooperative law without the perturbation (or the detours).
 
     Also what the law with it did on the same scenarios.
+
+    Args:
+        runs: The campaign's runs.
+        without: The controller without it: ``cooperative-noperturb`` (no perturbation,
+            no detours) or ``cooperative-nodetour`` (no detour supervisor).
+
+    Returns:
+        The counts, or ``None`` when the campaign did not run both controllers.
     """
     names = set(runs["controller"])
-    if not {"cooperative", "cooperative-noperturb"} <= names:
+    if not {"cooperative", without} <= names:
         return None
-    ia, ib = _index(runs, "cooperative"), _index(runs, "cooperative-noperturb")
+    ia, ib = _index(runs, "cooperative"), _index(runs, without)
     keys = sorted(set(ia) & set(ib))
     stuck = [k for k in keys if runs["outcome"][ib[k]] == "deadlock"]
     after = {str(o): 0 for o in ("converged", "deadlock", "unsettled", "collision")}
@@ -466,6 +477,7 @@ def summarize(out: Path, report_dir: Path | None = None) -> Path:
     paired = [_paired(runs, "cooperative", c) for c in controllers
               if c != "cooperative" and "cooperative" in present]
     perturb = _perturbation(runs)
+    detours = _perturbation(runs, "cooperative-nodetour")
     sweep = _sweep(runs, meta)
     thr = _throughput(meta)
     r = spec.get("safety", {}).get("r")
@@ -488,7 +500,7 @@ def summarize(out: Path, report_dir: Path | None = None) -> Path:
                "identity": meta.get("identity"), "seed": camp.get("seed"),
                "n_scenarios": camp.get("n_scenarios"), "rows": runs.n,
                "controllers": per, "strata": strata, "paired": paired,
-               "perturbation": perturb, "sweep": sweep, "throughput": thr,
+               "perturbation": perturb, "detours": detours, "sweep": sweep, "throughput": thr,
                "confidence": CONFIDENCE,
                "figures": {k: p.name for k, p in figs.items()}}
     write_json(_finite(summary), rep / "summary.json")
@@ -563,6 +575,15 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
                      "ended " + ", ".join(f"{k} {v}" for k, v in w.items() if v)
                      + f": it escaped {_pct(pt['escaped'])} of the deadlocks.")
         lines += ["## Deadlocks with and without the perturbation", "", text, ""]
+    if s["detours"] is not None:
+        pt = s["detours"]
+        text = (f"Without the detour supervisor (`cooperative-nodetour`) "
+                f"{pt['deadlocks_without']} of {pt['pairs']} runs end in a deadlock.")
+        if pt["deadlocks_without"]:
+            text += (" On those scenarios the law with it (`cooperative`) ended "
+                     + ", ".join(f"{k} {v}" for k, v in pt["with_perturbation"].items() if v)
+                     + f": the detours ended {_pct(pt['escaped'])} of the deadlocks.")
+        lines += ["## Deadlocks with and without the detour supervisor", "", text, ""]
     lines += ["## Distributions", "",
               "Minimum distance and control energy over the runs that finished `ok`, "
               "convergence time over the converged runs: median [5 %, 95 %].", "",
