@@ -17,6 +17,7 @@ from coavoid.campaign.generate import generate
 from coavoid.campaign.runner import campaign_variant, run_campaign
 from coavoid.campaign.spec import (
     CellGeneratorSpec,
+    builtin_campaigns,
     load_campaign,
     loads_campaign,
     parse_campaign,
@@ -207,6 +208,19 @@ def test_cli_refuses_a_bad_family_in_one_line(tmp_path: Path) -> None:
     assert "two-ur5" in proc.stderr and not (tmp_path / "x").exists()
 
 
+def test_builtin_3d_campaigns() -> None:
+    names = builtin_campaigns()
+    for name, family in (("pandas-1k", "two-pandas"), ("ur5s-1k", "two-ur5"),
+                         ("three-arms-1k", "panda-ur5-xarm7")):
+        assert name in names
+        spec = load_campaign(name)
+        assert isinstance(spec.generator, CellGeneratorSpec)
+        assert spec.generator.family == family and spec.n_scenarios == 1000
+        assert spec.controllers == ("cooperative", "cooperative-nodetour", "cbf-qp")
+        assert spec.scenarios_for("cooperative") == 1000 and spec.scenarios_for("cbf-qp") == 200
+
+
+
 # --------------------------------------------------------------------------- running
 
 
@@ -239,3 +253,22 @@ def test_summary_compares_the_detours_and_stratifies_by_family(tmp_path: Path) -
     text = (tmp_path / "summary.md").read_text()
     assert "## Deadlocks with and without the detour supervisor" in text
     assert "| two-ur5 |" in text
+
+
+def test_builtin_spec_runs_a_few_from_the_cli_and_summarizes(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]
+                                                             ) -> None:
+    from coavoid.cli import main
+
+    text = (ROOT / "src/coavoid/campaign/builtin/three-arms-1k.toml").read_text()
+    spec = tmp_path / "short.toml"
+    spec.write_text(text.replace("duration = 20.0", "duration = 0.2"))
+    out = tmp_path / "short"
+    code = main(["campaign", str(spec), "--out", str(out), "--max-runs", "2", "--serial",
+                 "--quiet", "--summarize"])
+    assert code == 0, capsys.readouterr().err
+    rows = read_runs(out).to_pylist()
+    assert sorted(r["controller"] for r in rows) == ["cooperative", "cooperative-nodetour"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["strata"]["cooperative"]["panda-ur5-xarm7"]["n"] == 1
+    assert summary["detours"]["pairs"] == 1
