@@ -210,8 +210,8 @@ def _task_cell(spec: CampaignSpec, g: CellGeneratorSpec, bases: list[tuple[float
     fam = FAMILIES[g.family]
     mid = [tuple(0.5 * (lo + hi) for lo, hi in a.box) for a in fam]
     template = Scenario(name="template", **spec.run_settings(), controller=spec.controller,
-                        safety=saf,
-                        arms=_arm_specs(fam, bases, mid, mid), source="<generated>")
+                        safety=saf, arms=_arm_specs(fam, bases, mid, mid),
+                        source="<generated>")
     cell = scenario_cell(template)
     lo, hi = joint_boxes(cell, fam, g.joint_margin)
     if len(_CELLS) >= _MAX_CELLS:
