@@ -85,6 +85,18 @@ def test_unknown_scenario_and_bad_set(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "controller.kv" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("value", ["0", "-1e-3", "nan", "inf", '"tight"'])
+def test_a_bad_goal_tolerance_is_refused_in_one_line(tmp_path: Path, value: str,
+                                                     capsys: pytest.CaptureFixture[str]
+                                                     ) -> None:
+    assert main(["run", "paper-dual-2dof", "--out", str(tmp_path / "x"),
+                 "--set", f"controller.goal_tol={value}"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("coavoid: error: ") and err.count("\n") == 1
+    assert "controller.goal_tol" in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()
+
+
 def test_usage_errors_are_one_line() -> None:
     proc = run_cli("run")
     assert proc.returncode == 2

@@ -204,7 +204,9 @@ def make_controller(cell: Cell, kind: str = o.CONTROLLER_KIND, *, q_goal: Sequen
             (:class:`~coavoid.control.cbf_qp.controller.CbfQpController`) ``alpha1``,
             ``alpha2``, ``qp_solver``, ``torque_limit``, ``margin``; for ``mpc``
             (:class:`~coavoid.control.mpc.controller.MpcController`) ``control_period``
-            (required), ``horizon``, ``torque_weight``, ``torque_limit``.
+            (required), ``horizon``, ``torque_weight``, ``torque_limit``; for every kind
+            ``goal_tol``, the goal tolerance of its runs [rad] (``converged``,
+            ``stalled``; default :data:`~coavoid.control.options.GOAL_TOL`).
 
     Returns:
         The controller built by the kind's

@@ -3,6 +3,7 @@ Dask paths, the summary's statistics and the gain sweep."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -15,7 +16,7 @@ from faults import TINY  # the tiny campaign of every test here
 
 from coavoid.campaign.generate import generate, planar_mass_matrices
 from coavoid.campaign.runner import classify, plan, run_campaign, run_one
-from coavoid.campaign.spec import loads_campaign, parse_campaign
+from coavoid.campaign.spec import GROWABLE, loads_campaign, parse_campaign
 from coavoid.campaign.stats import clopper_pearson, pareto_mask, upper_bound
 from coavoid.campaign.store import TIMING_COLUMNS, read_runs
 from coavoid.campaign.summary import summarize
@@ -432,3 +433,23 @@ def test_builtin_campaigns_parse() -> None:
     demo = load_campaign("demo")
     assert demo.identity() != big.identity()
     assert generate(demo, 7).scenario.arms == generate(big, 7).scenario.arms
+
+
+def test_goal_tol_in_the_identity_only_when_it_is_not_the_default() -> None:
+    """A campaign written before ``[controller] goal_tol`` existed keeps its identity (and
+    so resumes); another tolerance is another campaign, since it changes the outcomes."""
+    base = loads_campaign(TINY)
+    same = loads_campaign(TINY.replace("mu_eps = 50.0", "mu_eps = 50.0\ngoal_tol = 0.001"))
+    other = loads_campaign(TINY.replace("mu_eps = 50.0", "mu_eps = 50.0\ngoal_tol = 1e-6"))
+    assert base.to_dict()["controller"]["goal_tol"] == 0.001
+    assert same.identity() == base.identity() != other.identity()
+    # the identity an older version computed: the same spec without the key
+    old = base.to_dict()
+    del old["controller"]["goal_tol"]
+    for key in GROWABLE:
+        old["campaign"].pop(key, None)
+    text = json.dumps(old, sort_keys=True)
+    assert base.identity() == hashlib.sha256(text.encode()).hexdigest()[:16]
+    with pytest.raises(ScenarioError) as info:
+        loads_campaign(TINY.replace("mu_eps = 50.0", "mu_eps = 50.0\ngoal_tol = 0.0"))
+    assert info.value.field == "controller.goal_tol"

@@ -443,6 +443,7 @@ MISSING_KEYS = [
 WRONG_TYPES = [
     (_set_in(("controller", "kv"), True), "controller.kv", "boolean"),
     (_set_in(("controller", "kv"), "1000"), "controller.kv", "string"),
+    (_set_in(("controller", "goal_tol"), "1e-3"), "controller.goal_tol", "string"),
     (_set_in(("controller", "eta"), [1.0]), "controller.eta", "number"),
     (_set_in(("controller", "kind"), 3), "controller.kind", "string"),
     (_set_in(("duration",), "8"), "duration", "string"),
@@ -493,7 +494,8 @@ WRONG_LENGTHS = [
 NOT_POSITIVE = [
     *[(_set_in(("controller", k), v), f"controller.{k}", "> 0")
       for k in ("kp", "kv", "ka", "delta", "stall_speed", "stall_error", "stall_dwell",
-                "stall_filter", "eta", "mu_o", "cbf_alpha1", "cbf_alpha2", "torque_limit")
+                "stall_filter", "eta", "mu_o", "cbf_alpha1", "cbf_alpha2", "torque_limit",
+                "goal_tol")
       for v in (0.0, -1.0)],
     (_set_in(("controller", "mu_o"), -math.inf), "controller.mu_o", "inf"),
     (_set_in(("controller", "torque_limit"), -math.inf), "controller.torque_limit", "inf"),
@@ -652,6 +654,8 @@ NON_FINITE = [
     ("ka = 0.5", "ka = -inf", "controller.ka"),
     ("mu_o = inf", "mu_o = nan", "controller.mu_o"),
     ("mu_o = inf", "mu_o = -inf", "controller.mu_o"),
+    ("mu_o = inf", "mu_o = inf\ngoal_tol = nan", "controller.goal_tol"),
+    ("mu_o = inf", "mu_o = inf\ngoal_tol = inf", "controller.goal_tol"),
     ("mu_o = inf", "mu_o = inf\ntorque_limit = nan", "controller.torque_limit"),
     ("mu_o = inf", "mu_o = inf\ncbf_alpha1 = inf", "controller.cbf_alpha1"),
     ("duration = 8.0", "duration = inf", "duration"),

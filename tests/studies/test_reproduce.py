@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from coavoid.cli import main
+from coavoid.control.options import GOAL_TOL
 from coavoid.errors import InputError
 from coavoid.scenarios import load_scenario
 from coavoid.scenarios.build import build
-from coavoid.sim.metrics import CONVERGENCE_TOL
 from coavoid.studies import reproduce
 from coavoid.studies.reproduce import CLAIM_TOL, TIMING_MARGIN
 
@@ -79,12 +79,13 @@ def test_claim1_safety_margin(summary: dict[str, Any]) -> None:
 def test_claim2_uses_the_project_tolerance_and_remark1_condition(summary: dict[str, Any]
                                                                   ) -> None:
     paper = summary["paper"]["cooperative"]
-    assert paper["converged"] and paper["final_error"] <= CONVERGENCE_TOL
+    assert paper["goal_tol"] == GOAL_TOL  # the scenario sets none: the default
+    assert paper["converged"] and paper["final_error"] <= GOAL_TOL
     rem = {(x["case"], x["controller"]): x for x in summary["remark1"]}
     receding = rem[("receding to the goals", "cooperative")]
     approaching = rem[("approaching the goals", "cooperative")]
     # the Remark's case: W off at the goal, converged; the excluded case: W stays on
-    assert receding["W_final"] == 0.0 and receding["final_error"] <= CONVERGENCE_TOL
+    assert receding["W_final"] == 0.0 and receding["final_error"] <= GOAL_TOL
     assert approaching["W_final"] > 0.0
     evidence = summary["claims"][1]["evidence"]
     assert "not counted against the claim" in evidence and "within 0.001 rad" in evidence

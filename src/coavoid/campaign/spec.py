@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from coavoid.control.options import CONTROLLER_KINDS, INTEGRATORS
+from coavoid.control.options import CONTROLLER_KINDS, GOAL_TOL, INTEGRATORS
 from coavoid.errors import ScenarioError
 from coavoid.scenarios.catalog import builtin_files
 from coavoid.scenarios.schema import ControllerSpec, SafetySpec
@@ -533,7 +533,9 @@ class CampaignSpec:
         """Return a hash of everything that determines a run's result.
 
         That is all of :meth:`to_dict` but ``n_scenarios``, ``controllers``,
-        ``max_scenarios`` and ``description`` (the growable keys).
+        ``max_scenarios`` and ``description`` (the growable keys), and but
+        ``[controller] goal_tol`` at its default (the key came after campaigns were
+        written: a campaign without it keeps its identity).
 
         Returns:
             The first 16 hex digits of the SHA-256 of the sorted JSON.
@@ -541,6 +543,8 @@ class CampaignSpec:
         d = self.to_dict()
         for key in GROWABLE:
             d["campaign"].pop(key, None)
+        if d["controller"].get("goal_tol") == GOAL_TOL:
+            d["controller"].pop("goal_tol")
         text = json.dumps(d, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 

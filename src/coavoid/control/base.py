@@ -105,6 +105,8 @@ class Controller(Protocol):
         q_goal: The stacked goal joint values [rad], ``(n_dof,)``.
         gains: One :class:`~coavoid.control.gains.ArmGains` per arm.
         detour_step: Detour supervisor step [rad] (0: off).
+        goal_tol: Goal tolerance [rad], finite and > 0: the runs' ``converged`` and
+            ``stalled`` read it (:mod:`coavoid.sim.liveness`).
     """
 
     cell: Cell
@@ -112,6 +114,7 @@ class Controller(Protocol):
     q_goal: np.ndarray
     gains: tuple[ArmGains, ...]
     detour_step: float
+    goal_tol: float
 
     @property
     def n_internal(self) -> int:

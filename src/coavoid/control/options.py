@@ -218,6 +218,10 @@ solve over neighbouring samples takes 5.7 / 9.1 us (paper / two Pandas) against 
 for warm-started ProxQP and 32 / 227 for OSQP."""
 TORQUE_LIMIT = math.inf
 """Joint torque bound [N m] of the optimisation-based kinds (``inf``: none)."""
+GOAL_TOL = 1e-3
+"""Goal tolerance ``goal_tol`` [rad] of every controller: a run has converged when its
+joint error ``|q - q_goal|`` reaches it and stays within it to the end, and it is
+``stalled`` when it ends above it with no progress (:mod:`coavoid.sim.liveness`)."""
 
 # --------------------------------------------------------------------------- valid ranges
 

@@ -28,7 +28,8 @@ import numpy as np
 from coavoid.control import options as o
 from coavoid.errors import InputError
 
-__all__ = ["KINDS", "ControllerKind", "get", "has_certificate", "kinds_with_option"]
+__all__ = ["COMMON_KEYS", "KINDS", "ControllerKind", "get", "has_certificate",
+           "kinds_with_option"]
 
 BASE_ARGUMENTS = ("cell", "q_goal", "gains", "kp_reading")
 """The arguments every builder takes (the kind's options come on top)."""
@@ -134,10 +135,15 @@ class ControllerKind:
                                        kp_reading=kp_reading, **self.fixed, **options)
 
 
+COMMON_KEYS: Mapping[str, str] = _frozen({"goal_tol": "goal_tol"})
+"""The ``[controller]`` keys of a scenario every kind takes (each class has the option):
+the goal tolerance of its runs' ``converged`` and ``stalled``."""
+
 _COOPERATIVE = "coavoid.control.cooperative.controller"
 _CLOSED_FORM_KEYS = _frozen({"deadlock_detector": "detector", "eta": "eta",
                              "detour_step": "detour_step", "detour_timeout": "detour_timeout",
-                             "detour_tol": "detour_tol", "detour_mode": "detour_mode"})
+                             "detour_tol": "detour_tol", "detour_mode": "detour_mode",
+                             **COMMON_KEYS})
 
 KINDS: Mapping[str, ControllerKind] = MappingProxyType({k.name: k for k in (
     *(ControllerKind(name=kind, module=_COOPERATIVE, cls="CooperativeController",
@@ -148,14 +154,16 @@ KINDS: Mapping[str, ControllerKind] = MappingProxyType({k.name: k for k in (
                    scenario_keys=_frozen({"cbf_alpha1": "alpha1", "cbf_alpha2": "alpha2",
                                           "cbf_margin": "margin", "cbf_weight": "weight",
                                           "qp_solver": "qp_solver",
-                                          "torque_limit": "torque_limit"}),
+                                          "torque_limit": "torque_limit",
+                                          **COMMON_KEYS}),
                    per_joint_torque_limit=True, deadlock_handling=False, certificate=False),
     ControllerKind(name=o.MPC_KIND, module="coavoid.control.mpc.controller",
                    cls="MpcController",
                    scenario_keys=_frozen({"mpc_horizon": "horizon",
                                           "mpc_torque_weight": "torque_weight",
                                           "mpc_margin": "margin",
-                                          "torque_limit": "torque_limit"}),
+                                          "torque_limit": "torque_limit",
+                                          **COMMON_KEYS}),
                    scenario_top_keys=("control_period",),
                    required=_frozen({"control_period": "the period of its plan, s"}),
                    deadlock_handling=False, planar_end_effector_only=True,

@@ -197,6 +197,10 @@ class ControllerSpec:
             law within every arm's effort and velocity limits, for the kinds of
             :data:`~coavoid.control.options.BOUNDED_KINDS`): one of
             :data:`~coavoid.control.options.LIMIT_MODES`.
+        goal_tol: Goal tolerance [rad], finite and > 0, of every kind: the run has
+            converged when its joint error ``|q - q_goal|`` reaches it and stays within it
+            to the end, and is ``stalled`` when it ends above it with no progress for the
+            last second (:mod:`coavoid.sim.liveness`).
     """
 
     kind: str = o.CONTROLLER_KIND
@@ -231,6 +235,7 @@ class ControllerSpec:
     torque_limit: float = o.TORQUE_LIMIT
     gains: str | None = None
     limits: str = o.LIMIT_MODE
+    goal_tol: float = o.GOAL_TOL
 
     def __post_init__(self) -> None:
         """Check and normalize the fields (raises :class:`~coavoid.errors.ScenarioError`)."""
@@ -274,6 +279,7 @@ class ControllerSpec:
         _set(self, "qp_solver", val.choice(self.qp_solver, "qp_solver", QP_SOLVERS,
                                         what="QP solver"))
         _set(self, "torque_limit", val.positive(self.torque_limit, "torque_limit", allow_inf=True))
+        _set(self, "goal_tol", val.positive(self.goal_tol, "goal_tol"))
         if self.detour_step > 0 and (self.mu_eps <= 0 or self.deadlock_detector != "stall"):
             raise ScenarioError("detours are triggered by the stall detector: they need "
                                 "mu_eps > 0 and deadlock_detector = 'stall'",

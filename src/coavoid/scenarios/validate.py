@@ -135,6 +135,7 @@ BOUNDS: dict[str, Bound] = {
     "cbf_alpha2": Bound(1e-9, _GAIN_HI, "1/s"),
     "cbf_margin": Bound(0.0, 10.0, "m"),
     "torque_limit": Bound(1e-9, 1e9, "N m"),
+    "goal_tol": Bound(1e-12, 100.0, "rad"),
     # [safety] and [[safety.pairs]]
     "r": Bound(1e-6, 10.0, "m"),
     "R": Bound(1e-6, 100.0, "m"),

@@ -97,7 +97,7 @@ from coavoid.sim.limits import (
     joint_limit_outcome,
 )
 from coavoid.sim.locate import PHI_PLANAR, PHI_PLANAR_SUMS, locate
-from coavoid.sim.metrics import CONVERGENCE_TOL, certificate_metrics, final_drift
+from coavoid.sim.metrics import certificate_metrics, final_drift
 from coavoid.sim.result import DEFAULT_RTOL, FINISHED
 from coavoid.sim.simulate import (
     DIVERGENCE_FACTOR,
@@ -133,7 +133,7 @@ A_MIN_DIST = 3
 A_T_MIN_DIST = 4
 A_COLLIDED = 5
 A_FINAL_ERROR = 6
-A_LAST_BAD = 7  # index of the last sample with error > CONVERGENCE_TOL (-1: none)
+A_LAST_BAD = 7  # index of the last sample with error > goal_tol (-1: none)
 A_ENERGY = 8
 A_AVOID_ENERGY = 9
 A_MAX_TORQUE = 10
@@ -196,7 +196,7 @@ def _make_simulate_core(name: str, exact: int) -> Any:
     """
 
     def core(x0, n_steps, dt, law, jp, ap, cell_args, acc, pair_min, path, ring, phi_kind,
-             lim):  # pragma: no cover - compiled
+             lim, goal_tol):  # pragma: no cover - compiled
         """Run ``n_steps`` RK4 steps from ``x0``, the results into the output arrays.
 
         Scalar results into ``acc`` (slots ``A_*``), the per-pair minimum distance into
@@ -206,7 +206,8 @@ def _make_simulate_core(name: str, exact: int) -> Any:
         cell tables of :func:`_pack`; ``exact`` (the closure's): the reference's own kernels (then
         ``cell_args``, the cell's ``kernel_args()``, is used; it gives the pair distances
         between samples in both).  ``lim``: ``(4, n)``, the stacked lower, upper, effort and
-        velocity limits (rows ``LIM_*``; infinite: none).
+        velocity limits (rows ``LIM_*``; infinite: none).  ``goal_tol``: the goal tolerance
+        [rad] of ``converged``.
         """
         offsets = law.offsets
         pair_arms = law.pair_arms
@@ -386,7 +387,7 @@ def _make_simulate_core(name: str, exact: int) -> Any:
                     jl_joint = j
                     jl_value = x[j]
             err = np.sqrt(e2)
-            if not err <= CONVERGENCE_TOL:
+            if not err <= goal_tol:
                 last_bad = i
             if any_a:
                 active += 1
@@ -687,7 +688,8 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
     lim = np.ascontiguousarray(np.stack([cell.stacked_limits(name) for name in
                                          ("lower", "upper", "effort_limit", "velocity_limit")]))
     _SIMULATE_CORES[exact](x0, n_steps, dt, law, jp, ap, cell.kernel_args(), acc, pair_min,
-                           path, ring, PHI_PLANAR if exact else PHI_PLANAR_SUMS, lim)
+                           path, ring, PHI_PLANAR if exact else PHI_PLANAR_SUMS, lim,
+                           float(ctrl.goal_tol))
     wall = time.perf_counter() - t0
     rtol = float(getattr(getattr(setup, "scenario", None), "rtol", DEFAULT_RTOL))
     m = _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels, rtol)
@@ -806,6 +808,7 @@ def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min:
         else None
     # the compiled cores run the paper's (unbounded) law: no guarantee where limits exist
     m["limits_guaranteed"] = False if effort_limited or velocity_limited else None
+    m["goal_tol"] = float(ctrl.goal_tol)
     return m
 
 

@@ -23,9 +23,6 @@ from coavoid.sim.status import FINISHED
 if TYPE_CHECKING:
     from coavoid.sim.result import SimulationResult
 
-CONVERGENCE_TOL = 1e-3
-"""final_error threshold of ``converged`` [rad]."""
-
 SPEC_KEYS = (
     "min_distance", "t_min_distance", "collided", "final_error", "converged",
     "convergence_time", "control_energy", "max_torque", "avoidance_active_fraction",
@@ -311,9 +308,10 @@ def compute_metrics(res: SimulationResult) -> dict[str, Any]:
     - ``collided``: some ``phi <= r`` was logged or located, or the status is
       ``collision``;
     - ``final_error`` [rad]: ``e(T)``;
-    - ``converged``: ``e(T) <=`` :data:`CONVERGENCE_TOL`, status ``ok`` or
-      ``uncertified`` and the run reached its duration; ``convergence_time`` [s] the
-      first sample from which ``e`` stays within the tolerance (``None`` unless converged);
+    - ``converged``: ``e(T) <= goal_tol`` (the controller's goal tolerance), status
+      ``ok`` or ``uncertified`` and the run reached its duration; ``convergence_time``
+      [s] the first sample from which ``e`` stays within the tolerance (``None`` unless
+      converged);
     - ``control_energy``: ``∫ |u|² dt`` [N² m² s]; ``max_torque`` [N m]: ``max |u_j|``;
     - ``avoidance_active_fraction``: the share of samples with ``u_a ≠ 0``;
     - ``lyapunov_max_increase``: ``max_k (V_{k+1} − V_k)``;
@@ -336,7 +334,8 @@ def compute_metrics(res: SimulationResult) -> dict[str, Any]:
     ``perturbation_max_power`` [W] (``max |qdᵀ u_eps|``), ``integrator``, ``dt``,
     ``duration``, ``n_rhs_evaluations``, ``switch_events`` (the event-locating
     integrator's ``phidot = 0`` switches), ``wall_time_s``, ``controller`` (its kind),
-    ``simulator`` and the limits' keys :data:`LIMIT_KEYS` (:func:`limit_metrics`).
+    ``simulator``, the limits' keys :data:`LIMIT_KEYS` (:func:`limit_metrics`) and
+    ``goal_tol`` [rad], the tolerance of ``converged``.
 
     Args:
         res: A run.
@@ -370,7 +369,8 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
         collided = res.status == "collision"
     m["collided"] = collided
     m["final_error"] = _f(err[-1]) if err.size else None
-    ok = err <= CONVERGENCE_TOL
+    goal_tol = res.controller.goal_tol
+    ok = err <= goal_tol
     converged = bool(ok.size and ok[-1] and res.status in FINISHED
                      and t[-1] >= res.duration - 1e-9)
     m["converged"] = converged
@@ -437,4 +437,5 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
     m["controller"] = res.controller.kind
     m["simulator"] = res.simulator
     m.update(limit_metrics(res))
+    m["goal_tol"] = goal_tol
     return m

@@ -25,7 +25,7 @@ from coavoid.output.format import format_value as _fmt
 from coavoid.output.format import markdown_table as _table
 from coavoid.scenarios import Scenario, load_scenario
 from coavoid.scenarios.build import Setup, build
-from coavoid.sim.metrics import CONVERGENCE_TOL, compute_metrics, end_effector_paths
+from coavoid.sim.metrics import compute_metrics, end_effector_paths
 from coavoid.sim.result import FINISHED
 from coavoid.sim.simulate import SimulationResult
 from coavoid.studies.pool import map_jobs
@@ -720,19 +720,19 @@ def _claims(main: dict[str, dict[str, Any]], adaptive: dict[str, dict[str, Any]]
         + (", ".join(f"dt {_fmt(s['dt'])} s: {s['status']}" for s in failed) or "none failed")
         + " (a diverged integration is a numerical failure, not a collision); "
         f"without avoidance: {main['none']['status']} at t = {_fmt(main['none']['t_end'])} s")
-    # 2 convergence + Remark 1 (converged: the project's own tolerance, CONVERGENCE_TOL)
+    # 2 convergence + Remark 1 (converged: the scenario's goal_tol)
     rec = {(x["case"], x["controller"]): x for x in rem}
     rc = rec[("receding to the goals", "cooperative")]
     ac = rec[("approaching the goals", "cooperative")]
     rd = rec[("receding to the goals", "distance-only")]
-    conv = c["converged"] and (c["final_error"] or 1.0) <= CONVERGENCE_TOL
-    conv_rec = rc["converged"] and (rc["final_error"] or 1.0) <= CONVERGENCE_TOL
+    conv = c["converged"] and (c["final_error"] or 1.0) <= c["goal_tol"]
+    conv_rec = rc["converged"] and (rc["final_error"] or 1.0) <= rc["goal_tol"]
     verdict = "holds" if conv and conv_rec else (
         "partly" if conv or conv_rec else "does not hold")
     add(2, "Convergence to the goals (Theorem 1) and Remark 1 (goals inside R)", verdict,
         f"paper example: converged {_fmt(conv)} at t = {_fmt(c['convergence_time'])} s "
         f"(final error {_fmt(c['final_error'])} rad; converged means the error stays "
-        f"within {_fmt(CONVERGENCE_TOL)} rad). Remark 1, the arms receding as they reach "
+        f"within {_fmt(c['goal_tol'])} rad). Remark 1, the arms receding as they reach "
         f"their goals (the case it covers): cooperative final error "
         f"{_fmt(rc['final_error'])} rad, W = {_fmt(rc['W_final'])} at the end (converged "
         f"{_fmt(conv_rec)}); distance-only {_fmt(rd['final_error'])} rad (converged "

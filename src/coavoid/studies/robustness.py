@@ -24,9 +24,9 @@ A run is *not safe* when MuJoCo reports a contact between arms or the controller
 distance reaches its collision set (``phi <= r``, which ends the run: the law is
 undefined inside the set), and *not shown safe* when it stopped early for another reason
 (diverged) before either; it has *converged* by the rule of ``docs/formats.md`` (final
-error <= 1e-3 rad reached and kept, status ok).  For each sweep the report gives the first
-value at which each stops holding, and every value at which it fails (the sweeps are
-not always monotone).
+error <= the scenario's ``goal_tol``, 1e-3 rad by default, reached and kept, status
+ok).  For each sweep the report gives the first value at which each stops holding, and
+every value at which it fails (the sweeps are not always monotone).
 """
 
 from __future__ import annotations
@@ -50,7 +50,6 @@ from coavoid.output.format import format_value as _fmt
 from coavoid.output.format import markdown_cell
 from coavoid.scenarios import Scenario, load_scenario
 from coavoid.scenarios.build import build
-from coavoid.sim.metrics import CONVERGENCE_TOL
 from coavoid.sim.result import FINISHED
 
 SCENARIOS = ("paper-dual-2dof", "two-pandas-crossing")
@@ -194,6 +193,7 @@ def _row(scenario: str, sweep: str, key: str, value: Any, m: dict[str, Any],
         "plant_saturation_fraction": m["plant_saturation_fraction"],
         "plant_max_torque": m["plant_max_torque"], "max_torque": m["max_torque"],
         "t_end": m["t_end"], "duration": duration, "wall_time_s": m["wall_time_s"],
+        "goal_tol": m["goal_tol"],
     }
 
 
@@ -324,7 +324,8 @@ def _figure(scenario: str, nominal: dict[str, Any], by_sweep: dict[str, list[dic
             ax_d.set_xticks(x, labels, fontsize=7)
             ax_e.set_xticks(x, labels, fontsize=7)
         ax_d.axhline(r, color="k", lw=0.8, ls=":", label="r")
-        ax_e.axhline(CONVERGENCE_TOL, color="k", lw=0.8, ls=":", label="1e-3 rad")
+        ax_e.axhline(nominal["goal_tol"], color="k", lw=0.8, ls=":",
+                     label=f"goal_tol {nominal['goal_tol']:g} rad")
         unit = f" [{panel['unit']}]" if panel["unit"] else ""
         for ax, ylabel in ((ax_d, "min distance [m]"), (ax_e, "final error [rad]")):
             ax.set_title(f"{panel['title']}{unit}", fontsize=9)
@@ -422,6 +423,11 @@ def reproduce_robustness(out: Path, *, quick: bool = False, progress: bool = Tru
     return report
 
 
+def _tolerances(rows: list[dict[str, Any]]) -> str:
+    """The runs' goal tolerances [rad], as the report names them (``1e-3``, or a list)."""
+    return ", ".join(f"{x:g}" for x in sorted({float(r["goal_tol"]) for r in rows}))
+
+
 def _markdown(rows: list[dict[str, Any]], summaries: list[dict[str, Any]],
               figures: dict[str, Path], durations: dict[str, float], quick: bool,
               wall: float) -> str:
@@ -436,9 +442,9 @@ def _markdown(rows: list[dict[str, Any]], summaries: list[dict[str, Any]],
              "values (definitions in `docs/mujoco.md`). *Not safe*: MuJoCo reported a "
              "contact between arms, or the controller's distance reached its collision set "
              "(phi <= r, which ends the run), or the run stopped early (diverged) without "
-             "either, so that its safety is not shown. *Converged*: final error <= 1e-3 rad "
-             "reached "
-             "and kept to the end, status ok. *Safe up to* / *converges up to* is the last "
+             "either, so that its safety is not shown. *Converged*: final error <= "
+             f"goal_tol ({_tolerances(rows)} rad) reached and kept to the end, status ok. "
+             "*Safe up to* / *converges up to* is the last "
              "value before the first failure (`nominal`: the failure is at the first value "
              "swept). Every failing value is listed, since a sweep need not be monotone. "
              f"The disturbance decays with tau = {DISTURBANCE_TAU:g} s at "

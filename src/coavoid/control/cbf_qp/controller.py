@@ -33,7 +33,7 @@ from coavoid.control.cbf_qp.direct import (
 from coavoid.control.cbf_qp.filter import FD_STEP, QpProblem, filter_problem, planar_tip_curvature
 from coavoid.control.cbf_qp.solvers import DaqpSolver, QpResult, make_solver
 from coavoid.control.cooperative.controller import READINGS
-from coavoid.control.gains import ArmGains, check_gains, joint_damping
+from coavoid.control.gains import ArmGains, check_gains, checked_number, joint_damping
 from coavoid.control.loop import StepLoop
 from coavoid.errors import InputError
 from coavoid.model.cell import Cell, State
@@ -80,6 +80,8 @@ class CbfQpController(NoInternalStates, StepLoop):
         curvature: How ``gdot qd`` is computed, one of :data:`CURVATURES` (``"auto"``:
             exact where it exists, see :mod:`coavoid.control.cbf_qp.filter`).
         fd_step: Joint-space length of the central difference [rad], finite and > 0.
+        goal_tol: Goal tolerance of its runs [rad], finite and > 0 (``converged``,
+            ``stalled``: :mod:`coavoid.sim.liveness`).
         kind: ``"cbf-qp"`` (not an argument).
         detour_step: 0: the filter has no detours (not an argument).
         stats: Counts of ``calls``, ``solves``, ``skipped``, ``failed``, ``iterations``
@@ -109,6 +111,7 @@ class CbfQpController(NoInternalStates, StepLoop):
     weight: str = options.CBF_WEIGHT
     curvature: str = options.CBF_CURVATURE
     fd_step: float = FD_STEP
+    goal_tol: float = options.GOAL_TOL
     kind: str = field(default=KIND, init=False)
     detour_step: float = field(default=0.0, init=False)
     stats: dict[str, int] = field(init=False, repr=False)
@@ -131,6 +134,7 @@ class CbfQpController(NoInternalStates, StepLoop):
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"{name} must be finite and > 0, got {v!r}")
             setattr(self, name, v)
+        self.goal_tol = checked_number("goal_tol", self.goal_tol, options.POSITIVE)
         self.margin = float(self.margin)
         gap = float(np.min(c.R - c.r)) if c.n_pairs else math.inf
         if not (math.isfinite(self.margin) and 0.0 <= self.margin < gap):

@@ -151,6 +151,8 @@ class CooperativeController(StepLoop):
             chain, capsule and end-effector pairs, no meshes.  ``False``, or another
             cell: the reference path of :class:`~coavoid.control.loop.StepLoop`.  Both
             agree to rounding.
+        goal_tol: Goal tolerance of its runs [rad], finite and > 0 (``converged``,
+            ``stalled``: :mod:`coavoid.sim.liveness`).
 
     Raises:
         InputError: On an unknown ``kind``, ``kp_reading``, ``detector`` or
@@ -158,7 +160,8 @@ class CooperativeController(StepLoop):
             range (:func:`~coavoid.control.gains.check_gains`), a ``q_goal`` of the wrong
             length or not finite, an ``eta`` not ``(n_pairs,)`` finite values > 0, a
             negative or non-finite ``w_eps``, or ``detour_step < 0``,
-            ``detour_timeout <= 0`` or ``detour_tol <= 0`` (or not finite).
+            ``detour_timeout <= 0``, ``detour_tol <= 0`` or ``goal_tol <= 0`` (or not
+            finite).
     """
 
     cell: Cell
@@ -175,6 +178,7 @@ class CooperativeController(StepLoop):
     detour_mode: str = options.DETOUR_MODE
     phidot_form: str = options.PHIDOT_FORM
     fast_step: bool = True
+    goal_tol: float = options.GOAL_TOL
     _law: LawParams = field(init=False, repr=False)
     _fast: FastStep | None = field(init=False, repr=False, default=None)
     _loop_in_fast: bool = field(init=False, repr=False, default=False)
@@ -209,6 +213,7 @@ class CooperativeController(StepLoop):
         self.detour_timeout = checked_number("detour_timeout", self.detour_timeout,
                                              options.POSITIVE)
         self.detour_tol = checked_number("detour_tol", self.detour_tol, options.POSITIVE)
+        self.goal_tol = checked_number("goal_tol", self.goal_tol, options.POSITIVE)
 
         code = _KIND_CODE[self.kind]
         if self.phidot_form not in options.PHIDOT_FORMS:

@@ -209,6 +209,8 @@ class MpcController(NoInternalStates, StepLoop):
             (and ``COAVOID_MPC_COMPILE`` is not ``0``), ``"never"`` runs them in CasADi's
             virtual machine, ``"inlined"`` builds the earlier single-expression program
             (slow; kept to check the blocks against).
+        goal_tol: Goal tolerance of its runs [rad], finite and > 0 (``converged``,
+            ``stalled``: :mod:`coavoid.sim.liveness`).
         kind: ``"mpc"`` (not an argument).
         detour_step: 0: no detours (not an argument).
         last: The last solve, ``None`` before the first.
@@ -233,6 +235,7 @@ class MpcController(NoInternalStates, StepLoop):
     accept_violation: float = 1e-6
     warm_tolerance: float = 1e-2
     codegen: str = "auto"
+    goal_tol: float = options.GOAL_TOL
     kind: str = field(default=options.MPC_KIND, init=False)
     detour_step: float = field(default=0.0, init=False)
     last: MpcSolution | None = field(default=None, init=False, repr=False)
@@ -259,6 +262,7 @@ class MpcController(NoInternalStates, StepLoop):
         self.q_goal = np.ascontiguousarray(self.q_goal, dtype=float)
         if self.q_goal.shape != (c.n_dof,) or not np.all(np.isfinite(self.q_goal)):
             raise InputError(f"q_goal: expected {c.n_dof} finite values")
+        self.goal_tol = checked_number("goal_tol", self.goal_tol, options.POSITIVE)
         self.control_period = checked_number("mpc control_period (the period of its plan)",
                                              self.control_period, options.POSITIVE)
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, int | np.integer) \
