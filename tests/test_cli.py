@@ -97,6 +97,29 @@ def test_a_bad_goal_tolerance_is_refused_in_one_line(tmp_path: Path, value: str,
     assert not (tmp_path / "x").exists()
 
 
+def test_a_stalled_run_says_so_exits_0_and_its_report_warns(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The mirror swap without deadlock handling under W = delta rests at its saddle from
+    0.12 s (measured): stalled, not ok; the run itself finished, so exit 0."""
+    from coavoid.output.html import run_status
+
+    out = tmp_path / "stuck"
+    assert main(["run", "mirror-deadlock", "--controller", "distance-only", "--no-figures",
+                 "--out", str(out), "--set", "controller.mu_eps=0", "--set",
+                 "duration=3"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-1].startswith("report: ")
+    assert "status stalled (stalled: the arms stopped 0.404 rad short of their goals" \
+        in lines[-2] and "closest pair left-right" in lines[-2]
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "stalled" and m["stall_pair"] == "left-right"
+    assert m["goal_tol"] == 0.001 and m["stall_time"] < 0.2
+    level, headline, detail = run_status(m)
+    assert (level, headline) == ("warn", "STALLED: THE ARMS STOPPED SHORT OF THEIR GOALS")
+    assert detail == m["message"]
+    assert 'data-level="warn"' in (out / "report.html").read_text()
+
+
 def test_usage_errors_are_one_line() -> None:
     proc = run_cli("run")
     assert proc.returncode == 2

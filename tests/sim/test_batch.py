@@ -101,6 +101,9 @@ def _cases() -> dict[str, object]:
         "paper-distance-only": dataclasses.replace(_kind(paper, "distance-only"), **short),
         "paper-apf": dataclasses.replace(_kind(paper, "apf"), **short),
         "mirror-stall": dataclasses.replace(mirror, duration=4.0),
+        # no perturbation and W = delta: the arms rest at the saddle from 0.123 s (stalled)
+        "mirror-stuck": dataclasses.replace(_kind(mirror, "distance-only", mu_eps=0.0),
+                                            duration=4.0),
         "mirror-paper-detector": dataclasses.replace(
             _kind(mirror, "cooperative", deadlock_detector="paper", k_eps=40.0), duration=1.0),
         "remark1": dataclasses.replace(remark, duration=3.0),
@@ -129,10 +132,12 @@ CASES = _cases()
 EXACT = ("status", "message", "collided", "converged", "convergence_time", "t_min_distance",
          "t_end", "avoidance_active_fraction", "perturbation_active_fraction",
          "n_rhs_evaluations", "goal_switches", "switch_events", "integrator", "dt",
-         "duration", "controller", "joint_limit_time", "joint_limit_joint")
+         "duration", "controller", "joint_limit_time", "joint_limit_joint", "goal_tol",
+         "stall_pair")
 CLOSE = ("min_distance", "final_error", "control_energy", "avoidance_energy", "max_torque",
          "smoothness", "lyapunov_initial", "lyapunov_final", "vdot_max",
-         "perturbation_max_power", "max_torque_ratio", "max_velocity_ratio")
+         "perturbation_max_power", "max_torque_ratio", "max_velocity_ratio", "stall_error",
+         "stall_phi")
 
 
 @pytest.fixture(scope="module")
@@ -167,6 +172,9 @@ def test_fast_core_agrees_with_the_reference_simulator(reference, name: str) -> 
         assert got[key] == ref[key], key
     for key in CLOSE:
         assert _close(ref[key], got[key], 1e-9, 1e-12), (key, ref[key], got[key])
+    # the last progress record: the same sample, or the next one when rounding moves e
+    # across 0.95 x the record
+    assert _close(ref["stall_time"], got["stall_time"], 0.0, setup.scenario.dt + 1e-12)
     v0 = abs(ref["lyapunov_initial"] or 1.0)
     assert _close(ref["lyapunov_max_increase"], got["lyapunov_max_increase"], 1e-9, 1e-12 * v0)
     for key in ("path_length", "min_distance_per_pair"):
@@ -177,14 +185,16 @@ def test_fast_core_agrees_with_the_reference_simulator(reference, name: str) -> 
     assert got["step_time_us"] is None and got["simulator"] == "compiled"
 
 
-@pytest.mark.parametrize("name", ["paper-none", "mirror-stall", "three-arms-cooperative",
+@pytest.mark.parametrize("name", ["paper-none", "mirror-stall", "mirror-stuck",
+                                  "three-arms-cooperative",
                                   "random-1-cooperative", "paper-dt-too-large"])
 def test_reference_kernels_reproduce_the_reference_bit_for_bit(reference, name: str
                                                                ) -> None:  # noqa: ANN001
     setup, ref = reference[name]
     got = run_compiled(setup, kernels="reference")
     for key in EXACT + ("min_distance", "final_error", "max_torque", "lyapunov_initial",
-                        "lyapunov_final", "lyapunov_max_increase", "vdot_max"):
+                        "lyapunov_final", "lyapunov_max_increase", "vdot_max", "stall_time",
+                        "stall_error", "stall_phi"):
         assert got[key] == ref[key], key
     assert got["min_distance_per_pair"] == ref["min_distance_per_pair"]
     for key in ("control_energy", "avoidance_energy", "smoothness"):  # sums: rounding only
@@ -202,6 +212,8 @@ def test_the_cases_cover_every_status_and_the_perturbation(reference) -> None:  
     assert [statuses[f"random-{s}-cooperative"] for s in (0, 1, 5)] == \
         ["uncertified", "ok", "uncertified"]
     assert statuses["mirror-stall"] == "uncertified"
+    assert statuses["mirror-stuck"] == "stalled"
+    assert reference["mirror-stuck"][1]["stall_pair"] == "left-right"
     assert reference["mirror-stall"][1]["perturbation_active_fraction"] > 0
     assert reference["paper-cooperative"][1]["converged"]
 

@@ -287,6 +287,16 @@ SAFE = {  # built-in scenario: simulated seconds (the long ones cut short, past 
 }
 
 
+STALLED_AT_THE_CUT = {  # measured on MuJoCo: no 5 % progress over the last second there
+    # the detour supervisor at work, the hands no closer to their goals than at 0.35 s
+    # (1.67 rad off, every pair beyond R at 4 s)
+    "two-pandas-crossing",
+    # the bounded law's arms sliding past each other, 1.79 rad off, no closer than at
+    # 5.6 s (links 7 and 6 at 0.147 m, R = 0.2 m); it converges at 63 s
+    "two-pandas-limits",
+}
+
+
 def test_every_builtin_is_covered() -> None:
     assert set(SAFE) == set(builtin_scenarios())
 
@@ -296,7 +306,7 @@ def test_cooperative_never_touches_on_mujoco(name: str, tmp_path: Path) -> None:
     assert main(["run", name, "--plant", "mujoco", "--out", str(tmp_path), "--no-figures",
                  "--set", f"duration={SAFE[name]}"]) == 0
     m = json.loads((tmp_path / "metrics.json").read_text())
-    assert m["status"] == "ok", m["message"]
+    assert m["status"] == ("stalled" if name in STALLED_AT_THE_CUT else "ok"), m["message"]
     assert m["plant_contacts"] == 0 and not m["collided"]
     assert m["plant_min_distance"] > 0
 

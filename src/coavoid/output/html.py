@@ -39,6 +39,8 @@ REPORT = "report.html"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 #: statuses of a run that finished without a failure of the run itself
 OK_STATUS = "ok"
+#: ... and of one that finished safely short of its goals (a warning, not a failure)
+STALLED_STATUS = "stalled"
 #: statuses that are not a failure of the controller (the run did not apply)
 SKIPPED = ("not applicable", "refused")
 
@@ -229,13 +231,14 @@ def _verdict_class(verdict: str) -> str:
 def run_status(metrics: dict[str, Any]) -> tuple[str, str, str]:
     """Return the banner of one run: its level, headline and detail.
 
-    A run fails when its status is not ``ok`` (``uncertified``: the certificate broke;
-    ``joint_limit``: a joint left its position range), when it collided, or when a
-    contract metric of ``docs/formats.md`` is NaN or infinite; it is a warning when it
-    finished ``ok`` without converging, with its certificate not held
-    (``certificate_held`` false, a MuJoCo run), beyond its arms' effort or velocity limits
-    (``max_torque_ratio``, ``plant_max_torque_ratio`` or ``max_velocity_ratio`` above 1)
-    or with contract keys missing.
+    A run fails when its status is not ``ok`` or ``stalled`` (``uncertified``: the
+    certificate broke; ``joint_limit``: a joint left its position range), when it
+    collided, or when a contract metric of ``docs/formats.md`` is NaN or infinite; it is a
+    warning when it is ``stalled`` (safe, but the arms stopped short of their goals: its
+    message says where), when it finished ``ok`` without converging, with its
+    certificate not held (``certificate_held`` false, a MuJoCo run), beyond its arms'
+    effort or velocity limits (``max_torque_ratio``, ``plant_max_torque_ratio`` or
+    ``max_velocity_ratio`` above 1) or with contract keys missing.
 
     Args:
         metrics: The run's ``metrics.json``.
@@ -256,12 +259,15 @@ def run_status(metrics: dict[str, Any]) -> tuple[str, str, str]:
     if status == "joint_limit":
         return "fail", "JOINT LIMIT: A JOINT LEFT ITS POSITION RANGE", message or \
             "a joint was outside its position range"
-    if status != OK_STATUS:
+    if status not in (OK_STATUS, STALLED_STATUS):
         return "fail", status.upper(), message or f"the run ended with status {status!r}"
     if metrics.get("collided"):
-        return "fail", "COLLISION", "status ok but collided is true"
+        return "fail", "COLLISION", f"status {status} but collided is true"
     if bad:
         return "fail", "NON-FINITE METRICS", f"NaN or infinite: {', '.join(bad)}"
+    if status == STALLED_STATUS:
+        return "warn", "STALLED: THE ARMS STOPPED SHORT OF THEIR GOALS", message or \
+            f"final error {fmt(metrics.get('final_error'))} rad"
     if metrics.get("certificate_held") is False:  # a plant whose status does not say so
         return "warn", "OK, CERTIFICATE NOT HELD", (
             f"V rose by {fmt(metrics.get('certificate_violation'))} J, beyond the tolerance "

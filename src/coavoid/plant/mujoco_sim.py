@@ -59,6 +59,7 @@ from coavoid.errors import InputError
 from coavoid.model.cell import Cell, State
 from coavoid.plant.mujoco_model import JointMap, compose, mujoco_warnings
 from coavoid.sim.limits import joint_limit_status, torque_ratio
+from coavoid.sim.liveness import stalled_status
 from coavoid.sim.result import DEFAULT_RTOL
 from coavoid.sim.simulate import (
     RunLog,
@@ -560,6 +561,8 @@ def simulate_mujoco(
         message = f"{message}: {warned[0]}"
     wall = time.perf_counter() - start
     arrs: dict[str, Any] = log.arrays()
+    status, message = stalled_status(cell, controller, arrs["t"], arrs["q"], arrs["phi"], status,
+                                     message)
     status, message, events = joint_limit_status(cell, arrs["t"], arrs["q"], status, message,
                                                  events)
     k = log.k

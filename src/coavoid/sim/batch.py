@@ -36,7 +36,10 @@ crossing of ``r`` ends the run as ``collision`` at the located time (before the 
 the sample that follows it), and the located minima enter ``min_distance``.  A run that
 finished is ``uncertified`` when its V rose beyond the tolerance
 (:func:`coavoid.sim.metrics.certificate_check`, one segment: no goal switches here; its
-``rtol`` the scenario's).
+``rtol`` the scenario's), and an ``ok`` one ``stalled`` when its arms stopped short of
+their goals (:mod:`coavoid.sim.liveness`: the progress records go sample by sample with
+:func:`~coavoid.sim.liveness.progress_record`, the reference's own step, and the pairs'
+``phi`` of the last sample is kept for the stall's pair).
 
 Kernels.  ``kernels="fast"`` (the default) evaluates the closed loop in
 :func:`_closed_loop`: one compiled function without allocation that computes the planar
@@ -96,6 +99,7 @@ from coavoid.sim.limits import (
     JOINT_LIMIT_TOL,
     joint_limit_outcome,
 )
+from coavoid.sim.liveness import find_stall, progress_record, stall_metrics, stall_outcome
 from coavoid.sim.locate import PHI_PLANAR, PHI_PLANAR_SUMS, locate
 from coavoid.sim.metrics import certificate_metrics, final_drift
 from coavoid.sim.result import DEFAULT_RTOL, FINISHED
@@ -159,7 +163,8 @@ A_VELOCITY_RATIO = 29  # max |qd| / velocity_limit, likewise
 A_JL_SAMPLE = 30  # the first sample with a joint outside its position range (-1: none)
 A_JL_JOINT = 31  # that joint
 A_JL_VALUE = 32  # its angle there
-N_ACC = 33
+A_T_REC = 33  # the time of the last progress record (coavoid.sim.liveness)
+N_ACC = 34
 
 # rows of the limits table ``lim`` of the core (the cell's stacked arm limits)
 LIM_LOWER, LIM_UPPER, LIM_EFFORT, LIM_VELOCITY = range(4)
@@ -196,7 +201,7 @@ def _make_simulate_core(name: str, exact: int) -> Any:
     """
 
     def core(x0, n_steps, dt, law, jp, ap, cell_args, acc, pair_min, path, ring, phi_kind,
-             lim, goal_tol):  # pragma: no cover - compiled
+             lim, goal_tol, pair_end):  # pragma: no cover - compiled
         """Run ``n_steps`` RK4 steps from ``x0``, the results into the output arrays.
 
         Scalar results into ``acc`` (slots ``A_*``), the per-pair minimum distance into
@@ -207,7 +212,9 @@ def _make_simulate_core(name: str, exact: int) -> Any:
         ``cell_args``, the cell's ``kernel_args()``, is used; it gives the pair distances
         between samples in both).  ``lim``: ``(4, n)``, the stacked lower, upper, effort and
         velocity limits (rows ``LIM_*``; infinite: none).  ``goal_tol``: the goal tolerance
-        [rad] of ``converged``.
+        [rad] of ``converged``; the progress records of :mod:`coavoid.sim.liveness` go
+        sample by sample (the last record's time into slot ``A_T_REC``) and every pair's
+        ``phi`` at the last sample into ``pair_end``.
         """
         offsets = law.offsets
         pair_arms = law.pair_arms
@@ -235,6 +242,8 @@ def _make_simulate_core(name: str, exact: int) -> Any:
         collided = False
         err = np.nan
         last_bad = -1
+        record = np.nan  # the progress record (coavoid.sim.liveness.progress_record)
+        t_rec = 0.0
         e_s, e_c, ea_s, ea_c, sm_s, sm_c = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         max_u = -np.inf
         active = 0
@@ -320,6 +329,7 @@ def _make_simulate_core(name: str, exact: int) -> Any:
                     t_best = t
                 for k in range(n_pairs):
                     v = ls.phi[k]
+                    pair_end[k] = v
                     if i == 0 or np.isnan(v) or (not np.isnan(pair_min[k]) and v < pair_min[k]):
                         pair_min[k] = v
                     if v <= pp[PAIR_R, k]:
@@ -389,6 +399,11 @@ def _make_simulate_core(name: str, exact: int) -> Any:
             err = np.sqrt(e2)
             if not err <= goal_tol:
                 last_bad = i
+            if i == 0:
+                record = err
+                t_rec = t
+            else:
+                record, t_rec = progress_record(record, t_rec, t, err)
             if any_a:
                 active += 1
             any_eps = False
@@ -522,6 +537,7 @@ def _make_simulate_core(name: str, exact: int) -> Any:
         acc[A_JL_SAMPLE] = jl_sample
         acc[A_JL_JOINT] = jl_joint
         acc[A_JL_VALUE] = jl_value
+        acc[A_T_REC] = t_rec
 
 
     # --- Python entry points ---------------------------------------------------------------
@@ -679,6 +695,7 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
     n_steps = int(round(duration / dt))
     acc = np.full(N_ACC, np.nan)
     pair_min = np.full(cell.n_pairs, np.nan)
+    pair_end = np.full(cell.n_pairs, np.nan)
     path = np.zeros(cell.n_arms)
     window = min(float(drift_window), 0.5 * duration)
     ring = np.zeros((int(math.ceil(window / dt)) + 2, q0.shape[0]))
@@ -689,10 +706,10 @@ def run_compiled(setup: Any, duration: float | None = None, dt: float | None = N
                                          ("lower", "upper", "effort_limit", "velocity_limit")]))
     _SIMULATE_CORES[exact](x0, n_steps, dt, law, jp, ap, cell.kernel_args(), acc, pair_min,
                            path, ring, PHI_PLANAR if exact else PHI_PLANAR_SUMS, lim,
-                           float(ctrl.goal_tol))
+                           float(ctrl.goal_tol), pair_end)
     wall = time.perf_counter() - t0
     rtol = float(getattr(getattr(setup, "scenario", None), "rtol", DEFAULT_RTOL))
-    m = _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels, rtol)
+    m = _metrics(cell, ctrl, acc, pair_min, path, duration, dt, wall, kernels, rtol, pair_end)
     m["final_drift"] = _final_drift(ring, int(acc[A_SAMPLES]), dt, window)
     return m
 
@@ -731,7 +748,7 @@ def _message(cell: Cell, code: int, acc: np.ndarray, dt: float) -> str:
 
 def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min: np.ndarray,
              path: np.ndarray, duration: float, dt: float, wall: float, kernels: str,
-             rtol: float = DEFAULT_RTOL) -> dict[str, Any]:
+             rtol: float, pair_end: np.ndarray) -> dict[str, Any]:
     code = int(acc[A_STATUS])
     status = _STATUS_NAMES[code]
     rise = float(acc[A_CERT_RISE])
@@ -740,6 +757,14 @@ def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min:
     message = _message(cell, code, acc, dt)
     if status == "ok" and not rise <= tol:
         status, message = "uncertified", uncertified_message(rise, t_rise, tol)
+    samples = int(acc[A_SAMPLES])
+    steps = int(acc[A_STEPS])
+    t_end = (samples - 1) * dt
+    goal_tol = float(ctrl.goal_tol)
+    # the stall (coavoid.sim.liveness.stalled_status), then the position limits
+    stall = find_stall(cell, float(acc[A_FINAL_ERROR]), t_end, float(acc[A_T_REC]), pair_end,
+                       goal_tol)
+    status, message = stall_outcome(cell, status, message, stall, goal_tol)
     jl_sample = int(acc[A_JL_SAMPLE])
     t_jl = jl_sample * dt if jl_sample >= 0 else None
     if t_jl is not None:  # the position limits, as coavoid.sim.limits.joint_limit_status
@@ -748,9 +773,6 @@ def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min:
                                   float(acc[A_JL_VALUE]), t_end_event)
         if out is not None:
             status, message = out
-    samples = int(acc[A_SAMPLES])
-    steps = int(acc[A_STEPS])
-    t_end = (samples - 1) * dt
     m: dict[str, Any] = {}
     if cell.n_pairs:
         m["min_distance"] = _f(acc[A_MIN_DIST])
@@ -808,7 +830,8 @@ def _metrics(cell: Cell, ctrl: CooperativeController, acc: np.ndarray, pair_min:
         else None
     # the compiled cores run the paper's (unbounded) law: no guarantee where limits exist
     m["limits_guaranteed"] = False if effort_limited or velocity_limited else None
-    m["goal_tol"] = float(ctrl.goal_tol)
+    m["goal_tol"] = goal_tol
+    m.update(stall_metrics(cell, stall))
     return m
 
 

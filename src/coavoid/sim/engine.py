@@ -78,6 +78,7 @@ from coavoid.model.cell import Cell
 from coavoid.model.cell_kernels import chain_cell_state, planar_cell_state
 from coavoid.sim.fused import _closed_loop, _pack, _workspace, chain_closed_loop, chain_loop_work
 from coavoid.sim.limits import joint_limit_status
+from coavoid.sim.liveness import stalled_status
 from coavoid.sim.locate import (
     PHI_CHAIN,
     PHI_PLANAR,
@@ -571,6 +572,8 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
             status, message = "ok", "finished"
             if has_certificate(controller):
                 status, message = certified(arrs["t"], arrs["V"], arrs["Vdot"], events, rtol)
+    status, message = stalled_status(cell, controller, arrs["t"], arrs["q"], arrs["phi"], status,
+                                     message)
     status, message, events = joint_limit_status(cell, arrs["t"], arrs["q"], status, message,
                                                  events)
     return SimulationResult(

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from coavoid.model.cell import Cell
+from coavoid.sim.status import FINISHED
 
 __all__ = ["JOINT_LIMIT_TOL", "first_joint_limit", "gravity_torques",
            "joint_limit_message", "joint_limit_outcome", "joint_limit_status",
@@ -129,7 +130,8 @@ def joint_limit_outcome(cell: Cell, status: str, t_j: float, joint: int, value: 
     """Return the status and message of a run whose joint left its range, or ``None``.
 
     The precedence (``sim/status.py``, ``joint_limit``): the status becomes
-    ``joint_limit`` when the run finished (``ok``, ``uncertified``), and otherwise when
+    ``joint_limit`` when the run finished (``ok``, ``uncertified``, ``stalled``: the
+    statuses of :data:`~coavoid.sim.status.FINISHED`), and otherwise when
     the limit came strictly before the event that ended the run, ``t_j < t_end``: a
     ``collision`` at or before the limit wins (it is the more severe), and of
     ``diverged``, ``timeout`` and ``infeasible`` the earlier event wins (at the same
@@ -147,7 +149,7 @@ def joint_limit_outcome(cell: Cell, status: str, t_j: float, joint: int, value: 
         ``("joint_limit", message)``, or ``None`` when the status stays.
     """
     text = joint_limit_message(cell, t_j, joint, value)
-    if status in ("ok", "uncertified"):
+    if status in FINISHED:
         return "joint_limit", text
     if not t_j < t_end:
         return None

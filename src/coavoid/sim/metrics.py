@@ -18,6 +18,7 @@ from coavoid.sim.limits import (
     gravity_torques,
     torque_ratio,
 )
+from coavoid.sim.liveness import goal_error, run_stall, stall_metrics
 from coavoid.sim.status import FINISHED
 
 if TYPE_CHECKING:
@@ -215,9 +216,10 @@ def tracking_error(res: SimulationResult) -> np.ndarray:
         res: A run; the goal is its controller's ``q_goal``.
 
     Returns:
-        The Euclidean norm of the error over the stacked joints [rad], ``(T,)``.
+        The Euclidean norm of the error over the stacked joints [rad], ``(T,)``
+            (:func:`coavoid.sim.liveness.goal_error`).
     """
-    return np.linalg.norm(res.q - res.controller.q_goal, axis=1)
+    return goal_error(res.q, res.controller.q_goal)
 
 
 def limit_metrics(res: SimulationResult) -> dict[str, Any]:
@@ -308,10 +310,10 @@ def compute_metrics(res: SimulationResult) -> dict[str, Any]:
     - ``collided``: some ``phi <= r`` was logged or located, or the status is
       ``collision``;
     - ``final_error`` [rad]: ``e(T)``;
-    - ``converged``: ``e(T) <= goal_tol`` (the controller's goal tolerance), status
-      ``ok`` or ``uncertified`` and the run reached its duration; ``convergence_time``
-      [s] the first sample from which ``e`` stays within the tolerance (``None`` unless
-      converged);
+    - ``converged``: ``e(T) <= goal_tol`` (the controller's goal tolerance), a status
+      of :data:`~coavoid.sim.status.FINISHED` and the run reached its duration;
+      ``convergence_time`` [s] the first sample from which ``e`` stays within the
+      tolerance (``None`` unless converged);
     - ``control_energy``: ``∫ |u|² dt`` [N² m² s]; ``max_torque`` [N m]: ``max |u_j|``;
     - ``avoidance_active_fraction``: the share of samples with ``u_a ≠ 0``;
     - ``lyapunov_max_increase``: ``max_k (V_{k+1} − V_k)``;
@@ -334,8 +336,11 @@ def compute_metrics(res: SimulationResult) -> dict[str, Any]:
     ``perturbation_max_power`` [W] (``max |qdᵀ u_eps|``), ``integrator``, ``dt``,
     ``duration``, ``n_rhs_evaluations``, ``switch_events`` (the event-locating
     integrator's ``phidot = 0`` switches), ``wall_time_s``, ``controller`` (its kind),
-    ``simulator``, the limits' keys :data:`LIMIT_KEYS` (:func:`limit_metrics`) and
-    ``goal_tol`` [rad], the tolerance of ``converged``.
+    ``simulator``, the limits' keys :data:`LIMIT_KEYS` (:func:`limit_metrics`),
+    ``goal_tol`` [rad], the tolerance of ``converged``, and the stall's metrics
+    ``stall_time`` [s], ``stall_error`` [rad], ``stall_pair``, ``stall_phi`` [m]
+    (:func:`coavoid.sim.liveness.stall_metrics`: ``None`` unless the run is stuck at its
+    end, whatever its status).
 
     Args:
         res: A run.
@@ -438,4 +443,5 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
     m["simulator"] = res.simulator
     m.update(limit_metrics(res))
     m["goal_tol"] = goal_tol
+    m.update(stall_metrics(cell, run_stall(cell, t, err, res.phi, goal_tol)))
     return m

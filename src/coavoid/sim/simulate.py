@@ -42,6 +42,7 @@ from coavoid.errors import InputError
 from coavoid.model.cell import Cell, State
 from coavoid.model.cell_kernels import planar_cell_state
 from coavoid.sim.limits import joint_limit_status
+from coavoid.sim.liveness import stalled_status
 from coavoid.sim.result import DEFAULT_RTOL, SimulationResult
 from coavoid.sim.steps import BETWEEN_S_TOL as BETWEEN_S_TOL
 from coavoid.sim.steps import BETWEEN_SPEED_FACTOR as BETWEEN_SPEED_FACTOR
@@ -445,6 +446,8 @@ def simulate(
     # the certificate is that of the continuous law, and only the closed-form kinds have one
     if status == "ok" and not hold and has_certificate(controller):
         status, message = certified(arrs["t"], arrs["V"], arrs["Vdot"], events, rtol)
+    status, message = stalled_status(cell, controller, arrs["t"], arrs["q"], arrs["phi"], status,
+                                     message)
     status, message, events = joint_limit_status(cell, arrs["t"], arrs["q"], status, message,
                                                  events)
     return SimulationResult(
