@@ -158,6 +158,11 @@ def _metrics(status: str = "ok", *, collided: bool = False, converged: bool = Fa
     (_metrics(final_error=0.0499, final_drift=0.001), "unsettled"),  # near the goal
     (_metrics(final_error=0.3, final_drift=0.01), "unsettled"),  # still moving
     (_metrics(final_error=0.3, final_drift=None), "unsettled"),  # no drift measured
+    # stalled (no 5 % progress over the last second): a finished run, by what it reached
+    (_metrics("stalled", final_error=0.3, final_drift=0.001), "deadlock"),
+    (_metrics("stalled", final_error=0.3, final_drift=0.02), "unsettled"),  # chatters
+    (_metrics("stalled", final_error=0.01, final_drift=0.0), "unsettled"),  # near the goal
+    (_metrics("stalled", collided=True), "collision"),
     (_metrics("diverged", final_error=None, final_drift=None), "diverged"),
     (_metrics("timeout"), "timeout"),
     (_metrics("collision", collided=True, final_drift=0.5), "collision"),
@@ -203,6 +208,44 @@ def test_summary_counts_an_unknown_status_as_a_run_that_did_not_converge(
     assert (coop["convergence"]["k"], coop["convergence"]["n"]) == (1, 4)
     assert (coop["collision"]["k"], coop["deadlock"]["k"]) == (1, 1)
     assert coop["convergence_time"]["n"] == 1
+
+
+def test_summary_counts_stalled_runs_and_keeps_their_distances(tmp_path: Path) -> None:
+    """A stalled run was ok before the status existed: it counts in the distances and the
+    energies as before, apart in its own count, and never as a convergence."""
+    from coavoid.campaign.runner import Task, _row
+    from coavoid.campaign.store import PartWriter, write_meta
+
+    spec = tiny(n_scenarios=4, controllers=["cooperative"])
+    cases = [{**_metrics(converged=True, final_error=1e-4, final_drift=0.0),
+              "min_distance": 0.3, "control_energy": 1.0, "convergence_time": 1.0},
+             {**_metrics("stalled", final_error=0.3, final_drift=0.0), "min_distance": 0.2,
+              "control_energy": 2.0, "stall_time": 0.5, "stall_pair": "arm0-arm1"},
+             {**_metrics("stalled", final_error=0.3, final_drift=0.5), "min_distance": 0.25,
+              "control_energy": 3.0},
+             {**_metrics("uncertified", converged=True, final_error=1e-4),
+              "min_distance": 0.01, "control_energy": 9.0, "convergence_time": 2.0}]
+    out = tmp_path / "stalled"
+    out.mkdir()
+    write_meta(out, {"name": spec.name, "identity": spec.identity(), "spec": spec.to_dict(),
+                     "sessions": []})
+    writer = PartWriter(out)
+    writer.add([_row(spec, Task(i, 0, "cooperative"), None, None, m, 0.1)
+                for i, m in enumerate(cases)])
+    writer.flush()
+    rows = read_runs(out).sort_by("run_key").to_pylist()
+    assert [r["stall_pair"] for r in rows] == [None, "arm0-arm1", None, None]
+    assert rows[1]["stall_time"] == 0.5
+    summarize(out)
+    coop = json.loads((out / "summary.json").read_text())["controllers"]["cooperative"]
+    assert coop["simulated"] == 4 and coop["stalled"] == 2 and coop["uncertified"] == 1
+    assert coop["outcomes"] == {"converged": 2, "deadlock": 1, "unsettled": 1}
+    assert (coop["convergence"]["k"], coop["deadlock"]["k"]) == (2, 1)
+    # the distances and energies of the ok and stalled runs, not of the uncertified one
+    assert coop["min_distance"]["n"] == 3 and coop["min_distance"]["min"] == 0.2
+    assert coop["control_energy"]["max"] == 3.0
+    md = (out / "summary.md").read_text()
+    assert "goal_tol = 0.001 rad" in md and "`ok` or `stalled`" in md
 
 
 class _Interrupt:

@@ -349,3 +349,13 @@ def test_robustness_quick(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     capsys.readouterr()
     assert main(["robustness", "--out", str(out), "--scenarios", "nope"]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_a_stalled_run_is_safe_and_says_why_it_did_not_converge() -> None:
+    from coavoid.studies.robustness import _verdicts
+
+    m = {"plant_contacts": 0, "collided": False, "status": "stalled", "converged": False,
+         "final_error": 0.404, "t_end": 3.0}
+    assert _verdicts(m) == (None, "stalled at 0.404 rad")
+    # a run that stopped early is not shown safe: stalled is a finished run, not that
+    assert _verdicts({**m, "status": "diverged"})[0] == "diverged at 3 s, no contact before"

@@ -227,16 +227,17 @@ def classify(m: dict[str, Any]) -> str:
         m: The run's metrics (as :func:`run_one` returns them).
 
     Returns:
-        ``converged``; ``collision``; ``deadlock`` (finished without collision or
-            convergence, still ``DEADLOCK_ERROR`` rad or more from the goal, and moved less
-            than ``DEADLOCK_DRIFT`` rad in the last second); ``unsettled`` (any other run
+        ``converged``; ``collision``; ``deadlock`` (finished, a status of
+            :data:`~coavoid.sim.status.FINISHED`, without collision or convergence,
+            still ``DEADLOCK_ERROR`` rad or more from the goal, and moved less than
+            ``DEADLOCK_DRIFT`` rad in the last second); ``unsettled`` (any other run
             that finished without converging); else its status (``diverged``, ``timeout``,
             ``infeasible``, ``not applicable``, ``refused``, ``error``).
     """
     status = m.get("status")
     if m.get("collided"):
         return "collision"
-    if status not in FINISHED:  # an uncertified run is classified by what it reached
+    if status not in FINISHED:  # an uncertified or stalled run: by what it reached
         return str(status)
     if m.get("converged"):
         return "converged"

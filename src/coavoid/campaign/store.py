@@ -61,6 +61,10 @@ COLUMNS: list[tuple[str, str]] = [
     ("max_torque_ratio", "float"), ("max_velocity_ratio", "float"),
     ("joint_limit_time", "float"), ("joint_limit_joint", "str"),
     ("limits_guaranteed", "bool"),
+    # liveness (coavoid.sim.liveness): the goal tolerance of converged, and the stall's
+    # metrics, null unless the run was stuck at its end
+    ("goal_tol", "float"), ("stall_time", "float"), ("stall_error", "float"),
+    ("stall_pair", "str"), ("stall_phi", "float"),
 ]
 SCHEMA = pa.schema([pa.field(name, _TYPES[kind]) for name, kind in COLUMNS])
 #: Columns that measure this machine rather than the run (left out of determinism checks).

@@ -5,17 +5,19 @@
 
 * a run is *simulated* when it has a status other than those of
   :data:`coavoid.campaign.store.NOT_SIMULATED` (``ok``, ``collision``, ``diverged``,
-  ``timeout``, ``infeasible``, ``uncertified`` (also counted on its own), and any status
-  a newer simulator adds); runs that do not apply to a controller, that the build refused,
-  or that raised or lost their worker are counted apart and left out of every rate;
+  ``timeout``, ``infeasible``, ``uncertified`` and ``stalled`` (each also counted on its
+  own), ``joint_limit``, and any status a newer simulator adds); runs that do not apply
+  to a controller, that the build refused, or that raised or lost their worker are
+  counted apart and left out of every rate;
 * rates are shares of the simulated runs: *collision* (any ``phi <= r``), *convergence*
   (``converged`` of ``docs/formats.md``), *deadlock* (:func:`coavoid.campaign.runner.classify`);
   each with its exact Clopper-Pearson 95 % interval, and the collision rate also with the
   exact one-sided 95 % upper bound (``1 - 0.05^(1/n)`` when no run collided);
 * distributions of minimum distance and control energy are over the runs that finished
-  ``ok``; convergence time over the converged runs;
+  ``ok`` or ``stalled`` (:data:`coavoid.sim.status.SOUND`: finished with the certificate
+  held, at the goals or short of them); convergence time over the converged runs;
 * paired comparisons take the runs of two controllers on the same scenario and sweep point
-  that both finished ``ok``;
+  that both finished ``ok`` or ``stalled``;
 * a gain sweep's Pareto front is over its points (per controller), minimizing
   (-median minimum distance, median control energy, median convergence time), among the
   points without a collision.
@@ -34,9 +36,11 @@ import numpy as np
 from coavoid._version import __version__
 from coavoid.campaign import store
 from coavoid.campaign.stats import clopper_pearson, pareto_mask, upper_bound
+from coavoid.control.options import GOAL_TOL
 from coavoid.errors import InputError
 from coavoid.output.files import write_json
 from coavoid.output.format import format_value
+from coavoid.sim.status import SOUND
 
 __all__ = ["summarize"]
 
@@ -102,11 +106,20 @@ def _quantiles(x: np.ndarray) -> dict[str, Any]:
             "max": float(x.max()), "mean": float(x.mean())}
 
 
+def _sound(runs: _Runs) -> np.ndarray:
+    """Which rows finished with the certificate held (:data:`~coavoid.sim.status.SOUND`).
+
+    Their distances and energies count: ``ok`` runs and ``stalled`` ones (short of their
+    goals), as before the ``stalled`` status existed (such a run was ``ok``).
+    """
+    return np.isin(runs["status"], SOUND)
+
+
 def _controller_stats(runs: _Runs, sel: np.ndarray) -> dict[str, Any]:
     status, outcome = runs["status"][sel], runs["outcome"][sel]
     sim = _simulated(status)
     n = int(sim.sum())
-    ok = sel & (runs["status"] == "ok")
+    ok = sel & _sound(runs)
     conv = sel & (runs["outcome"] == "converged")
     k_col = int((outcome[sim] == "collision").sum())
     out: dict[str, Any] = {
@@ -114,6 +127,7 @@ def _controller_stats(runs: _Runs, sel: np.ndarray) -> dict[str, Any]:
         "not_applicable": int((status == "not applicable").sum()),
         "refused": int((status == "refused").sum()), "error": int((status == "error").sum()),
         "uncertified": int((status == "uncertified").sum()),
+        "stalled": int((status == "stalled").sum()),
         "outcomes": {str(o): int((outcome == o).sum()) for o in sorted(set(outcome))},
         "collision": {**_rate(k_col, n),
                       "upper95": upper_bound(k_col, n, CONFIDENCE) if n else None},
@@ -163,7 +177,7 @@ def _index(runs: _Runs, controller: str) -> dict[tuple[int, int], int]:
 def _paired(runs: _Runs, a: str, b: str) -> dict[str, Any]:
     ia, ib = _index(runs, a), _index(runs, b)
     common = [(ia[k], ib[k]) for k in sorted(set(ia) & set(ib))
-              if runs["status"][ia[k]] == "ok" and runs["status"][ib[k]] == "ok"]
+              if runs["status"][ia[k]] in SOUND and runs["status"][ib[k]] in SOUND]
     out: dict[str, Any] = {"a": a, "b": b, "n": len(common)}
     for key, label in (("min_distance", "closer"), ("control_energy", "less_energy")):
         va = np.array([runs[key][i] for i, _ in common])
@@ -215,7 +229,7 @@ def _sweep(runs: _Runs, meta: dict[str, Any]) -> dict[str, Any] | None:
         for p in sorted({int(x) for x in runs["sweep_point"][runs["controller"] == c]}):
             sel = (runs["controller"] == c) & (runs["sweep_point"] == p)
             s = sel & sim
-            ok = sel & (runs["status"] == "ok")
+            ok = sel & _sound(runs)
             conv = sel & (runs["outcome"] == "converged")
             first = int(np.nonzero(sel)[0][0])
             n = int(s.sum())
@@ -328,7 +342,7 @@ def _ecdf(runs: _Runs, controllers: Sequence[str], key: str, mask: np.ndarray,
 
 def _boxes(runs: _Runs, controllers: Sequence[str], path: Path) -> Path:
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
-    ok = runs["status"] == "ok"
+    ok = _sound(runs)
     panels = (("min_distance", ok, "minimum distance [m]", False),
               ("control_energy", ok, "control energy [N² m² s]", True),
               ("convergence_time", runs["outcome"] == "converged", "convergence time [s]",
@@ -472,9 +486,9 @@ def summarize(out: Path, report_dir: Path | None = None) -> Path:
 
     figs = {"rates": _rates_figure(per, controllers, rep / "rates.png"),
             "min_distance": _ecdf(runs, controllers, "min_distance",
-                                       runs["status"] == "ok", "minimum distance [m]",
+                                       _sound(runs), "minimum distance [m]",
                                        rep / "min_distance.png", line=r),
-            "energy": _ecdf(runs, controllers, "control_energy", runs["status"] == "ok",
+            "energy": _ecdf(runs, controllers, "control_energy", _sound(runs),
                                  "control energy [N² m² s]", rep / "energy.png", log=True),
             "convergence_time": _ecdf(runs, controllers, "convergence_time",
                                       runs["outcome"] == "converged", "convergence time [s]",
@@ -494,6 +508,11 @@ def summarize(out: Path, report_dir: Path | None = None) -> Path:
     write_json(_finite(summary), rep / "summary.json")
     (rep / "summary.md").write_text(_markdown(summary, meta, controllers))
     return rep / "summary.md"
+
+
+def _goal_tol(meta: dict[str, Any]) -> float:
+    """The campaign's goal tolerance [rad]: its ``[controller] goal_tol`` (every run's)."""
+    return float(meta.get("spec", {}).get("controller", {}).get("goal_tol", GOAL_TOL))
 
 
 def _finite(x: Any) -> Any:
@@ -564,8 +583,8 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
                      + f": it escaped {_pct(pt['escaped'])} of the deadlocks.")
         lines += ["## Deadlocks with and without the perturbation", "", text, ""]
     lines += ["## Distributions", "",
-              "Minimum distance and control energy over the runs that finished `ok`, "
-              "convergence time over the converged runs: median [5 %, 95 %].", "",
+              "Minimum distance and control energy over the runs that finished `ok` or "
+              "`stalled`, convergence time over the converged runs: median [5 %, 95 %].", "",
               "| controller | min distance [m] | control energy | convergence time [s] "
               "| step [µs] | run wall time [s] |", "|---|---|---|---|---|---|"]
 
@@ -597,7 +616,8 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
     lines.append("")
     if s["paired"]:
         lines += ["## Paired comparisons (claims 3 and 4)", "",
-                  "Same scenario and sweep point, both runs `ok`: the share of pairs where "
+                  "Same scenario and sweep point, both runs `ok` or `stalled`: the share of "
+                  "pairs where "
                   "`cooperative` passes strictly closer (smaller minimum distance: less "
                   "conservative, claim 3) and uses strictly less control energy over the "
                   "whole run, start-up transient included (claim 4; the reproduction "
@@ -642,14 +662,17 @@ def _markdown(s: dict[str, Any], meta: dict[str, Any], controllers: Sequence[str
             lines.append("")
     lines += ["## Definitions", "",
               "- *simulated*: the run finished with a status (ok, collision, diverged, timeout, "
-              "infeasible, uncertified, ...; uncertified: its V rose beyond the integration "
-              "tolerance, and it is classified by what it reached); not applicable, refused and "
-              "error rows (an exception, or a worker process that died) are left out of the rates.",
+              "infeasible, uncertified, stalled, ...; uncertified: its V rose beyond the "
+              "integration tolerance; stalled: it ended above goal_tol with no 5 % progress "
+              "over the last second; both are classified by what they reached); not "
+              "applicable, refused and error rows (an exception, or a worker process that "
+              "died) are left out of the rates.",
               "- *collision*: some pair reached φ ≤ r. *convergence*: `converged` of "
-              "docs/formats.md (‖q − q_goal‖ ≤ 1e-3 rad reached and kept to the end).",
-              "- *deadlock*: finished `ok` without collision or convergence, still ≥ 0.05 rad "
-              "from the goal, and moved < 0.01 rad over the last second. *unsettled*: any "
-              "other `ok` run that did not converge.",
+              f"docs/formats.md (‖q − q_goal‖ ≤ goal_tol = {_goal_tol(meta):g} rad reached "
+              "and kept to the end).",
+              "- *deadlock*: finished (`ok` or `stalled`) without collision or convergence, "
+              "still ≥ 0.05 rad from the goal, and moved < 0.01 rad over the last second. "
+              "*unsettled*: any other finished run that did not converge.",
               "- Intervals: exact binomial (Clopper–Pearson) at 95 %; runs of one "
               "controller are independent draws of the generator, runs of two controllers "
               "on one scenario are paired.", ""]

@@ -78,6 +78,11 @@ METRIC_HEADERS: dict[str, str] = {
     "joint_limit_joint": "joint outside its range",
     "limits_guaranteed": "bounded-torque theorem held",
     "plant_max_torque_ratio": "MuJoCo: max applied torque / effort limit",
+    "goal_tol": "goal tolerance [rad]",
+    "stall_time": "no progress since [s]",
+    "stall_error": "stalled at error [rad]",
+    "stall_pair": "closest pair at the stall",
+    "stall_phi": "its distance at the end [m]",
 }
 """The report header, with its unit, of each metric key (``docs/formats.md``)."""
 

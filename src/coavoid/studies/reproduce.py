@@ -28,6 +28,7 @@ from coavoid.scenarios.build import Setup, build
 from coavoid.sim.metrics import compute_metrics, end_effector_paths
 from coavoid.sim.result import FINISHED
 from coavoid.sim.simulate import SimulationResult
+from coavoid.sim.status import SOUND
 from coavoid.studies.pool import map_jobs
 
 BASELINES = ("none", "distance-only", "apf", "cooperative")
@@ -406,7 +407,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     for kind in ("cooperative", "distance-only"):
         for dt in steps:
             res, m = got(f"step-{kind}-{dt:g}")
-            if m["status"] == "ok":
+            if m["status"] in SOUND:
                 m.update(_task_measures(res, t_window, None))
             study.append({"controller": kind, "integrator": "rk4", **m})
         m = done[f"step-{kind}-adaptive"][1]
@@ -710,8 +711,8 @@ def _claims(main: dict[str, dict[str, Any]], adaptive: dict[str, dict[str, Any]]
     coop_runs = [s for s in study if s["controller"] == "cooperative"]
     finished = [s for s in coop_runs if s["status"] in FINISHED]
     unsafe = [s for s in coop_runs if s["collided"]]
-    failed = [s for s in coop_runs if s["status"] != "ok"]  # uncertified named too
-    safe_all = not unsafe and adap["status"] == "ok" and not adap["collided"]
+    failed = [s for s in coop_runs if s["status"] not in SOUND]  # uncertified named too
+    safe_all = not unsafe and adap["status"] in SOUND and not adap["collided"]
     add(1, "Safety: the distance stays above r (Theorem 1)",
         "holds" if safe_all else "does not hold",
         f"cooperative min distance {_fmt(c['min_distance'])} m at 1 ms RK4, "
@@ -751,7 +752,7 @@ def _claims(main: dict[str, dict[str, Any]], adaptive: dict[str, dict[str, Any]]
     sweep = ex.get("sweep", [])
 
     def safe(m: dict[str, Any]) -> bool:
-        return m["status"] == "ok" and not m["collided"]
+        return m["status"] in SOUND and not m["collided"]
 
     both = [x for x in sweep if safe(x["cooperative"]) and safe(x["distance-only"])]
     closer_at = [x for x in both if x["cooperative"]["min_distance"]
@@ -819,7 +820,7 @@ def _claims(main: dict[str, dict[str, Any]], adaptive: dict[str, dict[str, Any]]
         return " / ".join(_fmt(rows[k].get(key)) for k in ks)
 
     rk_half = [x for x in study if x["controller"] in ("cooperative", "distance-only")
-               and x["integrator"] == "rk4" and x["status"] == "ok"]
+               and x["integrator"] == "rk4" and x["status"] in SOUND]
     by_dt: dict[float, dict[str, Any]] = {}
     for x in rk_half:
         by_dt.setdefault(x["dt"], {})[x["controller"]] = x
@@ -942,7 +943,7 @@ def _claims(main: dict[str, dict[str, Any]], adaptive: dict[str, dict[str, Any]]
         b = balance.get(which, {})
         return ", ".join(f"{k} {_fmt(v)}" for k, v in b.items() if k not in ("t", "speed"))
 
-    if paper_a["status"] == "ok":
+    if paper_a["status"] in SOUND:
         paper_exact = (f"{_fmt(100 * paper_a['perturbation_active_fraction'])} % on the "
                        f"event-locating run (final error {_fmt(paper_a['final_error'])} rad)")
     else:

@@ -175,6 +175,8 @@ def _verdicts(m: dict[str, Any]) -> tuple[str | None, str | None]:
             unconverged = m["status"]
         elif m["status"] == "collision":
             unconverged = "stopped at the collision"
+        elif m["status"] == "stalled":
+            unconverged = f"stalled at {_fmt(m['final_error'], 3)} rad"
         else:
             unconverged = f"final error {_fmt(m['final_error'], 3)} rad"
     return unsafe, unconverged
@@ -443,8 +445,9 @@ def _markdown(rows: list[dict[str, Any]], summaries: list[dict[str, Any]],
              "contact between arms, or the controller's distance reached its collision set "
              "(phi <= r, which ends the run), or the run stopped early (diverged) without "
              "either, so that its safety is not shown. *Converged*: final error <= "
-             f"goal_tol ({_tolerances(rows)} rad) reached and kept to the end, status ok. "
-             "*Safe up to* / *converges up to* is the last "
+             f"goal_tol ({_tolerances(rows)} rad) reached and kept to the end, status ok "
+             "(*stalled*: the arms stopped short of it, no 5 % progress over the last "
+             "second). *Safe up to* / *converges up to* is the last "
              "value before the first failure (`nominal`: the failure is at the first value "
              "swept). Every failing value is listed, since a sweep need not be monotone. "
              f"The disturbance decays with tau = {DISTURBANCE_TAU:g} s at "
