@@ -269,3 +269,14 @@ def test_the_compiled_core_reads_the_goal_tolerance() -> None:
         assert got["status"] == ref["status"] == status
         assert got["converged"] == ref["converged"] == (status == "ok")
         assert got["convergence_time"] == ref["convergence_time"]
+
+
+def test_the_mujoco_plant_applies_the_same_rule() -> None:
+    pytest.importorskip("mujoco")
+    scenario = _mirror(kind="distance-only", mu_eps=0.0).replace(duration=2.0)
+    res = build(scenario.replace(plant={"engine": "mujoco"})).run()
+    m = res.metrics()
+    # measured: the same rest at the saddle, from 0.129 s (0.404 rad off, phi 0.124 m)
+    assert res.integrator.startswith("mujoco") and m["status"] == res.status == "stalled"
+    assert m["stall_pair"] == "left-right" and m["stall_time"] < 0.2
+    assert m["stall_error"] == pytest.approx(0.404, abs=2e-3)
