@@ -288,16 +288,33 @@ SAFE = {  # built-in scenario: simulated seconds (the long ones cut short, past 
 }
 
 
+STALLED_AT_THE_CUT = {  # measured on MuJoCo: no 5 % progress over the last second there
+    # the detour supervisor at work, the hands no closer to their goals than at 0.35 s
+    # (1.67 rad off, every pair beyond R at 4 s)
+    "two-pandas-crossing",
+    # the bounded law's arms sliding past each other, 1.79 rad off, no closer than at
+    # 5.6 s (links 7 and 6 at 0.147 m, R = 0.2 m); it converges at 63 s
+    "two-pandas-limits",
+    # the Panda waits while the parked UR5 yields: 1.45 rad off, no closer than at 14.9 s,
+    # no pair within R at 21 s; it converges at 81.5 s
+    "three-arms-limits",
+}
+
+
+ADAPTIVE = {"paper-limits"}  # built on coavoid's adaptive integrator; MuJoCo steps at dt
+
+
 def test_every_builtin_is_covered() -> None:
     assert set(SAFE) == set(builtin_scenarios())
 
 
 @pytest.mark.parametrize("name", sorted(SAFE))
 def test_cooperative_never_touches_on_mujoco(name: str, tmp_path: Path) -> None:
+    extra = ["--set", "integrator=rk4"] if name in ADAPTIVE else []
     assert main(["run", name, "--plant", "mujoco", "--out", str(tmp_path), "--no-figures",
-                 "--set", f"duration={SAFE[name]}"]) == 0
+                 "--set", f"duration={SAFE[name]}", *extra]) == 0
     m = json.loads((tmp_path / "metrics.json").read_text())
-    assert m["status"] == "ok", m["message"]
+    assert m["status"] == ("stalled" if name in STALLED_AT_THE_CUT else "ok"), m["message"]
     assert m["plant_contacts"] == 0 and not m["collided"]
     assert m["plant_min_distance"] > 0
 
@@ -340,3 +357,13 @@ def test_robustness_quick(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     capsys.readouterr()
     assert main(["robustness", "--out", str(out), "--scenarios", "nope"]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_a_stalled_run_is_safe_and_says_why_it_did_not_converge() -> None:
+    from coavoid.studies.robustness import _verdicts
+
+    m = {"plant_contacts": 0, "collided": False, "status": "stalled", "converged": False,
+         "final_error": 0.404, "t_end": 3.0}
+    assert _verdicts(m) == (None, "stalled at 0.404 rad")
+    # a run that stopped early is not shown safe: stalled is a finished run, not that
+    assert _verdicts({**m, "status": "diverged"})[0] == "diverged at 3 s, no contact before"
