@@ -72,9 +72,9 @@ def test_stalls_without_progress_escalate_deflect_yield_waypoint_then_start_over
     assert z[stage + 1] == pytest.approx(np.linalg.norm(Q[:2] - GOAL[:2]))
 
 
-def test_progress_since_the_last_stall_starts_over_at_deflect() -> None:
+def test_progress_since_the_last_stall_repeats_the_remedy_that_helped() -> None:
     ctrl = _controller()
-    z, _ = _supervise(ctrl, _stall(ctrl, ctrl.initial_internal(), 0), 1.0)
+    z, _ = _supervise(ctrl, _stall(ctrl, ctrl.initial_internal(), 0), 1.0)  # deflect
     z = _clear(ctrl, z)  # now at stage 1 (yield)
     e0 = np.linalg.norm(Q[:2] - GOAL[:2])
     for fraction, expected in ((0.5 * ESCALATION_PROGRESS, "yield-start:b:to:a"),
@@ -83,7 +83,7 @@ def test_progress_since_the_last_stall_starts_over_at_deflect() -> None:
         q[:2] = GOAL[:2] + (1.0 - fraction) * (Q[:2] - GOAL[:2])  # closer by `fraction`
         assert np.linalg.norm(q[:2] - GOAL[:2]) == pytest.approx((1 - fraction) * e0)
         _, events = _supervise(ctrl, _stall(ctrl, z, 0), 2.0, q)
-        assert events[0] == expected
+        assert events[0] == expected  # no progress: the next remedy; progress: the same
 
 
 def test_the_waypoint_is_clear_of_the_other_arms_and_moves_the_goal() -> None:

@@ -177,7 +177,7 @@ DETOUR_MODE = "deflect"
 """Default detour mode (one of :data:`DETOUR_MODES`)."""
 ESCALATION_PROGRESS = 0.05
 """``detour_mode = "escalate"``: a stall after the goal error fell by this fraction since
-the arm's last stall starts again at the first stage."""
+the arm's last stall repeats that stall's remedy (it helped) instead of taking the next."""
 GAIN_MODE = "given"
 """Default gain mode (one of :data:`GAIN_MODES`)."""
 LIMIT_MODE = "none"

@@ -225,13 +225,14 @@ def supervise_escalate(ctrl: CooperativeController, t: float, state: State,
                        out: ControlOutput, z: np.ndarray) -> tuple[np.ndarray, list[str]]:
     r"""Run the escalating supervisor (``detour_mode = "escalate"``), once per sample.
 
-    Each arm keeps a stage ``σ`` (the remedy its next stall gets) and the goal error
-    ``ρ`` it had when it last escalated.  When its stall timer saturates while it is
+    Each arm keeps a stage ``σ`` (the remedy its next stall gets, if it made no progress)
+    and the goal error ``ρ`` it had when it last escalated.  When its stall timer saturates while it is
     engaged with another arm and it is not detouring or yielding already:
 
     1. if it made progress since its last stall, ``e <= (1 - ESCALATION_PROGRESS) ρ``,
-       its stage returns to 0; at stage 0 with an engaged partner at its goal (within
-       its ``stall_error``: a parked arm in the way) it takes stage 1 at once;
+       the remedy of that stall helped and it takes the same again; at stage 0 with an
+       engaged partner at its goal (within its ``stall_error``: a parked arm in the way)
+       it takes stage 1 at once;
     2. stage 0, **deflect**: its goal moves ``detour_step`` along its tie-break row, as in
        :func:`supervise_deflect` (it waits while a partner detours);
        stage 1, **yield**: priority yielding for this stall, as in
@@ -293,7 +294,7 @@ def supervise_escalate(ctrl: CooperativeController, t: float, state: State,
         record = z[zb + 2 * m + 5]
         stage = int(z[zb + 2 * m + 4])
         if record > 0.0 and error <= (1.0 - ESCALATION_PROGRESS) * record:
-            stage = 0
+            stage = (stage - 1) % 3  # the last remedy helped: the same again
         if stage == 0 and any(_parked(ctrl, b, state) for b in _partners(c, a, mine)):
             stage = 1  # a parked arm in the way: deflecting around it rarely helps
         target = None
