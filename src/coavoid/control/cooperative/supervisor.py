@@ -226,8 +226,9 @@ def supervise_escalate(ctrl: CooperativeController, t: float, state: State,
     r"""Run the escalating supervisor (``detour_mode = "escalate"``), once per sample.
 
     Each arm keeps a stage ``σ`` (the remedy its next stall gets, if it made no progress)
-    and the goal error ``ρ`` it had when it last escalated.  When its stall timer saturates while it is
-    engaged with another arm and it is not detouring or yielding already:
+    and the goal error ``ρ`` it had when it last escalated.  When its stall timer
+    saturates while it is engaged with another arm and it is not detouring or yielding
+    already:
 
     1. if it made progress since its last stall, ``e <= (1 - ESCALATION_PROGRESS) ρ``,
        the remedy of that stall helped and it takes the same again; at stage 0 with an
