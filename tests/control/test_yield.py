@@ -165,6 +165,20 @@ def test_deadlock_study_writes_its_report(tmp_path: Path) -> None:
     assert by["plain"]["status"] == "uncertified" and not by["plain"]["converged"]
     # the perturbation ends the saddle deadlock within 3 s, and the escape is measured
     assert by["perturbation"]["converged"] and by["perturbation"]["escape_time"] > 0
+    # every run counts its supervisor's remedies; without a supervisor there are none
+    assert all(by[v]["n_deflect"] == by[v]["n_yield"] == by[v]["n_waypoint"] == 0
+               for v in ("none", "plain", "perturbation"))
+    assert "| deflections | yields | waypoints |" in text
+
+
+def test_stage_counts_count_each_remedy_start() -> None:
+    from coavoid.studies.deadlocks import stage_counts
+
+    events = [(1.0, "detour-start:a"), (2.0, "detour-end:a:timeout"),
+              (3.0, "yield-start:b:to:a"), (3.0, "yield-start:c:to:a"),
+              (4.0, "yield-step:b"), (5.0, "waypoint-start:a"),
+              (6.0, "waypoint-end:a:reached")]
+    assert stage_counts(events) == {"deflect": 1, "yield": 2, "waypoint": 1}
 
 
 def test_unknown_reproduction_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
