@@ -140,6 +140,14 @@ def test_yield_detours() -> None:
     assert "yield-start:arm1:to:arm0" in labels and "yield-step:arm3" in labels
 
 
+def test_escalating_detours() -> None:
+    """The escalating supervisor's first remedy on the four-arm jam, both engines alike."""
+    s = load_scenario("four-planar-3link").replace(controller={"detour_mode": "escalate"})
+    rc, _ = agree(build(s), duration=1.3)
+    labels = [e for _, e in rc.events]
+    assert labels and labels[0].startswith("detour-start:")  # deflect comes first
+
+
 def test_an_uncertified_run() -> None:
     rc, _ = agree(build(load_scenario("paper-dual-2dof")), dt=1.9e-3, duration=2.0)
     assert rc.status == "uncertified"
