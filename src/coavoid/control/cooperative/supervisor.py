@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from coavoid.control.base import ControlOutput
+from coavoid.control.options import ESCALATION_PROGRESS
 from coavoid.model.cell import Cell, State
 
 if TYPE_CHECKING:
@@ -72,8 +73,6 @@ def supervise_deflect(ctrl: CooperativeController, t: float, state: State, out: 
         m = s.stop - s.start
         zb = ctrl._zb(a)
         start = z[zb + 2 * m + 1]
-        offset = z[zb + m + 1:zb + 2 * m + 1]
-        qa = state.q[s]
         if start == 0.0:
             if z[zb + m] < 2.0 * ctrl.gains[a].stall_dwell - 1e-9:
                 continue
@@ -86,21 +85,16 @@ def supervise_deflect(ctrl: CooperativeController, t: float, state: State, out: 
             if target is None:
                 continue
             z_new = z_new.copy() if z_new is z else z_new
-            z_new[zb + m + 1:zb + 2 * m + 1] = target - ctrl.q_goal[s]
-            z_new[zb + 2 * m + 1] = max(t, 1e-12)
-            z_new[zb + m] = 0.0
+            _start_detour(ctrl, a, t, target, z_new)
             busy.add(a)
             events.append(f"detour-start:{c.labels[a]}")
         else:
-            reached = np.linalg.norm(qa - ctrl.q_goal[s] - offset) < ctrl.detour_tol
-            if reached or t - start > ctrl.detour_timeout:
+            why = _detour_over(ctrl, a, t, state, z)
+            if why is not None:
                 z_new = z_new.copy() if z_new is z else z_new
-                z_new[zb + m + 1:zb + 2 * m + 1] = 0.0
-                z_new[zb + 2 * m + 1] = 0.0
-                z_new[zb + m] = 0.0
+                _end_detour(ctrl, a, z_new)
                 busy.discard(a)
-                events.append(f"detour-end:{c.labels[a]}:"
-                              f"{'reached' if reached else 'timeout'}")
+                events.append(f"detour-end:{c.labels[a]}:{why}")
     return z_new, events
 
 
@@ -145,8 +139,7 @@ def supervise_yield(ctrl: CooperativeController, t: float, state: State, z: np.n
     sl = c.slices
     m = [s.stop - s.start for s in sl]
     zb = [ctrl._zb(a) for a in range(n_arms)]
-    err = [float(np.linalg.norm(state.q[sl[a]] - ctrl.q_goal[sl[a]])) for a in range(n_arms)]
-    parked = [err[a] < ctrl.gains[a].stall_error for a in range(n_arms)]
+    parked = [_parked(ctrl, a, state) for a in range(n_arms)]
     for a in range(n_arms):
         if parked[a]:
             z[zb[a] + 2 * m[a] + 3] = 1.0
@@ -263,8 +256,6 @@ def supervise_escalate(ctrl: CooperativeController, t: float, state: State,
             and :func:`supervise_yield`, and ``waypoint-start:ARM`` and
             ``waypoint-end:ARM:reached`` or ``...:timeout``.
     """
-    from coavoid.control.options import ESCALATION_PROGRESS
-
     c = ctrl.cell
     events: list[str] = []
     z = z.copy()
@@ -275,23 +266,20 @@ def supervise_escalate(ctrl: CooperativeController, t: float, state: State,
         m = s.stop - s.start
         zb = ctrl._zb(a)
         start, mask = z[zb + 2 * m + 1], int(z[zb + 2 * m + 2])
-        qa = state.q[s]
         if start != 0.0 and not mask:  # a deflection or a waypoint under way
-            offset = z[zb + m + 1:zb + 2 * m + 1]
-            reached = np.linalg.norm(qa - ctrl.q_goal[s] - offset) < ctrl.detour_tol
-            if reached or t - start > ctrl.detour_timeout:
+            why = _detour_over(ctrl, a, t, state, z)
+            if why is not None:
                 kind = "waypoint" if int(z[zb + 2 * m + 4]) == 0 else "detour"
-                z[zb + m + 1:zb + 2 * m + 2] = 0.0
-                z[zb + m] = 0.0
+                _end_detour(ctrl, a, z)
                 busy.discard(a)
-                events.append(f"{kind}-end:{c.labels[a]}:{'reached' if reached else 'timeout'}")
+                events.append(f"{kind}-end:{c.labels[a]}:{why}")
             continue
         if start != 0.0 or z[zb + m] < 2.0 * ctrl.gains[a].stall_dwell - 1e-9:
             continue
         mine = _engaged_pairs(c, a, state)
         if not mine:
             continue
-        error = float(np.linalg.norm(qa - ctrl.q_goal[s]))
+        error = float(np.linalg.norm(state.q[s] - ctrl.q_goal[s]))
         record = z[zb + 2 * m + 5]
         stage = int(z[zb + 2 * m + 4])
         if record > 0.0 and error <= (1.0 - ESCALATION_PROGRESS) * record:
@@ -308,9 +296,7 @@ def supervise_escalate(ctrl: CooperativeController, t: float, state: State,
             target = _waypoint_target(ctrl, a, state, t)
             label = f"waypoint-start:{c.labels[a]}"
         if target is not None:
-            z[zb + m + 1:zb + 2 * m + 1] = target - ctrl.q_goal[s]
-            z[zb + 2 * m + 1] = max(t, 1e-12)
-            z[zb + m] = 0.0
+            _start_detour(ctrl, a, t, target, z)
             busy.add(a)
             events.append(label)
         else:
@@ -334,10 +320,49 @@ def _parked(ctrl: CooperativeController, b: int, state: State) -> bool:
     return bool(np.linalg.norm(state.q[s] - ctrl.q_goal[s]) < ctrl.gains[b].stall_error)
 
 
+def _arm_pairs(c: Cell, a: int) -> list[int]:
+    """The pairs of arm ``a`` with another arm."""
+    return [k for k in range(c.n_pairs) if (c.pair_arms[k, 0] == a) != (c.pair_arms[k, 1] == a)]
+
+
 def _engaged_pairs(c: Cell, a: int, state: State) -> list[int]:
     """The pairs of arm ``a`` with another arm that are within ``R``."""
-    return [k for k in range(c.n_pairs)
-            if (c.pair_arms[k, 0] == a) != (c.pair_arms[k, 1] == a) and state.phi[k] < c.R[k]]
+    return [k for k in _arm_pairs(c, a) if state.phi[k] < c.R[k]]
+
+
+def _start_detour(ctrl: CooperativeController, a: int, t: float, target: np.ndarray,
+                  z: np.ndarray) -> None:
+    """Set arm ``a``'s goal to ``target`` from ``t`` in ``z`` (in place); its timer to 0."""
+    s = ctrl.cell.slices[a]
+    m = s.stop - s.start
+    zb = ctrl._zb(a)
+    z[zb + m + 1:zb + 2 * m + 1] = target - ctrl.q_goal[s]
+    z[zb + 2 * m + 1] = max(t, 1e-12)
+    z[zb + m] = 0.0
+
+
+def _detour_over(ctrl: CooperativeController, a: int, t: float, state: State,
+                 z: np.ndarray) -> str | None:
+    """Why arm ``a``'s detour in ``z`` ends at ``t`` (``None``: it goes on).
+
+    ``"reached"`` within ``detour_tol`` of its goal, else ``"timeout"`` when older than
+    ``detour_timeout``.
+    """
+    s = ctrl.cell.slices[a]
+    m = s.stop - s.start
+    zb = ctrl._zb(a)
+    offset = z[zb + m + 1:zb + 2 * m + 1]
+    if np.linalg.norm(state.q[s] - ctrl.q_goal[s] - offset) < ctrl.detour_tol:
+        return "reached"
+    return "timeout" if t - z[zb + 2 * m + 1] > ctrl.detour_timeout else None
+
+
+def _end_detour(ctrl: CooperativeController, a: int, z: np.ndarray) -> None:
+    """Give arm ``a`` its own goal back in ``z`` (in place): offset, start, timer 0."""
+    s = ctrl.cell.slices[a]
+    m = s.stop - s.start
+    zb = ctrl._zb(a)
+    z[zb + m:zb + 2 * m + 2] = 0.0
 
 
 def _partners(c: Cell, a: int, pairs: list[int]) -> set[int]:
@@ -406,8 +431,7 @@ def _waypoint_target(ctrl: CooperativeController, a: int, state: State, t: float
     c = ctrl.cell
     s = c.slices[a]
     m = s.stop - s.start
-    theirs = np.array([k for k in range(c.n_pairs)
-                       if (c.pair_arms[k, 0] == a) != (c.pair_arms[k, 1] == a)], dtype=int)
+    theirs = np.array(_arm_pairs(c, a), dtype=int)
     if theirs.size == 0:
         return None
     r, R = np.asarray(c.r, float)[theirs], np.asarray(c.R, float)[theirs]
