@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from coavoid.campaign.stats import upper_bound
+from coavoid.errors import CoavoidError, InputError
 
 __all__ = ["DURATION", "LIMIT_RANGE", "PROGRESS_LOG", "reproduce_bounded_campaign"]
 
@@ -53,7 +54,6 @@ def _one(index: int, duration: float = DURATION) -> list[dict[str, Any]]:
 
     from coavoid.campaign.generate import generate
     from coavoid.campaign.spec import load_campaign
-    from coavoid.errors import CoavoidError
     from coavoid.output.files import run_metrics
     from coavoid.scenarios.build import build
     from coavoid.scenarios.limit_variants import LIMIT_CONTROLLERS, limit_row, limited
@@ -78,16 +78,14 @@ def _one(index: int, duration: float = DURATION) -> list[dict[str, Any]]:
     return rows
 
 
-def _params(n_controllers: tuple[str, ...], duration: float) -> dict[str, Any]:
+def _params(controllers: tuple[str, ...], duration: float) -> dict[str, Any]:
     """What a swap's rows depend on besides its index (a resumed log must match it)."""
     return {"campaign": CAMPAIGN, "duration": duration, "limit_range": list(LIMIT_RANGE),
-            "seed": SEED, "controllers": list(n_controllers)}
+            "seed": SEED, "controllers": list(controllers)}
 
 
 def _read_log(log: Path, params: dict[str, Any]) -> dict[int, list[dict[str, Any]]]:
     """Return the swaps a progress log already holds, by index (refuses other params)."""
-    from coavoid.errors import InputError
-
     done: dict[int, list[dict[str, Any]]] = {}
     if not log.is_file():
         return done
