@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import coavoid
-from coavoid.control.cooperative.tuning import C_OMEGA, C_V, auto_gains
+from coavoid.control.cooperative.tuning import C_OMEGA, C_V, ZETA, auto_gains
 from coavoid.model.arms.robots import robot_names
 from coavoid.model.arms.urdf import UrdfArm
 from coavoid.model.bounds import cell_bounds, joint_box
@@ -30,10 +30,16 @@ def robot(request):
 def test_the_rule_bounds_the_damping_rate_and_the_stiffness(robot) -> None:
     arm, cell, bounds = robot
     (g,) = auto_gains(cell, control_period=PERIOD, bounds=bounds)
-    m = 1.0 / bounds.inv_mass
     kv = np.asarray(g.k_v_joints)
-    assert np.all(kv <= C_V * m / PERIOD * (1 + 1e-12))
-    assert g.k_p * math.sqrt(float(np.sum(1.0 / m))) == pytest.approx(C_OMEGA / PERIOD)
+    # the damping loop's rate at every sampled configuration is within c_v / T
+    root = np.sqrt(kv)
+    lam = np.linalg.eigvalsh(root[None, :, None] * bounds.inv_mass_samples[0]
+                             * root[None, None, :])[:, -1]
+    assert np.max(lam) * (1 + bounds.margin) <= C_V / PERIOD * (1 + 1e-9)
+    # one damping ratio on every joint's largest inertia, at most ZETA
+    ratio = kv / (2.0 * g.k_p * np.sqrt(bounds.mass))
+    assert np.allclose(ratio, ratio[0]) and ratio[0] <= ZETA * (1 + 1e-12)
+    assert g.k_p * math.sqrt(float(np.sum(bounds.inv_mass))) == pytest.approx(C_OMEGA / PERIOD)
     finite = np.isfinite(arm.effort_limit)
     if finite.any():  # the saturated tracking torque fits a quarter of the tightest room
         room = float(np.min((arm.effort_limit - bounds.gravity)[finite]))
@@ -55,14 +61,12 @@ def test_auto_gains_keep_the_loop_stable_at_1_kHz(robot, delay) -> None:
     q0, goal = mid - 0.15 * span, mid + 0.15 * span
     gains = auto_gains(cell, control_period=PERIOD, bounds=bounds)
     ctl = coavoid.make_controller(cell, "cooperative", q_goal=goal, gains=gains)
-    res = simulate_mujoco(cell, ctl, q0, duration=3.0, dt=PERIOD, control_period=PERIOD,
+    res = simulate_mujoco(cell, ctl, q0, duration=4.0, dt=PERIOD, control_period=PERIOD,
                           delay_periods=delay)
-    # measured (all three delays alike): so100, xarm7 and z1 come within 0.011, 0.13 and
-    # 0.044 rad of their goals at 1.8-2.0 s and swing back out, to 0.11, 1.13 and
-    # 0.078 rad at 3 s: no 5 % progress over the last second, stalled (so100 has a new
-    # record at 7.8 s, xarm7 and z1 are still swinging at 8 s); the others still close in
-    assert res.status == ("stalled" if arm.name in ("so100", "xarm7", "z1") else "ok"), \
-        res.message
+    # before the damping aimed at each joint's largest inertia (it was capped at twice the
+    # critical damping of the smallest), so100, xarm7 and z1 came within 0.011, 0.13 and
+    # 0.044 rad of their goals at 1.8-2.0 s and swung back out, stalled at 3 s
+    assert res.status == "ok", res.message
     err = np.linalg.norm(res.q - goal, axis=1)
     assert err[-1] < 0.5 * err[0]
     # no sustained oscillation: the energy function ends below where it started and the
@@ -88,10 +92,10 @@ def test_make_controller_on_urdf_arms_defaults_to_auto_gains_within_limits() -> 
     ctl = coavoid.make_controller(cell, "cooperative", q_goal=np.concatenate([goal, goal]))
     rule = auto_gains(cell, bounds=cell_bounds(cell))
     assert [g.k_p for g in ctl.gains] == pytest.approx([g.k_p for g in rule], rel=1e-6)
-    res = coavoid.simulate(cell, ctl, np.concatenate([start, start]), duration=2.0, dt=1e-3,
+    res = coavoid.simulate(cell, ctl, np.concatenate([start, start]), duration=3.0, dt=1e-3,
                            control_period=1e-3)
     # measured: the forearms meet at 0.090 m (R = 0.2 m) and the arms rest 1.11 rad from
-    # their goals from 0.81 s on (they slip past only after about 5 s): stalled at 2 s
+    # their goals, no record since 1.44 s: stalled at 3 s (still closing in at 2 s)
     assert res.status == "stalled", res.message
     assert res.metrics()["stall_pair"] == "a:forearm_link-b:forearm_link"
     assert limit_metrics(res)["max_torque_ratio"] <= 1.0

@@ -8,6 +8,10 @@ configuration the arms can take:
   gravity compensation may use;
 * ``inv_mass[j]``: ``max (M(q)^-1)_jj`` [1/(kg m^2)], so that a kinetic energy ``K``
   bounds the joint's speed, ``|q̇_j| <= sqrt(2 K (M^-1)_jj)``;
+* ``mass[j]``: ``max M(q)_jj`` [kg m^2], the largest inertia the joint presents on its
+  own, and ``inv_mass_samples``, every arm's ``M(q)^-1`` at the samples (the gains rule
+  damps the first and checks its damping's stability on the second,
+  :mod:`coavoid.control.cooperative.tuning`);
 * ``row[c, j]``: for every collision primitive ``c`` of the cell (an end-effector point
   or a capsule), ``max |∂p/∂q_j|`` over the points ``p`` of the primitive [m/rad]; a
   pair row ``g_k = n^T (J_i(p_i) - J_j(p_j))`` then has ``|g_kj| <= row[c_i, j] +
@@ -52,6 +56,9 @@ class CellBounds:
     Attributes:
         gravity: ``max |G_j|`` over the samples, times ``1 + margin`` [N m], ``(N,)``.
         inv_mass: ``max (M^-1)_jj``, times ``1 + margin`` [1/(kg m^2)], ``(N,)``.
+        mass: ``max M_jj``, times ``1 + margin`` [kg m^2], ``(N,)``.
+        inv_mass_samples: Per arm, ``M^-1`` at every sample [1/(kg m^2)],
+            ``(samples, n_i, n_i)``.
         row: ``max |dp/dq_j|`` of every primitive's points, times ``1 + margin``
             [m/rad], ``(C, N)`` (0 for the joints of other arms).
         pair_row: ``row[c_i] + row[c_j]`` of every pair [m/rad], ``(P, N)``.
@@ -65,6 +72,8 @@ class CellBounds:
 
     gravity: np.ndarray
     inv_mass: np.ndarray
+    mass: np.ndarray
+    inv_mass_samples: tuple[np.ndarray, ...]
     row: np.ndarray
     pair_row: np.ndarray
     mobility: np.ndarray
@@ -105,17 +114,22 @@ def cell_bounds(cell: Cell, *, samples: int = SAMPLES, margin: float = MARGIN,
     boxes = [joint_box(arm) for arm in cell.arms]
     grav = np.zeros(n)
     inv = np.zeros(n)
+    mass = np.zeros(n)
+    minv = [np.zeros((samples, arm.n_dof, arm.n_dof)) for arm in cell.arms]
     n_prim = cell.n_primitives
     seg = np.zeros((n_prim, n))  # largest Jacobian column norm at a segment's end points
     radius = np.zeros(n_prim)
     mob = np.zeros(n_prim)
-    for _ in range(samples):
+    for k in range(samples):
         q = np.concatenate([rng.uniform(lo, hi) for lo, hi in boxes])
         Minv = np.zeros((n, n))
-        for arm, sl in zip(cell.arms, cell.slices, strict=True):
+        for a, (arm, sl) in enumerate(zip(cell.arms, cell.slices, strict=True)):
             qa = q[sl]
-            Mi = np.linalg.inv(np.asarray(arm.mass_matrix(qa), dtype=float))
+            M = np.asarray(arm.mass_matrix(qa), dtype=float)
+            Mi = np.linalg.inv(M)
             Minv[sl, sl] = Mi
+            minv[a][k] = Mi
+            mass[sl] = np.maximum(mass[sl], np.diag(M))
             inv[sl] = np.maximum(inv[sl], np.diag(Mi))
             grav[sl] = np.maximum(grav[sl], np.abs(np.asarray(arm.gravity_vector(qa), float)))
         _, _, radius, J0, J1 = cell.primitives(q)
@@ -132,5 +146,7 @@ def cell_bounds(cell: Cell, *, samples: int = SAMPLES, margin: float = MARGIN,
     mob = f * f * mob
     speed = (np.sqrt(mob[prims[:, 0]]) + np.sqrt(mob[prims[:, 1]]) if prims.size
              else np.zeros(0))
-    return CellBounds(gravity=f * grav, inv_mass=f * inv, row=row, pair_row=pair_row,
+    return CellBounds(gravity=f * grav, inv_mass=f * inv, mass=f * mass,
+                      inv_mass_samples=tuple(minv),
+                      row=row, pair_row=pair_row,
                       mobility=mob, pair_speed=speed, samples=samples, margin=margin)

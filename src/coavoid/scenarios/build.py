@@ -417,7 +417,8 @@ def auto_arm_gains(scenario: Scenario, cell: Cell, bounds: Any) -> tuple[ArmGain
 
     ctl = scenario.controller
     default = ControllerSpec()
-    rule = auto_gains(cell, control_period=scenario.control_period, bounds=bounds)
+    rule = auto_gains(cell, control_period=scenario.control_period, bounds=bounds,
+                      bounded=ctl.limits == "urdf")
     out = []
     for spec, g in zip(scenario.arms, rule, strict=True):
         values = {f.name: getattr(g, f.name) for f in dataclasses.fields(g)}
