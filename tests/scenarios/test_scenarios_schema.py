@@ -765,7 +765,12 @@ def test_limit_and_gain_modes_round_trip() -> None:
         "auto", "urdf", True)
     assert parse_scenario(s.to_dict(), source=s.source) == s
     default = loads_scenario(MINIMAL_TOML)
-    assert (default.controller.gains, default.controller.limits) == (None, "none")
+    assert (default.controller.gains, default.controller.limits) == (None, None)
+    # and the bounded law for the kinds it serves on a cell with a URDF arm
+    assert default.controller.limit_mode(urdf=False) == "none"
+    assert default.controller.limit_mode(urdf=True) == "urdf"
+    assert default.replace(controller={"kind": "cbf-qp"}).controller.limit_mode(True) == "none"
+    assert s.controller.limit_mode(urdf=False) == "urdf"
     # the default is by cell: auto gains for a closed-form kind on a cell with a URDF arm
     assert default.controller.gain_mode(urdf=False) == "given"
     assert default.controller.gain_mode(urdf=True) == "auto"

@@ -17,6 +17,7 @@ import pytest
 
 from coavoid.campaign.runner import classify
 from coavoid.campaign.store import SCHEMA
+from coavoid.errors import ScenarioError
 from coavoid.output.format import METRIC_HEADERS
 from coavoid.output.html import run_status
 from coavoid.scenarios import load_scenario, loads_scenario
@@ -239,6 +240,7 @@ dt = 0.001
 kind = "cooperative"
 kp = 6.0
 kv = 5.0
+limits = "none"
 [safety]
 r = 0.04
 R = 0.2
@@ -254,6 +256,9 @@ q_goal = [0.0, 0.3, 0.0, -0.0698, 0.0, 2.1, 0.8]
 
 def test_a_panda_pushed_through_its_joint_4_limit_ends_joint_limit() -> None:
     pytest.importorskip("pinocchio")
+    # by default a URDF arm gets the bounded law, which refuses this start: too fast
+    with pytest.raises(ScenarioError, match="start's kinetic energy .* is above the level"):
+        build(loads_scenario(PANDA.replace('limits = "none"\n', "")))
     setup = build(loads_scenario(PANDA))
     arm = setup.cell.arms[0]
     assert arm.upper[3] == pytest.approx(-0.0698)  # q0 on the limit, moving out of it

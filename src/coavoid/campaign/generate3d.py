@@ -230,8 +230,9 @@ def draw_cell_task(spec: CampaignSpec, index: int, rng: np.random.Generator
         rng: The task's stream, :func:`coavoid.campaign.generate.scenario_rng`.
 
     Returns:
-        The scenario (the campaign's ``[controller]`` with ``gains = "given"``, the
-            family's per-arm gains) and its parameters by column name.
+        The scenario (the campaign's ``[controller]`` with ``gains = "given"`` and
+            ``limits = "none"``, the family's per-arm gains) and its parameters by
+            column name.
 
     Raises:
         ScenarioError: With field ``generator`` when no draw is accepted in
@@ -277,7 +278,9 @@ def _scenario(spec: CampaignSpec, g: CellGeneratorSpec, index: int, cell: Cell,
         description=(f"campaign {spec.name} (seed {spec.seed}) task {index}: {g.family} "
                      f"cell; the straight joint paths meet (pair {verdict.path_pair}, "
                      f"phi = {verdict.path_phi_min:.3g} m at s = {verdict.path_s_min:.2f})"),
-        **spec.run_settings(), controller=dataclasses.replace(spec.controller, gains="given"),
+        # the family's hand-tuned gains under the paper's unbounded law
+        **spec.run_settings(), controller=dataclasses.replace(spec.controller, gains="given",
+                                                              limits="none"),
         safety=_safety(spec, g), arms=_arm_specs(fam, bases, starts, goals),
         source="<generated>")
     params: dict[str, Any] = dict(

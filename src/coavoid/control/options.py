@@ -181,7 +181,8 @@ the arm's last stall repeats that stall's remedy (it helped) instead of taking t
 GAIN_MODE = "given"
 """Default gain mode (one of :data:`GAIN_MODES`)."""
 LIMIT_MODE = "none"
-"""Default limit mode (one of :data:`LIMIT_MODES`)."""
+"""Default limit mode of a cell without a URDF arm (one of :data:`LIMIT_MODES`); a cell
+with one gets ``"urdf"`` for the kinds of :data:`BOUNDED_KINDS`."""
 MPC_HORIZON = 15
 """MPC horizon, in control periods."""
 MPC_TORQUE_WEIGHT = 0.1

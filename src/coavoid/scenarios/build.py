@@ -395,6 +395,23 @@ def arm_gains(ctl: ControllerSpec, arm: ArmSpec) -> ArmGains:
     return ArmGains(**values)
 
 
+def bounded_law(scenario: Scenario) -> bool:
+    """Return whether the scenario runs the bounded-torque law (its limit mode ``"urdf"``).
+
+    ``controller.limits``, or its default: ``"urdf"`` for the kinds of
+    :data:`~coavoid.control.options.BOUNDED_KINDS` on a cell with a URDF arm
+    (:meth:`~coavoid.scenarios.schema.ControllerSpec.limit_mode`).
+
+    Args:
+        scenario: The scenario.
+
+    Returns:
+        ``True`` for the bounded law.
+    """
+    urdf = any(a.is_urdf for a in scenario.arms)
+    return scenario.controller.limit_mode(urdf) == "urdf"
+
+
 def auto_arm_gains(scenario: Scenario, cell: Cell, bounds: Any) -> tuple[ArmGains, ...]:
     """Return the ``gains = "auto"`` gains of every arm, with the explicit keys winning.
 
@@ -418,7 +435,7 @@ def auto_arm_gains(scenario: Scenario, cell: Cell, bounds: Any) -> tuple[ArmGain
     ctl = scenario.controller
     default = ControllerSpec()
     rule = auto_gains(cell, control_period=scenario.control_period, bounds=bounds,
-                      bounded=ctl.limits == "urdf")
+                      bounded=bounded_law(scenario))
     out = []
     for spec, g in zip(scenario.arms, rule, strict=True):
         values = {f.name: getattr(g, f.name) for f in dataclasses.fields(g)}
@@ -463,7 +480,7 @@ def _controller(scenario: Scenario, cell: Cell, arms: Sequence[Any], q_goal: np.
     # eta None: the CooperativeController's default, the unit-weight FIRAS gain
     # 2 k_a (R - r)^2 (with a factor delta it would coincide exactly with the distance-only
     # barrier, docs/math.md); a number: one value per pair (the registry's adapt)
-    if ctl.limits == "urdf":
+    if bounded_law(scenario):
         from coavoid.control.cooperative.bounded import BoundedCooperativeController
 
         if kind.adapt is not None:
@@ -671,7 +688,8 @@ def build(scenario: Scenario, *, check_limits: bool = True) -> Setup:
                   else None)
     bounds = None
     auto = ctl.gain_mode(any(a.is_urdf for a in scenario.arms)) == "auto"
-    if auto or ctl.limits == "urdf":
+    bounded = bounded_law(scenario)
+    if auto or bounded:
         from coavoid.model.bounds import cell_bounds
 
         bounds = cell_bounds(cell)
@@ -692,7 +710,7 @@ def build(scenario: Scenario, *, check_limits: bool = True) -> Setup:
                 )
     controller = _controller(scenario, cell, arms, q_goal, gains, q0=q0, bounds=bounds)
     report = None
-    if ctl.limits == "urdf":
+    if bounded:
         from coavoid.control.cooperative.guarantee import limits_report
 
         report = limits_report(controller, q0, qd0)  # type: ignore[arg-type]

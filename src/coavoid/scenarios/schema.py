@@ -196,7 +196,9 @@ class ControllerSpec:
         limits: ``"none"`` (the paper's unbounded law) or ``"urdf"`` (the bounded-torque
             law within every arm's effort and velocity limits, for the kinds of
             :data:`~coavoid.control.options.BOUNDED_KINDS`): one of
-            :data:`~coavoid.control.options.LIMIT_MODES`.
+            :data:`~coavoid.control.options.LIMIT_MODES`; ``None`` (the default):
+            ``"urdf"`` for those kinds on a cell with a URDF arm, else ``"none"``
+            (:meth:`limit_mode`).
         goal_tol: Goal tolerance [rad], finite and > 0, of every kind: the run has
             converged when its joint error ``|q - q_goal|`` reaches it and stays within it
             to the end, and is ``stalled`` when it ends above it with no progress for the
@@ -234,14 +236,16 @@ class ControllerSpec:
     qp_solver: str = o.QP_SOLVER
     torque_limit: float = o.TORQUE_LIMIT
     gains: str | None = None
-    limits: str = o.LIMIT_MODE
+    limits: str | None = None
     goal_tol: float = o.GOAL_TOL
 
     def __post_init__(self) -> None:
         """Check and normalize the fields (raises :class:`~coavoid.errors.ScenarioError`)."""
         if self.gains is not None:
             _set(self, "gains", val.choice(self.gains, "gains", GAIN_MODES, what="gain mode"))
-        _set(self, "limits", val.choice(self.limits, "limits", LIMIT_MODES, what="limit mode"))
+        if self.limits is not None:
+            _set(self, "limits", val.choice(self.limits, "limits", LIMIT_MODES,
+                                         what="limit mode"))
         _set(self, "kind", val.choice(self.kind, "kind", CONTROLLER_KINDS,
                                    planned=PLANNED_CONTROLLER_KINDS, what="controller kind"))
         _set(self, "kp", val.positive(self.kp, "kp"))
@@ -319,6 +323,19 @@ class ControllerSpec:
         if self.gains is not None:
             return self.gains
         return "auto" if urdf and self.kind in o.CLOSED_FORM_KINDS else "given"
+
+    def limit_mode(self, urdf: bool) -> str:
+        """Return the limit mode in effect: ``limits``, or its default for the cell.
+
+        Args:
+            urdf: Whether the cell has a URDF arm.
+
+        Returns:
+            ``"urdf"`` or ``"none"``.
+        """
+        if self.limits is not None:
+            return self.limits
+        return "urdf" if urdf and self.kind in BOUNDED_KINDS else o.LIMIT_MODE
 
     def to_dict(self) -> dict[str, Any]:
         """Return plain JSON-able data, the keys of the ``[controller]`` table."""
