@@ -180,6 +180,9 @@ ESCALATION_PROGRESS = 0.05
 the arm's last stall repeats that stall's remedy (it helped) instead of taking the next."""
 GAIN_MODE = "given"
 """Default gain mode (one of :data:`GAIN_MODES`)."""
+GRAVITY_OBSERVER = 0.0
+"""Share of every joint's gravity bound the bounded law's gravity observer may
+compensate (0: no observer; :mod:`coavoid.control.cooperative.bounded`)."""
 LIMIT_MODE = "none"
 """Default limit mode of a cell without a URDF arm (one of :data:`LIMIT_MODES`); a cell
 with one gets ``"urdf"`` for the kinds of :data:`BOUNDED_KINDS`."""

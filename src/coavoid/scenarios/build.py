@@ -488,9 +488,13 @@ def _controller(scenario: Scenario, cell: Cell, arms: Sequence[Any], q_goal: np.
         try:
             return BoundedCooperativeController(
                 cell=cell, q_goal=q_goal, gains=gains, kp_reading=ctl.kp_reading,
-                q_start=q0, bounds=bounds, **kind.fixed, **options)
+                q_start=q0, bounds=bounds, gravity_observer=ctl.gravity_observer,
+                **kind.fixed, **options)
         except InputError as exc:
             raise ScenarioError(str(exc), field="controller.limits") from None
+    if ctl.gravity_observer > 0.0:
+        raise ScenarioError("is the bounded law's (limits = 'urdf'); the unbounded law has "
+                            "no observer", field="controller.gravity_observer")
     controller: Controller = kind.build(cell, q_goal, gains, ctl.kp_reading, **options)
     return controller
 

@@ -199,6 +199,9 @@ class ControllerSpec:
             :data:`~coavoid.control.options.LIMIT_MODES`; ``None`` (the default):
             ``"urdf"`` for those kinds on a cell with a URDF arm, else ``"none"``
             (:meth:`limit_mode`).
+        gravity_observer: The bounded law only: the share, in ``[0, 0.99]``, of every
+            joint's gravity bound that its momentum observer may add to compensate a
+            torque the model misses (a mass error); 0: no observer.
         goal_tol: Goal tolerance [rad], finite and > 0, of every kind: the run has
             converged when its joint error ``|q - q_goal|`` reaches it and stays within it
             to the end, and is ``stalled`` when it ends above it with no progress for the
@@ -237,6 +240,7 @@ class ControllerSpec:
     torque_limit: float = o.TORQUE_LIMIT
     gains: str | None = None
     limits: str | None = None
+    gravity_observer: float = o.GRAVITY_OBSERVER
     goal_tol: float = o.GOAL_TOL
 
     def __post_init__(self) -> None:
@@ -284,6 +288,8 @@ class ControllerSpec:
                                         what="QP solver"))
         _set(self, "torque_limit", val.positive(self.torque_limit, "torque_limit", allow_inf=True))
         _set(self, "goal_tol", val.positive(self.goal_tol, "goal_tol"))
+        _set(self, "gravity_observer", val.nonnegative(self.gravity_observer,
+                                                       "gravity_observer"))
         if self.detour_step > 0 and (self.mu_eps <= 0 or self.deadlock_detector != "stall"):
             raise ScenarioError("detours are triggered by the stall detector: they need "
                                 "mu_eps > 0 and deadlock_detector = 'stall'",

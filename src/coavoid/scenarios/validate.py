@@ -136,6 +136,7 @@ BOUNDS: dict[str, Bound] = {
     "cbf_margin": Bound(0.0, 10.0, "m"),
     "torque_limit": Bound(1e-9, 1e9, "N m"),
     "goal_tol": Bound(1e-12, 100.0, "rad"),
+    "gravity_observer": Bound(0.0, 0.99),
     # [safety] and [[safety.pairs]]
     "r": Bound(1e-6, 10.0, "m"),
     "R": Bound(1e-6, 100.0, "m"),

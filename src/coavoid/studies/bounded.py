@@ -13,9 +13,9 @@ stayed within the limits.  The predicted threshold is the smallest ``τ̄`` the 
 covers; the measured one the smallest at which each controller was safe.
 
 Then the bounded law under the plant's imperfections (:data:`PERTURBATIONS`: one and two
-control periods of delay, masses 10 % off in the controller's model) on the paper's
-example at :data:`PERTURBED_LIMIT` and on the built-in ``two-pandas-limits``: whether it
-stays safe, and the offset it converges to.
+control periods of delay, masses 10 % off in the controller's model, without and with the
+gravity observer) on the paper's example at :data:`PERTURBED_LIMIT` and on the built-in
+``two-pandas-limits``: whether it stays safe, and the offset it converges to.
 """
 
 from __future__ import annotations
@@ -43,11 +43,18 @@ DURATION = 20.0
 """Simulated time of a run [s]."""
 QUICK_DURATION = 1.0
 """``--quick``: the simulated time, far from convergence (for tests)."""
-PERTURBATIONS: tuple[tuple[str, dict[str, Any]], ...] = (
-    ("nominal", {}), ("delay 1 period", {"delay_periods": 1}),
-    ("delay 2 periods", {"delay_periods": 2}), ("masses +10 %", {"mass_factor": 1.1}),
-    ("masses -10 %", {"mass_factor": 0.9}))
-"""The ``[plant]`` imperfections the bounded law is run under."""
+OBSERVER_SHARE = 0.15
+"""``controller.gravity_observer`` of the runs with the gravity observer."""
+_OBSERVER = {"gravity_observer": OBSERVER_SHARE}
+PERTURBATIONS: tuple[tuple[str, dict[str, Any], dict[str, Any]], ...] = (
+    ("nominal", {}, {}), ("delay 1 period", {"delay_periods": 1}, {}),
+    ("delay 2 periods", {"delay_periods": 2}, {}), ("masses +10 %", {"mass_factor": 1.1}, {}),
+    ("masses -10 %", {"mass_factor": 0.9}, {}),
+    ("masses +10 %, gravity observer", {"mass_factor": 1.1}, _OBSERVER),
+    ("masses -10 %, gravity observer", {"mass_factor": 0.9}, _OBSERVER),
+    ("nominal, gravity observer", {}, _OBSERVER))
+"""The ``[plant]`` imperfections the bounded law is run under, and the ``[controller]``
+keys it is run with (the gravity observer, ``docs/math.md``, A model error)."""
 PERTURBED_LIMIT = 300.0
 """The paper example's limit [N m] for the perturbations (where the law converges)."""
 PERTURBED_SCENARIOS = (("paper-dual-2dof", 20.0), ("two-pandas-limits", 70.0))
@@ -101,10 +108,11 @@ def reproduce_bounded(out: Path, *, quick: bool = False, progress: bool = True) 
     }
     perturbed = []
     for name, length in PERTURBED_SCENARIOS:
-        for label, plant in PERTURBATIONS[:2] if quick else PERTURBATIONS:
+        for label, plant, ctl in PERTURBATIONS[:2] if quick else PERTURBATIONS:
             s = (limited(base, "bounded", PERTURBED_LIMIT, length) if name == SCENARIO
                  else load_scenario(name))
-            s = s.replace(plant=plant, duration=QUICK_DURATION if quick else length)
+            s = s.replace(plant=plant, controller=ctl,
+                          duration=QUICK_DURATION if quick else length)
             setup = build(s)
             row = limit_row("bounded", PERTURBED_LIMIT if name == SCENARIO else math.nan, setup,
                        run_metrics(setup.run()))
@@ -178,7 +186,9 @@ def _markdown(summary: dict[str, Any]) -> str:
                   "`two-pandas-limits` (its URDF limits), on MuJoCo with the actuators "
                   "saturated, with a delay of whole control periods (`plant.delay_periods`) "
                   "or the controller's model masses 10 % off (`plant.mass_factor`, the "
-                  "plant keeps the truth). The final error is the offset a run settles at.",
+                  "plant keeps the truth), without and with the gravity observer "
+                  f"(`controller.gravity_observer = {OBSERVER_SHARE:g}`). The final error is "
+                  "the offset a run settles at.",
                   "", "| scenario | imperfection | s | safe | contacts | min φ [m] | "
                   "converged | t_conv [s] | final error [rad] | max \\|u+G\\|/τ̄ | "
                   "max \\|q̇\\|/v̄ | guaranteed (run) |",

@@ -29,6 +29,22 @@ guaranteed clearance ``r + (R − r)/(1 + sqrt(Γ/(δ k_a)))``.
 The torque sent is ``clip(u, −τ̄ − G, τ̄ − G)`` per joint: under the theorem's assumptions
 the clip never acts; when it does (a run allowed without them) ``V̇`` carries its work
 ``q̇ᵀ(u_clipped − u)``, so the certificate stays the truth.
+
+With ``gravity_observer = c > 0`` a momentum observer estimates the torque the model
+misses (a gravity compensation off by a mass error, say) and the law adds it, within
+``|ĝ_j| <= c Ḡ_j``, a share of the joint's gravity bound that the budget reserves (``docs/math.md``,
+Bounded torques, A model error).  With the generalized momentum ``p = M q̇`` of the
+controller's model, one state ``s`` per joint and ``u_s`` the torque sent (the estimate
+included; the model's gravity compensation aside),
+
+.. math::
+
+    ṡ = u_s + r,   r = λ (p − s),   ĝ = clip(−r, −c Ḡ, c Ḡ)
+
+so that ``ṙ = −λ (r + d)`` for a torque ``d`` the model misses: the estimate follows it
+with the time constant ``1/λ`` (:data:`OBSERVER_RATE`).  (The exact observer adds
+``Cᵀq̇`` to ``ṡ``; it is quadratic in the speeds, which the level keeps small, and is left
+out.)  ``V̇`` carries the estimate's work ``q̇ᵀĝ``.
 """
 
 from __future__ import annotations
@@ -73,6 +89,8 @@ BRAKE_ONSET = 0.8
 """The brake acts on a joint above this fraction of its velocity limit."""
 BRAKE_RATE = 0.3
 """Largest brake gain times the control period over the joint's smallest inertia."""
+OBSERVER_RATE = 10.0
+"""``λ`` [1/s]: the rate at which the gravity observer's estimate follows the missed torque."""
 
 
 @dataclass(eq=False)
@@ -91,6 +109,8 @@ class BoundedCooperativeController(CooperativeController):
             capped at half the arm's smallest velocity limit).
         bounds: The cell's sampled bounds (``None``: sampled here,
             :func:`~coavoid.model.bounds.cell_bounds`).
+        gravity_observer: The share ``c`` of every joint's gravity bound that the
+            observer's estimate may take, in ``[0, 1)`` (0: no observer).
 
     Raises:
         InputError: For a kind other than :data:`BOUNDED_KINDS`, the section-5 reading, a
@@ -102,12 +122,14 @@ class BoundedCooperativeController(CooperativeController):
     velocity_limit: np.ndarray | None = None
     reference_speed: np.ndarray | None = None
     bounds: CellBounds | None = None
+    gravity_observer: float = 0.0
     budget: BudgetInputs = field(init=False, repr=False)
     level_torque: float = field(init=False)
     level_velocity: float = field(init=False)
     level: float = field(init=False)
     _brake_gain: np.ndarray = field(init=False, repr=False)
     _brake_cap: np.ndarray = field(init=False, repr=False)
+    _observer_cap: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         """Check the options, then find the budget and the operating level."""
@@ -135,6 +157,11 @@ class BoundedCooperativeController(CooperativeController):
                                       c.stacked_limits("velocity_limit"))
         if self.bounds is None:
             self.bounds = cell_bounds(c)
+        share = self.gravity_observer
+        if isinstance(share, bool) or not isinstance(share, (int, float)) \
+                or not 0.0 <= share < 1.0:
+            raise InputError(f"gravity_observer: expected a share in [0, 1), got {share!r}")
+        self._observer_cap = float(share) * self.bounds.gravity
         arm_of = np.repeat(np.arange(c.n_arms), np.diff(c.offsets))
         g = self.gains
         base = BudgetInputs(
@@ -142,7 +169,8 @@ class BoundedCooperativeController(CooperativeController):
             k_v=joint_damping(g, c.arms),
             k_p=np.array([g[a].k_p for a in arm_of], dtype=float),
             mu_o=np.array([g[a].mu_o for a in arm_of], dtype=float),
-            const=np.array([g[a].rho + g[a].mu_eps for a in arm_of], dtype=float),
+            const=(np.array([g[a].rho + g[a].mu_eps for a in arm_of], dtype=float)
+                   + self._observer_cap),
             r=np.asarray(c.r, float), R=np.asarray(c.R, float), k_a=np.asarray(c.k_a, float),
             delta=np.asarray(c.delta, float), bounds=self.bounds)
         self.level_velocity = velocity_level(base)
@@ -223,10 +251,20 @@ class BoundedCooperativeController(CooperativeController):
         return super().n_internal
 
     @property
+    def observer(self) -> bool:
+        """Whether the gravity observer is on."""
+        return self.gravity_observer > 0.0
+
+    @property
     def n_internal(self) -> int:
-        """The cooperative law's states, then the reference ``q_r`` (``n_dof`` values)."""
+        """The law's states: the cooperative law's, ``q_r``, then the observer's ``s``.
+
+        ``q_r`` and ``s`` take ``n_dof`` values each; ``s`` only with the observer on.
+        """
         inner = self._n_inner
-        return inner + self.cell.n_dof if getattr(self, "_with_reference", True) else inner
+        if not getattr(self, "_with_reference", True):
+            return inner
+        return inner + self.cell.n_dof * (2 if self.observer else 1)
 
     def initial_internal(self, qd0: np.ndarray | None = None,
                          q0: np.ndarray | None = None) -> np.ndarray:
@@ -241,8 +279,12 @@ class BoundedCooperativeController(CooperativeController):
         """
         # the base fills the cooperative law's states (the first of n_internal) and zeros
         inner = CooperativeController.initial_internal(self, qd0)[:self._n_inner]
-        start = self.q_start if q0 is None else np.asarray(q0, dtype=float)
-        return np.concatenate((inner, np.asarray(start, dtype=float)))
+        start = np.asarray(self.q_start if q0 is None else q0, dtype=float)
+        parts = [inner, start]
+        if self.observer:  # s = p at the start: the estimate starts at 0
+            qd = np.zeros(self.cell.n_dof) if qd0 is None else np.asarray(qd0, dtype=float)
+            parts.append(self.cell.state(start, qd).M @ qd if np.any(qd) else np.zeros_like(qd))
+        return np.concatenate(parts)
 
     def compiled_law(self) -> None:  # type: ignore[override]
         """The bounded law has no compiled form (yet): ``None``, the reference path runs."""
@@ -271,7 +313,7 @@ class BoundedCooperativeController(CooperativeController):
         if z.shape != (self.n_internal,):
             raise InputError(f"z: expected {self.n_internal} controller states, got "
                              f"shape {z.shape}")
-        zin, qr = z[:self._n_inner], z[self._n_inner:]
+        zin, qr = z[:self._n_inner], z[self._n_inner:self._n_inner + n]
         out = CooperativeController.__call__(self, state, zin, branch=branch, d=d,
                                              w_given=w_given)
         goal = self.q_goal + self.goal_offsets(zin)
@@ -314,12 +356,22 @@ class BoundedCooperativeController(CooperativeController):
         u_b = self.brake_torque(state.qd)
         u = out.u - out.u_o + u_o + u_b
         Vdot = out.Vdot + float(u_o @ qr_dot) + float(state.qd @ u_b)
+        s_dot, resid = None, np.zeros(n)
+        if self.observer:  # the momentum observer (module docstring)
+            s_obs = z[self._n_inner + n:]
+            resid = OBSERVER_RATE * (state.M @ state.qd - s_obs)
+            g_hat = np.clip(-resid, -self._observer_cap, self._observer_cap)
+            u = u + g_hat
+            Vdot += float(state.qd @ g_hat)
         assert self.effort_limit is not None
         u_sent = np.clip(u, -self.effort_limit - state.G, self.effort_limit - state.G)
         clipped = u_sent != u
         if clipped.any():  # the work the clip takes out (0 under the theorem's assumptions)
             Vdot += float(state.qd[clipped] @ (u_sent - u)[clipped])
-        zdot = np.concatenate((out.zdot, qr_dot))
+        if self.observer:  # the torque the arm gets, beside the model's gravity
+            s_dot = u_sent + resid
+        zdot = np.concatenate((out.zdot, qr_dot) if s_dot is None
+                              else (out.zdot, qr_dot, s_dot))
         return ControlOutput(u_sent, u_o, out.u_a, out.u_d, out.u_eps, out.W, out.Va, out.dVa,
                              float(V), float(Vdot), zdot, out.eps_amp)
 
