@@ -1,5 +1,6 @@
-"""coavoid's numba cache folder is named by a hash of its sources (coavoid._numba_cache), so
-that an edit never loads machine code compiled from the old sources."""
+"""coavoid's numba cache folder is named by a hash of its sources
+(coavoid.model.cache.configure_numba), so that an edit never loads machine code compiled
+from the old sources."""
 
 from __future__ import annotations
 

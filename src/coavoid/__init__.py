@@ -15,10 +15,10 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING
 
-from coavoid._numba_cache import configure as _configure_numba_cache
 from coavoid._version import __version__
+from coavoid.model.cache import configure_numba as _configure_numba
 
-_configure_numba_cache()  # before any kernel is compiled or loaded (coavoid._numba_cache)
+_configure_numba()  # before any kernel is compiled or loaded (coavoid.model.cache)
 
 if TYPE_CHECKING:  # what the lazy names are, for type checkers and readers
     from coavoid.api import (

@@ -4,7 +4,8 @@ One folder holds every cache of coavoid, one subfolder per kind: ``casadi`` for 
 compiled libraries (:mod:`coavoid.control.mpc.blocks`) and ``capsules`` for the capsules
 fitted to each robot's collision geometry (:mod:`coavoid.model.geometry.capsule_cache`).
 The folder is ``$COAVOID_CACHE_DIR`` if that is set and not empty, else
-``~/.cache/coavoid``.  See ``docs/formats.md`` (Cache folder).
+``~/.cache/coavoid``.  numba's compiled kernels go to its ``numba/<hash>`` subfolder
+(:func:`configure_numba`).  See ``docs/formats.md`` (Cache folder).
 
 An entry is named by a hash of everything it is computed from, so a changed input gives a
 new name, never a stale entry.  It is written under a temporary name and renamed into
@@ -25,7 +26,11 @@ from typing import Any
 ENV = "COAVOID_CACHE_DIR"
 """The environment variable that moves the cache folder."""
 
-__all__ = ["ENV", "cache_dir", "cache_root", "content_hash", "read_entry", "write_entry"]
+__all__ = ["ENV", "NUMBA_ENV", "cache_dir", "cache_root", "configure_numba", "content_hash",
+           "read_entry", "sources_hash", "write_entry"]
+
+NUMBA_ENV = "NUMBA_CACHE_DIR"
+"""numba's environment variable for its cache folder (:func:`configure_numba`)."""
 
 
 def cache_root() -> Path:
@@ -135,3 +140,50 @@ def write_entry(kind: str, key: str, value: Any) -> Path | None:
     except OSError:
         return None
     return path
+
+
+def sources_hash() -> str:
+    """Return a short hash of coavoid's ``.py`` sources, numba's and Python's versions."""
+    import sys
+    from importlib import metadata
+
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    try:
+        h.update(metadata.version("numba").encode())
+    except metadata.PackageNotFoundError:  # pragma: no cover - numba is a dependency
+        pass
+    h.update(sys.version.encode())
+    return h.hexdigest()[:16]
+
+
+def configure_numba() -> str | None:
+    """Point numba's cache at ``cache_dir("numba") / sources_hash()`` unless the user chose one.
+
+    numba's own cache (``cache=True``) checks only the source file of the function it
+    compiled, not of the functions that function calls or inlines from other files.  After
+    an edit of a kernel in one file (a layout constant, an inlined helper) the cached
+    machine code of its callers in other files would load unchanged and run the old code:
+    a silent wrong answer (measured: the four-arm planar jam read 2.51 rad from its goals
+    instead of converging, from a cache older than an edit of the law's state layout).  A
+    folder per hash of the sources cannot be stale.  ``import coavoid`` calls this, before
+    any kernel is compiled or loaded; a ``NUMBA_CACHE_DIR`` set by the user wins.
+
+    Returns:
+        The folder set, or ``None`` when ``NUMBA_CACHE_DIR`` was already set.
+    """
+    import sys
+
+    if os.environ.get(NUMBA_ENV):
+        return None
+    folder = str(cache_dir("numba") / sources_hash())
+    os.environ[NUMBA_ENV] = folder  # numba reads it when imported; child processes inherit it
+    numba = sys.modules.get("numba")
+    if numba is not None:  # numba already imported: its config is read at decoration time
+        numba.config.CACHE_DIR = folder
+    return folder
