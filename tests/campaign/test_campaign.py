@@ -16,7 +16,7 @@ from faults import TINY  # the tiny campaign of every test here
 
 from coavoid.campaign.generate import generate, planar_mass_matrices
 from coavoid.campaign.runner import classify, plan, run_campaign, run_one
-from coavoid.campaign.spec import GROWABLE, loads_campaign, parse_campaign
+from coavoid.campaign.spec import GROWABLE, LATER_KEYS, loads_campaign, parse_campaign
 from coavoid.campaign.stats import clopper_pearson, pareto_mask, upper_bound
 from coavoid.campaign.store import TIMING_COLUMNS, read_runs
 from coavoid.campaign.summary import summarize
@@ -480,7 +480,8 @@ def test_goal_tol_in_the_identity_only_when_it_is_not_the_default() -> None:
     assert same.identity() == base.identity() != other.identity()
     # the identity an older version computed: the same spec without the key
     old = base.to_dict()
-    del old["controller"]["goal_tol"]
+    for key in LATER_KEYS:  # goal_tol, and the keys that came after it
+        del old["controller"][key]
     for key in GROWABLE:
         old["campaign"].pop(key, None)
     text = json.dumps(old, sort_keys=True)

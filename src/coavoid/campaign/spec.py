@@ -647,8 +647,8 @@ class CampaignSpec:
 
         That is all of :meth:`to_dict` but ``n_scenarios``, ``controllers``,
         ``max_scenarios`` and ``description`` (the growable keys), and but
-        ``[controller] goal_tol`` at its default (the key came after campaigns were
-        written: a campaign without it keeps its identity).
+        the ``[controller]`` keys of :data:`LATER_KEYS` at their values there (the keys
+        came after campaigns were written: a campaign without them keeps its identity).
 
         Returns:
             The first 16 hex digits of the SHA-256 of the sorted JSON.
@@ -656,10 +656,16 @@ class CampaignSpec:
         d = self.to_dict()
         for key in GROWABLE:
             d["campaign"].pop(key, None)
-        if d["controller"].get("goal_tol") == GOAL_TOL:
-            d["controller"].pop("goal_tol")
+        for key, value in LATER_KEYS.items():  # at their old meaning: not in the identity
+            if d["controller"].get(key) == value:
+                d["controller"].pop(key)
         text = json.dumps(d, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+LATER_KEYS: dict[str, Any] = {"goal_tol": GOAL_TOL, "gravity_observer": 0.0}
+"""``[controller]`` keys added after campaigns were written, and the value each has in a
+campaign written without it (then it is left out of :meth:`CampaignSpec.identity`)."""
 
 
 #: Why a campaign refuses ``safety.self_collision``: measured over 300 draws of each
