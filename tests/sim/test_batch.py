@@ -36,6 +36,7 @@ duration = 3.0
 dt = 0.001
 [controller]
 kind = "cooperative"
+deadlock = "given"
 mu_eps = 200.0
 [safety]
 r = 0.1

@@ -121,8 +121,9 @@ def campaign_variant(scenario: Scenario, controller: str) -> Scenario | str:
     Returns:
         The variant scenario, or a string starting with ``"not applicable"``.
     """
-    off = {"cooperative-noperturb": dict(mu_eps=0.0, detour_step=0.0),
-           "cooperative-nodetour": dict(detour_step=0.0)}.get(controller)
+    # "given": the keys as written, no default deadlock handling filled in (its keys at 0)
+    off = {"cooperative-noperturb": dict(mu_eps=0.0, detour_step=0.0, deadlock="given"),
+           "cooperative-nodetour": dict(detour_step=0.0, deadlock="given")}.get(controller)
     if off is not None:
         variant = controller_variant(scenario, "cooperative")
         assert not isinstance(variant, str)

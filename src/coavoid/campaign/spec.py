@@ -517,7 +517,8 @@ class CampaignSpec:
         default_factory=GeneratorSpec)
     safety: SafetySpec = dataclasses.field(
         default_factory=lambda: SafetySpec(r=0.1, R=0.6))
-    controller: ControllerSpec = dataclasses.field(default_factory=ControllerSpec)
+    controller: ControllerSpec = dataclasses.field(
+        default_factory=lambda: ControllerSpec(deadlock="given"))
     sweep: SweepSpec | None = None
     source: str = dataclasses.field(default="", compare=False)
 
@@ -663,7 +664,8 @@ class CampaignSpec:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-LATER_KEYS: dict[str, Any] = {"goal_tol": GOAL_TOL, "gravity_observer": 0.0}
+LATER_KEYS: dict[str, Any] = {"goal_tol": GOAL_TOL, "gravity_observer": 0.0,
+                               "deadlock": "given"}
 """``[controller]`` keys added after campaigns were written, and the value each has in a
 campaign written without it (then it is left out of :meth:`CampaignSpec.identity`)."""
 
@@ -727,8 +729,10 @@ def parse_campaign(data: Mapping[str, Any], *, source: str = "<dict>") -> Campai
         raise ScenarioError("a campaign lists its kinds in [campaign].controllers; drop "
                             "[controller].kind", field="controller.kind")
     check_keys(ctl, _CONTROLLER_KEYS, (), "controller", "[controller]")
+    # a campaign measures the keys it writes: "given" unless it asks for the default
+    # deadlock handling (the key came after campaigns were written)
     with within("controller"):
-        controller = ControllerSpec(**ctl)
+        controller = ControllerSpec(**{"deadlock": "given", **ctl})
     sweep = None
     if "sweep" in top:
         sw = table(top["sweep"], "sweep", "[sweep]")

@@ -64,6 +64,11 @@ then yield, then a planned joint waypoint)."""
 QP_SOLVERS: tuple[str, ...] = ("daqp", "proxqp", "osqp")
 """QP solvers of the CBF-QP filter; the first is the default."""
 
+DEADLOCK_MODES: tuple[str, ...] = ("auto", "given")
+"""Where the deadlock keys come from: ``"auto"``, the default handling of a cell of two or
+more arms for the keys not given (:mod:`coavoid.control.cooperative.deadlock`), or
+``"given"``, the keys as written (the paper's: off)."""
+
 GAIN_MODES: tuple[str, ...] = ("given", "auto")
 """Where the closed-form law's gains come from: the values given (the paper's by default)
 or ``"auto"``, chosen from the robot (:mod:`coavoid.control.cooperative.tuning`)."""
@@ -178,6 +183,8 @@ DETOUR_MODE = "deflect"
 ESCALATION_PROGRESS = 0.05
 """``detour_mode = "escalate"``: a stall after the goal error fell by this fraction since
 the arm's last stall repeats that stall's remedy (it helped) instead of taking the next."""
+DEADLOCK_MODE = "auto"
+"""Default deadlock mode (one of :data:`DEADLOCK_MODES`)."""
 GAIN_MODE = "given"
 """Default gain mode (one of :data:`GAIN_MODES`)."""
 GRAVITY_OBSERVER = 0.0

@@ -8,6 +8,7 @@ configuration inside a collision set is refused.  The pairs and their distances:
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -395,6 +396,73 @@ def arm_gains(ctl: ControllerSpec, arm: ArmSpec) -> ArmGains:
     return ArmGains(**values)
 
 
+def default_deadlock(scenario: Scenario, cell: Cell, gains: tuple[ArmGains, ...],
+                     bounds: Any, bounded: bool) -> tuple[Scenario, tuple[ArmGains, ...]]:
+    """Return the scenario and gains with the default deadlock handling filled in.
+
+    With ``controller.deadlock = "auto"``, a kind with deadlock handling (not ``none``,
+    which has no avoidance) and a cell of two or more arms, every deadlock key the
+    scenario does not give (equal to its default; an arm's own ``mu_eps`` is always
+    given) takes the value of
+    :mod:`coavoid.control.cooperative.deadlock`: the perturbation amplitude per arm, the
+    escalating supervisor, its step and timeout.  Otherwise both are returned unchanged.
+    A ``deadlock_detector = "paper"`` scenario keeps its detector, and no detours (they
+    are triggered by the stall detector).
+
+    Args:
+        scenario: The scenario.
+        cell: The controller's cell.
+        gains: The arms' gains.
+        bounds: The cell's sampled bounds, or ``None``.
+        bounded: Whether the controller is the bounded law.
+
+    Returns:
+        ``(scenario, gains)``: the scenario's ``[controller]`` with the keys filled (so
+            that the run's ``scenario.json`` says what ran), and the gains with each arm's
+            ``mu_eps``.
+    """
+    import dataclasses
+
+    from coavoid.control.cooperative import deadlock as dl
+
+    ctl = scenario.controller
+    entry = registry.KINDS.get(ctl.kind)
+    # kind "none" has no avoidance, so no deadlock to handle
+    if (ctl.deadlock != "auto" or len(scenario.arms) < 2 or entry is None
+            or not entry.deadlock_handling or ctl.kind == "none"):
+        return scenario, gains
+    default = ControllerSpec()
+    eff = cell.stacked_limits("effort_limit")
+    room = eff - bounds.gravity if bounds is not None else eff
+    out = []
+    for spec, g, sl in zip(scenario.arms, gains, cell.slices, strict=True):
+        given = spec.mu_eps is not None or ctl.mu_eps != default.mu_eps
+        if not given:
+            finite = np.isfinite(room[sl])
+            tight = float(np.min(room[sl][finite])) if finite.any() else math.inf
+            g = dataclasses.replace(g, mu_eps=dl.perturbation_amplitude(g, ctl.kp_reading,
+                                                                        tight))
+        out.append(g)
+    keys: dict[str, Any] = {}
+    if ctl.deadlock_detector == "stall" and all(g.mu_eps > 0.0 for g in out):
+        if ctl.detour_step == default.detour_step:
+            keys["detour_step"] = dl.DETOUR_STEP
+        if ctl.detour_mode == default.detour_mode:
+            keys["detour_mode"] = dl.DETOUR_MODE
+        if ctl.detour_timeout == default.detour_timeout:
+            keys["detour_timeout"] = dl.DETOUR_TIMEOUT_BOUNDED if bounded else dl.DETOUR_TIMEOUT
+    arms = scenario.arms
+    if ctl.mu_eps == default.mu_eps and any(g.mu_eps > 0.0 for g in out):
+        # the scenario says what ran: each arm its amplitude, the largest in [controller]
+        # (which the detours' check reads)
+        keys["mu_eps"] = max(g.mu_eps for g in out)
+        arms = tuple(a if a.mu_eps is not None else dataclasses.replace(a, mu_eps=g.mu_eps)
+                     for a, g in zip(scenario.arms, out, strict=True))
+    if not keys:
+        return scenario, tuple(out)
+    return dataclasses.replace(scenario.replace(controller=keys), arms=arms), tuple(out)
+
+
 def bounded_law(scenario: Scenario) -> bool:
     """Return whether the scenario runs the bounded-torque law (its limit mode ``"urdf"``).
 
@@ -699,6 +767,8 @@ def build(scenario: Scenario, *, check_limits: bool = True) -> Setup:
         bounds = cell_bounds(cell)
     gains = (auto_arm_gains(scenario, cell, bounds) if auto
              else tuple(arm_gains(ctl, a) for a in scenario.arms))
+    scenario, gains = default_deadlock(scenario, cell, gains, bounds, bounded)
+    ctl = scenario.controller
     q0 = np.concatenate([np.asarray(a.q0, dtype=float) for a in scenario.arms])
     qd0 = np.concatenate([np.asarray(a.qd0, dtype=float) for a in scenario.arms])
     q_goal = np.concatenate([np.asarray(a.q_goal, dtype=float) for a in scenario.arms])

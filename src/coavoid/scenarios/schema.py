@@ -199,6 +199,11 @@ class ControllerSpec:
             :data:`~coavoid.control.options.LIMIT_MODES`; ``None`` (the default):
             ``"urdf"`` for those kinds on a cell with a URDF arm, else ``"none"``
             (:meth:`limit_mode`).
+        deadlock: ``"auto"`` (the default handling of a cell of two or more arms for the
+            deadlock keys not given: the perturbation, the stall detector and the
+            escalating supervisor, :mod:`coavoid.control.cooperative.deadlock`) or
+            ``"given"`` (the keys as written): one of
+            :data:`~coavoid.control.options.DEADLOCK_MODES`.
         gravity_observer: The bounded law only: the share, in ``[0, 0.99]``, of every
             joint's gravity bound that its momentum observer may add to compensate a
             torque the model misses (a mass error); 0: no observer.
@@ -241,6 +246,7 @@ class ControllerSpec:
     gains: str | None = None
     limits: str | None = None
     gravity_observer: float = o.GRAVITY_OBSERVER
+    deadlock: str = o.DEADLOCK_MODE
     goal_tol: float = o.GOAL_TOL
 
     def __post_init__(self) -> None:
@@ -288,6 +294,8 @@ class ControllerSpec:
                                         what="QP solver"))
         _set(self, "torque_limit", val.positive(self.torque_limit, "torque_limit", allow_inf=True))
         _set(self, "goal_tol", val.positive(self.goal_tol, "goal_tol"))
+        _set(self, "deadlock", val.choice(self.deadlock, "deadlock", o.DEADLOCK_MODES,
+                                       what="deadlock mode"))
         _set(self, "gravity_observer", val.nonnegative(self.gravity_observer,
                                                        "gravity_observer"))
         if self.detour_step > 0 and (self.mu_eps <= 0 or self.deadlock_detector != "stall"):

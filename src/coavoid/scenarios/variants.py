@@ -48,5 +48,5 @@ def controller_variant(s: Scenario, kind: str) -> Scenario | str:
         s = dataclasses.replace(s, control_period=s.control_period or MPC_CONTROL_PERIOD)
     changes: dict[str, Any] = {"kind": kind}
     if not entry.deadlock_handling:
-        changes.update(mu_eps=0.0, detour_step=0.0)
+        changes.update(mu_eps=0.0, detour_step=0.0, deadlock="given")
     return s.replace(controller=changes)

@@ -5,14 +5,16 @@ perturbation alone, and with each detour supervisor, and how long does the escap
 The perturbation and the detours are described in ``docs/math.md`` (The law); the
 measured report is ``docs/deadlocks/report.md``.
 
-Every scenario is run under five variants that differ only in the deadlock handling:
+Every scenario is run under seven variants that differ only in the deadlock handling:
 
 * ``none``          no avoidance at all (shows that the scenario is a real conflict);
 * ``plain``         the cooperative law without perturbation or detour (``mu_eps = 0``);
 * ``perturbation``  the workless perturbation ``u_eps`` with the stall detector only;
 * ``deflect``       perturbation and the deflecting detour supervisor;
 * ``yield``         perturbation and priority yielding;
-* ``escalate``      perturbation and the escalating supervisor (deflect, yield, waypoint).
+* ``escalate``      perturbation and the escalating supervisor (deflect, yield, waypoint);
+* ``default``       the scenario's deadlock keys at their defaults, so that
+  ``deadlock = "auto"`` chooses them (:mod:`coavoid.control.cooperative.deadlock`).
 
 Every run counts the remedies its supervisor took (``detour-start``, ``yield-start`` and
 ``waypoint-start`` events), so the report shows each stage's share.
@@ -39,13 +41,14 @@ from coavoid.output.format import format_value as _fmt
 from coavoid.output.format import markdown_table as _table
 from coavoid.scenarios import Scenario, load_scenario
 from coavoid.scenarios.build import build
+from coavoid.scenarios.schema import ControllerSpec
 from coavoid.sim.metrics import compute_metrics
 from coavoid.sim.simulate import SimulationResult
 
 SCENARIOS = ("mirror-deadlock", "two-pandas-crossing", "three-arms-mixed",
              "four-planar-3link")
 """The built-in scenarios of the study."""
-VARIANTS = ("none", "plain", "perturbation", "deflect", "yield", "escalate")
+VARIANTS = ("none", "plain", "perturbation", "deflect", "yield", "escalate", "default")
 """The deadlock-handling variants, in the order of the report (see the module docstring)."""
 #: simulated time of each run [s] (long enough for the slowest escape measured)
 DURATION = {"mirror-deadlock": 10.0, "two-pandas-crossing": 30.0,
@@ -55,6 +58,9 @@ DEFAULT_MU_EPS = 5.0
 DEFAULT_STEP = 0.5
 YIELD_TIMEOUT = 10.0
 QUICK_DURATION = 3.0
+DEADLOCK_KEYS = ("deadlock", "mu_eps", "k_eps", "deadlock_detector", "detour_step",
+                 "detour_mode", "detour_timeout", "stall_speed")
+"""The keys the ``default`` variant resets (``deadlock = "auto"`` fills them)."""
 
 
 def variant(s: Scenario, name: str) -> Scenario:
@@ -78,12 +84,17 @@ def variant(s: Scenario, name: str) -> Scenario:
     c = s.controller
     mu = c.mu_eps if c.mu_eps > 0 else DEFAULT_MU_EPS
     step = c.detour_step if c.detour_step > 0 else DEFAULT_STEP
+    if name == "default":  # the deadlock keys at their defaults: the default handling
+        d = ControllerSpec()
+        return s.replace(controller={k: getattr(d, k) for k in DEADLOCK_KEYS})
     if name == "none":
-        return s.replace(controller=dict(kind="none", mu_eps=0.0, detour_step=0.0))
+        return s.replace(controller=dict(kind="none", mu_eps=0.0, detour_step=0.0,
+                                         deadlock="given"))
     if name == "plain":
-        return s.replace(controller=dict(kind="cooperative", mu_eps=0.0, detour_step=0.0))
+        return s.replace(controller=dict(kind="cooperative", mu_eps=0.0, detour_step=0.0,
+                                         deadlock="given"))
     base = dict(kind="cooperative", mu_eps=mu, k_eps=min(c.k_eps, 0.5 * mu),
-                deadlock_detector="stall")
+                deadlock_detector="stall", deadlock="given")
     if name == "perturbation":
         return s.replace(controller=dict(base, detour_step=0.0))
     if name == "deflect":
@@ -209,7 +220,9 @@ def reproduce_deadlocks(out: Path, *, quick: bool = False, progress: bool = True
              "detour), `perturbation` (the workless perturbation with the stall detector), "
              "`deflect` (perturbation and deflecting detours), `yield` (perturbation and "
              "priority yielding), `escalate` (perturbation and the escalating supervisor: "
-             "deflect, then yield, then a planned waypoint). *Deflections*, *yields* and "
+             "deflect, then yield, then a planned waypoint), `default` (the scenario's "
+             "deadlock keys at their defaults, so that `deadlock = \"auto\"` chooses "
+             "them). *Deflections*, *yields* and "
              "*waypoints* count the remedies each run's supervisor started (each yield "
              "start names one yielding arm). *Escape* is the time from the first stall (the first "
              "sample where the perturbation's amplitude is positive) to convergence. "
