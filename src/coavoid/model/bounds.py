@@ -34,6 +34,7 @@ the points off the segment (within the radius) are left to the margin.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,7 +42,7 @@ import numpy as np
 
 from coavoid.model.cell import Cell
 
-__all__ = ["SAMPLES", "MARGIN", "CellBounds", "cell_bounds", "joint_box"]
+__all__ = ["SAMPLES", "MARGIN", "CellBounds", "cell_bounds", "joint_box", "tightest_room"]
 
 SAMPLES = 1500
 """Configurations sampled by default."""
@@ -94,6 +95,24 @@ def joint_box(arm: Any) -> tuple[np.ndarray, np.ndarray]:
     lo = np.asarray(arm.lower, dtype=float)
     hi = np.asarray(arm.upper, dtype=float)
     return np.where(np.isfinite(lo), lo, -np.pi), np.where(np.isfinite(hi), hi, np.pi)
+
+
+def tightest_room(effort: np.ndarray, gravity: np.ndarray | None = None) -> float:
+    """Return the smallest room above gravity ``min_j (τ̄_j − Ḡ_j)`` over the limited joints.
+
+    Args:
+        effort: Effort limits ``τ̄_j`` [N m] (``inf``: none).
+        gravity: Gravity bounds ``Ḡ_j`` [N m] of the same joints (``None``: 0).
+
+    Returns:
+        The room [N m] (negative where gravity exceeds a limit), ``inf`` when no joint has
+            a finite limit.
+    """
+    room = np.asarray(effort, dtype=float)
+    if gravity is not None:
+        room = room - np.asarray(gravity, dtype=float)
+    finite = np.isfinite(room)
+    return float(np.min(room[finite])) if finite.any() else math.inf
 
 
 def cell_bounds(cell: Cell, *, samples: int = SAMPLES, margin: float = MARGIN,

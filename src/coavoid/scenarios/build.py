@@ -8,7 +8,6 @@ configuration inside a collision set is refused.  The pairs and their distances:
 from __future__ import annotations
 
 import itertools
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -431,17 +430,16 @@ def default_deadlock(scenario: Scenario, cell: Cell, gains: tuple[ArmGains, ...]
     if (ctl.deadlock != "auto" or len(scenario.arms) < 2 or entry is None
             or not entry.deadlock_handling or ctl.kind == "none"):
         return scenario, gains
+    from coavoid.model.bounds import tightest_room
+
     default = ControllerSpec()
     eff = cell.stacked_limits("effort_limit")
-    room = eff - bounds.gravity if bounds is not None else eff
     out = []
     for spec, g, sl in zip(scenario.arms, gains, cell.slices, strict=True):
-        given = spec.mu_eps is not None or ctl.mu_eps != default.mu_eps
-        if not given:
-            finite = np.isfinite(room[sl])
-            tight = float(np.min(room[sl][finite])) if finite.any() else math.inf
+        if spec.mu_eps is None and ctl.mu_eps == default.mu_eps:  # not given
+            room = tightest_room(eff[sl], None if bounds is None else bounds.gravity[sl])
             g = dataclasses.replace(g, mu_eps=dl.perturbation_amplitude(g, ctl.kp_reading,
-                                                                        tight))
+                                                                        room))
         out.append(g)
     keys: dict[str, Any] = {}
     if ctl.deadlock_detector == "stall" and all(g.mu_eps > 0.0 for g in out):

@@ -349,8 +349,7 @@ def reproduce_paper(out: Path, *, quick: bool = False, progress: bool = True,
     figs.mkdir(exist_ok=True)
     R = _Runner(out, progress, trajectories, workers, engine)
     paper = load_scenario("paper-dual-2dof")
-    # the paper's settings as written: no default deadlock handling filled in
-    dead = load_scenario("mirror-deadlock").replace(controller={"deadlock": "given"})
+    dead = load_scenario("mirror-deadlock")  # deadlock = "given": the paper's settings
     rem = load_scenario("remark1-goals-inside")
     approach_q0 = ((1.5707963267948966, 1.5707963267948966),
                    (0.9491818804748702, 2.0042416468647826))

@@ -356,7 +356,7 @@ class BoundedCooperativeController(CooperativeController):
         u_b = self.brake_torque(state.qd)
         u = out.u - out.u_o + u_o + u_b
         Vdot = out.Vdot + float(u_o @ qr_dot) + float(state.qd @ u_b)
-        s_dot, resid = None, np.zeros(n)
+        resid = None  # the observer's residual r, with the observer on
         if self.observer:  # the momentum observer (module docstring)
             s_obs = z[self._n_inner + n:]
             resid = OBSERVER_RATE * (state.M @ state.qd - s_obs)
@@ -368,10 +368,9 @@ class BoundedCooperativeController(CooperativeController):
         clipped = u_sent != u
         if clipped.any():  # the work the clip takes out (0 under the theorem's assumptions)
             Vdot += float(state.qd[clipped] @ (u_sent - u)[clipped])
-        if self.observer:  # the torque the arm gets, beside the model's gravity
-            s_dot = u_sent + resid
-        zdot = np.concatenate((out.zdot, qr_dot) if s_dot is None
-                              else (out.zdot, qr_dot, s_dot))
+        # s follows the torque the arm gets, beside the model's gravity
+        zdot = np.concatenate((out.zdot, qr_dot) if resid is None
+                              else (out.zdot, qr_dot, u_sent + resid))
         return ControlOutput(u_sent, u_o, out.u_a, out.u_d, out.u_eps, out.W, out.Va, out.dVa,
                              float(V), float(Vdot), zdot, out.eps_amp)
 

@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 
 from coavoid.control.gains import ArmGains
-from coavoid.model.bounds import CellBounds, cell_bounds
+from coavoid.model.bounds import CellBounds, cell_bounds, tightest_room
 
 __all__ = ["C_OMEGA", "C_TAU", "C_V", "C_V_JOINT", "DEFAULT_PERIOD", "ZETA", "ZETA_BOUNDED",
            "auto_gains"]
@@ -108,12 +108,10 @@ def auto_gains(cell: Any, *, control_period: float = 0.0, bounds: CellBounds | N
             lam = (1.0 + b.margin) * float(np.max(np.linalg.eigvalsh(
                 root[None, :, None] * minv * root[None, None, :])[:, -1]))
             k_v = d * min(1.0, C_V / (T * lam))
-        room = eff[s] - b.gravity[s]
-        finite = np.isfinite(room)
+        room = tightest_room(eff[s], b.gravity[s])
         # no room above gravity leaves the budget infeasible (the validator says so): the
         # saturation is then kept small rather than absent
-        mu_o = (C_TAU * max(float(np.min(room[finite])), 1e-3) / k_p if finite.any()
-                else math.inf)
+        mu_o = C_TAU * max(room, 1e-3) / k_p if math.isfinite(room) else math.inf
         fields: dict[str, Any] = dict(k_p=k_p, mu_o=mu_o, rho=0.0, mu_eps=0.0,
                                       k_v=float(np.max(k_v)),
                                       k_v_joints=tuple(float(x) for x in k_v))
