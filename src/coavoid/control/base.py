@@ -45,6 +45,24 @@ def check_fits(cell: Cell, n_internal: int, state: State, z: Any) -> None:
                          f"{np.shape(z)})")
 
 
+def supervisor_changed(z: np.ndarray, z_new: np.ndarray) -> bool:
+    """Return whether a detour supervisor's new controller states differ from ``z``.
+
+    The callers of ``supervise`` write ``z_new`` back (and evaluate the law again) when
+    this is True; only a labelled change is a goal switch (V rebased).  Besides its goal
+    switches the supervisor keeps bookkeeping in ``z`` that is not an event (a stall
+    timer reset, an arm's "reached its goal once" flag, its stage and record).
+
+    Args:
+        z: The controller states passed to the supervisor.
+        z_new: The states it returned.
+
+    Returns:
+        True when some entry differs.
+    """
+    return z_new is not z and not np.array_equal(z, z_new)
+
+
 @dataclass(frozen=True, slots=True)
 class ControlOutput:
     """Torques and diagnostics of one evaluation (stacked over arms / pairs).

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from coavoid.control.base import supervisor_changed
 from coavoid.errors import CollisionSetError, InputError, NonFiniteTorqueError
 
 if TYPE_CHECKING:
@@ -208,7 +209,7 @@ class StepLoop:
         events: tuple[str, ...] = ()
         if ctrl.detour_step > 0.0:
             z_new, labels = ctrl.supervise(t, st, out, z)
-            if labels:
+            if labels or supervisor_changed(z, z_new):
                 z = np.asarray(z_new, dtype=float)
                 out = ctrl(st, z)
                 events = tuple(labels)

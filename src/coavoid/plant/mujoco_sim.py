@@ -53,7 +53,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from coavoid.control.base import Controller, ControlOutput
+from coavoid.control.base import Controller, ControlOutput, supervisor_changed
 from coavoid.control.options import GRAVITY_COMPENSATIONS
 from coavoid.errors import InputError
 from coavoid.model.cell import Cell, State
@@ -728,7 +728,7 @@ def _loop(cell: Cell, controller: Controller, model: mujoco.MjModel, data: mujoc
                     f"t = {t:.3f} s", events, i
             if instant:
                 z_new, labels = controller.supervise(t, st_ctrl, out, z)
-                if labels:
+                if labels or supervisor_changed(z, z_new):
                     z = z_new
                     events.extend((t, lab) for lab in labels)
                     held = out = controller(st_ctrl, z)

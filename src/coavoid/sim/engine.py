@@ -68,7 +68,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from coavoid.control.base import Controller
+from coavoid.control.base import Controller, supervisor_changed
 from coavoid.control.cooperative.controller import CooperativeController
 from coavoid.control.cooperative.law import BRANCH_NATURAL, LawState, law_blas, law_work
 from coavoid.control.cooperative.trigger import MODE_OFF, supervisor_may_act
@@ -557,10 +557,11 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
                 st = state_at(i)
                 z = x[2 * n:].copy()
                 z_new, labels = controller.supervise(t, st, controller(st, z), z)
-                if labels:
+                if labels or supervisor_changed(z, z_new):
                     x[2 * n:] = z_new
                     events.extend((t, lab) for lab in labels)
-                    scal[1] = 1.0  # a goal switch moves V by a finite jump
+                    if labels:
+                        scal[1] = 1.0  # a goal switch moves V by a finite jump
                     resume = R_RESTAGE
     wall = time.perf_counter() - start
     k = last + 1

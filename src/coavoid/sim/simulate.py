@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from coavoid.control.base import Controller, ControlOutput
+from coavoid.control.base import Controller, ControlOutput, supervisor_changed
 from coavoid.control.cooperative.law import (
     BRANCH_APPROACHING,
     BRANCH_GIVEN,
@@ -513,11 +513,11 @@ def _run_rk4(plant: _Plant, x: np.ndarray, dt: float, n_steps: int, log: RunLog,
                     events
             z_new, labels = plant.ctrl.supervise(t, st, out, x[2 * plant.n:]) if instant \
                 else (x[2 * n:], [])
-            if labels:
+            if labels or supervisor_changed(x[2 * n:], z_new):
                 x = x.copy()
                 x[2 * plant.n:] = z_new
                 events.extend((t, lab) for lab in labels)
-                rebase = True  # a goal switch moves V by a finite jump
+                rebase = rebase or bool(labels)  # a goal switch moves V by a finite jump
                 if held is None:
                     k1 = plant.derivative(x)
                 else:  # re-evaluate at the switched controller states and hold that
@@ -696,11 +696,11 @@ def _run_adaptive(plant: _Plant, x: np.ndarray, dt: float, duration: float, log:
         if getattr(plant.ctrl, "detour_step", 0.0) > 0.0:
             _, st_s, out_s = fil.full(x)
             z_new, labels = plant.ctrl.supervise(t, st_s, out_s, x[2 * n:])
-            if labels:
+            if labels or supervisor_changed(x[2 * n:], z_new):
                 x = x.copy()
                 x[2 * n:] = z_new
                 events.extend((t, lab) for lab in labels)
-                rebase = True
+                rebase = rebase or bool(labels)
         st0 = cell.state(x[:n], x[n:2 * n])
         fil.modes[:] = MODE_NATURAL
         if cooperative:

@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numba import njit
 
-from coavoid.control.base import ControlOutput
+from coavoid.control.base import ControlOutput, supervisor_changed
 from coavoid.control.cooperative.law import (
     ARM_SDWELL,
     ARM_SERR,
@@ -574,8 +574,8 @@ class FastStep:
             if code >= SUPERVISE:  # as the reference: the supervisor runs before the
                 # torque's finiteness is judged
                 code -= SUPERVISE
-                events = self._supervise()
-                code = law_kernel(self.F, self.I) if events else code
+                changed, events = self._supervise()
+                code = law_kernel(self.F, self.I) if changed else code
                 if code == OK:
                     commit_kernel(self.F, self.I)
             if code != OK:
@@ -592,15 +592,20 @@ class FastStep:
             raise InputError(f"dt: expected a number of seconds, got {dt!r}") from None
         return q, q_dot, dt
 
-    def _supervise(self) -> tuple[str, ...]:
-        """Run the Python supervisor on views of the buffers; write a switched ``z``."""
+    def _supervise(self) -> tuple[bool, tuple[str, ...]]:
+        """Run the Python supervisor on views of the buffers; write a changed ``z``.
+
+        Returns whether ``z`` changed (a goal switch, or only the supervisor's own
+        bookkeeping: a stall timer reset, an arm's "reached once" flag, its stage) and
+        the event labels.
+        """
         ctrl = self.ctrl
         zw = self.v[F_ZW]
         z_new, labels = ctrl.supervise(float(self.out[OUT_T]), self.state(), self.output(), zw)
-        if not labels:
-            return ()
+        if not (labels or supervisor_changed(zw, z_new)):
+            return False, ()
         zw[:] = z_new
-        return tuple(labels)
+        return True, tuple(labels)
 
     def _refuse(self, code: int, q: Any, q_dot: Any, dt: float) -> None:
         """Raise the reference's error for a kernel's failure ``code``."""

@@ -16,6 +16,11 @@ Both modes read the stall timers and goal offsets in the controller states ``z``
 ``CooperativeController.n_internal``) and return new states and event labels;
 :meth:`CooperativeController.supervise
 <coavoid.control.cooperative.controller.CooperativeController.supervise>` picks the mode.
+A caller writes the new states back whenever
+:func:`~coavoid.control.base.supervisor_changed` says they differ,
+with or without labels: besides its goal switches (labelled) the supervisor keeps
+bookkeeping in ``z`` that is not an event -- a stall timer reset after a stall that found
+no remedy, an arm's "reached its goal once" flag, an arm's stage and record.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from coavoid.model.cell import Cell, State
 
 if TYPE_CHECKING:
     from coavoid.control.cooperative.controller import CooperativeController
+
 
 
 def supervise_deflect(ctrl: CooperativeController, t: float, state: State, out: ControlOutput,
