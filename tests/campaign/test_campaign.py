@@ -15,7 +15,7 @@ import pytest
 from faults import TINY  # the tiny campaign of every test here
 
 from coavoid.campaign.generate import generate, planar_mass_matrices
-from coavoid.campaign.runner import classify, plan, run_campaign, run_one
+from coavoid.campaign.runner import campaign_variant, classify, plan, run_campaign, run_one
 from coavoid.campaign.spec import GROWABLE, LATER_KEYS, loads_campaign, parse_campaign
 from coavoid.campaign.stats import clopper_pearson, pareto_mask, upper_bound
 from coavoid.campaign.store import TIMING_COLUMNS, read_runs
@@ -489,3 +489,22 @@ def test_goal_tol_in_the_identity_only_when_it_is_not_the_default() -> None:
     with pytest.raises(ScenarioError) as info:
         loads_campaign(TINY.replace("mu_eps = 50.0", "mu_eps = 50.0\ngoal_tol = 0.0"))
     assert info.value.field == "controller.goal_tol"
+
+
+def test_nodetour_under_the_default_handling_is_the_default_without_its_supervisor() -> None:
+    data = loads_campaign(TINY).to_dict()
+    del data["controller"]["mu_eps"]  # the default handling chooses the amplitude
+    data["controller"]["deadlock"] = "auto"
+    data["campaign"]["controllers"] = ["cooperative", "cooperative-nodetour"]
+    spec = parse_campaign(data)
+    s = generate(spec, 0).scenario
+    ran = build(campaign_variant(s, "cooperative")).scenario.controller
+    off = campaign_variant(s, "cooperative-nodetour")
+    assert not isinstance(off, str)
+    assert ran.detour_step > 0.0 and ran.detour_mode == "escalate" and ran.mu_eps > 0.0
+    assert off.controller.deadlock == "given" and off.controller.detour_step == 0.0
+    assert off.controller.mu_eps == ran.mu_eps  # the same perturbation, chosen per arm
+    assert off.controller.deadlock_detector == ran.deadlock_detector == "stall"
+    assert build(off).scenario.controller.detour_step == 0.0
+    # the row's mu_eps is the amplitude that ran
+    assert run_one(s, "cooperative")["mu_eps"] == ran.mu_eps

@@ -111,7 +111,8 @@ def campaign_variant(scenario: Scenario, controller: str) -> Scenario | str:
     (:func:`coavoid.scenarios.variants.controller_variant`).  ``cooperative-noperturb`` is
     the cooperative law with the deadlock perturbation and the detours off;
     ``cooperative-nodetour`` the cooperative law with its perturbation and without the
-    detour supervisor.
+    detour supervisor (under ``deadlock = "auto"``: the default handling as
+    :func:`coavoid.scenarios.build.build` fills it in, with ``detour_step = 0``).
 
     Args:
         scenario: The generated scenario.
@@ -120,6 +121,10 @@ def campaign_variant(scenario: Scenario, controller: str) -> Scenario | str:
 
     Returns:
         The variant scenario, or a string starting with ``"not applicable"``.
+
+    Raises:
+        ScenarioError: ``cooperative-nodetour`` under ``deadlock = "auto"`` on a scenario
+            that the build refuses.
     """
     # "given": the keys as written, no default deadlock handling filled in (its keys at 0)
     off = {"cooperative-noperturb": dict(mu_eps=0.0, detour_step=0.0, deadlock="given"),
@@ -127,6 +132,10 @@ def campaign_variant(scenario: Scenario, controller: str) -> Scenario | str:
     if off is not None:
         variant = controller_variant(scenario, "cooperative")
         assert not isinstance(variant, str)
+        if controller == "cooperative-nodetour" and variant.controller.deadlock == "auto":
+            # the default handling as it would run (its perturbation, per arm, and its
+            # detector), with the supervisor off
+            variant = build(variant).scenario
         return variant.replace(controller=off)
     return controller_variant(scenario, controller)
 
@@ -183,21 +192,23 @@ def run_one(scenario: Scenario, controller: str, engine: str = "auto") -> dict[s
     """
     if engine not in ENGINES:
         raise InputError(f"unknown engine {engine!r}; valid: {', '.join(ENGINES)}")
-    variant = campaign_variant(scenario, controller)
-    if isinstance(variant, str):
-        return {"status": "not applicable", "message": variant}
     try:
+        variant = campaign_variant(scenario, controller)
+        if isinstance(variant, str):
+            return {"status": "not applicable", "message": variant}
         setup = build(variant)
     except ScenarioError as exc:
         return {"status": "refused", "message": str(exc)}
+    ran_mu_eps = setup.scenario.controller.mu_eps  # after the default handling's fill
     if engine == "auto" and compiled_applies(setup):
         m = run_compiled(setup, drift_window=DRIFT_WINDOW)
         m["engine"] = "compiled"
-        return m
-    res = setup.simulate(engine=engine)
-    m = compute_metrics(res)
-    m["final_drift"] = final_drift(res.q, res.t, variant.duration)
-    m["engine"] = res.simulator
+    else:
+        res = setup.simulate(engine=engine)
+        m = compute_metrics(res)
+        m["final_drift"] = final_drift(res.q, res.t, variant.duration)
+        m["engine"] = res.simulator
+    m["mu_eps"] = ran_mu_eps
     return m
 
 
@@ -267,9 +278,14 @@ def _row(spec: CampaignSpec, task: Task, gen: Generated | None, scenario: Scenar
     if gen is not None:
         row.update(gen.params)
     if scenario is not None:
-        variant = campaign_variant(scenario, task.controller)
+        try:
+            variant: Scenario | str = campaign_variant(scenario, task.controller)
+        except ScenarioError as exc:  # (the run says refused)
+            variant = str(exc)
         ctl = (scenario if isinstance(variant, str) else variant).controller
         row.update(kp=ctl.kp, kv=ctl.kv, ka=ctl.ka, delta=ctl.delta, mu_eps=ctl.mu_eps)
+    if "mu_eps" in m:  # the amplitude that ran (the default handling may have chosen it)
+        row["mu_eps"] = m["mu_eps"]
     for key, value in m.items():
         if key in _COLUMN_NAMES and key not in row:
             row[key] = value
