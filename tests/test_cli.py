@@ -345,3 +345,21 @@ def test_python_dash_m_coavoid_is_the_command_line() -> None:
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1
     assert proc.stderr.startswith("coavoid: error:") and "no-such-scenario" in proc.stderr
+
+
+def test_scenario_json_says_what_ran(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The keys the build fills in (here the default deadlock handling) are in the file,
+    and running the file again runs the same controller."""
+    out = tmp_path / "run"
+    short = ["--set", "duration=0.05", "--set", "controller.deadlock=auto", "--no-figures"]
+    assert main(["run", "mirror-deadlock", "--out", str(out), *short]) == 0
+    ctl = json.loads((out / "scenario.json").read_text())["controller"]
+    assert ctl["deadlock"] == "auto"
+    assert ctl["detour_step"] == 0.5 and ctl["detour_mode"] == "escalate"  # filled in
+    assert ctl["mu_eps"] == 200.0  # given by the file: kept
+    capsys.readouterr()
+    from coavoid.scenarios.build import build
+    from coavoid.scenarios.io import parse_scenario
+
+    ran = parse_scenario(json.loads((out / "scenario.json").read_text()))
+    assert build(ran).scenario.to_dict()["controller"] == ctl  # nothing more to fill in

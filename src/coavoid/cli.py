@@ -149,7 +149,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         res = setup.run()
     else:
         res = setup.run(engine=args.engine)
-    m = write_run(res, out, scenario=scenario.to_dict(), figures=not args.no_figures,
+    # the scenario as it ran: the keys the build filled in (auto gains, the default
+    # deadlock handling) included, so that the file says what ran and reruns it
+    m = write_run(res, out, scenario=setup.scenario.to_dict(), figures=not args.no_figures,
                   label=scenario.name)
     md = m["min_distance"]
     plant = ""

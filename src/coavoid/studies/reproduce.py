@@ -146,7 +146,7 @@ def _execute(job: _Job, out: Path, trajectories: bool
             ctrl, phidot_form=job.phidot_form))
     res = setup.simulate(**dict(job.overrides))
     if trajectories and job.write:
-        m = write_run(res, out / "runs" / job.label, scenario=job.scenario.to_dict(),
+        m = write_run(res, out / "runs" / job.label, scenario=setup.scenario.to_dict(),
                       figures=False)
     else:
         m = compute_metrics(res)
