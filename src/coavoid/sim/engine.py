@@ -56,8 +56,10 @@ stopped:
 What differs from the reference.  ``step_times_us`` (the wall time of one controller
 evaluation, ``CooperativeController.__call__`` from Python, as the reference times it at
 every sample) is measured only every :data:`CHUNK` samples, at the last sample and at
-the first return to Python (at least one sample); the wall-time limit is checked
-every :data:`CHUNK` samples (and at every return to Python) instead of every sample.
+the first return to Python (at least one sample), each time on a second call at the same
+sample (the first warms Python's caches after the compiled loop, as the reference's
+previous sample does); the wall-time limit is checked every :data:`CHUNK` samples (and at
+every return to Python) instead of every sample.
 """
 
 from __future__ import annotations
@@ -509,6 +511,11 @@ def simulate_compiled(cell: Cell, controller: Controller, q0: np.ndarray,
                 # x is sample i's: time one controller evaluation there
                 st_i = state_at(i)
                 z_i = x[2 * n:].copy()
+                # a warm call first: the reference times each evaluation right after the
+                # previous one, while here the compiled loop has just run for up to CHUNK
+                # samples (a cold first call read 40 us against 7 us warm on the paper
+                # example, and made the comparison's per-step claim read backwards)
+                controller(st_i, z_i)
                 t0 = time.perf_counter()
                 controller(st_i, z_i)
                 step_times.append(time.perf_counter() - t0)
