@@ -357,9 +357,14 @@ def test_scenario_json_says_what_ran(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert ctl["deadlock"] == "auto"
     assert ctl["detour_step"] == 0.5 and ctl["detour_mode"] == "escalate"  # filled in
     assert ctl["mu_eps"] == 200.0  # given by the file: kept
+    # the file runs again as it is, and there is nothing more to fill in
+    again = tmp_path / "again"
+    assert main(["run", str(out / "scenario.json"), "--out", str(again), "--no-figures"]) == 0
     capsys.readouterr()
-    from coavoid.scenarios.build import build
-    from coavoid.scenarios.io import parse_scenario
-
-    ran = parse_scenario(json.loads((out / "scenario.json").read_text()))
-    assert build(ran).scenario.to_dict()["controller"] == ctl  # nothing more to fill in
+    assert json.loads((again / "scenario.json").read_text())["controller"] == ctl
+    assert json.loads((again / "metrics.json").read_text())["goal_switches"] == \
+        json.loads((out / "metrics.json").read_text())["goal_switches"]
+    bad = tmp_path / "bad.json"
+    bad.write_text("[1, 2]")
+    assert main(["run", str(bad), "--out", str(tmp_path / "x")]) == 2
+    assert "a scenario is a JSON object" in capsys.readouterr().err

@@ -7,6 +7,7 @@ dotted path of the key.
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -24,11 +25,11 @@ from coavoid.scenarios.schema import (
     SafetySpec,
     Scenario,
 )
-from coavoid.scenarios.tomlfile import read_toml, toml_data, tomllib
+from coavoid.scenarios.tomlfile import one_line, read_toml, toml_data, tomllib
 from coavoid.scenarios.validate import MAX_DEPTH, too_deep
 
 __all__ = ["load_scenario", "load_with_overrides", "loads_scenario", "parse_scenario",
-           "set_key"]
+           "read_scenario_file", "set_key"]
 
 
 _TOP_KEYS = val.keys_of(Scenario)
@@ -163,8 +164,37 @@ def loads_scenario(text: str, *, source: str = "<string>") -> Scenario:
     return parse_scenario(toml_data(text, source), source=source)
 
 
+def read_scenario_file(path: Path) -> dict[str, Any]:
+    """Read a scenario file's data: TOML, or the ``scenario.json`` of a run directory.
+
+    A run writes the scenario it ran as JSON (``docs/formats.md``); a file ending in
+    ``.json`` is read as that, any other as TOML.
+
+    Args:
+        path: The file.
+
+    Returns:
+        The parsed data.
+
+    Raises:
+        ScenarioError: If the file cannot be read or is not valid JSON (TOML: as
+            :func:`~coavoid.scenarios.tomlfile.read_toml`).
+    """
+    if path.suffix.lower() != ".json":
+        return read_toml(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ScenarioError(f"cannot read {path}: {one_line(exc.strerror or str(exc))}") from None
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise ScenarioError(f"invalid JSON in {path}: {one_line(str(exc))}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{path}: a scenario is a JSON object, got {val.describe(data)}")
+    return data
+
+
 def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
-    """Load a scenario from a TOML file, or a built-in scenario by name (no extension).
+    """Load a scenario from a TOML file (or a run's ``scenario.json``), or a built-in by name.
 
     An existing file wins over a built-in of the same name.
 
@@ -194,13 +224,14 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
         if text_name in builtins:
             path = builtins[text_name]
         elif path.exists():
-            raise ScenarioError(f"{text_name} is not a file (a scenario is a .toml file)")
+            raise ScenarioError(f"{text_name} is not a file (a scenario is a .toml file, or a "
+                                "run's scenario.json)")
         else:
             raise ScenarioError(
                 f"no scenario file {text_name} and no built-in scenario of that name "
                 "(`coavoid scenarios` lists the built-in names)"
             )
-    return parse_scenario(read_toml(path), source=str(path))
+    return parse_scenario(read_scenario_file(path), source=str(path))
 
 
 def set_key(data: dict[str, Any], dotted: str, value: Any) -> None:
@@ -273,7 +304,7 @@ def load_with_overrides(name_or_path: str, sets: Sequence[str] | None = None) ->
         if name_or_path not in builtins:
             return load_scenario(name_or_path)  # raises the standard "not found" error
         path = builtins[name_or_path]
-    data = read_toml(path)
+    data = read_scenario_file(path)
     for item in sets:
         key, eq, text = item.partition("=")
         if not eq or not key.strip():
