@@ -97,6 +97,9 @@ nav:
       - Campaigns: campaigns.md
       - Demo campaign: campaigns/demo/summary.md
       - Campaign swaps-10k: campaigns/swaps-10k/summary.md
+      - Campaign swaps-10k-default: campaigns/swaps-10k-default/summary.md
+      - Campaign pandas-1k: campaigns/pandas-1k/summary.md
+      - Campaign ur5s-1k: campaigns/ur5s-1k/summary.md
       - Gain sweep: campaigns/gain-sweep/summary.md
   - Baselines:
       - CBF-QP: baselines.md
