@@ -100,6 +100,7 @@ nav:
       - Campaign swaps-10k-default: campaigns/swaps-10k-default/summary.md
       - Campaign pandas-1k: campaigns/pandas-1k/summary.md
       - Campaign ur5s-1k: campaigns/ur5s-1k/summary.md
+      - Campaign three-arms-1k: campaigns/three-arms-1k/summary.md
       - Gain sweep: campaigns/gain-sweep/summary.md
   - Baselines:
       - CBF-QP: baselines.md
