@@ -53,6 +53,10 @@ from coavoid.scenarios.validate import (
     within,
 )
 
+CAMPAIGN_DEADLOCK = "given"
+"""A campaign's ``[controller] deadlock`` unless it says otherwise: it measures the keys
+it writes (the key came after campaigns were written, which meant "given")."""
+
 __all__ = [
     "CAMPAIGN_CONTROLLERS",
     "MAX_ARMS",
@@ -518,7 +522,7 @@ class CampaignSpec:
     safety: SafetySpec = dataclasses.field(
         default_factory=lambda: SafetySpec(r=0.1, R=0.6))
     controller: ControllerSpec = dataclasses.field(
-        default_factory=lambda: ControllerSpec(deadlock="given"))
+        default_factory=lambda: ControllerSpec(deadlock=CAMPAIGN_DEADLOCK))
     sweep: SweepSpec | None = None
     source: str = dataclasses.field(default="", compare=False)
 
@@ -665,7 +669,7 @@ class CampaignSpec:
 
 
 LATER_KEYS: dict[str, Any] = {"goal_tol": GOAL_TOL, "gravity_observer": 0.0,
-                               "deadlock": "given"}
+                               "deadlock": CAMPAIGN_DEADLOCK}
 """``[controller]`` keys added after campaigns were written, and the value each has in a
 campaign written without it (then it is left out of :meth:`CampaignSpec.identity`)."""
 
@@ -729,10 +733,8 @@ def parse_campaign(data: Mapping[str, Any], *, source: str = "<dict>") -> Campai
         raise ScenarioError("a campaign lists its kinds in [campaign].controllers; drop "
                             "[controller].kind", field="controller.kind")
     check_keys(ctl, _CONTROLLER_KEYS, (), "controller", "[controller]")
-    # a campaign measures the keys it writes: "given" unless it asks for the default
-    # deadlock handling (the key came after campaigns were written)
-    with within("controller"):
-        controller = ControllerSpec(**{"deadlock": "given", **ctl})
+    with within("controller"):  # CAMPAIGN_DEADLOCK unless it asks for the default handling
+        controller = ControllerSpec(**{"deadlock": CAMPAIGN_DEADLOCK, **ctl})
     sweep = None
     if "sweep" in top:
         sw = table(top["sweep"], "sweep", "[sweep]")
