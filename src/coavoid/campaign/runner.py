@@ -104,7 +104,8 @@ def plan(spec: CampaignSpec) -> list[Task]:
 # --------------------------------------------------------------------------- one run
 
 
-def campaign_variant(scenario: Scenario, controller: str) -> Scenario | str:
+def campaign_variant(scenario: Scenario, controller: str, *, resolve: bool = True
+                     ) -> Scenario | str:
     """Return ``scenario`` under the campaign controller ``controller``, or why it does not apply.
 
     Each kind is configured as ``coavoid compare`` configures it
@@ -118,6 +119,9 @@ def campaign_variant(scenario: Scenario, controller: str) -> Scenario | str:
         scenario: The generated scenario.
         controller: A controller kind, ``cooperative-noperturb`` or
             ``cooperative-nodetour``.
+        resolve: ``False`` skips the build that fills in the default handling for
+            ``cooperative-nodetour`` (its deadlock keys then stay as given; the gains and
+            the rest are the same).
 
     Returns:
         The variant scenario, or a string starting with ``"not applicable"``.
@@ -132,7 +136,8 @@ def campaign_variant(scenario: Scenario, controller: str) -> Scenario | str:
     if off is not None:
         variant = controller_variant(scenario, "cooperative")
         assert not isinstance(variant, str)
-        if controller == "cooperative-nodetour" and variant.controller.deadlock == "auto":
+        if (resolve and controller == "cooperative-nodetour"
+                and variant.controller.deadlock == "auto"):
             # the default handling as it would run (its perturbation, per arm, and its
             # detector), with the supervisor off
             variant = build(variant).scenario
@@ -278,10 +283,8 @@ def _row(spec: CampaignSpec, task: Task, gen: Generated | None, scenario: Scenar
     if gen is not None:
         row.update(gen.params)
     if scenario is not None:
-        try:
-            variant: Scenario | str = campaign_variant(scenario, task.controller)
-        except ScenarioError as exc:  # (the run says refused)
-            variant = str(exc)
+        # the gains only: the deadlock amplitude that ran comes from m (no second build)
+        variant = campaign_variant(scenario, task.controller, resolve=False)
         ctl = (scenario if isinstance(variant, str) else variant).controller
         row.update(kp=ctl.kp, kv=ctl.kv, ka=ctl.ka, delta=ctl.delta, mu_eps=ctl.mu_eps)
     if "mu_eps" in m:  # the amplitude that ran (the default handling may have chosen it)
