@@ -37,7 +37,6 @@ if TYPE_CHECKING:
     from coavoid.control.cooperative.controller import CooperativeController
 
 
-
 def supervise_deflect(ctrl: CooperativeController, t: float, state: State, out: ControlOutput,
                       z: np.ndarray) -> tuple[np.ndarray, list[str]]:
     """Run the detour supervisor (``detour_mode = "deflect"``), once per sample (discrete time).
